@@ -1,0 +1,24 @@
+# Two commands: `make repro` (default pipeline) and `make test` (the test suite).
+# Both set everything up from nothing first (scripts/setup.sh is idempotent).
+.PHONY: setup repro test tiny bench serve mlflow-ui clean
+
+setup:
+	@bash scripts/setup.sh
+
+repro: setup
+	@.venv/bin/reconbench run
+
+tiny: setup
+	@.venv/bin/reconbench run --profile tiny
+
+test: setup
+	@.venv/bin/python -m pytest tests $(PYTEST_ARGS)
+
+bench: setup
+	@for b in benchmarks/*.py; do .venv/bin/python $$b; done
+
+serve: setup
+	@.venv/bin/reconbench serve
+
+mlflow-ui: setup
+	@.venv/bin/mlflow ui --backend-store-uri sqlite:///mlflow.db

@@ -1,0 +1,160 @@
+"""Typed configuration: params.yaml sections become dataclasses, with profiles.
+
+params.yaml layout::
+
+    profile: default          # which profile's overrides apply
+    seed: 0
+    ingest: {...}             # base values for each stage section
+    poses: {...}
+    profiles:
+      default: {}             # overrides, merged recursively into the base sections
+      tiny: {ingest: {...}, ...}
+      large: {...}
+
+A misspelt key raises `ConfigError` naming the key and listing the valid ones.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import hashlib
+import json
+import types
+import typing
+from pathlib import Path
+from typing import Any, TypeVar
+
+import yaml
+
+T = TypeVar("T")
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+DEFAULT_PARAMS = REPO_ROOT / "params.yaml"
+
+
+class ConfigError(ValueError):
+    """A parameter is unknown, missing or of the wrong type."""
+
+
+def deep_merge(base: dict, override: dict) -> dict:
+    """Recursively merge `override` into a copy of `base` (dicts merge, everything else replaces)."""
+    out = copy.deepcopy(base)
+    for k, v in (override or {}).items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = deep_merge(out[k], v)
+        else:
+            out[k] = copy.deepcopy(v)
+    return out
+
+
+def load_raw(path: str | Path = DEFAULT_PARAMS) -> dict:
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{path}: params file not found")
+    try:
+        return yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as e:
+        raise ConfigError(f"{path}: not valid YAML ({e})") from e
+
+
+def resolve(raw: dict, profile: str | None = None) -> dict:
+    """The effective params: base sections with the active profile's overrides merged in."""
+    profiles = raw.get("profiles", {}) or {}
+    name = profile or raw.get("profile", "default")
+    if name not in profiles:
+        raise ConfigError(f"profile {name!r} is not defined; valid profiles: {sorted(profiles)}")
+    base = {k: v for k, v in raw.items() if k not in ("profiles",)}
+    out = deep_merge(base, profiles[name] or {})
+    out["profile"] = name
+    return out
+
+
+def _is_dataclass_type(tp: Any) -> bool:
+    return isinstance(tp, type) and dataclasses.is_dataclass(tp)
+
+
+def from_dict(cls: type[T], data: Any, where: str) -> T:
+    """Build dataclass `cls` from a dict, recursing into nested dataclass fields.
+
+    Unknown keys raise ConfigError listing the valid keys; missing required fields too.
+    """
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{where}: expected a mapping, got {type(data).__name__} {data!r}")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        raise ConfigError(f"{where}: unknown key(s) {unknown}; valid keys: {sorted(fields)}")
+    hints = typing.get_type_hints(cls)
+    kwargs = {}
+    for name, value in data.items():
+        kwargs[name] = _convert(hints[name], value, f"{where}.{name}")
+    try:
+        return cls(**kwargs)
+    except TypeError as e:
+        raise ConfigError(f"{where}: {e}") from e
+    except ValueError as e:  # __post_init__ validation
+        raise ConfigError(f"{where}: {e}") from e
+
+
+def _convert(tp: Any, value: Any, where: str) -> Any:
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        non_none = [a for a in args if a is not type(None)]
+        if len(non_none) == 1:
+            return _convert(non_none[0], value, where)
+        return value
+    if _is_dataclass_type(tp):
+        return from_dict(tp, value, where)
+    if origin in (list, tuple) and args:
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{where}: expected a list, got {value!r}")
+        items = [_convert(args[0], v, f"{where}[{i}]") for i, v in enumerate(value)]
+        return items if origin is list else tuple(items)
+    if origin is dict and len(args) == 2:
+        if not isinstance(value, dict):
+            raise ConfigError(f"{where}: expected a mapping, got {value!r}")
+        return {k: _convert(args[1], v, f"{where}.{k}") for k, v in value.items()}
+    if tp is float and isinstance(value, (int, float)) and not isinstance(value, bool):
+        return float(value)
+    if tp in (int, str, bool) and not isinstance(value, tp):
+        raise ConfigError(f"{where}: expected {tp.__name__}, got {value!r}")
+    if tp is typing.Literal or origin is typing.Literal:
+        if value not in args:
+            raise ConfigError(f"{where}: {value!r} is not one of {list(args)}")
+    return value
+
+
+def section(cls: type[T], name: str, params_path: str | Path = DEFAULT_PARAMS, profile: str | None = None) -> T:
+    """Load the typed config of section `name` (e.g. "ingest") from params.yaml."""
+    params = resolve(load_raw(params_path), profile)
+    return from_dict(cls, params.get(name, {}), name)
+
+
+def to_dict(cfg: Any) -> dict:
+    return dataclasses.asdict(cfg)
+
+
+def params_hash(cfg: Any) -> str:
+    """Short stable hash of a config (dataclass or dict), for tagging runs."""
+    d = to_dict(cfg) if dataclasses.is_dataclass(cfg) else cfg
+    return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:12]
+
+
+def flatten(d: dict, prefix: str = "") -> dict[str, Any]:
+    """{"a": {"b": 1}} -> {"a.b": 1}; lists are JSON-encoded (for MLflow params)."""
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(flatten(v, key + "."))
+        elif isinstance(v, (list, tuple)):
+            out[key] = json.dumps(v, default=str)[:500]
+        else:
+            out[key] = v
+    return out

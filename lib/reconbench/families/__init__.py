@@ -1,0 +1,93 @@
+"""Model-family registry, as data (the nerfstudio method-registry idea).
+
+A family is a subpackage `reconbench.families.<name>` with the same small surface:
+
+- `config.FamilyConfig`          typed config, read from params section `<name>`
+- `dataset.build(cfg, ctx)`      writes `data/datasets/<name>/` (Parquet manifests + array shards)
+- `train.train_all(cfg, ctx)`    trains every model in `cfg.models` into `data/models/<name>/`
+- `evaluate.evaluate_all(cfg, ctx) -> dict`  metrics for `reports/metrics/<name>.json`,
+                                 per-sample Parquet and figures under `data/eval/<name>/`
+- `report.section(metrics, ctx) -> str`      the family's Markdown section of the report
+- `models.MODELS`                dict name -> ModelSpec: adding a model is one entry there
+
+The DVC stages `dataset@<name>`, `train@<name>`, `evaluate@<name>` (dvc.yaml `foreach` over
+params `families`) call these through `stages/family.py`.
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+from pathlib import Path
+from types import ModuleType
+from typing import Any, Callable
+
+
+@dataclass(frozen=True)
+class FamilySpec:
+    name: str
+    seed_doc: str
+    summary: str
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    """One registered model: how to build it and what it is."""
+
+    name: str
+    summary: str
+    build: Callable[..., Any]
+    learned: bool = True
+
+
+FAMILIES: dict[str, FamilySpec] = {
+    "volumetric": FamilySpec("volumetric", "003_9b213a27a4d979c9.txt",
+                             "tree skeletons from one view: image-to-3D (M2D) and voxel completion (M3D)"),
+    "mvs": FamilySpec("mvs", "002_8023ac341bbcd73c.txt",
+                      "multi-view stereo: plane sweep, MVSNet, R-MVSNet, CasMVSNet, depth fusion"),
+}
+
+
+@dataclass
+class StageContext:
+    """Paths a family stage reads and writes (all relative to the repo root by default)."""
+
+    root: Path
+    family: str
+    seed: int = 0
+    poses_source: str = "gt"
+
+    @property
+    def scenes(self) -> Path:
+        return self.root / "data" / "scenes"
+
+    @property
+    def poses(self) -> Path:
+        return self.root / "data" / "poses"
+
+    @property
+    def dataset(self) -> Path:
+        return self.root / "data" / "datasets" / self.family
+
+    @property
+    def models(self) -> Path:
+        return self.root / "data" / "models" / self.family
+
+    @property
+    def eval(self) -> Path:
+        return self.root / "data" / "eval" / self.family
+
+    @property
+    def metrics_file(self) -> Path:
+        return self.root / "reports" / "metrics" / f"{self.family}.json"
+
+    @property
+    def shared_data(self) -> Path:
+        return self.root.parent / "shared" / "data"
+
+
+def family_module(name: str, part: str) -> ModuleType:
+    """Import `reconbench.families.<name>.<part>`, with a clear error for an unknown family."""
+    if name not in FAMILIES:
+        raise ValueError(f"unknown family {name!r}; registered families: {sorted(FAMILIES)}")
+    return importlib.import_module(f"reconbench.families.{name}.{part}")

@@ -1,0 +1,205 @@
+"""The canonical scene format (`data/scenes/<name>/`), see DESIGN.md.
+
+```
+scene.json          name, kind, units, up axis, provenance, license, extra metadata
+images/NNNN.png     8-bit RGB
+depth/NNNN.npy      optional, float32 z-depth in metres, NaN = unknown
+masks/NNNN.png      optional
+cameras.parquet     one row per view (see CAMERA_COLUMNS); OpenCV axes, world-to-camera R, t
+geometry/           optional: mesh.ply, points.ply, skeleton.parquet, anything else
+```
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Iterable
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from reconbench.atomic import atomic_path
+
+CAMERA_COLUMNS = ("view", "image", "width", "height", "fx", "fy", "cx", "cy", "dist", "R", "t", "source")
+
+
+class SceneError(ValueError):
+    """A scene on disk is missing or malformed; the message names the file and the fix."""
+
+
+@dataclass
+class Camera:
+    """One pinhole camera. `R` (3, 3) and `t` (3,) map world to camera: x_cam = R @ x_world + t.
+
+    OpenCV axes: x right, y down, z forward. `dist` holds OpenCV distortion coefficients
+    (empty = none). `source` is "gt" (ground truth) or "sfm" (estimated).
+    """
+
+    view: int
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    R: np.ndarray
+    t: np.ndarray
+    image: str = ""
+    dist: tuple[float, ...] = ()
+    source: str = "gt"
+
+    def __post_init__(self) -> None:
+        self.R = np.asarray(self.R, dtype=np.float64).reshape(3, 3)
+        self.t = np.asarray(self.t, dtype=np.float64).reshape(3)
+        if not (self.fx > 0 and self.fy > 0):
+            raise SceneError(f"camera {self.view}: focal length must be positive, got fx={self.fx}, fy={self.fy}")
+        if not (np.all(np.isfinite(self.R)) and np.all(np.isfinite(self.t))):
+            raise SceneError(f"camera {self.view}: R or t is not finite")
+
+    @property
+    def K(self) -> np.ndarray:
+        """(3, 3) intrinsic matrix."""
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    @property
+    def center(self) -> np.ndarray:
+        """(3,) camera centre in world coordinates, C = -R^T t."""
+        return -self.R.T @ self.t
+
+    @property
+    def world_to_cam(self) -> np.ndarray:
+        """(4, 4) homogeneous world-to-camera matrix."""
+        m = np.eye(4)
+        m[:3, :3] = self.R
+        m[:3, 3] = self.t
+        return m
+
+    def scaled(self, s: float) -> "Camera":
+        """The same camera for an image resized by factor `s` (pixel-centre convention)."""
+        w, h = int(round(self.width * s)), int(round(self.height * s))
+        sx, sy = w / self.width, h / self.height
+        return Camera(self.view, w, h, self.fx * sx, self.fy * sy, (self.cx + 0.5) * sx - 0.5,
+                      (self.cy + 0.5) * sy - 0.5, self.R, self.t, self.image, self.dist, self.source)
+
+
+def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray = np.array([0.0, 0.0, 1.0])) -> tuple[np.ndarray, np.ndarray]:
+    """World-to-camera (R (3,3), t (3,)) for an OpenCV camera at `eye` looking at `target`."""
+    eye, target, up = (np.asarray(v, dtype=np.float64) for v in (eye, target, up))
+    z = target - eye
+    z /= np.linalg.norm(z)
+    x = np.cross(z, up)
+    if np.linalg.norm(x) < 1e-9:
+        x = np.cross(z, np.array([0.0, 1.0, 0.0]))
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    R = np.stack([x, y, z])  # rows are camera axes in world coordinates
+    return R, -R @ eye
+
+
+def write_cameras(path: str | Path, cameras: Iterable[Camera]) -> None:
+    """Write cameras as Parquet (one row per view), atomically."""
+    cams = list(cameras)
+    table = pa.table({
+        "view": pa.array([c.view for c in cams], pa.int32()),
+        "image": pa.array([c.image for c in cams], pa.string()),
+        "width": pa.array([c.width for c in cams], pa.int32()),
+        "height": pa.array([c.height for c in cams], pa.int32()),
+        "fx": [float(c.fx) for c in cams], "fy": [float(c.fy) for c in cams],
+        "cx": [float(c.cx) for c in cams], "cy": [float(c.cy) for c in cams],
+        "dist": pa.array([list(map(float, c.dist)) for c in cams], pa.list_(pa.float64())),
+        "R": pa.array([c.R.reshape(-1).tolist() for c in cams], pa.list_(pa.float64(), 9)),
+        "t": pa.array([c.t.tolist() for c in cams], pa.list_(pa.float64(), 3)),
+        "source": pa.array([c.source for c in cams], pa.string()),
+    })
+    with atomic_path(path) as tmp:
+        pq.write_table(table, tmp)
+
+
+def read_cameras(path: str | Path) -> list[Camera]:
+    """Read cameras written by `write_cameras`. Raises SceneError naming the file if malformed."""
+    path = Path(path)
+    if not path.is_file():
+        raise SceneError(f"{path}: camera file missing; re-run the ingest (or poses) stage that writes it")
+    try:
+        rows = pq.read_table(path).to_pylist()
+    except Exception as e:  # pyarrow raises several types for corrupt files
+        raise SceneError(f"{path}: not a readable Parquet camera table ({e}); delete it and re-run ingest") from e
+    missing = set(CAMERA_COLUMNS) - set(rows[0].keys() if rows else CAMERA_COLUMNS)
+    if missing:
+        raise SceneError(f"{path}: camera table lacks columns {sorted(missing)}")
+    return [Camera(view=r["view"], width=r["width"], height=r["height"], fx=r["fx"], fy=r["fy"], cx=r["cx"],
+                   cy=r["cy"], R=np.array(r["R"]), t=np.array(r["t"]), image=r["image"],
+                   dist=tuple(r["dist"] or ()), source=r["source"]) for r in rows]
+
+
+@dataclass
+class SceneInfo:
+    """Contents of scene.json."""
+
+    name: str
+    kind: str
+    units: str = "metres"
+    up: str = "z"
+    provenance: str = ""
+    license: str = ""
+    has_gt_cameras: bool = False
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def write_scene_info(scene_dir: str | Path, info: SceneInfo) -> None:
+    with atomic_path(Path(scene_dir) / "scene.json") as tmp:
+        tmp.write_text(json.dumps(asdict(info), indent=2, sort_keys=True) + "\n")
+
+
+def read_scene_info(scene_dir: str | Path) -> SceneInfo:
+    p = Path(scene_dir) / "scene.json"
+    if not p.is_file():
+        raise SceneError(f"{p}: missing; {scene_dir} is not a canonical scene (re-run ingest)")
+    try:
+        return SceneInfo(**json.loads(p.read_text()))
+    except (json.JSONDecodeError, TypeError) as e:
+        raise SceneError(f"{p}: malformed scene.json ({e})") from e
+
+
+@dataclass
+class Scene:
+    """A canonical scene folder opened for reading."""
+
+    root: Path
+    info: SceneInfo
+
+    @classmethod
+    def open(cls, root: str | Path) -> "Scene":
+        root = Path(root)
+        return cls(root, read_scene_info(root))
+
+    @property
+    def name(self) -> str:
+        return self.info.name
+
+    def image_paths(self) -> list[Path]:
+        return sorted((self.root / "images").glob("*.png"))
+
+    def cameras(self) -> list[Camera]:
+        """Ground-truth cameras if the scene has them (cameras.parquet), else []."""
+        p = self.root / "cameras.parquet"
+        return read_cameras(p) if p.exists() else []
+
+    def load_image(self, i: int) -> np.ndarray:
+        """(H, W, 3) uint8 RGB of view i."""
+        from PIL import Image
+
+        return np.asarray(Image.open(self.image_paths()[i]).convert("RGB"))
+
+    def load_depth(self, i: int) -> np.ndarray | None:
+        """(H, W) float32 z-depth of view i in metres (NaN unknown), or None."""
+        p = self.root / "depth" / f"{i:04d}.npy"
+        return np.load(p) if p.exists() else None
+
+
+def list_scenes(scenes_root: str | Path) -> list[Scene]:
+    root = Path(scenes_root)
+    return [Scene.open(d) for d in sorted(root.iterdir()) if (d / "scene.json").exists()] if root.exists() else []

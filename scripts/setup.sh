@@ -1,0 +1,37 @@
+#!/usr/bin/env bash
+# Set up everything from nothing, idempotently: Debian packages open3d needs, a venv in the repo,
+# torch==2.13.0 (CPU, from local disk) first, then the project and its dependencies.
+# Re-running on a set-up machine skips what is done (stamp keyed on pyproject.toml + this script).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PY=${PYTHON:-python3.11}
+command -v "$PY" >/dev/null || PY=python3
+
+# 1. Debian packages (open3d-cpu links libusb; its offscreen renderer wants Vulkan).
+missing=()
+for pkg in libusb-1.0-0 libvulkan1 mesa-vulkan-drivers; do
+  dpkg -s "$pkg" >/dev/null 2>&1 || missing+=("$pkg")
+done
+if [ ${#missing[@]} -gt 0 ]; then
+  if [ "$(id -u)" = 0 ]; then
+    echo "[setup] apt-get install ${missing[*]}"
+    apt-get update -qq >/dev/null && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${missing[@]}" >/dev/null
+  else
+    echo "[setup] missing Debian packages ${missing[*]}: run 'sudo apt-get install -y ${missing[*]}'" >&2
+    exit 1
+  fi
+fi
+
+# 2. venv + Python packages.
+stamp_key=$(cat pyproject.toml scripts/setup.sh | sha256sum | cut -c1-16)
+if [ -f .setup-stamp ] && [ "$(cat .setup-stamp)" = "$stamp_key" ] && [ -x .venv/bin/python ]; then
+  echo "[setup] environment up to date (.venv)"
+  exit 0
+fi
+[ -x .venv/bin/python ] || "$PY" -m venv .venv
+.venv/bin/python -m pip install -q --upgrade pip
+.venv/bin/python -m pip install -q torch==2.13.0
+.venv/bin/python -m pip install -q -e ".[test]"
+.venv/bin/python -c "import torch, open3d, pycolmap, trimesh, mlflow, prefect, dvc; assert torch.__version__.startswith('2.13.0'), torch.__version__"
+echo "$stamp_key" > .setup-stamp
+echo "[setup] done"
