@@ -2,7 +2,7 @@
 
 A family is a subpackage `reconbench.families.<name>` with the same small surface:
 
-- `config.FamilyConfig`          typed config, read from params section `<name>`
+- `config.<FamilySpec.config_class>`  typed config, read from params section `<name>`
 - `dataset.build(cfg, ctx)`      writes `data/datasets/<name>/` (Parquet manifests + array shards)
 - `train.train_all(cfg, ctx)`    trains every model in `cfg.models` into `data/models/<name>/`
 - `evaluate.evaluate_all(cfg, ctx) -> dict`  metrics for `reports/metrics/<name>.json`,
@@ -28,6 +28,7 @@ class FamilySpec:
     name: str
     seed_doc: str
     summary: str
+    config_class: str  # name of the typed config dataclass in `<family>/config.py`
 
 
 @dataclass(frozen=True)
@@ -42,9 +43,10 @@ class ModelSpec:
 
 FAMILIES: dict[str, FamilySpec] = {
     "volumetric": FamilySpec("volumetric", "003_9b213a27a4d979c9.txt",
-                             "tree skeletons from one view: image-to-3D (M2D) and voxel completion (M3D)"),
+                             "tree skeletons from one view: image-to-3D (M2D) and voxel completion (M3D)",
+                             "VolumetricConfig"),
     "mvs": FamilySpec("mvs", "002_8023ac341bbcd73c.txt",
-                      "multi-view stereo: plane sweep, MVSNet, R-MVSNet, CasMVSNet, depth fusion"),
+                      "multi-view stereo: plane sweep, MVSNet, R-MVSNet, CasMVSNet, depth fusion", "MVSConfig"),
 }
 
 

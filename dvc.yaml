@@ -1,0 +1,63 @@
+# The pipeline graph: the only place stages are wired. Every stage is `python stages/<name>.py`
+# (the venv's python: run through `reconbench run`, `make repro`, or with .venv/bin on PATH).
+# Each stage depends on its own params section in the active profile AND in every profile, so a
+# change to any profile's section re-runs only that stage (DVC cannot follow the `profile:` switch).
+# Outs are `persist: true`: DVC leaves the previous output in place while a stage runs; the stage
+# itself replaces it atomically at the end, so a failed run never destroys the last good output
+# (and training checkpoints survive a crash, for resume).
+stages:
+  ingest:
+    cmd: python stages/ingest.py
+    deps:
+      - stages/ingest.py
+      - lib/reconbench/ingest
+      - lib/reconbench/synthetic
+      - lib/reconbench/scene.py
+    params:
+      - profile
+      - seed
+      - ingest
+      - profiles.default.ingest
+      - profiles.tiny.ingest
+      - profiles.large.ingest
+    outs:
+      - data/scenes:
+          persist: true
+
+  poses:
+    cmd: python stages/poses.py
+    deps:
+      - stages/poses.py
+      - lib/reconbench/poses
+      - lib/reconbench/metrics/poses.py
+      - lib/reconbench/geometry.py
+      - data/scenes
+    params:
+      - profile
+      - poses
+      - profiles.default.poses
+      - profiles.tiny.poses
+      - profiles.large.poses
+    outs:
+      - data/poses:
+          persist: true
+    metrics:
+      - reports/metrics/poses.json:
+          persist: true
+
+  report:
+    cmd: python stages/report.py
+    deps:
+      - stages/report.py
+      - lib/reconbench/report
+      - lib/reconbench/poses/report.py
+      - reports/metrics/poses.json
+      - data/poses
+    params:
+      - profile
+      - families
+    outs:
+      - reports/index.html
+      - reports/report.md
+      - reports/figures:
+          persist: true

@@ -1,0 +1,52 @@
+"""Runs one step (dataset | train | evaluate) of one family: the body of the `<step>@<family>` DVC stages."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+from reconbench.atomic import write_json
+from reconbench.families import FAMILIES, StageContext, family_module
+from reconbench.pipeline import StageEnv
+
+STEPS = ("dataset", "train", "evaluate")
+
+
+def load_family_config(family: str, env: StageEnv):
+    cfg_cls = getattr(family_module(family, "config"), FAMILIES[family].config_class)
+    return env.section(cfg_cls, family)
+
+
+def run_family_step(step: str, family: str, env: StageEnv) -> None:
+    if step not in STEPS:
+        raise ValueError(f"unknown step {step!r}; valid steps: {list(STEPS)}")
+    cfg = load_family_config(family, env)
+    poses_source = getattr(cfg, "poses_source", "gt")
+    ctx = StageContext(root=env.root, family=family, seed=env.seed, poses_source=poses_source)
+    env.tracker.log_params({family: dataclasses.asdict(cfg)})
+    if step == "dataset":
+        family_module(family, "dataset").build(cfg, ctx)
+    elif step == "train":
+        summary = family_module(family, "train").train_all(cfg, ctx, env.tracker.log_metrics)
+        if summary:
+            env.tracker.log_metrics({"summary": _numeric(summary)})
+    else:
+        metrics = family_module(family, "evaluate").evaluate_all(cfg, ctx)
+        write_json(ctx.metrics_file, metrics)
+        env.tracker.log_metrics(_numeric(metrics))
+        env.tracker.log_artifact(ctx.metrics_file)
+        figs = ctx.eval / "figures"
+        env.tracker.log_artifact(figs, "figures")
+
+
+def _numeric(d: dict) -> dict:
+    """Keep only the numeric leaves of a nested dict (for MLflow metrics)."""
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            sub = _numeric(v)
+            if sub:
+                out[k] = sub
+        elif isinstance(v, (int, float)) and not isinstance(v, bool):
+            out[k] = v
+    return json.loads(json.dumps(out))

@@ -1,0 +1,77 @@
+"""Shared wiring for the thin DVC stage entry points in `stages/`.
+
+A stage script does: `with stage("poses") as s: cfg = s.section(PosesConfig, "poses"); ...`.
+`stage` loads params.yaml once (profile applied), configures logging, opens the MLflow run, and turns the
+project's own input errors (ConfigError, SceneError, ...) into a one-line message and exit code 2 instead
+of a traceback, after marking the MLflow run FAILED.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterator, TypeVar
+
+from reconbench import config
+from reconbench.tracking import Tracker, stage_run
+
+T = TypeVar("T")
+
+
+class InputError(ValueError):
+    """Base for errors caused by bad input or params; the message names the file/key and the fix."""
+
+
+@dataclass
+class StageEnv:
+    name: str
+    root: Path
+    params: dict[str, Any]
+    tracker: Tracker = field(default_factory=lambda: Tracker(None))
+
+    @property
+    def profile(self) -> str:
+        return self.params["profile"]
+
+    @property
+    def seed(self) -> int:
+        return int(self.params.get("seed", 0))
+
+    def section(self, cls: type[T], name: str) -> T:
+        return config.from_dict(cls, self.params.get(name, {}), name)
+
+
+def _user_errors() -> tuple[type[BaseException], ...]:
+    from reconbench.scene import SceneError
+
+    errs: list[type[BaseException]] = [config.ConfigError, SceneError, InputError]
+    with contextlib.suppress(ImportError):
+        from reconbench.training.loop import TrainingError
+
+        errs.append(TrainingError)
+    return tuple(errs)
+
+
+@contextlib.contextmanager
+def stage(name: str, root: Path | None = None) -> Iterator[StageEnv]:
+    root = Path(root or os.environ.get("RECONBENCH_ROOT") or Path.cwd()).resolve()
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+                        datefmt="%H:%M:%S", stream=sys.stderr)
+    try:
+        params = config.resolve(config.load_raw(root / "params.yaml"))
+    except config.ConfigError as e:
+        print(f"[{name}] error: {e}", file=sys.stderr)
+        sys.exit(2)
+    env = StageEnv(name, root, params)
+    # The MLflow run carries the params the stage actually reads; the stage adds more via env.tracker.
+    try:
+        with stage_run(name, {"profile": env.profile, "seed": env.seed}, env.profile, root) as tracker:
+            env.tracker = tracker
+            yield env
+    except _user_errors() as e:
+        print(f"[{name}] error: {e}", file=sys.stderr)
+        sys.exit(2)

@@ -1,0 +1,102 @@
+"""The report stage: one Markdown + one self-contained HTML report comparing everything.
+
+Sections: run summary, camera poses (SfM vs ground truth), then one section per model family
+(each family's `report.section(metrics, ctx, fig_dir) -> markdown`), then data credits.
+Figures are matplotlib PNGs under reports/figures/<section>/, linked from report.md and inlined
+(base64) into index.html so it opens offline with no external assets.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import re
+import time
+from pathlib import Path
+from typing import Any
+
+import markdown
+
+from reconbench.atomic import atomic_dir, atomic_path
+from reconbench.families import FAMILIES, StageContext, family_module
+from reconbench.scene import list_scenes
+from reconbench.tracking import git_commit
+
+CREDITS = """\
+Real data (read from `../shared/data`, never redistributed): Strecha et al., CVPR 2008 (fountain-P11,
+Herz-Jesus-P8; EPFL CVLab via openMVG); Seitz et al., CVPR 2006 (Middlebury multi-view, templeSparseRing);
+Scharstein & Szeliski, CVPR 2003 (Middlebury stereo, cones); NYU Depth v2 and SUN RGB-D (via Open3D test
+data); Image Matching Challenge 2021 / YFCC100M (Sacre Coeur, via hloc); Du et al., Remote Sensing 2019
+(AdTree laser scans). Published numbers are from the seed documents (`../shared/reference/published.yaml`),
+measured on other data and hardware: context, not targets."""
+
+HTML_HEAD = """<!doctype html><html><head><meta charset="utf-8"><title>reconbench report</title>
+<style>body{font-family:system-ui,sans-serif;max-width:1200px;margin:2em auto;padding:0 1em;color:#222}
+table{border-collapse:collapse;margin:1em 0;font-size:0.9em}th,td{border:1px solid #ccc;padding:3px 7px;text-align:right}
+th{background:#f0f0f0}td:first-child,th:first-child{text-align:left}img{max-width:100%;border:1px solid #eee}
+code{background:#f5f5f5;padding:0 3px}h2{border-bottom:2px solid #ddd;margin-top:2em}</style></head><body>
+"""
+
+
+def load_metrics(path: Path) -> dict[str, Any] | None:
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def summary_section(root: Path, params: dict[str, Any]) -> str:
+    scenes = list_scenes(root / "data" / "scenes")
+    rows = ["| scene | kind | images | GT cameras | provenance |", "|---|---|---|---|---|"]
+    for sc in scenes:
+        rows.append(f"| {sc.name} | {sc.info.kind} | {len(sc.image_paths())} | "
+                    f"{'yes' if sc.info.has_gt_cameras else 'no'} | {sc.info.provenance[:80]} |")
+    return "\n".join([
+        "# reconbench report", "",
+        f"Profile `{params.get('profile')}`, seed {params.get('seed', 0)}, git commit `{git_commit(root)[:10]}`, "
+        f"written {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}.", "",
+        "## Scenes", "", *rows, ""])
+
+
+def build_sections(root: Path, params: dict[str, Any], fig_root: Path) -> list[str]:
+    from reconbench.poses.report import section as poses_section
+
+    sections = [summary_section(root, params)]
+    poses = load_metrics(root / "reports" / "metrics" / "poses.json")
+    if poses is not None:
+        sections.append(poses_section(poses, root / "data" / "poses", fig_root / "poses"))
+    for fam in params.get("families", []) or []:
+        if fam not in FAMILIES:
+            raise ValueError(f"params families: unknown family {fam!r}; registered: {sorted(FAMILIES)}")
+        ctx = StageContext(root=root, family=fam, seed=int(params.get("seed", 0)))
+        metrics = load_metrics(ctx.metrics_file)
+        if metrics is None:
+            continue
+        sections.append(family_module(fam, "report").section(metrics, ctx, fig_root / fam))
+    sections.append("## Data credits\n\n" + CREDITS + "\n")
+    return sections
+
+
+def inline_images(html: str, fig_dir: Path) -> str:
+    """Replace <img src="figures/..."> with base64 data URIs so the HTML is self-contained."""
+
+    def repl(m: re.Match) -> str:
+        p = fig_dir / m.group(1)
+        if not p.is_file():
+            return m.group(0)
+        data = base64.b64encode(p.read_bytes()).decode()
+        return f'src="data:image/png;base64,{data}"'
+
+    return re.sub(r'src="figures/([^"]+\.png)"', repl, html)
+
+
+def build_report(root: Path, params: dict[str, Any]) -> Path:
+    """Write reports/report.md, reports/index.html and reports/figures/; returns reports/."""
+    out = root / "reports"
+    with atomic_dir(out / "figures") as fig_root:
+        md = "\n\n".join(build_sections(root, params, fig_root))
+        html = HTML_HEAD + markdown.markdown(md, extensions=["tables", "fenced_code"]) + "</body></html>\n"
+        html = inline_images(html, fig_root)
+    # figures are in place now; the documents follow (each atomically)
+    with atomic_path(out / "report.md") as tmp:
+        tmp.write_text(md)
+    with atomic_path(out / "index.html") as tmp:
+        tmp.write_text(html)
+    return out

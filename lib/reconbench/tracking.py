@@ -1,0 +1,148 @@
+"""MLflow tracking for stage executions.
+
+Every stage execution is one MLflow run in experiment "reconbench", tagged with:
+`stage`, `git_commit`, `dvc_lock_hash` (sha256 of dvc.lock when the stage started), `params_hash` (of the
+stage's effective params), `profile`, and `pipeline_id`, which groups the runs of one pipeline execution:
+it is `$RECONBENCH_PIPELINE_ID` when set (the `reconbench run` command and the Prefect flow set it), otherwise
+derived from the enclosing `dvc repro` process, so a plain `dvc repro` groups its stages too.
+Find them with `mlflow.search_runs(filter_string="tags.pipeline_id = '<id>'")`.
+
+The store defaults to SQLite in the repo root (`sqlite:///mlflow.db`), overridable by `MLFLOW_TRACKING_URI`.
+A stage that raises marks its run FAILED and re-raises.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import logging
+import os
+import subprocess
+import time
+import uuid
+from pathlib import Path
+from typing import Any, Iterator
+
+from reconbench.config import REPO_ROOT, flatten, params_hash
+
+EXPERIMENT = "reconbench"
+log = logging.getLogger("reconbench.tracking")
+
+
+def tracking_uri(root: Path = REPO_ROOT) -> str:
+    return os.environ.get("MLFLOW_TRACKING_URI") or f"sqlite:///{root / 'mlflow.db'}"
+
+
+def git_commit(root: Path = REPO_ROOT) -> str:
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=10)
+        return out.stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def file_hash(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()[:12] if path.is_file() else "none"
+
+
+def pipeline_id() -> str:
+    """Id shared by all stage runs of one pipeline execution (see module docstring)."""
+    env = os.environ.get("RECONBENCH_PIPELINE_ID")
+    if env:
+        return env
+    try:
+        import psutil
+
+        proc = psutil.Process().parent()
+        while proc is not None:
+            cmd = " ".join(proc.cmdline())
+            if "dvc" in Path(proc.exe() or "").name or " dvc " in f" {cmd} " or "/dvc " in cmd or cmd.startswith("dvc"):
+                return f"dvc-{proc.pid}-{int(proc.create_time())}"
+            proc = proc.parent()
+    except Exception:  # psutil may lack permission on some systems; fall back to a fresh id
+        pass
+    return f"adhoc-{uuid.uuid4().hex[:12]}"
+
+
+class Tracker:
+    """Thin wrapper over the active MLflow run; all methods are no-ops if tracking is disabled."""
+
+    def __init__(self, mlflow_module: Any | None) -> None:
+        self._mlflow = mlflow_module
+
+    def log_metrics(self, metrics: dict[str, float], step: int | None = None) -> None:
+        if not self._mlflow:
+            return
+        clean = {_key(k): float(v) for k, v in flatten(metrics).items()
+                 if isinstance(v, (int, float)) and not isinstance(v, bool) and v == v and abs(v) != float("inf")}
+        if clean:
+            self._mlflow.log_metrics(clean, step=step)
+
+    def log_params(self, params: dict[str, Any]) -> None:
+        if self._mlflow:
+            flat = {_key(k): str(v)[:500] for k, v in flatten(params).items()}
+            items = list(flat.items())
+            for i in range(0, len(items), 100):
+                self._mlflow.log_params(dict(items[i:i + 100]))
+
+    def log_artifact(self, path: str | Path, artifact_path: str | None = None) -> None:
+        p = Path(path)
+        if not self._mlflow or not p.exists():
+            return
+        if p.is_dir():
+            self._mlflow.log_artifacts(str(p), artifact_path)
+        else:
+            self._mlflow.log_artifact(str(p), artifact_path)
+
+    def set_tags(self, tags: dict[str, str]) -> None:
+        if self._mlflow:
+            self._mlflow.set_tags(tags)
+
+
+def _key(k: str) -> str:
+    # MLflow keys allow alphanumerics, _ - . space / only
+    return "".join(c if c.isalnum() or c in "_-. /" else "_" for c in k)
+
+
+@contextlib.contextmanager
+def stage_run(stage: str, params: dict[str, Any], profile: str = "default", root: Path = REPO_ROOT) -> Iterator[Tracker]:
+    """Open an MLflow run for one stage execution; FAILED if the body raises.
+
+    Set RECONBENCH_TRACKING=0 to disable tracking (e.g. a quick local debug run).
+    """
+    if os.environ.get("RECONBENCH_TRACKING", "1") == "0":
+        yield Tracker(None)
+        return
+    for name in ("alembic", "mlflow", "urllib3"):
+        logging.getLogger(name).setLevel(logging.WARNING)
+    import mlflow
+
+    mlflow.set_tracking_uri(tracking_uri(root))
+    if mlflow.get_experiment_by_name(EXPERIMENT) is None:
+        artifacts = (root / "mlartifacts").as_uri() if "MLFLOW_TRACKING_URI" not in os.environ else None
+        try:
+            mlflow.create_experiment(EXPERIMENT, artifact_location=artifacts)
+        except Exception:  # another stage created it concurrently
+            pass
+    mlflow.set_experiment(EXPERIMENT)
+    tags = {
+        "stage": stage,
+        "git_commit": git_commit(root),
+        "dvc_lock_hash": file_hash(root / "dvc.lock"),
+        "params_hash": params_hash(params),
+        "profile": profile,
+        "pipeline_id": pipeline_id(),
+    }
+    run = mlflow.start_run(run_name=f"{stage}-{time.strftime('%Y%m%d-%H%M%S')}", tags=tags)
+    tracker = Tracker(mlflow)
+    t0 = time.perf_counter()
+    try:
+        tracker.log_params(params)
+        yield tracker
+    except BaseException:
+        mlflow.log_metric("stage_seconds", time.perf_counter() - t0)
+        mlflow.end_run(status="FAILED")
+        raise
+    mlflow.log_metric("stage_seconds", time.perf_counter() - t0)
+    mlflow.end_run(status="FINISHED")
+    log.info("MLflow run %s (%s) finished", run.info.run_id, stage)
