@@ -1,0 +1,57 @@
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED = REPO.parent / "shared"
+VENV_BIN = Path(sys.executable).parent
+
+# Keep Prefect offline and out of the user's home in every test.
+os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
+os.environ.setdefault("PREFECT_LOGGING_LEVEL", "WARNING")
+
+
+@pytest.fixture
+def shared_data() -> Path:
+    """../shared/data; real-data tests FAIL (not skip) when it is missing, as DESIGN.md requires."""
+    data = SHARED / "data"
+    assert data.is_dir(), f"{data} is missing: real-data tests need ../shared/data beside the repo"
+    return data
+
+
+IGNORE = shutil.ignore_patterns(".venv", "data", "mlflow.db", "mlartifacts", "mlruns", "cache", "tmp",
+                                ".pytest_cache", "__pycache__", ".git", "index.html", "report.md", "figures",
+                                ".setup-stamp", "*.egg-info")
+
+
+def copy_repo(dst_parent: Path, profile: str = "tiny") -> Path:
+    """A temporary copy of the working tree (no data, no caches), with ../shared linked beside it,
+    git-initialised (DVC wants an SCM) and switched to `profile`."""
+    dst = dst_parent / "repo"
+    shutil.copytree(REPO, dst, ignore=IGNORE)
+    if SHARED.exists() and not (dst_parent / "shared").exists():
+        (dst_parent / "shared").symlink_to(SHARED)
+    text = (dst / "params.yaml").read_text()
+    import re
+
+    (dst / "params.yaml").write_text(re.sub(r"(?m)^profile:\s*\S+", f"profile: {profile}", text, count=1))
+    env = repo_env(dst)
+    subprocess.run(["git", "init", "-q"], cwd=dst, check=True)
+    subprocess.run(["git", "add", "-A"], cwd=dst, check=True)
+    subprocess.run(["git", "-c", "user.email=t@t", "-c", "user.name=t", "commit", "-qm", "copy"], cwd=dst,
+                   check=True, env=env)
+    return dst
+
+
+def repo_env(root: Path) -> dict[str, str]:
+    env = dict(os.environ)
+    env["PATH"] = f"{VENV_BIN}{os.pathsep}{env.get('PATH', '')}"
+    env["MLFLOW_TRACKING_URI"] = f"sqlite:///{root / 'mlflow.db'}"
+    env["PREFECT_HOME"] = str(root / ".prefect")
+    env["PREFECT_SERVER_ANALYTICS_ENABLED"] = "false"
+    env["PYTHONPATH"] = str(root / "lib")  # the copy's own code, not the editable install's
+    return env

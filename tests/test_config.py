@@ -1,0 +1,60 @@
+from dataclasses import dataclass, field
+
+import pytest
+
+from reconbench import config
+from reconbench.config import ConfigError
+
+
+@dataclass
+class Inner:
+    a: int = 1
+    b: float = 2.0
+
+
+@dataclass
+class Outer:
+    inner: Inner = field(default_factory=Inner)
+    items: list[Inner] = field(default_factory=list)
+    name: str = "x"
+
+
+def test_nested_dataclass_from_dict():
+    cfg = config.from_dict(Outer, {"inner": {"a": 5}, "items": [{"b": 3}], "name": "y"}, "sec")
+    assert cfg.inner.a == 5 and cfg.inner.b == 2.0 and cfg.items[0].b == 3.0 and cfg.name == "y"
+
+
+def test_misspelt_key_lists_valid_keys():
+    with pytest.raises(ConfigError) as e:
+        config.from_dict(Outer, {"inner": {"aa": 5}}, "sec")
+    msg = str(e.value)
+    assert "sec.inner" in msg and "'aa'" in msg and "['a', 'b']" in msg
+
+
+def test_wrong_type_named():
+    with pytest.raises(ConfigError, match=r"sec.inner.a: expected int"):
+        config.from_dict(Outer, {"inner": {"a": "five"}}, "sec")
+
+
+def test_profile_overrides_merge_recursively():
+    raw = {"profile": "tiny", "poses": {"x": 1, "y": {"z": 2, "w": 3}},
+           "profiles": {"default": {}, "tiny": {"poses": {"y": {"z": 9}}}}}
+    eff = config.resolve(raw)
+    assert eff["poses"] == {"x": 1, "y": {"z": 9, "w": 3}} and eff["profile"] == "tiny"
+    assert config.resolve(raw, "default")["poses"]["y"]["z"] == 2
+
+
+def test_unknown_profile_lists_profiles():
+    with pytest.raises(ConfigError, match=r"valid profiles: \['default'\]"):
+        config.resolve({"profile": "huge", "profiles": {"default": {}}})
+
+
+def test_repo_params_every_profile_lists_every_section():
+    """DVC tracks `profiles.<p>.<section>` keys; a missing one makes `dvc repro` fail."""
+    import yaml
+
+    raw = yaml.safe_load((config.REPO_ROOT / "params.yaml").read_text())
+    sections = {k for k in raw if isinstance(raw[k], dict) and k not in ("profiles", "flow")}
+    for name, prof in raw["profiles"].items():
+        assert sections <= set(prof or {}), f"profile {name} lacks {sorted(sections - set(prof or {}))}"
+        config.resolve(raw, name)
