@@ -1,0 +1,92 @@
+"""End-to-end: `dvc repro` on the tiny profile in a temporary copy of the repo, then again as a no-op;
+MLflow runs and tags; a failing stage leaves earlier outputs intact."""
+
+import hashlib
+import json
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+
+from conftest import copy_repo, repo_env
+
+pytestmark = pytest.mark.slow
+
+
+def dvc(root: Path, *args: str, check: bool = True) -> subprocess.CompletedProcess:
+    proc = subprocess.run(["dvc", *args], cwd=root, env=repo_env(root), capture_output=True, text=True)
+    if check and proc.returncode != 0:
+        raise AssertionError(f"dvc {' '.join(args)} failed:\n{proc.stdout[-4000:]}\n{proc.stderr[-4000:]}")
+    return proc
+
+
+@pytest.fixture(scope="module")
+def repro(tmp_path_factory):
+    root = copy_repo(tmp_path_factory.mktemp("e2e"))
+    t0 = time.perf_counter()
+    proc = dvc(root, "repro")
+    print(f"tiny dvc repro: {time.perf_counter() - t0:.1f} s")
+    return root, proc
+
+
+def tree_digest(folder: Path) -> str:
+    h = hashlib.sha256()
+    for p in sorted(folder.rglob("*")):
+        if p.is_file():
+            h.update(str(p.relative_to(folder)).encode())
+            h.update(p.read_bytes())
+    return h.hexdigest()
+
+
+def test_repro_writes_report_and_metrics(repro):
+    root, _ = repro
+    html = (root / "reports" / "index.html").read_text()
+    assert "<table>" in html and "data:image/png;base64," in html and "http" not in html.split("<body>")[0]
+    poses = json.loads((root / "reports" / "metrics" / "poses.json").read_text())
+    assert poses["scenes"], poses
+    scene, m = next(iter(poses["scenes"].items()))
+    assert 0.0 <= m["registered_ratio"] <= 1.0 and "auc@5" in m
+
+
+def test_second_repro_is_a_noop(repro):
+    root, _ = repro
+    t0 = time.perf_counter()
+    proc = dvc(root, "repro")
+    dt = time.perf_counter() - t0
+    print(f"no-op dvc repro: {dt:.2f} s")
+    assert "Running stage" not in proc.stdout + proc.stderr
+    assert "up to date" in (proc.stdout + proc.stderr).lower() or "didn't change" in proc.stdout
+
+
+def test_mlflow_runs_grouped_and_tagged(repro):
+    import mlflow
+
+    root, _ = repro
+    mlflow.set_tracking_uri(f"sqlite:///{root / 'mlflow.db'}")
+    runs = mlflow.search_runs(experiment_names=["reconbench"])
+    stages = set(runs["tags.stage"])
+    assert {"ingest", "poses", "report"} <= stages
+    assert runs["tags.pipeline_id"].nunique() == 1  # one `dvc repro` = one pipeline id
+    assert set(runs["status"]) == {"FINISHED"}
+    assert (runs["tags.git_commit"].str.len() == 40).all()
+    assert runs["tags.params_hash"].str.len().eq(12).all()
+
+
+def test_failing_stage_keeps_earlier_outputs(repro, tmp_path):
+    root, _ = repro
+    before = tree_digest(root / "data" / "scenes")
+    bad = tmp_path / "broken_photos"
+    bad.mkdir()
+    for i in range(3):
+        (bad / f"img{i}.jpg").write_bytes(b"\xff\xd8\xff\xe0 not really a jpeg")
+    params = (root / "params.yaml").read_text()
+    (root / "params.yaml").write_text(params.replace(
+        "  sources:\n", f"  sources:\n    - {{name: broken, kind: images, path: {bad}}}\n", 1))
+    try:
+        proc = dvc(root, "repro", "ingest", check=False)
+        assert proc.returncode != 0
+        assert "img0.jpg" in proc.stdout + proc.stderr  # the error names the bad file
+        assert tree_digest(root / "data" / "scenes") == before
+    finally:
+        (root / "params.yaml").write_text(params)
