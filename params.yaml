@@ -54,7 +54,7 @@ profiles:
     ingest:
       max_image_size: 640
       sources:
-        - {name: ring, kind: synthetic_ring, options: {n_views: 8, width: 320, height: 240}}
+        - {name: ring, kind: synthetic_ring, options: {n_views: 24, width: 320, height: 240}}  # 15 deg steps: SIFT needs them
     poses:
       sift: {max_image_size: 640, max_num_features: 2048}
   large:

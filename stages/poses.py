@@ -3,14 +3,19 @@
 from dataclasses import asdict
 
 from reconbench.atomic import write_json
-from reconbench.poses import PosesConfig, run_poses
-from reconbench.pipeline import stage
+from reconbench.pipeline import InputError, stage
+from reconbench.poses import PosesConfig, PosesStageError, check_registration, run_poses
 
 with stage("poses") as s:
     cfg = s.section(PosesConfig, "poses")
     s.tracker.log_params({"poses": asdict(cfg)})
     metrics = run_poses(cfg, s.root / "data" / "scenes", s.root / "data" / "poses")
-    write_json(s.root / "reports" / "metrics" / "poses.json", metrics)
+    metrics_file = s.root / "reports" / "metrics" / "poses.json"
+    write_json(metrics_file, metrics)  # written even when the check below fails, so the reasons are visible
     for scene, m in metrics.get("scenes", {}).items():
         s.tracker.log_metrics({f"{scene}/{k}": v for k, v in m.items()})
-    s.tracker.log_artifact(s.root / "reports" / "metrics" / "poses.json")
+    s.tracker.log_artifact(metrics_file)
+    try:
+        check_registration(metrics, cfg)
+    except PosesStageError as e:
+        raise InputError(str(e)) from e

@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 import pytest
+import yaml
 
 from conftest import copy_repo, repo_env
 
@@ -81,8 +82,9 @@ def test_failing_stage_keeps_earlier_outputs(repro, tmp_path):
     for i in range(3):
         (bad / f"img{i}.jpg").write_bytes(b"\xff\xd8\xff\xe0 not really a jpeg")
     params = (root / "params.yaml").read_text()
-    (root / "params.yaml").write_text(params.replace(
-        "  sources:\n", f"  sources:\n    - {{name: broken, kind: images, path: {bad}}}\n", 1))
+    raw = yaml.safe_load(params)
+    raw["profiles"]["tiny"]["ingest"]["sources"].append({"name": "broken", "kind": "images", "path": str(bad)})
+    (root / "params.yaml").write_text(yaml.safe_dump(raw))
     try:
         proc = dvc(root, "repro", "ingest", check=False)
         assert proc.returncode != 0
