@@ -31,9 +31,10 @@ poses:
   sequential_overlap: 10
   camera_model: SIMPLE_RADIAL
   camera_mode: single
-  intrinsics_prior: fixed       # known K (GT calibration / EXIF) held fixed; "none" for plain SfM
-  min_registered_ratio: 0.5     # the stage fails if the mean registration ratio over GT scenes falls below
+  intrinsics_prior: fixed       # ground-truth (calibrated) K held fixed; EXIF focal is a refined prior; "none" = plain SfM
+  min_registered_ratio: 0.5     # the stage fails if registered/total views over GT scenes falls below this
   min_images: 3
+  abs_pose_min_num_inliers: 15  # COLMAP's 30 leaves 3 templeSparseRing views unregistered
   num_threads: -1
   seed: 0
   sift:

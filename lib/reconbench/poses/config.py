@@ -1,0 +1,80 @@
+"""Typed config of the `poses` stage (params.yaml section `poses`). Defaults are the `default` profile."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+MATCHERS = ("auto", "exhaustive", "sequential")
+CAMERA_MODELS = ("SIMPLE_PINHOLE", "PINHOLE", "SIMPLE_RADIAL", "RADIAL", "OPENCV")
+CAMERA_MODES = ("auto", "single", "per_image")
+INTRINSICS_PRIORS = ("none", "focal", "fixed")
+
+
+@dataclass
+class SiftConfig:
+    """SIFT extraction and matching (pycolmap SiftExtractionOptions / SiftMatchingOptions)."""
+
+    max_image_size: int = 1600          # extraction downsizes larger images (keypoints are rescaled back)
+    max_num_features: int = 8192
+    first_octave: int = -1              # -1 upsamples once, finding small-scale features
+    peak_threshold: float = 0.0066667   # DoG contrast threshold (COLMAP's 0.02 / octave_resolution)
+    estimate_affine_shape: bool = False
+    domain_size_pooling: bool = False
+    max_ratio: float = 0.8              # Lowe ratio test
+    max_distance: float = 0.7
+    cross_check: bool = True
+    guided_matching: bool = False       # re-match under the verified epipolar geometry
+
+    def __post_init__(self) -> None:
+        if self.max_num_features < 100:
+            raise ValueError(f"sift.max_num_features={self.max_num_features}: use at least 100")
+        if not 0.0 < self.max_ratio <= 1.0:
+            raise ValueError(f"sift.max_ratio={self.max_ratio}: must be in (0, 1]")
+
+
+@dataclass
+class PosesConfig:
+    """pycolmap SfM per scene, and how a run is judged.
+
+    matcher: "exhaustive" matches all pairs, "sequential" matches each image with its
+    `sequential_overlap` successors (for ordered captures; no vocabulary tree needed), "auto" is
+    exhaustive up to `exhaustive_max_images` images and sequential above.
+    intrinsics_prior: "none" lets SfM estimate the focal length from a default guess; "focal"
+    starts from the scene's known intrinsics (ground-truth K, else scene.json extra["focal_px"])
+    and refines them; "fixed" (default) keeps ground-truth K constant with a PINHOLE model (for
+    calibrated, undistorted captures; an EXIF focal is only ever a refined starting value). On
+    fountain-P11 / Herz-Jesus-P8 at 1600 px "fixed" lifts AUC@5 from 0.93 / 0.94 to 0.99 / 0.99
+    (benchmarks/bench_poses.py). Scenes without known intrinsics always run as "none".
+    min_registered_ratio: registered / total views, summed over scenes with ground-truth cameras,
+    below which the stage fails (`check_registration`); a scene below it is marked "failed".
+    """
+
+    matcher: str = "auto"
+    exhaustive_max_images: int = 60
+    sequential_overlap: int = 10
+    camera_model: str = "SIMPLE_RADIAL"
+    camera_mode: str = "single"
+    intrinsics_prior: str = "fixed"
+    min_registered_ratio: float = 0.5
+    min_images: int = 3
+    min_num_inliers: int = 15           # two-view geometry: verified pairs need this many inliers
+    init_min_num_inliers: int = 100     # initial pair of the incremental mapper
+    abs_pose_min_num_inliers: int = 15  # registering a further image (COLMAP default 30)
+    ba_refine_principal_point: bool = False
+    ba_global_max_refinements: int = 5
+    num_threads: int = -1               # -1 = all cores
+    seed: int = 0
+    colmap_log_level: int = 1           # COLMAP's own log on stderr: 0 info, 1 warnings, 2 errors only
+    max_runtime_s: int = -1             # per scene mapping time limit in seconds, -1 = none
+    sift: SiftConfig = field(default_factory=SiftConfig)
+
+    def __post_init__(self) -> None:
+        for name, value, valid in (("matcher", self.matcher, MATCHERS), ("camera_model", self.camera_model, CAMERA_MODELS),
+                                   ("camera_mode", self.camera_mode, CAMERA_MODES),
+                                   ("intrinsics_prior", self.intrinsics_prior, INTRINSICS_PRIORS)):
+            if value not in valid:
+                raise ValueError(f"poses.{name}={value!r} is not one of {list(valid)}")
+        if not 0.0 <= self.min_registered_ratio <= 1.0:
+            raise ValueError(f"poses.min_registered_ratio={self.min_registered_ratio}: must be in [0, 1]")
+        if self.min_images < 2:
+            raise ValueError(f"poses.min_images={self.min_images}: SfM needs at least 2 images")

@@ -1,0 +1,277 @@
+"""pycolmap SfM of one image set on the CPU: SIFT extraction, matching, incremental mapping.
+
+Pixel conventions differ: COLMAP puts the centre of the top-left pixel at (0.5, 0.5), OpenCV
+(and reconbench) at (0, 0), so principal points are shifted by 0.5 px on the way in and out.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import pycolmap
+from PIL import Image
+
+from reconbench.poses.config import PosesConfig
+from reconbench.scene import Camera
+
+COLMAP_PIXEL_OFFSET = 0.5
+
+
+@dataclass
+class SfmResult:
+    """What one SfM run produced. `cameras` maps view index -> estimated Camera (registered only)."""
+
+    num_images: int
+    cameras: dict[int, Camera] = field(default_factory=dict)
+    points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))          # (P, 3) world points
+    colors: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.uint8))  # (P, 3) RGB
+    reproj_err_px: float = float("nan")
+    num_models: int = 0
+    seconds: dict[str, float] = field(default_factory=dict)   # extract / match / map / total
+    reason: str | None = None                                 # why views or the scene failed
+    log: list[str] = field(default_factory=list)
+
+
+def _intrinsics_params(model: str, cam: Camera) -> list[float]:
+    """COLMAP parameter vector of `model` for a known pinhole `cam` (distortion terms start at 0)."""
+    f = 0.5 * (cam.fx + cam.fy)
+    cx, cy = cam.cx + COLMAP_PIXEL_OFFSET, cam.cy + COLMAP_PIXEL_OFFSET
+    return {
+        "SIMPLE_PINHOLE": [f, cx, cy],
+        "PINHOLE": [cam.fx, cam.fy, cx, cy],
+        "SIMPLE_RADIAL": [f, cx, cy, 0.0],
+        "RADIAL": [f, cx, cy, 0.0, 0.0],
+        "OPENCV": [cam.fx, cam.fy, cx, cy, 0.0, 0.0, 0.0, 0.0],
+    }[model]
+
+
+def to_camera(view: int, image_name: str, cam: "pycolmap.Camera", cam_from_world: "pycolmap.Rigid3d") -> Camera:
+    """A reconbench Camera (source "sfm", OpenCV pixel convention) from a COLMAP camera and pose."""
+    p = list(cam.params)
+    model = cam.model_name if hasattr(cam, "model_name") else str(cam.model).split(".")[-1]
+    if model in ("SIMPLE_PINHOLE", "SIMPLE_RADIAL", "RADIAL"):
+        fx = fy = p[0]
+        cx, cy = p[1], p[2]
+        dist = () if model == "SIMPLE_PINHOLE" else (p[3], p[4] if model == "RADIAL" else 0.0, 0.0, 0.0)
+    elif model in ("PINHOLE", "OPENCV"):
+        fx, fy, cx, cy = p[:4]
+        dist = tuple(p[4:8]) if model == "OPENCV" else ()
+    else:
+        raise ValueError(f"camera model {model} is not supported; use one of SIMPLE_PINHOLE, PINHOLE, "
+                         "SIMPLE_RADIAL, RADIAL, OPENCV")
+    return Camera(view, cam.width, cam.height, fx, fy, cx - COLMAP_PIXEL_OFFSET, cy - COLMAP_PIXEL_OFFSET,
+                  cam_from_world.rotation.matrix(), np.asarray(cam_from_world.translation), image=image_name,
+                  dist=tuple(float(d) for d in dist), source="sfm")
+
+
+def extraction_options(cfg: PosesConfig) -> pycolmap.FeatureExtractionOptions:
+    o = pycolmap.FeatureExtractionOptions()
+    o.num_threads = cfg.num_threads
+    o.max_image_size = cfg.sift.max_image_size
+    s = o.sift
+    s.max_num_features = cfg.sift.max_num_features
+    s.first_octave = cfg.sift.first_octave
+    s.peak_threshold = cfg.sift.peak_threshold
+    s.estimate_affine_shape = cfg.sift.estimate_affine_shape
+    s.domain_size_pooling = cfg.sift.domain_size_pooling
+    return o
+
+
+def matching_options(cfg: PosesConfig) -> tuple[pycolmap.FeatureMatchingOptions, pycolmap.TwoViewGeometryOptions]:
+    m = pycolmap.FeatureMatchingOptions()
+    m.num_threads = cfg.num_threads
+    m.guided_matching = cfg.sift.guided_matching
+    m.sift.max_ratio = cfg.sift.max_ratio
+    m.sift.max_distance = cfg.sift.max_distance
+    m.sift.cross_check = cfg.sift.cross_check
+    v = pycolmap.TwoViewGeometryOptions()
+    v.min_num_inliers = cfg.min_num_inliers
+    v.ransac.random_seed = cfg.seed
+    return m, v
+
+
+def mapping_options(cfg: PosesConfig, fixed_intrinsics: bool) -> pycolmap.IncrementalPipelineOptions:
+    o = pycolmap.IncrementalPipelineOptions()
+    o.num_threads = cfg.num_threads
+    o.random_seed = cfg.seed
+    o.mapper.random_seed = o.triangulation.random_seed = cfg.seed
+    o.min_num_matches = cfg.min_num_inliers
+    o.max_runtime_seconds = int(cfg.max_runtime_s)
+    o.ba_refine_principal_point = cfg.ba_refine_principal_point and not fixed_intrinsics
+    o.ba_global_max_refinements = cfg.ba_global_max_refinements
+    o.mapper.init_min_num_inliers = cfg.init_min_num_inliers
+    o.mapper.abs_pose_min_num_inliers = cfg.abs_pose_min_num_inliers
+    if fixed_intrinsics:
+        o.ba_refine_focal_length = False
+        o.ba_refine_extra_params = False
+        o.mapper.abs_pose_refine_focal_length = False
+        o.mapper.abs_pose_refine_extra_params = False
+    return o
+
+
+def _set_priors(db_path: Path, image_names: list[str], priors: dict[int, Camera], model: str) -> int:
+    """Write known intrinsics into the database cameras; returns how many cameras got a prior."""
+    view_of = {n: k for k, n in enumerate(image_names)}
+    db = pycolmap.Database.open(str(db_path))
+    try:
+        done = set()
+        for image in db.read_all_images():
+            view = view_of.get(image.name)
+            if view not in priors or image.camera_id in done:
+                continue
+            cam = db.read_camera(image.camera_id)
+            prior = priors[view]
+            if (cam.width, cam.height) != (prior.width, prior.height):
+                raise ValueError(f"view {view} ({image.name}): image is {cam.width}x{cam.height} but its known "
+                                 f"camera is {prior.width}x{prior.height}; re-run ingest")
+            cam.params = _intrinsics_params(model, prior)
+            cam.has_prior_focal_length = True
+            db.update_camera(cam)
+            done.add(image.camera_id)
+        return len(done)
+    finally:
+        db.close()
+
+
+def _diagnose(db_path: Path, image_names: list[str], registered: set[int]) -> tuple[list[int], list[int], list[str]]:
+    """Per view: number of keypoints and of verified image pairs, plus a line per unregistered view."""
+    db = pycolmap.Database.open(str(db_path))
+    try:
+        id_of = {im.name: im.image_id for im in db.read_all_images()}
+        kps = [db.num_keypoints_for_image(id_of[n]) if n in id_of else 0 for n in image_names]
+        view_of_id = {id_of[n]: k for k, n in enumerate(image_names) if n in id_of}
+        pairs = [0] * len(image_names)
+        pair_ids, geoms = db.read_two_view_geometries()
+        for pid, g in zip(pair_ids, geoms):
+            if len(g.inlier_matches) == 0:
+                continue
+            a, b = pycolmap.pair_id_to_image_pair(pid)
+            for i in (a, b):
+                if i in view_of_id:
+                    pairs[view_of_id[i]] += 1
+    finally:
+        db.close()
+    lines = [f"view {k} ({image_names[k]}): not registered; " +
+             (f"{kps[k]} SIFT keypoints, {pairs[k]} verified pairs" if image_names[k] in id_of else
+              "COLMAP did not import the image (unreadable, or its size differs from the shared camera)")
+             for k in range(len(image_names)) if k not in registered]
+    return kps, pairs, lines
+
+
+@contextlib.contextmanager
+def glog_level(level: int):
+    """Temporarily set COLMAP's glog threshold (0 info, 1 warning, 2 error)."""
+    old = pycolmap.logging.minloglevel
+    pycolmap.logging.minloglevel = level
+    try:
+        yield
+    finally:
+        pycolmap.logging.minloglevel = old
+
+
+def run_sfm(image_dir: str | Path, image_names: list[str], work_dir: str | Path, cfg: PosesConfig,
+            priors: dict[int, Camera] | None = None, priors_exact: bool = True,
+            log: Callable[[str], None] | None = None) -> SfmResult:
+    """Incremental SfM of `image_dir/<image_names[k]>`; view k is image_names[k].
+
+    Args:
+        image_dir: folder holding the images.
+        image_names: file names in view order.
+        work_dir: empty scratch folder (database and models go here).
+        cfg: the poses config.
+        priors: known intrinsics per view (used when cfg.intrinsics_prior != "none").
+        priors_exact: the priors are calibrated (ground truth); only exact priors are held fixed
+            under intrinsics_prior "fixed", approximate ones (EXIF focal) are always refined.
+        log: called with each progress line (also stored in the result).
+    Returns:
+        SfmResult of the reconstruction with the most registered images; `reason` says why
+        views failed (or why there is no model at all).
+    """
+    with glog_level(cfg.colmap_log_level):
+        return _run_sfm(Path(image_dir), image_names, Path(work_dir), cfg, priors or {}, priors_exact, log)
+
+
+def _run_sfm(image_dir: Path, image_names: list[str], work_dir: Path, cfg: PosesConfig, priors: dict[int, Camera],
+             priors_exact: bool, log: Callable[[str], None] | None) -> SfmResult:
+    res = SfmResult(num_images=len(image_names))
+
+    def say(msg: str) -> None:
+        res.log.append(msg)
+        if log:
+            log(msg)
+
+    pycolmap.set_random_seed(cfg.seed)
+    db = work_dir / "database.db"
+    use_prior = cfg.intrinsics_prior != "none" and bool(priors)
+    fixed = cfg.intrinsics_prior == "fixed" and use_prior and priors_exact
+    model = "PINHOLE" if fixed else cfg.camera_model
+    reader = pycolmap.ImageReaderOptions()
+    reader.camera_model = model
+    mode = {"auto": pycolmap.CameraMode.AUTO, "single": pycolmap.CameraMode.SINGLE,
+            "per_image": pycolmap.CameraMode.PER_IMAGE}[cfg.camera_mode]
+    if cfg.camera_mode == "single":
+        # one shared camera needs one image size and one set of known intrinsics; else one camera each
+        sizes = {Image.open(image_dir / n).size for n in image_names}
+        distinct = {tuple(np.round(_intrinsics_params(model, c), 3)) for c in priors.values()} if use_prior else set()
+        if len(sizes) > 1 or len(distinct) > 1:
+            mode = pycolmap.CameraMode.PER_IMAGE
+            say(f"camera_mode single -> per_image: {len(sizes)} image sizes, {len(distinct)} known intrinsics")
+    t0 = time.perf_counter()
+    pycolmap.extract_features(db, image_dir, image_names=image_names, camera_mode=mode, reader_options=reader,
+                              extraction_options=extraction_options(cfg), device=pycolmap.Device.cpu)
+    t1 = time.perf_counter()
+    if use_prior:
+        n = _set_priors(db, image_names, priors, model)
+        say(f"intrinsics prior ({'fixed' if fixed else 'refined'}) set on {n} camera(s), model {model}")
+    mopt, vopt = matching_options(cfg)
+    exhaustive = cfg.matcher == "exhaustive" or (cfg.matcher == "auto" and len(image_names) <= cfg.exhaustive_max_images)
+    if exhaustive:
+        pycolmap.match_exhaustive(db, matching_options=mopt, verification_options=vopt, device=pycolmap.Device.cpu)
+    else:
+        popt = pycolmap.SequentialPairingOptions()
+        popt.overlap = cfg.sequential_overlap
+        pycolmap.match_sequential(db, matching_options=mopt, pairing_options=popt, verification_options=vopt,
+                                  device=pycolmap.Device.cpu)
+    t2 = time.perf_counter()
+    say(f"features {t1 - t0:.1f} s, {'exhaustive' if exhaustive else 'sequential'} matching {t2 - t1:.1f} s")
+    (work_dir / "models").mkdir(exist_ok=True)
+    models = pycolmap.incremental_mapping(db, image_dir, work_dir / "models", mapping_options(cfg, fixed))
+    t3 = time.perf_counter()
+    res.num_models = len(models)
+    best = max(models.values(), key=lambda r: r.num_reg_images(), default=None)
+    res.seconds = {"extract": t1 - t0, "match": t2 - t1, "map": t3 - t2, "total": t3 - t0}
+    say(f"mapping {t3 - t2:.1f} s: {len(models)} model(s), sizes "
+        f"{sorted((r.num_reg_images() for r in models.values()), reverse=True)}")
+    view_of = {n: k for k, n in enumerate(image_names)}
+    if best is not None:
+        for image in best.images.values():
+            if image.has_pose:
+                k = view_of[image.name]
+                res.cameras[k] = to_camera(k, f"images/{image.name}", image.camera, image.cam_from_world())
+        pts = list(best.points3D.values())
+        res.points = np.array([p.xyz for p in pts], dtype=np.float64).reshape(-1, 3)
+        res.colors = np.array([p.color for p in pts], dtype=np.uint8).reshape(-1, 3)
+        res.reproj_err_px = float(best.compute_mean_reprojection_error()) if pts else float("nan")
+        say(f"kept model: {len(res.cameras)}/{len(image_names)} registered, {len(pts)} points, "
+            f"mean reprojection error {res.reproj_err_px:.3f} px")
+    kps, pairs, lines = _diagnose(db, image_names, set(res.cameras))
+    for ln in lines:
+        say(ln)
+    if best is None:
+        if sum(kps) == 0:
+            res.reason = "no SIFT features found in any image (blank or textureless images?)"
+        elif sum(pairs) == 0:
+            res.reason = (f"no image pair has {cfg.min_num_inliers}+ geometrically verified matches "
+                          "(images lack texture or do not overlap)")
+        else:
+            res.reason = (f"no initial pair found: no pair with {cfg.init_min_num_inliers}+ inliers and enough "
+                          "triangulation angle, or no model reached the minimum size")
+    elif len(res.cameras) < len(image_names):
+        missing = [k for k in range(len(image_names)) if k not in res.cameras]
+        res.reason = f"only {len(res.cameras)}/{len(image_names)} registered; unregistered views {missing}"
+    return res
