@@ -45,6 +45,74 @@ stages:
       - reports/metrics/poses.json:
           persist: true
 
+  dataset:
+    foreach: ${families}
+    do:
+      cmd: python stages/family.py dataset ${item}
+      deps:
+        - stages/family.py
+        - lib/reconbench/families/runner.py
+        - lib/reconbench/families/${item}
+        - lib/reconbench/synthetic
+        - lib/reconbench/metrics
+        - data/scenes
+        - data/poses
+      params:
+        - profile
+        - seed
+        - ${item}
+        - profiles.default.${item}
+        - profiles.tiny.${item}
+        - profiles.large.${item}
+      outs:
+        - data/datasets/${item}:
+            persist: true
+
+  train:
+    foreach: ${families}
+    do:
+      cmd: python stages/family.py train ${item}
+      deps:
+        - stages/family.py
+        - lib/reconbench/training
+        - lib/reconbench/families/${item}
+        - data/datasets/${item}
+      params:
+        - profile
+        - seed
+        - ${item}
+        - profiles.default.${item}
+        - profiles.tiny.${item}
+        - profiles.large.${item}
+      outs:
+        - data/models/${item}:
+            persist: true
+
+  evaluate:
+    foreach: ${families}
+    do:
+      cmd: python stages/family.py evaluate ${item}
+      deps:
+        - stages/family.py
+        - lib/reconbench/families/${item}
+        - lib/reconbench/metrics
+        - data/datasets/${item}
+        - data/models/${item}
+        - data/scenes
+      params:
+        - profile
+        - seed
+        - ${item}
+        - profiles.default.${item}
+        - profiles.tiny.${item}
+        - profiles.large.${item}
+      outs:
+        - data/eval/${item}:
+            persist: true
+      metrics:
+        - reports/metrics/${item}.json:
+            persist: true
+
   report:
     cmd: python stages/report.py
     deps:
@@ -53,6 +121,9 @@ stages:
       - lib/reconbench/poses/report.py
       - reports/metrics/poses.json
       - data/poses
+      - lib/reconbench/families
+      - reports/metrics/volumetric.json
+      - data/eval/volumetric
     params:
       - profile
       - families

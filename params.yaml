@@ -6,7 +6,7 @@
 profile: default
 seed: 0                   # feeds every generator: the same params give the same bytes
 # model families run by dataset@/train@/evaluate@ (registry: lib/reconbench/families/__init__.py)
-families: []
+families: [volumetric]
 
 ingest:
   max_image_size: 1600    # long side in px; larger images (Strecha 3072x2048) are downscaled, K scaled to match
@@ -24,6 +24,27 @@ ingest:
        options: {provenance: "Image Matching Challenge 2021 / YFCC100M, via hloc"}}
     - {name: trees_real, kind: pointcloud, path: ../shared/data/tree_pointclouds_real, optional: true,
        options: {provenance: "AdTree laser scans (Du et al., Remote Sensing 2019)"}}
+    # synthetic trees for the volumetric family (seed 003); `volumetric.trees/render` alias these
+    - name: trees
+      kind: synthetic_trees
+      options:
+        trees: &vol_trees
+          n_trees: 150
+          species: [olive, maple, walnut, pine, linden]
+          flushes: [3, 7]
+          prune_height: 0.4
+          scale: 0.6
+          bark_sides: 6
+          leaf_density: 1.0
+          max_segments: 2500
+          seed_offset: 0
+        render: &vol_render
+          n_views: 24
+          view_step_deg: 15.0
+          distance: 1.5
+          fov_deg: 90.0
+          image_size: 128
+          light: [0.4, -0.6, 0.7]
 
 poses:
   matcher: auto                 # exhaustive up to exhaustive_max_images, sequential above
@@ -41,6 +62,135 @@ poses:
     max_image_size: 1600
     max_num_features: 8192
 
+volumetric:
+  trees: *vol_trees     # = the ingest source `trees` (one definition, YAML anchor)
+  render: *vol_render
+  data:
+    grid: 32
+    grid_extent: 0.66
+    views_per_tree: 6
+    d2d_input: rgb
+    d3d_input: leafy
+    target: skeleton
+    splits: {train: 0.7, val: 0.15, test: 0.15}
+    n_points: 1000
+    image_size: 64
+    depth_size: 160
+    shard_size: 256
+    export_binvox: false
+  # M3D-S + WBCE is the main run and gets the largest share of the training budget; the study runs
+  # (losses, variants, M2D) share a smaller equal budget, so they are fair among themselves.
+  models:
+    m3d_s_wbce:
+      model: m3d_s
+      loss: wbce
+      options:
+        widths: [16, 32, 64]
+        convs_per_level: 2
+        batch_norm: true
+        one_hot: true
+      loss_options: {weight_power: 0.5}
+      train: {steps: 200, batch_size: 8, lr: 0.002, checkpoint_every: 50, val_every: 50, log_every: 10}
+    m3d_s_bce:
+      model: m3d_s
+      loss: bce
+      options:
+        widths: [16, 32, 64]
+        convs_per_level: 2
+        batch_norm: true
+        one_hot: true
+      train: {steps: 80, batch_size: 8, lr: 0.002, checkpoint_every: 40, val_every: 40, log_every: 10}
+    m3d_s_f1:
+      model: m3d_s
+      loss: f1
+      options:
+        widths: [16, 32, 64]
+        convs_per_level: 2
+        batch_norm: true
+        one_hot: true
+      train: {steps: 80, batch_size: 8, lr: 0.002, checkpoint_every: 40, val_every: 40, log_every: 10}
+    m3d_s_hybrid:
+      model: m3d_s
+      loss: hybrid
+      options:
+        widths: [16, 32, 64]
+        convs_per_level: 2
+        batch_norm: true
+        one_hot: true
+      loss_options: {weight_power: 0.5, f1_weight: 1.0}
+      train: {steps: 80, batch_size: 8, lr: 0.002, checkpoint_every: 40, val_every: 40, log_every: 10}
+    m3d_ns_wbce:
+      model: m3d_ns
+      loss: wbce
+      options:
+        widths: [16, 32, 64]
+        convs_per_level: 2
+        batch_norm: true
+        one_hot: true
+      loss_options: {weight_power: 0.5}
+      train: {steps: 80, batch_size: 8, lr: 0.002, checkpoint_every: 40, val_every: 40, log_every: 10}
+    m3d_d_wbce:
+      model: m3d_d
+      loss: wbce
+      options:
+        widths: [16, 32, 64]
+        convs_per_level: 2
+        batch_norm: true
+        one_hot: true
+        deep_extra_levels: 1
+        deep_extra_convs: 1
+      loss_options: {weight_power: 0.5}
+      train: {steps: 80, batch_size: 8, lr: 0.002, checkpoint_every: 40, val_every: 40, log_every: 10}
+    m2d_voxel_leafy:
+      model: m2d_voxel
+      loss: wbce
+      image: leafy
+      options:
+        base_width: 32
+        latent: 512
+        hidden: [512, 1024]
+      loss_options: {weight_power: 0.5}
+      train: {steps: 80, batch_size: 8, lr: 0.001, checkpoint_every: 40, val_every: 40, log_every: 10}
+    m2d_voxel_leafless:
+      model: m2d_voxel
+      loss: wbce
+      image: leafless
+      options:
+        base_width: 32
+        latent: 512
+        hidden: [512, 1024]
+      loss_options: {weight_power: 0.5}
+      train: {steps: 80, batch_size: 8, lr: 0.001, checkpoint_every: 40, val_every: 40, log_every: 10}
+    m2d_points:
+      model: m2d_points
+      loss: chamfer
+      image: leafless
+      options:
+        base_width: 32
+        latent: 512
+        hidden: [512, 1024]
+      train: {steps: 80, batch_size: 8, lr: 0.001, checkpoint_every: 40, val_every: 40, log_every: 10}
+    m2d_mesh:
+      model: m2d_mesh
+      loss: chamfer
+      image: leafless
+      options:
+        base_width: 32
+        latent: 512
+        hidden: [512, 1024]
+        n_vertices_subdiv: 2
+        template_radius: 0.3
+      loss_options: {mesh_edge_weight: 0.1}
+      train: {steps: 80, batch_size: 8, lr: 0.001, checkpoint_every: 40, val_every: 40, log_every: 10}
+  eval:
+    thresholds: [0.3, 0.4, 0.5, 0.55]
+    sweep: [0.05, 0.95, 0.025]
+    fscore_tau: 0.02
+    emd_points: 500
+    n_figure_trees: 4
+    batch_size: 16
+    real_trees: {enabled: true, folder: tree_pointclouds_real, run: m3d_s_wbce, hpr_factor: 100.0}
+
 flow:
   retries: 1              # a failed DVC stage is retried this many times by the Prefect flow
   retry_delay_s: 10
@@ -51,13 +201,81 @@ profiles:
   default:
     ingest: {}
     poses: {}
+    volumetric: {}
   tiny:
     ingest:
       max_image_size: 640
       sources:
         - {name: ring, kind: synthetic_ring, options: {n_views: 24, width: 320, height: 240}}  # 15 deg steps: SIFT needs them
+        - {name: trees, kind: synthetic_trees, options: {trees: &tiny_trees {n_trees: 6, flushes: [3, 4]},
+           render: &tiny_render {n_views: 8, view_step_deg: 45.0, image_size: 64}}}
     poses:
       sift: {max_image_size: 640, max_num_features: 2048}
+    volumetric:
+      trees: *tiny_trees
+      render: *tiny_render
+      data: {grid: 16, views_per_tree: 2, depth_size: 80, image_size: 32, n_points: 128, shard_size: 64}
+      models:
+        m3d_s_wbce:
+          options:
+            widths: [16, 16]
+            convs_per_level: 1
+          train: {steps: 4, batch_size: 2, checkpoint_every: 2, val_every: 2, log_every: 1}
+        m3d_s_bce:
+          options:
+            widths: [16, 16]
+            convs_per_level: 1
+          train: {steps: 2, batch_size: 2, checkpoint_every: 2, val_every: 2, log_every: 1}
+        m3d_s_f1:
+          options:
+            widths: [16, 16]
+            convs_per_level: 1
+          train: {steps: 2, batch_size: 2, checkpoint_every: 2, val_every: 2, log_every: 1}
+        m3d_s_hybrid:
+          options:
+            widths: [16, 16]
+            convs_per_level: 1
+          train: {steps: 2, batch_size: 2, checkpoint_every: 2, val_every: 2, log_every: 1}
+        m3d_ns_wbce:
+          options:
+            widths: [16, 16]
+            convs_per_level: 1
+          train: {steps: 2, batch_size: 2, checkpoint_every: 2, val_every: 2, log_every: 1}
+        m3d_d_wbce:
+          options:
+            widths: [16, 16]
+            convs_per_level: 1
+          train: {steps: 2, batch_size: 2, checkpoint_every: 2, val_every: 2, log_every: 1}
+        m2d_voxel_leafy:
+          options:
+            base_width: 16
+            latent: 64
+            hidden: [64]
+          train: {steps: 2, batch_size: 2, checkpoint_every: 2, val_every: 2, log_every: 1}
+        m2d_voxel_leafless:
+          options:
+            base_width: 16
+            latent: 64
+            hidden: [64]
+          train: {steps: 2, batch_size: 2, checkpoint_every: 2, val_every: 2, log_every: 1}
+        m2d_points:
+          options:
+            base_width: 16
+            latent: 64
+            hidden: [64]
+          train: {steps: 2, batch_size: 2, checkpoint_every: 2, val_every: 2, log_every: 1}
+        m2d_mesh:
+          options:
+            base_width: 16
+            latent: 64
+            hidden: [64]
+            n_vertices_subdiv: 1
+          train: {steps: 2, batch_size: 2, checkpoint_every: 2, val_every: 2, log_every: 1}
+      eval:
+        sweep: [0.1, 0.9, 0.1]
+        emd_points: 64
+        n_figure_trees: 2
+        batch_size: 4
   large:
     ingest:
       max_image_size: 3072      # Strecha at full resolution
@@ -72,7 +290,75 @@ profiles:
            options: {provenance: "Image Matching Challenge 2021 / YFCC100M, via hloc"}}
         - {name: trees_real, kind: pointcloud, path: ../shared/data/tree_pointclouds_real, optional: true,
            options: {provenance: "AdTree laser scans (Du et al., Remote Sensing 2019)"}}
+        - {name: trees, kind: synthetic_trees, options: {trees: &large_trees {n_trees: 1000},
+           render: &large_render {image_size: 256}}}
     poses:
       exhaustive_max_images: 150
       sequential_overlap: 20
       sift: {max_image_size: 3200, max_num_features: 16384}
+    volumetric:
+      trees: *large_trees
+      render: *large_render
+      data: {grid: 64, views_per_tree: 8, depth_size: 320, image_size: 128, shard_size: 128}
+      models:
+        m3d_s_wbce:
+          options:
+            widths: [64, 128, 256]
+          train: {steps: 10000, batch_size: 16, lr: 5.0e-05, weight_decay: 1.0e-05, checkpoint_every: 1000, val_every: 100,
+            log_every: 50}
+        m3d_s_bce:
+          options:
+            widths: [64, 128, 256]
+          train: {steps: 10000, batch_size: 16, lr: 5.0e-05, weight_decay: 1.0e-05, checkpoint_every: 1000, val_every: 100,
+            log_every: 50}
+        m3d_s_f1:
+          options:
+            widths: [64, 128, 256]
+          train: {steps: 10000, batch_size: 16, lr: 5.0e-05, weight_decay: 1.0e-05, checkpoint_every: 1000, val_every: 100,
+            log_every: 50}
+        m3d_s_hybrid:
+          options:
+            widths: [64, 128, 256]
+          train: {steps: 10000, batch_size: 16, lr: 5.0e-05, weight_decay: 1.0e-05, checkpoint_every: 1000, val_every: 100,
+            log_every: 50}
+        m3d_ns_wbce:
+          options:
+            widths: [64, 128, 256]
+          train: {steps: 10000, batch_size: 16, lr: 5.0e-05, weight_decay: 1.0e-05, checkpoint_every: 1000, val_every: 100,
+            log_every: 50}
+        m3d_d_wbce:
+          options:
+            widths: [64, 128, 256]
+          train: {steps: 10000, batch_size: 16, lr: 5.0e-05, weight_decay: 1.0e-05, checkpoint_every: 1000, val_every: 100,
+            log_every: 50}
+        m2d_voxel_leafy:
+          options:
+            base_width: 64
+            latent: 512
+            hidden: [1024, 2048, 4096, 4096, 8096]
+          train: {steps: 10000, batch_size: 16, lr: 5.0e-05, weight_decay: 1.0e-05, checkpoint_every: 1000, val_every: 100,
+            log_every: 50}
+        m2d_voxel_leafless:
+          options:
+            base_width: 64
+            latent: 512
+            hidden: [1024, 2048, 4096, 4096, 8096]
+          train: {steps: 10000, batch_size: 16, lr: 5.0e-05, weight_decay: 1.0e-05, checkpoint_every: 1000, val_every: 100,
+            log_every: 50}
+        m2d_points:
+          loss: emd
+          options:
+            base_width: 64
+            latent: 512
+            hidden: [1024, 2048, 4096, 4096, 8096]
+          train: {steps: 10000, batch_size: 16, lr: 5.0e-05, weight_decay: 1.0e-05, checkpoint_every: 1000, val_every: 100,
+            log_every: 50}
+        m2d_mesh:
+          options:
+            base_width: 64
+            latent: 512
+            hidden: [1024, 2048, 4096, 8192]
+            n_vertices_subdiv: 3
+          train: {steps: 10000, batch_size: 16, lr: 5.0e-05, weight_decay: 1.0e-05, checkpoint_every: 1000, val_every: 100,
+            log_every: 50}
+      eval: {batch_size: 8}

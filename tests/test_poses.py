@@ -113,7 +113,7 @@ def test_unregistrable_scenes_fail_with_reason_and_do_not_stop_others(tmp_path):
     assert m["a_blank"]["registered_ratio"] == 0.0
     assert m["c_two"] == {"status": "skipped", "reason": m["c_two"]["reason"], "num_images": 2, "overhead_s": pytest.approx(0, abs=5)}
     assert "at least 3" in m["c_two"]["reason"]
-    assert m["d_off"]["status"] == "skipped" and "run_sfm" in m["d_off"]["reason"]
+    assert "d_off" not in m  # run_sfm: false scenes are left out of the metrics
     assert m["e_ring"]["status"] == "ok"
     assert "sequential matching" in (tmp_path / "out" / "e_ring" / "log.txt").read_text()
     log = (tmp_path / "out" / "b_noise" / "log.txt").read_text()

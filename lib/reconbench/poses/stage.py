@@ -220,6 +220,12 @@ def run_poses(cfg: PosesConfig, scenes_root: str | Path, out_root: str | Path, o
     """
     out_root = Path(out_root)
     scenes = [s for s in list_scenes(scenes_root) if only is None or s.name in only]
+    # Scenes that ask for no SfM (procedural training sets, stereo pairs, point clouds) are left out of
+    # the metrics altogether: one log line instead of hundreds of "skipped" rows.
+    no_sfm = [s.name for s in scenes if s.info.extra.get("run_sfm", True) is False]
+    if no_sfm:
+        log.info("%d scene(s) with run_sfm: false not posed (e.g. %s)", len(no_sfm), ", ".join(no_sfm[:3]))
+    scenes = [s for s in scenes if s.name not in no_sfm]
     out: dict = {"scenes": {}}
     for scene in (bar := tqdm(scenes, desc="poses", unit="scene")):
         bar.set_postfix_str(scene.name)

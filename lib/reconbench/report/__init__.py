@@ -43,11 +43,20 @@ def load_metrics(path: Path) -> dict[str, Any] | None:
 
 
 def summary_section(root: Path, params: dict[str, Any]) -> str:
-    scenes = list_scenes(root / "data" / "scenes")
+    by_kind: dict[str, list] = {}
+    for sc in list_scenes(root / "data" / "scenes"):
+        by_kind.setdefault(sc.info.kind, []).append(sc)
     rows = ["| scene | kind | images | GT cameras | provenance |", "|---|---|---|---|---|"]
-    for sc in scenes:
-        rows.append(f"| {sc.name} | {sc.info.kind} | {len(sc.image_paths())} | "
-                    f"{'yes' if sc.info.has_gt_cameras else 'no'} | {sc.info.provenance[:80]} |")
+    for kind, scenes in by_kind.items():
+        if len(scenes) > 6:  # procedural sets (trees, tabletops): one row per set
+            sc = scenes[0]
+            rows.append(f"| {len(scenes)} scenes ({scenes[0].name} ... {scenes[-1].name}) | {kind} | "
+                        f"{len(sc.image_paths())} each | {'yes' if sc.info.has_gt_cameras else 'no'} | "
+                        f"{sc.info.provenance[:80]} |")
+            continue
+        for sc in scenes:
+            rows.append(f"| {sc.name} | {sc.info.kind} | {len(sc.image_paths())} | "
+                        f"{'yes' if sc.info.has_gt_cameras else 'no'} | {sc.info.provenance[:80]} |")
     return "\n".join([
         "# reconbench report", "",
         f"Profile `{params.get('profile')}`, seed {params.get('seed', 0)}, git commit `{git_commit(root)[:10]}`, "

@@ -1,0 +1,335 @@
+"""evaluate@volumetric: the seed's three studies, trivial baselines, difficulty figures and sim-to-real.
+
+For every run in `cfg.models` the test split is scored; voxel outputs at the seed's thresholds
+(0.3, 0.4, 0.5, 0.55), on a fine sweep (curves) and at a threshold calibrated on the validation
+split (the seed's adaptive-threshold future work), over all voxels and over the voxels unknown in
+the partial input alone (true completion). Point and mesh outputs get Chamfer, F-score@tau and EMD
+against the leafless tree's surface points, and voxel scores of their voxelised points.
+
+Writes under ctx.eval: per_sample.parquet, curves.json, real_trees.parquet and figures/*.png, and
+returns the content of reports/metrics/volumetric.json::
+
+    {"<model>": {"<loss>": {"f1@0.3": .., "iou@0.3": .., ..., "f1@calibrated": .., "threshold_calibrated": ..,
+                            "f1_unknown@0.3": .., ...}},
+     "baselines": {"copy": {...}, "copy_dilated": {...}},
+     "difficulty": {"skeleton_seen_share": .., "foliage_share_of_input": .., ...},
+     "real_trees": {same keys, "run": .., "n_samples": .., "baselines": {...}},
+     "runs": {"<run name>": {"model_key": .., "loss": .., "train_seconds": .., ...}}}
+
+M2D runs are keyed `<model>_<image>` (e.g. m2d_voxel_leafy, m2d_voxel_leafless) since the same
+model is trained on both inputs; M3D runs by their model name.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from reconbench.atomic import atomic_path, write_json
+from reconbench.families.volumetric import dataset as D
+from reconbench.families.volumetric.data import VoxelSplit, load_split, read_meta
+from reconbench.metrics import voxels as V
+from reconbench.synthetic import trees as T
+
+log = logging.getLogger("reconbench.volumetric.evaluate")
+
+
+def _tkey(t: float) -> str:
+    return f"{t:g}"
+
+
+def model_key(run) -> str:
+    return f"{run.model}_{run.image}" if run.model.startswith("m2d") else run.model
+
+
+def sweep_grid(cfg) -> np.ndarray:
+    start, stop, step = cfg.eval.sweep
+    ts = np.arange(start, stop + 1e-9, step)
+    return np.unique(np.round(np.concatenate([ts, cfg.eval.thresholds]), 6))
+
+
+# ----------------------------------------------------------------------------- voxel scoring
+
+def score_voxels(prob_test: np.ndarray, split: VoxelSplit, thresholds: list[float], sweep: np.ndarray,
+                 calibrated: float) -> tuple[dict, dict, np.ndarray]:
+    """Scores of probabilities (N, G, G, G) on `split`.
+
+    Returns (metrics: {"f1@t", "iou@t", "f1_unknown@t", "iou_unknown@t", "precision@t", "recall@t" for the
+    fixed thresholds and t = "calibrated", "threshold_calibrated", "best_f1_test", "best_threshold_test"},
+    curves: {"thresholds", "f1", "iou", "f1_unknown", "iou_unknown"} lists over `sweep`,
+    per_sample_f1: (N, len(thresholds) + 1) F1 at the fixed thresholds and the calibrated one).
+    """
+    ts = np.unique(np.concatenate([sweep, thresholds, [calibrated]]))
+    gt = split.target > 0
+    c_all = V.sweep_counts(prob_test, gt, ts)
+    c_unk = V.sweep_counts(prob_test, gt, ts, mask=split.unknown_mask)
+    s_all, s_unk = V.scores_from_counts(c_all), V.scores_from_counts(c_unk)
+    idx = {float(t): i for i, t in enumerate(ts)}
+    out: dict[str, float] = {}
+    for name, t in [(_tkey(t), t) for t in thresholds] + [("calibrated", calibrated)]:
+        i = idx[float(t)]
+        out[f"f1@{name}"] = float(s_all["f1"][i])
+        out[f"iou@{name}"] = float(s_all["iou"][i])
+        out[f"precision@{name}"] = float(s_all["precision"][i])
+        out[f"recall@{name}"] = float(s_all["recall"][i])
+        out[f"f1_unknown@{name}"] = float(s_unk["f1"][i])
+        out[f"iou_unknown@{name}"] = float(s_unk["iou"][i])
+    out["threshold_calibrated"] = float(calibrated)
+    sw = np.array([idx[float(t)] for t in sweep])
+    best = int(np.argmax(s_all["f1"][sw]))
+    out["best_f1_test"] = float(s_all["f1"][sw][best])              # oracle: threshold picked on test
+    out["best_threshold_test"] = float(sweep[best])
+    curves = {"thresholds": [float(t) for t in sweep], **{k: s_all[k][sw].tolist() for k in ("f1", "iou")},
+              "f1_unknown": s_unk["f1"][sw].tolist(), "iou_unknown": s_unk["iou"][sw].tolist()}
+    cols = [idx[float(t)] for t in thresholds] + [idx[float(calibrated)]]
+    tp, fp, fn = c_all[:, cols, 0], c_all[:, cols, 1], c_all[:, cols, 2]
+    per_sample = np.where(2 * tp + fp + fn > 0, 2 * tp / np.maximum(2 * tp + fp + fn, 1), 1.0)
+    return out, curves, per_sample
+
+
+def score_binary(pred: np.ndarray, split: VoxelSplit, thresholds: list[float], sweep: np.ndarray):
+    """A binary prediction (N, G, G, G) scored with the same keys (every threshold gives the same grid,
+    so "@calibrated" equals every other threshold and threshold_calibrated is None)."""
+    m, curves, per_sample = score_voxels(pred.astype(np.float32), split, thresholds, sweep, 0.5)
+    m["threshold_calibrated"] = None
+    return m, curves, per_sample
+
+
+def baselines(split: VoxelSplit) -> dict[str, np.ndarray]:
+    """The trivial predictions: the input's occupied voxels, and the same dilated by one voxel."""
+    occ = split.partial >= 0.75
+    return {"copy": occ, "copy_dilated": V.dilate(occ, 1)}
+
+
+# ----------------------------------------------------------------------------- point scoring
+
+def emd_points(pred: np.ndarray, gt: np.ndarray) -> float:
+    """Exact Earth Mover's distance between equal-size clouds (n, 3): the mean Euclidean distance of the
+    optimal one-to-one matching (POT's network simplex, uniform weights).
+
+    >>> emd_points(np.zeros((2, 3)), np.array([[0., 0., 1.], [0., 0., 3.]]))
+    2.0
+    """
+    import ot
+
+    if len(pred) != len(gt):
+        raise ValueError(f"emd_points: clouds must have equal size, got {len(pred)} and {len(gt)}")
+    M = ot.dist(pred.astype(np.float64), gt.astype(np.float64), metric="euclidean")
+    w = np.full(len(pred), 1.0 / len(pred))
+    return float(ot.emd2(w, w, M))
+
+
+def score_points(pred: np.ndarray, split: VoxelSplit, tau: float, emd_n: int, seed: int) -> tuple[dict, np.ndarray]:
+    """Point outputs (N, P', 3) in [0, 1]^3 against split.points: Chamfer (Euclidean, sum of both
+    directions), F-score@tau, EMD on `emd_n` points per cloud; per-sample (N, 3) [chamfer, fscore, emd]."""
+    from reconbench.metrics.points import chamfer, fscore
+
+    rng = np.random.default_rng(seed)
+    rows = []
+    for p, g in zip(pred, split.points):
+        p = p[np.all(np.isfinite(p), 1)]
+        if len(p) == 0:
+            rows.append((np.nan, 0.0, np.nan))
+            continue
+        n = min(emd_n, len(p), len(g))
+        e = emd_points(p[rng.choice(len(p), n, replace=False)], g[rng.choice(len(g), n, replace=False)])
+        rows.append((chamfer(p, g), fscore(p, g, tau)[2], e))
+    a = np.array(rows, np.float64)
+    return {"chamfer": float(np.nanmean(a[:, 0])), f"fscore@{tau:g}": float(a[:, 1].mean()),
+            "emd": float(np.nanmean(a[:, 2]))}, a
+
+
+def points_to_grid(points: np.ndarray, G: int) -> np.ndarray:
+    """(N, P, 3) points in [0, 1]^3 -> (N, G, G, G) bool occupancy [z, y, x]."""
+    return np.stack([D.voxelize_points(p[np.all(np.isfinite(p), 1)], np.zeros(3), 1.0 / G, G) > 0 for p in points])
+
+
+# ----------------------------------------------------------------------------- real trees
+
+def read_xyz(path: Path) -> np.ndarray:
+    """(N, 3) float64 points of an ASCII `x y z` file; raises ValueError naming the file if unusable."""
+    try:
+        pts = np.loadtxt(path, usecols=(0, 1, 2), dtype=np.float64, ndmin=2)
+    except ValueError as e:
+        raise ValueError(f"{path}: not an 'x y z' point file ({e})") from e
+    pts = pts[np.all(np.isfinite(pts), 1)]
+    if len(pts) < 100:
+        raise ValueError(f"{path}: only {len(pts)} finite points; a tree scan needs more")
+    return pts
+
+
+def normalize_scan(pts: np.ndarray, scale: float) -> np.ndarray:
+    """Place a scan like a synthetic tree: trunk base (mean x, y of the lowest 2% of points) on the
+    z axis, largest extent (height or crown diameter) = `scale`, bounding cylinder centred on CUBE_CENTER."""
+    z = pts[:, 2]
+    base = pts[z <= np.quantile(z, 0.02)]
+    p = pts - np.array([base[:, 0].mean(), base[:, 1].mean(), z.min()])
+    height = p[:, 2].max()
+    radius = np.hypot(p[:, 0], p[:, 1]).max()
+    s = scale / max(height, 2 * radius)
+    return p * s + np.array([0.0, 0.0, T.CUBE_CENTER[2] - 0.5 * height * s])
+
+
+def splat_depth(points: np.ndarray, cam, radius_px: int) -> np.ndarray:
+    """z-buffer of world `points` (M, 3) in `cam`, each a square splat of `radius_px` -> (H, W) depth, NaN empty."""
+    pc = points @ cam.R.T + cam.t
+    pc = pc[pc[:, 2] > 0]
+    u = np.round(pc[:, 0] / pc[:, 2] * cam.fx + cam.cx).astype(np.int64)
+    v = np.round(pc[:, 1] / pc[:, 2] * cam.fy + cam.cy).astype(np.int64)
+    depth = np.full((cam.height, cam.width), np.inf)
+    for du in range(-radius_px, radius_px + 1):
+        for dv in range(-radius_px, radius_px + 1):
+            uu, vv = u + du, v + dv
+            ok = (uu >= 0) & (uu < cam.width) & (vv >= 0) & (vv < cam.height)
+            np.minimum.at(depth, (vv[ok], uu[ok]), pc[ok, 2])
+    return np.where(np.isfinite(depth), depth, np.nan).astype(np.float32)
+
+
+def real_tree_samples(cfg, folder: Path, views: tuple[int, ...] = (0, 6, 12, 18)) -> tuple[VoxelSplit, list[dict]]:
+    """Partial grids of the laser scans seen from ring views `views`, built like the synthetic D3D inputs.
+
+    Each scan is normalised into the unit cube, rotated into the view-aligned frame, reduced to the
+    points visible from the camera (open3d hidden-point removal), splatted into a depth image of the
+    same camera crop as the synthetic samples, and carved with the same `partial_grid`. The target is
+    the voxelised *full* scan, which is itself incomplete (a scanner misses self-occluded parts).
+    """
+    import open3d as o3d
+
+    files = sorted(folder.glob("*.xyz"))
+    if not files:
+        raise FileNotFoundError(f"{folder}: no .xyz scans; is ../shared/data present?")
+    d, r = cfg.data, cfg.render
+    G, extent = d.grid, d.grid_extent
+    pitch, origin = extent / G, D.grid_origin(extent)
+    cams = T.ring_cameras(r.n_views, r.view_step_deg, r.distance, r.fov_deg, r.image_size)
+    ref = T.window_camera(cams[0], extent, d.depth_size)
+    eye = ref.center
+    codes, targets, rows = [], [], []
+    for f in files:
+        pts = normalize_scan(read_xyz(f), cfg.trees.scale)
+        for view in views:
+            angle = T.view_angle(cams[view % len(cams)])
+            pv = pts @ T.rot_z(-angle).T                              # view-aligned frame
+            pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pv))
+            _, vis = pcd.hidden_point_removal(eye, cfg.eval.real_trees.hpr_factor * r.distance)
+            seen = pv[np.asarray(vis, np.int64)]
+            nn = np.asarray(o3d.geometry.PointCloud(o3d.utility.Vector3dVector(seen)).compute_nearest_neighbor_distance())
+            radius_px = int(min(4, math.ceil(ref.fx * float(np.median(nn)) / r.distance)))
+            depth = splat_depth(seen, ref, radius_px)
+            code, _ = D.partial_grid(depth, np.zeros(depth.shape, np.int8), ref, origin, pitch, G, points=seen)
+            target = (D.voxelize_points(pv, origin, pitch, G) > 0).astype(np.uint8)
+            codes.append(code)
+            targets.append(target)
+            occ = code == D.OCCUPIED
+            rows.append({"scan": f.stem, "view": view, "n_points": len(pts), "n_visible": len(seen),
+                         "n_target": int(target.sum()), "n_seen": int((occ & (target > 0)).sum())})
+    code = np.stack(codes)
+    n = len(code)
+    c, s = d.image_channels, d.image_size
+    split = VoxelSplit(partial=code.astype(np.float32) / 2, unknown_mask=code == D.UNKNOWN, target=np.stack(targets),
+                       image_leafy=np.zeros((n, c, s, s), np.float32), image_leafless=np.zeros((n, c, s, s), np.float32),
+                       points=np.zeros((n, d.n_points, 3), np.float32), tree_id=np.arange(n),
+                       species=np.array(["real"] * n, object), view=np.array([r_["view"] for r_ in rows]),
+                       sample=np.array([f"{r_['scan']}_v{r_['view']:02d}" for r_ in rows], object))
+    return split, rows
+
+
+# ----------------------------------------------------------------------------- main
+
+def evaluate_all(cfg, ctx, progress: bool = True) -> dict:
+    """Score every run of cfg.models on the test split (see the module docstring) -> volumetric.json content."""
+    from reconbench.families.volumetric.models import OUTPUT_OF
+    from reconbench.families.volumetric.train import load_model, predict
+
+    val, test = load_split(ctx.dataset, "val"), load_split(ctx.dataset, "test")
+    meta = read_meta(ctx.dataset)
+    thresholds, sweep = list(cfg.eval.thresholds), sweep_grid(cfg)
+    G = test.grid
+    metrics: dict = {"baselines": {}, "runs": {}}
+    curves: dict = {"runs": {}, "baselines": {}}
+    per_sample = pd.DataFrame({"sample": test.sample, "tree_id": test.tree_id, "species": test.species,
+                               "view": test.view, "n_target": test.target.reshape(len(test), -1).sum(1)})
+    preds_for_figure: dict[str, np.ndarray] = {}
+    for name, pred in baselines(test).items():
+        m, cv, ps = score_binary(pred, test, thresholds, sweep)
+        metrics["baselines"][name] = m
+        curves["baselines"][name] = cv
+        per_sample[f"{name}_f1"] = ps[:, -1]
+    for run_name, run in cfg.models.items():
+        model = load_model(cfg, ctx, run_name)
+        kind = OUTPUT_OF[run.model]
+        key = model_key(run)
+        info = {"model_key": key, "model": run.model, "loss": run.loss, "image": run.image, "output": kind}
+        train_json = Path(ctx.models) / run_name / "train.json"
+        if train_json.is_file():
+            tj = json.loads(train_json.read_text())
+            info.update({k: tj[k] for k in ("steps", "seconds", "samples_per_sec", "final_loss") if k in tj})
+        pred = predict(run_name, model, test, cfg.eval.batch_size, run=run, progress=progress)
+        if kind == "voxel":
+            pv = predict(run_name, model, val, cfg.eval.batch_size, run=run, progress=progress)
+            t_cal, f1_val = V.calibrate_threshold(pv, val.target > 0, sweep)
+            m, cv, ps = score_voxels(pred, test, thresholds, sweep, t_cal)
+            m["f1_val@calibrated"] = f1_val
+            for j, t in enumerate(thresholds):
+                per_sample[f"{run_name}_f1@{_tkey(t)}"] = ps[:, j]
+            per_sample[f"{run_name}_f1@calibrated"] = ps[:, -1]
+            preds_for_figure[run_name] = pred
+        else:
+            m_pts, a = score_points(pred, test, cfg.eval.fscore_tau, cfg.eval.emd_points, ctx.seed)
+            m, cv, ps = score_binary(points_to_grid(pred, G), test, thresholds, sweep)
+            m.update(m_pts)
+            per_sample[f"{run_name}_chamfer"] = a[:, 0]
+            per_sample[f"{run_name}_fscore"] = a[:, 1]
+            per_sample[f"{run_name}_emd"] = a[:, 2]
+        metrics.setdefault(key, {})[run.loss] = m
+        metrics["runs"][run_name] = info
+        curves["runs"][run_name] = {**cv, **info}
+    diff = dict(meta.get("difficulty", {}))
+    occ = test.partial >= 0.75
+    gt = test.target > 0
+    diff["test_skeleton_seen_share"] = float((occ & gt).sum() / max(1, gt.sum()))
+    diff.update({"target": meta.get("target"), "d3d_input": meta.get("d3d_input"), "grid": G,
+                 "n_train": int(meta["splits"]["train"]), "n_val": len(val), "n_test": len(test)})
+    metrics["difficulty"] = diff
+    ctx.eval.mkdir(parents=True, exist_ok=True)
+    rt = cfg.eval.real_trees
+    if rt.enabled:
+        metrics["real_trees"] = evaluate_real_trees(cfg, ctx, metrics, progress)
+    with atomic_path(ctx.eval / "per_sample.parquet") as tmp:
+        per_sample.to_parquet(tmp, index=False)
+    write_json(ctx.eval / "curves.json", curves)
+    from reconbench.families.volumetric import report
+
+    report.make_figures(metrics, curves, test, preds_for_figure, cfg, ctx.eval / "figures")
+    return metrics
+
+
+def evaluate_real_trees(cfg, ctx, metrics: dict, progress: bool = True) -> dict:
+    """The sim-to-real row: the synthetic-trained run `eval.real_trees.run` completing the laser scans."""
+    from reconbench.families.volumetric.train import load_model, predict
+
+    rt = cfg.eval.real_trees
+    folder = Path(ctx.shared_data) / rt.folder
+    split, rows = real_tree_samples(cfg, folder)
+    run = cfg.models[rt.run]
+    model = load_model(cfg, ctx, rt.run)
+    t_cal = metrics[model_key(run)][run.loss]["threshold_calibrated"]
+    pred = predict(rt.run, model, split, cfg.eval.batch_size, run=run, progress=progress)
+    thresholds, sweep = list(cfg.eval.thresholds), sweep_grid(cfg)
+    m, _, ps = score_voxels(pred, split, thresholds, sweep, t_cal)
+    base = {name: score_binary(p, split, thresholds, sweep)[0] for name, p in baselines(split).items()}
+    df = pd.DataFrame(rows)
+    df["f1@calibrated"] = ps[:, -1]
+    with atomic_path(ctx.eval / "real_trees.parquet") as tmp:
+        df.to_parquet(tmp, index=False)
+    gt = split.target > 0
+    m.update({"run": rt.run, "n_samples": len(split), "n_scans": int(df.scan.nunique()),
+              "skeleton_seen_share": float(((split.partial >= 0.75) & gt).sum() / max(1, gt.sum())),
+              "threshold_from": "synthetic validation split", "baselines": base,
+              "note": "target = the voxelised full scan, itself incomplete (self-occluded parts are missing)"})
+    return m
