@@ -1,0 +1,153 @@
+"""Point-cloud metrics: Chamfer, F-score, DTU-style accuracy / completeness, plus helpers.
+
+All functions take `(N, 3)` arrays in scene units (metres) and use scipy's cKDTree for nearest
+neighbours. Distances are Euclidean (not squared) unless a function says otherwise.
+
+Used by the MVS family (fused clouds vs. mesh samples) and the volumetric family (predicted vs.
+ground-truth points), so nothing here knows about either.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+
+def _check_points(p: np.ndarray, name: str, allow_empty: bool = False) -> np.ndarray:
+    p = np.asarray(p, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise ValueError(f"{name}: expected an (N, 3) point array, got shape {p.shape}")
+    if not allow_empty and len(p) == 0:
+        raise ValueError(f"{name}: point cloud is empty; a metric against an empty cloud is undefined")
+    if not np.all(np.isfinite(p)):
+        raise ValueError(f"{name}: {int((~np.isfinite(p)).any(axis=1).sum())} points are NaN/inf; drop them first")
+    return p
+
+
+def nearest_distances(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    """Distance from every point of `src` (N, 3) to its nearest neighbour in `dst` (M, 3) -> (N,).
+
+    >>> nearest_distances(np.array([[0., 0., 0.], [3., 0., 0.]]), np.array([[0., 4., 0.], [3., 0., 1.]]))
+    array([3.16227766, 1.        ])
+    """
+    src = _check_points(src, "src", allow_empty=True)
+    dst = _check_points(dst, "dst")
+    if len(src) == 0:
+        return np.zeros(0)
+    d, _ = cKDTree(dst).query(src, k=1)
+    return d
+
+
+def thin(points: np.ndarray, spacing: float) -> np.ndarray:
+    """Thin `points` (N, 3) so that at most one point is kept per cubic cell of edge `spacing` -> (M, 3).
+
+    The kept point in each cell is the one closest to the cell's centroid of points, so the result is
+    a subset of the input (no averaging that would smooth a surface) and independent of point order.
+    spacing <= 0 returns the points unchanged.
+    """
+    points = _check_points(points, "points", allow_empty=True)
+    if spacing <= 0 or len(points) == 0:
+        return points
+    cells = np.floor(points / spacing).astype(np.int64)
+    _, inverse = np.unique(cells, axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    n_cells = int(inverse.max()) + 1
+    centroid = np.zeros((n_cells, 3))
+    np.add.at(centroid, inverse, points)
+    centroid /= np.bincount(inverse, minlength=n_cells)[:, None]
+    # rounded so that summation-order noise in the centroid cannot change the winner
+    dist = np.round(np.linalg.norm(points - centroid[inverse], axis=1) / spacing, 9)
+    # sort by cell, then distance to the cell's centroid, then coordinates (ties); first row per cell wins
+    order = np.lexsort((points[:, 2], points[:, 1], points[:, 0], dist, inverse))
+    first = np.ones(len(order), dtype=bool)
+    first[1:] = inverse[order][1:] != inverse[order][:-1]
+    return points[np.sort(order[first])]
+
+
+def chamfer(pred: np.ndarray, gt: np.ndarray, squared: bool = False) -> float:
+    """Symmetric Chamfer distance, the SUM of the two mean nearest-neighbour distances.
+
+    CD = mean_{p in pred} min_{g in gt} d(p, g) + mean_{g in gt} min_{p in pred} d(g, p),
+    with d Euclidean, or squared Euclidean when `squared=True` (the PyTorch3D / PSGN convention).
+
+    >>> chamfer(np.zeros((1, 3)), np.array([[0., 0., 2.]]))
+    4.0
+    >>> chamfer(np.zeros((1, 3)), np.array([[0., 0., 2.]]), squared=True)
+    8.0
+    """
+    a = nearest_distances(pred, gt)
+    b = nearest_distances(gt, pred)
+    if squared:
+        a, b = a**2, b**2
+    return float(a.mean() + b.mean())
+
+
+def fscore(pred: np.ndarray, gt: np.ndarray, tau: float) -> tuple[float, float, float]:
+    """F-score at distance threshold `tau` -> (precision, recall, F).
+
+    P = share of predicted points within tau of GT, R = share of GT points within tau of the
+    prediction, F = 2PR / (P + R) (0 when P + R = 0). An empty prediction scores (0, 0, 0).
+    """
+    if tau <= 0:
+        raise ValueError(f"fscore: tau must be positive, got {tau}")
+    gt = _check_points(gt, "gt")
+    pred = _check_points(pred, "pred", allow_empty=True)
+    if len(pred) == 0:
+        return 0.0, 0.0, 0.0
+    p = float((nearest_distances(pred, gt) <= tau).mean())
+    r = float((nearest_distances(gt, pred) <= tau).mean())
+    f = 2 * p * r / (p + r) if p + r > 0 else 0.0
+    return p, r, f
+
+
+def accuracy_completeness(pred: np.ndarray, gt: np.ndarray, spacing: float | None = None,
+                          outlier_cut: float | None = None) -> tuple[float, float, float]:
+    """DTU-style accuracy, completeness and overall -> (acc, comp, overall), in input units.
+
+    1. both clouds are thinned to one point per cell of edge `spacing` (None = no thinning);
+    2. acc  = mean over predicted points of the distance to the nearest GT point,
+       comp = mean over GT points of the distance to the nearest predicted point,
+       where distances greater than `outlier_cut` are EXCLUDED from the mean (not clamped), as in
+       the DTU evaluation code (None = keep all);
+    3. overall = (acc + comp) / 2.
+
+    If every distance of one direction is beyond the cut, that mean is NaN (nothing to average);
+    callers report it as missing. Empty inputs raise ValueError.
+
+    >>> accuracy_completeness(np.array([[0., 0., 0.], [9., 0., 0.]]), np.array([[0., 0., 1.]]), outlier_cut=5.0)
+    (1.0, 1.0, 1.0)
+    """
+    pred = _check_points(pred, "pred")
+    gt = _check_points(gt, "gt")
+    if spacing:
+        pred, gt = thin(pred, spacing), thin(gt, spacing)
+    d_acc = nearest_distances(pred, gt)
+    d_comp = nearest_distances(gt, pred)
+    if outlier_cut is not None:
+        d_acc = d_acc[d_acc <= outlier_cut]
+        d_comp = d_comp[d_comp <= outlier_cut]
+    acc = float(d_acc.mean()) if len(d_acc) else float("nan")
+    comp = float(d_comp.mean()) if len(d_comp) else float("nan")
+    return acc, comp, 0.5 * (acc + comp)
+
+
+def sample_mesh_surface(vertices: np.ndarray, faces: np.ndarray, n: int, seed: int = 0) -> np.ndarray:
+    """`n` points drawn uniformly by area from a triangle mesh -> (n, 3).
+
+    vertices (V, 3), faces (F, 3) integer indices. Deterministic for a given seed.
+    """
+    vertices = np.asarray(vertices, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
+    if faces.ndim != 2 or faces.shape[1] != 3 or len(faces) == 0:
+        raise ValueError(f"sample_mesh_surface: expected (F, 3) faces with F > 0, got shape {faces.shape}")
+    tri = vertices[faces]  # (F, 3, 3)
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    if area.sum() <= 0:
+        raise ValueError("sample_mesh_surface: the mesh has zero surface area")
+    rng = np.random.default_rng(seed)
+    idx = rng.choice(len(faces), size=n, p=area / area.sum())
+    u, v = rng.random(n), rng.random(n)
+    flip = u + v > 1  # fold the unit square onto the triangle
+    u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
+    t = tri[idx]
+    return t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])

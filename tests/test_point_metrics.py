@@ -1,0 +1,108 @@
+"""Point-cloud metrics against cases with known answers and against open3d's distances."""
+
+import doctest
+
+import numpy as np
+import pytest
+
+from reconbench.metrics import points as pm
+
+
+def test_doctests():
+    assert doctest.testmod(pm).failed == 0
+
+
+def grid_plane(n: int, z: float = 0.0, step: float = 0.01) -> np.ndarray:
+    """(n*n, 3) points on a regular grid in the plane at height z."""
+    xs = np.arange(n) * step
+    x, y = np.meshgrid(xs, xs)
+    return np.stack([x.ravel(), y.ravel(), np.full(x.size, z)], axis=1)
+
+
+def test_shifted_plane_known_distances():
+    gt = grid_plane(20)
+    pred = grid_plane(20, z=0.003)  # every point exactly 3 mm above its twin
+    acc, comp, overall = pm.accuracy_completeness(pred, gt)
+    assert acc == pytest.approx(0.003) and comp == pytest.approx(0.003) and overall == pytest.approx(0.003)
+    assert pm.chamfer(pred, gt) == pytest.approx(0.006)
+    assert pm.chamfer(pred, gt, squared=True) == pytest.approx(2 * 0.003**2)
+    assert pm.fscore(pred, gt, tau=0.004) == pytest.approx((1.0, 1.0, 1.0))
+    assert pm.fscore(pred, gt, tau=0.002) == pytest.approx((0.0, 0.0, 0.0))
+
+
+def test_half_coverage_completeness_and_fscore():
+    gt = grid_plane(20)                  # 20 x 20 points, x in [0, 0.19]
+    pred = gt[gt[:, 0] < 0.095]          # left half exactly (10 columns)
+    p, r, f = pm.fscore(pred, gt, tau=0.001)
+    assert p == pytest.approx(1.0) and r == pytest.approx(0.5) and f == pytest.approx(2 / 3)
+    # missing column k (k = 1..10) is k cm from the nearest predicted column: mean over all GT points
+    comp_expected = np.mean(np.concatenate([np.zeros(10), np.arange(1, 11) * 0.01]))
+    acc, comp, _ = pm.accuracy_completeness(pred, gt)
+    assert acc == pytest.approx(0.0) and comp == pytest.approx(comp_expected)
+    # with a 4.5 cm outlier cut, only the columns at 1..4 cm count, beside the 10 covered ones
+    _, comp_cut, _ = pm.accuracy_completeness(pred, gt, outlier_cut=0.045)
+    assert comp_cut == pytest.approx(np.mean(np.concatenate([np.zeros(10), [0.01, 0.02, 0.03, 0.04]])))
+
+
+def test_outliers_are_excluded_not_clamped():
+    gt = grid_plane(10)
+    pred = np.concatenate([grid_plane(10, z=0.002), [[5.0, 5.0, 5.0]]])  # one far outlier
+    acc, _, _ = pm.accuracy_completeness(pred, gt, outlier_cut=0.02)
+    assert acc == pytest.approx(0.002)
+    acc_all, _, _ = pm.accuracy_completeness(pred, gt)
+    assert acc_all > 0.05
+
+
+def test_thinning_makes_density_irrelevant():
+    gt = grid_plane(20, step=0.01)
+    dense = grid_plane(80, step=0.0025)  # 4x denser, trimmed to the same 0.19 x 0.19 m patch
+    dense = dense[(dense[:, 0] <= 0.19 + 1e-9) & (dense[:, 1] <= 0.19 + 1e-9)]
+    dense[:, 2] += 0.001
+    thinned = pm.thin(dense, 0.01)
+    # one point per 1 cm cell: the 0.19 m patch spans 20 cells per axis (last row sits in cell 19)
+    assert len(thinned) == 400
+    cells = np.floor(thinned / 0.01).astype(int)
+    assert len(np.unique(cells, axis=0)) == len(thinned)
+    assert set(map(tuple, thinned)).issubset(set(map(tuple, dense)))
+    # order independence
+    perm = np.random.default_rng(0).permutation(len(dense))
+    assert set(map(tuple, pm.thin(dense[perm], 0.01))) == set(map(tuple, thinned))
+
+
+def test_against_open3d_point_to_point_distances():
+    o3d = pytest.importorskip("open3d")
+    rng = np.random.default_rng(1)
+    a, b = rng.normal(size=(500, 3)), rng.normal(size=(700, 3)) + 0.1
+    pa, pb = o3d.geometry.PointCloud(), o3d.geometry.PointCloud()
+    pa.points, pb.points = o3d.utility.Vector3dVector(a), o3d.utility.Vector3dVector(b)
+    d_ab = np.asarray(pa.compute_point_cloud_distance(pb))
+    d_ba = np.asarray(pb.compute_point_cloud_distance(pa))
+    assert np.allclose(pm.nearest_distances(a, b), d_ab)
+    acc, comp, overall = pm.accuracy_completeness(a, b)
+    assert acc == pytest.approx(d_ab.mean()) and comp == pytest.approx(d_ba.mean())
+    assert overall == pytest.approx((d_ab.mean() + d_ba.mean()) / 2)
+    p, r, _ = pm.fscore(a, b, tau=0.3)
+    assert p == pytest.approx((d_ab <= 0.3).mean()) and r == pytest.approx((d_ba <= 0.3).mean())
+
+
+def test_bad_inputs_raise_clear_errors():
+    with pytest.raises(ValueError, match=r"\(N, 3\)"):
+        pm.chamfer(np.zeros((4, 2)), np.zeros((4, 3)))
+    with pytest.raises(ValueError, match="empty"):
+        pm.accuracy_completeness(np.zeros((0, 3)), np.zeros((4, 3)))
+    with pytest.raises(ValueError, match="NaN"):
+        pm.chamfer(np.array([[np.nan, 0, 0]]), np.zeros((4, 3)))
+    assert pm.fscore(np.zeros((0, 3)), np.zeros((4, 3)), 0.1) == (0.0, 0.0, 0.0)
+
+
+def test_sample_mesh_surface_is_on_the_mesh_and_area_weighted():
+    # two squares side by side in z=0: a 1x1 one (2 triangles) and a 2x2 one (2 triangles)
+    v = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [2, 0, 0], [4, 0, 0], [4, 2, 0], [2, 2, 0]], float)
+    f = np.array([[0, 1, 2], [0, 2, 3], [4, 5, 6], [4, 6, 7]])
+    p = pm.sample_mesh_surface(v, f, 20000, seed=3)
+    assert np.allclose(p[:, 2], 0)
+    small = (p[:, 0] <= 1) & (p[:, 1] <= 1)
+    big = (p[:, 0] >= 2) & (p[:, 0] <= 4) & (p[:, 1] <= 2)
+    assert np.all(small | big)
+    assert small.mean() == pytest.approx(1 / 5, abs=0.01)  # areas 1 : 4
+    assert np.array_equal(p, pm.sample_mesh_surface(v, f, 20000, seed=3))
