@@ -24,6 +24,10 @@ ingest:
        options: {provenance: "Image Matching Challenge 2021 / YFCC100M, via hloc"}}
     - {name: trees_real, kind: pointcloud, path: ../shared/data/tree_pointclouds_real, optional: true,
        options: {provenance: "AdTree laser scans (Du et al., Remote Sensing 2019)"}}
+    # procedural DTU-like tabletops for the mvs family (seed 002); `mvs.tabletop` aliases these options
+    - {name: tabletop, kind: synthetic_tabletop, options: &mvs_tabletop {n_scenes: 10, views: 30, width: 128,
+       height: 96, fov_deg: 50.0, radius: 0.75, elevation_deg: [25.0, 60.0], table_size: 1.2, objects: [4, 7],
+       plain_share: 0.25, supersample: 2, seed: 0}}
     # synthetic trees for the volumetric family (seed 003); `volumetric.trees/render` alias these
     - name: trees
       kind: synthetic_trees
@@ -207,6 +211,8 @@ profiles:
       max_image_size: 640
       sources:
         - {name: ring, kind: synthetic_ring, options: {n_views: 24, width: 320, height: 240}}  # 15 deg steps: SIFT needs them
+        - {name: tabletop, kind: synthetic_tabletop, options: &tiny_tabletop {n_scenes: 3, views: 8, width: 64,
+           height: 48, supersample: 1}}
         - {name: trees, kind: synthetic_trees, options: {trees: &tiny_trees {n_trees: 6, flushes: [3, 4]},
            render: &tiny_render {n_views: 8, view_step_deg: 45.0, image_size: 64}}}
     poses:
@@ -290,6 +296,8 @@ profiles:
            options: {provenance: "Image Matching Challenge 2021 / YFCC100M, via hloc"}}
         - {name: trees_real, kind: pointcloud, path: ../shared/data/tree_pointclouds_real, optional: true,
            options: {provenance: "AdTree laser scans (Du et al., Remote Sensing 2019)"}}
+        - {name: tabletop, kind: synthetic_tabletop, options: &large_tabletop {n_scenes: 40, views: 49, width: 640,
+           height: 512, supersample: 2}}
         - {name: trees, kind: synthetic_trees, options: {trees: &large_trees {n_trees: 1000},
            render: &large_render {image_size: 256}}}
     poses:

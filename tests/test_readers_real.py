@@ -204,6 +204,8 @@ def test_repo_params_sources_all_ingest(data, tmp_path):
         from_dict(IngestConfig, resolve(raw, profile)["ingest"], f"params.yaml {profile}")
     base = resolve(raw, "default")["ingest"]
     base["max_image_size"] = 256
+    # the procedural training sets have their own tests (test_trees.py, test_mvs_data.py)
+    base["sources"] = [s for s in base["sources"] if s["kind"] not in ("synthetic_trees", "synthetic_tabletop")]
     ring = next(s for s in base["sources"] if s["kind"] == "synthetic_ring")
     ring["options"].update(n_views=3, width=64, height=48)
     names = run_ingest(from_dict(IngestConfig, base, "params.yaml default"), tmp_path / "scenes", seed=0)
