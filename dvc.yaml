@@ -124,6 +124,8 @@ stages:
       - lib/reconbench/families
       - reports/metrics/volumetric.json
       - data/eval/volumetric
+      - reports/metrics/mvs.json
+      - data/eval/mvs
     params:
       - profile
       - families

@@ -6,7 +6,7 @@
 profile: default
 seed: 0                   # feeds every generator: the same params give the same bytes
 # model families run by dataset@/train@/evaluate@ (registry: lib/reconbench/families/__init__.py)
-families: [volumetric]
+families: [volumetric, mvs]
 
 ingest:
   max_image_size: 1600    # long side in px; larger images (Strecha 3072x2048) are downscaled, K scaled to match
@@ -195,6 +195,78 @@ volumetric:
     batch_size: 16
     real_trees: {enabled: true, folder: tree_pointclouds_real, run: m3d_s_wbce, hpr_factor: 100.0}
 
+mvs:
+  tabletop: *mvs_tabletop   # = the ingest source `tabletop` (one definition, YAML anchor)
+  data:
+    n_src: 2
+    height: 96
+    width: 128
+    size_multiple: 32
+    depth_margin: 0.05
+    depth_percentiles: [1.0, 99.0]
+    val_scenes: 1
+    test_scenes: 2
+    neighbors: 6
+    real_scenes: [fountain_p11, herzjesu_p8, temple_sparse_ring]
+    real_long_side: 256
+    stereo_scenes: [cones]
+    stereo_width: 224
+    poses_source: gt
+    max_triangulated: 20000
+    view_selection: {theta0_deg: 5.0, sigma1_deg: 1.0, sigma2_deg: 10.0, min_score: 0.001, sparse_points: 3000}
+  # plane_sweep is the classical baseline (no learning); the learned runs train through the shared loop
+  models:
+    plane_sweep:
+      model: plane_sweep
+      options: {num_depth: 48, window: 5, best_k: 0, temperature: 0.1, min_texture: 0.01}
+    mvsnet:
+      model: mvsnet
+      train: {steps: 1000, batch_size: 2, lr: 0.001, lr_schedule: cosine, grad_clip: 1.0, checkpoint_every: 100, val_every: 200,
+        log_every: 10, seed: 0, threads: 1}
+      options: {num_depth: 48, feat_base: 8, feat_out: 16, reg_base: 8, refine: true, refine_channels: 16}
+    rmvsnet:
+      model: rmvsnet
+      train: {steps: 300, batch_size: 2, lr: 0.001, lr_schedule: cosine, grad_clip: 1.0, checkpoint_every: 100, val_every: 200,
+        log_every: 10, seed: 0, threads: 1}
+      options:
+        num_depth: 48
+        feat_base: 8
+        feat_out: 16
+        gru_channels: [16, 4, 2]
+        refine: true
+        refine_channels: 16
+        refine_weight: 1.0
+    casmvsnet:
+      model: casmvsnet
+      train: {steps: 300, batch_size: 2, lr: 0.001, lr_schedule: cosine, grad_clip: 1.0, checkpoint_every: 100, val_every: 150,
+        log_every: 10, seed: 0, threads: 1}
+      options:
+        num_depth: 48
+        hypotheses: [16, 8, 4]
+        interval_ratios: [3.0, 1.5, 0.75]
+        feat_base: 8
+        reg_base: 8
+        stage_weights: [0.5, 1.0, 2.0]
+  fusion:
+    {min_consistent: 2, reproj_px: 1.0, rel_depth: 0.01, min_confidence: 0.3, neighbors: 6}
+  eval:
+    spacing: 0.002
+    outlier_cut: 0.02
+    fscore_tau: 0.005
+    depth_thresholds: [0.002, 0.004, 0.008]
+    gt_points: 600000
+    gt_visibility_tol: 0.01
+    batch_size: 4
+    figure_views: 3
+    real_spacing_px: 1.0
+    real_outlier_px: 10.0
+    real_tau_px: 2.0
+    bench_runs: 3
+    bench_height: 192
+    bench_width: 256
+    bench_threads: 1
+    render_scale: 2.0
+
 flow:
   retries: 1              # a failed DVC stage is retried this many times by the Prefect flow
   retry_delay_s: 10
@@ -206,6 +278,7 @@ profiles:
     ingest: {}
     poses: {}
     volumetric: {}
+    mvs: {}
   tiny:
     ingest:
       max_image_size: 640
@@ -282,6 +355,39 @@ profiles:
         emd_points: 64
         n_figure_trees: 2
         batch_size: 4
+    mvs:
+      tabletop: *tiny_tabletop
+      data:
+        height: 48
+        width: 64
+        size_multiple: 16
+        real_scenes: []
+        stereo_width: 64
+        neighbors: 4
+        test_scenes: 1      # 3 tiny tabletops: 1 train, 1 val, 1 test
+      eval: {gt_points: 50000, figure_views: 1, bench_runs: 1, bench_height: 48, bench_width: 64, batch_size: 2}
+      models:
+        plane_sweep:
+          options: {num_depth: 16}
+        mvsnet:
+          train: {steps: 4, batch_size: 1, checkpoint_every: 2, val_every: 4, log_every: 1}
+          options: {num_depth: 16, feat_base: 4, feat_out: 8, reg_base: 4, refine_channels: 8}
+        rmvsnet:
+          train: {steps: 4, batch_size: 1, checkpoint_every: 2, val_every: 4, log_every: 1}
+          options:
+            num_depth: 16
+            feat_base: 4
+            feat_out: 8
+            gru_channels: [8, 4, 2]
+            refine_channels: 8
+        casmvsnet:
+          train: {steps: 4, batch_size: 1, checkpoint_every: 2, val_every: 4, log_every: 1}
+          options:
+            num_depth: 16
+            hypotheses: [8, 4, 4]
+            interval_ratios: [2.0, 1.0, 0.5]
+            feat_base: 4
+            reg_base: 4
   large:
     ingest:
       max_image_size: 3072      # Strecha at full resolution
@@ -370,3 +476,39 @@ profiles:
           train: {steps: 10000, batch_size: 16, lr: 5.0e-05, weight_decay: 1.0e-05, checkpoint_every: 1000, val_every: 100,
             log_every: 50}
       eval: {batch_size: 8}
+    mvs:
+      tabletop: *large_tabletop
+      data:
+        n_src: 4
+        height: 512
+        width: 640
+        real_long_side: 1024
+        stereo_width: 448
+        neighbors: 10
+        max_triangulated: 100000
+        view_selection: {sparse_points: 20000}
+      fusion: {min_consistent: 3, neighbors: 10}
+      eval: {spacing: 0.0005, outlier_cut: 0.02, fscore_tau: 0.002, gt_points: 5000000, figure_views: 6, bench_height: 512,
+        bench_width: 640, bench_threads: 0, batch_size: 1}
+      models:
+        plane_sweep:
+          options: {num_depth: 192, window: 7}
+        mvsnet:
+          train: {steps: 20000, batch_size: 4, checkpoint_every: 1000, val_every: 1000, log_every: 50, threads: 0}
+          options: {num_depth: 192, feat_base: 8, feat_out: 32, reg_base: 8, refine_channels: 32}
+        rmvsnet:
+          train: {steps: 20000, batch_size: 4, checkpoint_every: 1000, val_every: 1000, log_every: 50, threads: 0}
+          options:
+            num_depth: 192
+            feat_base: 8
+            feat_out: 32
+            gru_channels: [16, 4, 2]
+            refine_channels: 32
+        casmvsnet:
+          train: {steps: 20000, batch_size: 4, checkpoint_every: 1000, val_every: 1000, log_every: 50, threads: 0}
+          options:
+            num_depth: 192
+            hypotheses: [48, 32, 8]
+            interval_ratios: [4.0, 2.0, 1.0]
+            feat_base: 8
+            reg_base: 8

@@ -45,15 +45,13 @@ class StageEnv:
         return config.from_dict(cls, self.params.get(name, {}), name)
 
 
-def _user_errors() -> tuple[type[BaseException], ...]:
-    from reconbench.scene import SceneError
+def is_user_error(e: BaseException) -> bool:
+    """Errors the project raises for bad input or params (ValueError subclasses such as ConfigError,
+    SceneError, IngestError, DatasetError; TrainingError): reported as one line, without a traceback.
+    Anything else is a bug and keeps its traceback."""
+    from reconbench.training.loop import TrainingError
 
-    errs: list[type[BaseException]] = [config.ConfigError, SceneError, InputError]
-    with contextlib.suppress(ImportError):
-        from reconbench.training.loop import TrainingError
-
-        errs.append(TrainingError)
-    return tuple(errs)
+    return isinstance(e, (ValueError, TrainingError)) and type(e).__module__.startswith("reconbench")
 
 
 @contextlib.contextmanager
@@ -72,6 +70,8 @@ def stage(name: str, root: Path | None = None) -> Iterator[StageEnv]:
         with stage_run(name, {"profile": env.profile, "seed": env.seed}, env.profile, root) as tracker:
             env.tracker = tracker
             yield env
-    except _user_errors() as e:
+    except Exception as e:
+        if not is_user_error(e) or os.environ.get("RECONBENCH_DEBUG"):
+            raise
         print(f"[{name}] error: {e}", file=sys.stderr)
         sys.exit(2)

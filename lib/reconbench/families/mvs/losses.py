@@ -1,0 +1,110 @@
+"""Losses of the learned MVS models. Each takes the model's output dict and the batch dict
+(`depth_gt` (B,H,W) with NaN = unknown, `depth_min`, `depth_max` (B,)) and returns
+(scalar loss, {metric: float}). Only pixels with finite ground truth inside the sample's depth
+range count; a batch without any such pixel gives a zero loss (no gradient), not NaN.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import torch
+import torch.nn.functional as F
+
+Batch = dict[str, torch.Tensor]
+
+
+def valid_mask(depth_gt: torch.Tensor, depth_min: torch.Tensor, depth_max: torch.Tensor) -> torch.Tensor:
+    """(B,H,W) bool: finite ground truth within [depth_min, depth_max] of its sample."""
+    lo, hi = depth_min[:, None, None], depth_max[:, None, None]
+    return torch.isfinite(depth_gt) & (depth_gt >= lo) & (depth_gt <= hi)
+
+
+def masked_l1(pred: torch.Tensor, gt: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """mean |pred - gt| over mask; pred, gt, mask (B,H,W). 0 (still a graph node) if the mask is empty."""
+    diff = torch.where(mask, (pred - torch.nan_to_num(gt)).abs(), torch.zeros_like(pred))
+    return diff.sum() / mask.sum().clamp(min=1)
+
+
+def downsample_gt(depth_gt: torch.Tensor, h: int, w: int) -> torch.Tensor:
+    """(B,H,W) -> (B,h,w) by taking the full-resolution pixel nearest each low-res pixel centre
+    (no averaging across depth edges, NaN stays NaN)."""
+    B, H, W = depth_gt.shape
+    ys = ((torch.arange(h) + 0.5) * H / h - 0.5).round().long().clamp(0, H - 1)
+    xs = ((torch.arange(w) + 0.5) * W / w - 0.5).round().long().clamp(0, W - 1)
+    return depth_gt[:, ys][:, :, xs]
+
+
+def _metrics(depth: torch.Tensor, batch: Batch, mask: torch.Tensor) -> dict[str, float]:
+    gt = torch.nan_to_num(batch["depth_gt"])
+    n = mask.sum().clamp(min=1)
+    err = torch.where(mask, (depth.detach() - gt).abs(), torch.zeros_like(gt))
+    rel = torch.where(mask, err / gt.clamp(min=1e-9), torch.zeros_like(gt))
+    return {"mae": float(err.sum() / n), "abs_rel": float(rel.sum() / n), "valid_share": float(mask.float().mean())}
+
+
+def mvsnet_loss(out: dict[str, torch.Tensor], batch: Batch) -> tuple[torch.Tensor, dict[str, float]]:
+    """MVSNet: L1 of the initial depth + L1 of the refined depth (once if there is no refinement)."""
+    mask = valid_mask(batch["depth_gt"], batch["depth_min"], batch["depth_max"])
+    l_init = masked_l1(out["depth_init"], batch["depth_gt"], mask)
+    loss = l_init
+    if out["depth"] is not out["depth_init"]:
+        loss = loss + masked_l1(out["depth"], batch["depth_gt"], mask)
+    return loss, {"l1_init": float(l_init.detach()), **_metrics(out["depth"], batch, mask)}
+
+
+def hypothesis_labels(depth_gt: torch.Tensor, hyp: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Index of the hypothesis nearest the ground truth, and where it is valid.
+
+    depth_gt (B,h,w), hyp (B,D,h,w) increasing along D -> labels (B,h,w) long, valid (B,h,w) bool
+    (finite ground truth within half an interval of the hypothesis range).
+    """
+    gt = torch.nan_to_num(depth_gt, nan=-1.0)
+    idx = (hyp - gt[:, None]).abs().argmin(dim=1)
+    lo, hi = hyp[:, 0], hyp[:, -1]
+    half = (hyp[:, 1] - hyp[:, 0]) / 2
+    valid = torch.isfinite(depth_gt) & (depth_gt >= lo - half) & (depth_gt <= hi + half)
+    return idx, valid
+
+
+def rmvsnet_loss(out: dict[str, torch.Tensor], batch: Batch, refine_weight: float = 1.0
+                 ) -> tuple[torch.Tensor, dict[str, float]]:
+    """R-MVSNet: cross-entropy over depth hypotheses at cost-volume resolution (one-hot label at the
+    hypothesis nearest the ground truth) + refine_weight * L1 of the refined depth."""
+    logits, hyp = out["logits"], out["hypotheses"]
+    gt_lo = downsample_gt(batch["depth_gt"], *logits.shape[-2:])
+    labels, valid = hypothesis_labels(gt_lo, hyp)
+    ce = F.cross_entropy(logits, labels, reduction="none")
+    ce = torch.where(valid, ce, torch.zeros_like(ce)).sum() / valid.sum().clamp(min=1)
+    mask = valid_mask(batch["depth_gt"], batch["depth_min"], batch["depth_max"])
+    loss = ce
+    if out["depth"] is not out["depth_init"] and refine_weight > 0:
+        # the refined depth is in scene units; divide by the range so both terms are O(1)
+        span = (batch["depth_max"] - batch["depth_min"]).mean()
+        loss = loss + refine_weight * masked_l1(out["depth"], batch["depth_gt"], mask) / span
+    acc = ((logits.argmax(1) == labels) & valid).sum() / valid.sum().clamp(min=1)
+    return loss, {"ce": float(ce.detach()), "label_acc": float(acc), **_metrics(out["depth"], batch, mask)}
+
+
+def casmvsnet_loss(out: dict[str, torch.Tensor], batch: Batch, stage_weights=(0.5, 1.0, 2.0)
+                   ) -> tuple[torch.Tensor, dict[str, float]]:
+    """CasMVSNet: sum over stages of weight_s * L1 of that stage's depth (upsampled to full size)."""
+    mask = valid_mask(batch["depth_gt"], batch["depth_min"], batch["depth_max"])
+    loss = 0.0
+    parts = {}
+    for s, wgt in enumerate(stage_weights, start=1):
+        l = masked_l1(out[f"depth_stage{s}"], batch["depth_gt"], mask)
+        parts[f"l1_stage{s}"] = float(l.detach())
+        loss = loss + wgt * l
+    return loss, {**parts, **_metrics(out["depth"], batch, mask)}
+
+
+def loss_for(model_name: str, options) -> Callable[[dict, Batch], tuple[torch.Tensor, dict[str, float]]]:
+    """The loss of a registered model, bound to its options dataclass."""
+    if model_name == "mvsnet":
+        return mvsnet_loss
+    if model_name == "rmvsnet":
+        return lambda out, batch: rmvsnet_loss(out, batch, options.refine_weight)
+    if model_name == "casmvsnet":
+        return lambda out, batch: casmvsnet_loss(out, batch, tuple(options.stage_weights))
+    raise ValueError(f"model {model_name!r} has no loss (is it learned?); learned models: mvsnet, rmvsnet, casmvsnet")

@@ -1,0 +1,365 @@
+"""MVS models, registered as data: plane sweep (classical), MVSNet, R-MVSNet, CasMVSNet.
+
+Every model's forward has one signature (the MVS family contract)::
+
+    model(images (B,V,3,H,W) in [0,1], intrinsics (B,V,3,3) at (H,W), extrinsics (B,V,4,4)
+          world-to-camera, depth_min (B,), depth_max (B,)) -> dict
+
+with at least `depth` (B,H,W) and `confidence` (B,H,W) in [0,1] at full sample resolution,
+plus model-specific entries that its loss in `losses.py` reads. View 0 is the reference.
+
+A run in params is a `ModelRunConfig`: which registered model, its training config, and the
+model's options (each model's options dataclass below; an unknown key is a ConfigError).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+import torch.nn.functional as F
+from tqdm.auto import tqdm
+
+from reconbench.config import ConfigError, from_dict
+from reconbench.families import ModelSpec
+from reconbench.training import TrainConfig
+from reconbench.families.mvs import modules as M
+
+log = logging.getLogger(__name__)
+
+
+# ----------------------------------------------------------------------------- run config
+
+@dataclass
+class ModelRunConfig:
+    """One model run of the MVS family: `models: {<run name>: {model, train, options}}` in params."""
+
+    model: str = "mvsnet"                       # a key of MODELS
+    train: TrainConfig = field(default_factory=TrainConfig)
+    options: dict[str, Any] = field(default_factory=dict)   # the model's options dataclass, as a dict
+
+    def __post_init__(self) -> None:
+        if self.model not in MODELS:
+            raise ValueError(f"model {self.model!r} is not registered; valid models: {sorted(MODELS)}")
+        # parse the options now, so a misspelt option fails when params are read, not mid-training
+        if self.model in OPTIONS:
+            from_dict(OPTIONS[self.model], self.options, f"options of model {self.model!r}")
+        elif self.model == "plane_sweep":
+            from reconbench.families.mvs.plane_sweep import PlaneSweepOptions
+            from_dict(PlaneSweepOptions, self.options, "options of model 'plane_sweep'")
+
+    @property
+    def learned(self) -> bool:
+        return MODELS[self.model].learned
+
+
+# ----------------------------------------------------------------------------- options
+
+@dataclass
+class MVSNetOptions:
+    num_depth: int = 48          # D fronto-parallel hypotheses, uniform in depth over [depth_min, depth_max]
+    feat_base: int = 8           # channels of the first feature layer (MVSNet: 8)
+    feat_out: int = 16           # feature channels C at 1/4 resolution (MVSNet: 32)
+    reg_base: int = 8            # channels of the 3D U-Net's first level (MVSNet: 8)
+    refine: bool = True          # depth-residual refinement network
+    refine_channels: int = 16    # MVSNet: 32
+    feature_scale: int = 4       # cost volume at 1/feature_scale resolution (MVSNet: 4; 1 = full, for the benchmark)
+
+    def __post_init__(self) -> None:
+        if self.num_depth < 2:
+            raise ValueError(f"num_depth must be >= 2, got {self.num_depth}")
+        if self.feature_scale not in (1, 2, 4):
+            raise ValueError(f"feature_scale must be 1, 2 or 4, got {self.feature_scale}")
+
+
+@dataclass
+class RMVSNetOptions:
+    num_depth: int = 48
+    feat_base: int = 8
+    feat_out: int = 16
+    gru_channels: list[int] = field(default_factory=lambda: [16, 4, 2])   # R-MVSNet: 16, 4, 2
+    refine: bool = True
+    refine_channels: int = 16
+    refine_weight: float = 1.0   # weight of the L1 loss on the refined depth beside cross-entropy
+
+    def __post_init__(self) -> None:
+        if self.num_depth < 2:
+            raise ValueError(f"num_depth must be >= 2, got {self.num_depth}")
+        if not self.gru_channels:
+            raise ValueError("gru_channels must list at least one GRU layer")
+
+
+@dataclass
+class CasMVSNetOptions:
+    """A cascade of cost volumes at 1/4, 1/2 and full resolution (CasMVSNet: 48, 32, 8 hypotheses
+    with interval ratios 4, 2, 1 of the finest interval (depth_max - depth_min) / num_depth)."""
+
+    num_depth: int = 48                                                   # finest-interval count over the range
+    hypotheses: list[int] = field(default_factory=lambda: [16, 8, 4])     # per stage, coarse to fine
+    interval_ratios: list[float] = field(default_factory=lambda: [3.0, 1.5, 0.75])
+    feat_base: int = 8
+    reg_base: int = 8
+    stage_weights: list[float] = field(default_factory=lambda: [0.5, 1.0, 2.0])
+
+    def __post_init__(self) -> None:
+        n = len(self.hypotheses)
+        if n < 1 or n > 3 or len(self.interval_ratios) != n or len(self.stage_weights) != n:
+            raise ValueError(f"hypotheses, interval_ratios and stage_weights need the same length 1..3 "
+                             f"(one per stage), got {self.hypotheses}, {self.interval_ratios}, {self.stage_weights}")
+        if any(d < 2 for d in self.hypotheses):
+            raise ValueError(f"every stage needs >= 2 hypotheses, got {self.hypotheses}")
+        # stage 1 must span the whole range: hypotheses[0] * interval_ratios[0] finest intervals == num_depth
+        if abs(self.hypotheses[0] * self.interval_ratios[0] - self.num_depth) > 1e-6:
+            raise ValueError(
+                f"stage 1 must cover the depth range: hypotheses[0] * interval_ratios[0] = "
+                f"{self.hypotheses[0]} * {self.interval_ratios[0]} = {self.hypotheses[0] * self.interval_ratios[0]:g} "
+                f"but num_depth = {self.num_depth}; choose num_depth divisible by interval_ratios[0] and set "
+                f"hypotheses[0] = num_depth / interval_ratios[0]")
+
+
+OPTIONS: dict[str, type] = {"mvsnet": MVSNetOptions, "rmvsnet": RMVSNetOptions, "casmvsnet": CasMVSNetOptions}
+
+
+# ----------------------------------------------------------------------------- models
+
+class _Padded(nn.Module):
+    """Base: checks inputs, pads H, W to a multiple of `multiple` (bottom/right, intrinsics unchanged),
+    runs `_forward`, crops every (B,H,W) output back."""
+
+    multiple = 4
+
+    def forward(self, images, intrinsics, extrinsics, depth_min, depth_max) -> dict[str, torch.Tensor]:
+        M.check_shapes(images, intrinsics, extrinsics, depth_min, depth_max)
+        B, V, _, H, W = images.shape
+        m = self.multiple
+        ph, pw = (-H) % m, (-W) % m
+        if ph or pw:
+            images = F.pad(images.reshape(B * V, 3, H, W), (0, pw, 0, ph)).reshape(B, V, 3, H + ph, W + pw)
+        out = self._forward(images, intrinsics, extrinsics, depth_min, depth_max)
+        if ph or pw:
+            out = {k: (v[..., :H, :W] if v.dim() >= 3 and v.shape[-2:] == (H + ph, W + pw) else v)
+                   for k, v in out.items()}
+        return out
+
+
+class MVSNet(_Padded):
+    """Yao et al. 2018: features at 1/4, variance cost volume over D fronto-parallel planes,
+    3D U-Net, softmax, soft-argmin depth, probability-mass confidence, depth-residual refinement."""
+
+    def __init__(self, opt: MVSNetOptions):
+        super().__init__()
+        self.opt = opt
+        self.features = M.FeatureNet(opt.feat_base, opt.feat_out, opt.feature_scale)
+        self.regularize = M.CostRegNet3D(opt.feat_out, opt.reg_base)
+        self.refiner = M.RefineNet(opt.refine_channels) if opt.refine else None
+
+    def _forward(self, images, intrinsics, extrinsics, depth_min, depth_max):
+        B, V, _, H, W = images.shape
+        feats = self.features(images.flatten(0, 1)).unflatten(0, (B, V))            # (B,V,C,H/4,W/4)
+        h, w = feats.shape[-2:]
+        K = M.scale_intrinsics(intrinsics, w / W, h / H)
+        hyp = M.plane_hypotheses(depth_min, depth_max, self.opt.num_depth, h, w)    # (B,D,h,w)
+        cost = M.variance_cost_volume(feats, K, extrinsics, hyp)                   # (B,C,D,h,w)
+        logits = self.regularize(cost)                                             # (B,D,h,w)
+        prob = torch.softmax(logits, dim=1)
+        depth_lo = M.soft_argmin(prob, hyp)
+        conf_lo = M.probability_mass(prob, window=4)
+        depth0 = M.upsample(depth_lo, H, W)
+        out = {"depth_init": depth0, "confidence": M.upsample(conf_lo, H, W).clamp(0, 1), "prob": prob}
+        if self.refiner is not None:
+            out["depth"] = self.refiner(images[:, 0], depth0, depth_min, depth_max)
+        else:
+            out["depth"] = depth0
+        return out
+
+
+class RMVSNet(_Padded):
+    """Yao et al. 2019: the same features and variance cost, regularised slice by slice along depth by
+    stacked convolutional GRUs (one cost slice in memory at a time); trained as classification over
+    hypotheses; winner-take-all depth plus the depth-residual refinement at test time."""
+
+    def __init__(self, opt: RMVSNetOptions):
+        super().__init__()
+        self.opt = opt
+        self.features = M.FeatureNet(opt.feat_base, opt.feat_out)
+        self.regularize = M.GRURegularizer(opt.feat_out, opt.gru_channels)
+        self.refiner = M.RefineNet(opt.refine_channels) if opt.refine else None
+
+    def _forward(self, images, intrinsics, extrinsics, depth_min, depth_max):
+        B, V, _, H, W = images.shape
+        feats = self.features(images.flatten(0, 1)).unflatten(0, (B, V))
+        h, w = feats.shape[-2:]
+        K = M.scale_intrinsics(intrinsics, w / W, h / H)
+        hyp = M.plane_hypotheses(depth_min, depth_max, self.opt.num_depth, h, w)
+        logits = self.regularize(
+            (M.variance_cost_slice(feats, K, extrinsics, hyp[:, d]) for d in range(hyp.shape[1])))  # (B,D,h,w)
+        prob = torch.softmax(logits, dim=1)
+        idx = prob.argmax(dim=1, keepdim=True)                                       # winner-take-all
+        depth_lo = torch.gather(hyp, 1, idx).squeeze(1)
+        conf_lo = M.probability_mass(prob, window=4, center=idx[:, 0].to(prob.dtype))
+        depth0 = M.upsample(depth_lo, H, W)
+        out = {"logits": logits, "hypotheses": hyp, "depth_init": depth0,
+               "confidence": M.upsample(conf_lo, H, W).clamp(0, 1)}
+        if self.refiner is not None:
+            # WTA is not differentiable: the refinement learns from its own L1 loss on a detached input
+            out["depth"] = self.refiner(images[:, 0], depth0.detach(), depth_min, depth_max)
+        else:
+            out["depth"] = depth0
+        return out
+
+
+class CasMVSNet(_Padded):
+    """Gu et al. 2020: FPN features; stage s = 1, 2, 3 builds a cost volume at 1/4, 1/2, full resolution with
+    `hypotheses[s]` per-pixel hypotheses spaced `interval_ratios[s]` finest intervals around the
+    previous stage's (upsampled) depth; 3D U-Net + soft-argmin per stage; loss summed over stages.
+    Confidence: the product over stages of each stage's probability mass around its estimate."""
+
+    def __init__(self, opt: CasMVSNetOptions):
+        super().__init__()
+        self.opt = opt
+        self.features = M.FPNFeatures(opt.feat_base, len(opt.hypotheses))   # stages at 1/4, 1/2, 1
+        self.regularize = nn.ModuleList(M.CostRegNet3D(c, opt.reg_base) for c in self.features.out_channels)
+
+    def _forward(self, images, intrinsics, extrinsics, depth_min, depth_max):
+        B, V, _, H, W = images.shape
+        feats = self.features(images.flatten(0, 1))                                 # coarse to fine
+        interval = (depth_max - depth_min) / self.opt.num_depth                      # (B,) finest interval
+        out: dict[str, torch.Tensor] = {}
+        depth_prev = None
+        for s, (f, D, ratio) in enumerate(zip(feats, self.opt.hypotheses, self.opt.interval_ratios)):
+            f = f.unflatten(0, (B, V))
+            h, w = f.shape[-2:]
+            K = M.scale_intrinsics(intrinsics, w / W, h / H)
+            if depth_prev is None:
+                hyp = M.plane_hypotheses(depth_min, depth_max, D, h, w)
+            else:
+                cur = M.upsample(depth_prev.detach(), h, w)
+                hyp = M.range_hypotheses(cur, interval * ratio, D, depth_min, depth_max)
+            cost = M.variance_cost_volume(f, K, extrinsics, hyp)
+            prob = torch.softmax(self.regularize[s](cost), dim=1)
+            depth_prev = M.soft_argmin(prob, hyp)
+            out[f"depth_stage{s + 1}"] = M.upsample(depth_prev, H, W)
+            # a stage's probability mass near its estimate, over at most half its hypotheses (with 4
+            # hypotheses a 4-wide window would always hold all the mass)
+            mass = M.upsample(M.probability_mass(prob, window=max(1, min(4, D // 2))), H, W)
+            conf = mass if s == 0 else conf * mass
+        out["depth"] = out[f"depth_stage{len(feats)}"]
+        out["confidence"] = conf.clamp(0, 1)           # product over stages: every stage must be sure
+        return out
+
+
+# ----------------------------------------------------------------------------- registry
+
+def _options(model: str, options: dict | Any):
+    cls = OPTIONS[model]
+    return options if isinstance(options, cls) else from_dict(cls, dict(options or {}), f"options of model {model!r}")
+
+
+def build_mvsnet(options: dict | MVSNetOptions | None = None) -> MVSNet:
+    return MVSNet(_options("mvsnet", options))
+
+
+def build_rmvsnet(options: dict | RMVSNetOptions | None = None) -> RMVSNet:
+    return RMVSNet(_options("rmvsnet", options))
+
+
+def build_casmvsnet(options: dict | CasMVSNetOptions | None = None) -> CasMVSNet:
+    return CasMVSNet(_options("casmvsnet", options))
+
+
+def build_plane_sweep(options: dict | None = None):
+    """The classical baseline lives in plane_sweep.py (DATA engineer); imported lazily."""
+    from reconbench.families.mvs import plane_sweep
+    return plane_sweep.build(options or {})
+
+
+MODELS: dict[str, ModelSpec] = {
+    "plane_sweep": ModelSpec("plane_sweep", "fronto-parallel plane sweep, windowed NCC, winner-take-all (no learning)",
+                             build_plane_sweep, learned=False),
+    "mvsnet": ModelSpec("mvsnet", "2D CNN features, variance cost volume, 3D U-Net, soft-argmin, refinement",
+                        build_mvsnet),
+    "rmvsnet": ModelSpec("rmvsnet", "MVSNet cost, stacked conv-GRU regularisation along depth, cross-entropy",
+                         build_rmvsnet),
+    "casmvsnet": ModelSpec("casmvsnet", "cascade of cost volumes at 1/4, 1/2, 1 resolution with narrowing ranges",
+                           build_casmvsnet),
+}
+
+
+def build(run: ModelRunConfig) -> nn.Module:
+    """The model of one run, freshly initialised (seeded by run.train.seed)."""
+    torch.manual_seed(run.train.seed)
+    return MODELS[run.model].build(run.options)
+
+
+def load_model(run: ModelRunConfig, run_dir: str | Path) -> nn.Module:
+    """Build the run's model and load `run_dir/model.pt` (learned models); eval mode."""
+    model = build(run)
+    if run.learned:
+        path = Path(run_dir) / "model.pt"
+        if not path.is_file():
+            raise FileNotFoundError(f"{path}: no trained weights for model {run.model!r}; run the train@mvs stage")
+        model.load_state_dict(torch.load(path, map_location="cpu", weights_only=True))
+    if isinstance(model, nn.Module):
+        model.eval()
+    return model
+
+
+# ----------------------------------------------------------------------------- prediction
+
+def _arrays(arrays: Any, name: str):
+    return arrays[name] if isinstance(arrays, dict) else getattr(arrays, name)
+
+
+def predict(model, arrays, batch_size: int = 1, on_bad: str = "raise", progress: bool = False
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """Depth and confidence for every sample of `arrays` (MVSBatchArrays or a dict of its fields).
+
+    Returns depth (N,H,W) float32 and confidence (N,H,W) float32 in [0,1]. Each sample is checked
+    first (`modules.check_sample`): a bad one raises MVSInputError naming it (on_bad="raise") or is
+    logged and skipped (on_bad="skip": depth NaN, confidence 0). A model output that is not finite
+    raises as well, so NaN depth maps are never returned silently.
+    """
+    if on_bad not in ("raise", "skip"):
+        raise ValueError(f"on_bad must be 'raise' or 'skip', got {on_bad!r}")
+    images = _arrays(arrays, "images")
+    K, E = _arrays(arrays, "intrinsics"), _arrays(arrays, "extrinsics")
+    dmin, dmax = _arrays(arrays, "depth_min"), _arrays(arrays, "depth_max")
+    N, V, _, H, W = images.shape
+    names = M.sample_names(arrays, N)
+    depth = np.full((N, H, W), np.nan, np.float32)
+    conf = np.zeros((N, H, W), np.float32)
+    good = []
+    for i in range(N):
+        try:
+            M.check_sample(images[i], K[i], E[i], float(dmin[i]), float(dmax[i]), names[i])
+            good.append(i)
+        except M.MVSInputError as e:
+            if on_bad == "raise":
+                raise
+            log.warning("skipping %s", e)
+    was_training = getattr(model, "training", False)
+    if isinstance(model, nn.Module):
+        model.eval()
+    with torch.no_grad():
+        for s in tqdm(range(0, len(good), batch_size), desc="predict", disable=not progress, mininterval=2.0):
+            idx = good[s:s + batch_size]
+            t = lambda a: torch.as_tensor(np.ascontiguousarray(a[idx]), dtype=torch.float32)
+            out = model(t(images), t(K), t(E), t(dmin), t(dmax))
+            d, c = out["depth"].numpy(), out["confidence"].numpy()
+            bad = [names[j] for j, dj in zip(idx, d) if not np.all(np.isfinite(dj))]
+            if bad:
+                raise M.MVSInputError(f"model produced non-finite depth for sample(s) {bad}; check their "
+                                      f"cameras and images (the model's weights may be corrupt)")
+            depth[idx], conf[idx] = d, c
+    if was_training and isinstance(model, nn.Module):
+        model.train()
+    return depth, conf
+
+
+def count_parameters(model: nn.Module) -> int:
+    return sum(p.numel() for p in model.parameters())

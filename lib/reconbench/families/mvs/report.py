@@ -1,0 +1,216 @@
+"""The MVS section of the report: the seed's Table 1 layout on our data, the efficiency claims
+tested, depth / real-scene / stereo tables, training curves, depth figures and fused clouds."""
+
+from __future__ import annotations
+
+import math
+import shutil
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+PUBLISHED = "mvs_dtu_tanks"
+LEARNED = ("mvsnet", "rmvsnet", "casmvsnet")
+
+
+def _f(x: Any, scale: float = 1.0, nd: int = 2) -> str:
+    """Format a number (None / NaN -> 'n/a')."""
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "n/a"
+    return f"{x * scale:.{nd}f}"
+
+
+def published_rows(root: Path) -> list[str]:
+    """Table-1 rows from ../shared/reference/published.yaml, labelled as published (DTU, GPU)."""
+    p = root.parent / "shared" / "reference" / "published.yaml"
+    if not p.is_file():
+        return []
+    ref = (yaml.safe_load(p.read_text()) or {}).get(PUBLISHED)
+    if not ref:
+        return []
+    names = ref["metrics"]
+    rows = []
+    for method, vals in ref["rows"].items():
+        v = dict(zip(names, vals))
+        mem = f"{v['gpu_mem_gb']} GB GPU" if v.get("gpu_mem_gb") is not None else "n/a"
+        rt = f"{v['runtime_s']} (GPU)" if v.get("runtime_s") is not None else "n/a"
+        rows.append(f"| *published, DTU:* {method} | {_f(v['dtu_acc_mm'], 1, 3)} | {_f(v['dtu_comp_mm'], 1, 3)} | "
+                    f"{_f(v['dtu_overall_mm'], 1, 3)} | n/a | {mem} | {rt} |")
+    return rows
+
+
+def claims(metrics: dict) -> list[str]:
+    """The issue's claims, checked on these metrics; each line says holds / does not hold, with numbers."""
+    by_model = {m["model"]: (run, m) for run, m in metrics.items()}
+    out = []
+    base = by_model.get("plane_sweep")
+    if base:
+        b = base[1].get("overall")
+        for name in LEARNED:
+            if name in by_model:
+                run, m = by_model[name]
+                o = m.get("overall")
+                ok = o is not None and b is not None and o < b
+                out.append(f"- {run} beats the plane-sweep baseline in overall error: **{'holds' if ok else 'does not hold'}** "
+                           f"({_f(o, 1000)} mm vs {_f(b, 1000)} mm).")
+
+    def cmp(a: str, b: str, key: str, less: bool) -> str | None:
+        if a not in by_model or b not in by_model:
+            return None
+        x, y = by_model[a][1].get(key), by_model[b][1].get(key)
+        if x is None or y is None:
+            return None
+        if x == y:  # e.g. both forward-pass peaks below the process's import high-water mark
+            return f"**not resolved** (equal: {_f(x, 1, 3)} vs {_f(y, 1, 3)}; measure at a larger resolution or D)"
+        ok = x < y if less else x > y
+        return f"**{'holds' if ok else 'does not hold'}** ({_f(x, 1, 3)} vs {_f(y, 1, 3)})"
+
+    for a, b, key, less, text in [
+        ("casmvsnet", "mvsnet", "peak_mem_mb", True, "CasMVSNet uses less peak memory (MB) than MVSNet"),
+        ("casmvsnet", "mvsnet", "forward_mem_mb", True, "CasMVSNet's forward pass adds less memory (MB) than MVSNet's"),
+        ("casmvsnet", "mvsnet", "sec_per_view", True, "CasMVSNet is faster (s per depth map) than MVSNet"),
+        ("rmvsnet", "mvsnet", "peak_mem_mb", True, "R-MVSNet uses less peak memory (MB) than MVSNet"),
+        ("rmvsnet", "mvsnet", "forward_mem_mb", True, "R-MVSNet's forward pass adds less memory (MB) than MVSNet's"),
+        ("rmvsnet", "mvsnet", "sec_per_view", False, "R-MVSNet is slower (s per depth map) than MVSNet"),
+    ]:
+        r = cmp(a, b, key, less)
+        if r:
+            out.append(f"- {text}: {r}.")
+    return out
+
+
+def crossings(metrics: dict) -> list[str]:
+    """Per learned run: the first validation step whose MAE is below the plane sweep's on the same views."""
+    base = next((m["val"]["mae"] for m in metrics.values() if m.get("model") == "plane_sweep"
+                 and (m.get("val") or {}).get("mae") is not None), None)
+    if base is None:
+        return []
+    out = []
+    for r, m in metrics.items():
+        hist = (m.get("train") or {}).get("val_history") or []
+        if not hist:
+            continue
+        first = next((h["step"] for h in hist if h.get("mae") is not None and h["mae"] < base), None)
+        last = hist[-1].get("mae")
+        out.append(f"- {r}: validation MAE {_f(last, 1000)} mm after {hist[-1]['step']} steps vs plane sweep "
+                   f"{_f(base, 1000)} mm; " + (f"below the baseline from step {first} on (first validation below it)."
+                                               if first is not None else "never below the baseline within the budget."))
+    return out
+
+
+def training_figure(metrics: dict, path: Path) -> bool:
+    """Validation MAE against training steps per learned run, the plane sweep's test MAE as a line."""
+    runs = {r: m["train"]["val_history"] for r, m in metrics.items() if m.get("train", {}).get("val_history")}
+    if not runs:
+        return False
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    for r, hist in runs.items():
+        ax.plot([h["step"] for h in hist], [h.get("mae", float("nan")) * 1000 for h in hist], marker="o", label=r)
+    for r, m in metrics.items():
+        if m.get("model") == "plane_sweep" and (m.get("val") or {}).get("mae") is not None:
+            ax.axhline(m["val"]["mae"] * 1000, color="k", ls="--", label=f"{r} (same validation views)")
+    ax.set_xlabel("training step")
+    ax.set_ylabel("validation depth MAE (mm)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return True
+
+
+def section(metrics: dict, ctx, fig_dir: Path) -> str:
+    """Markdown of the MVS section; copies the evaluate stage's figures into `fig_dir` (reports/figures/mvs)."""
+    fig_dir = Path(fig_dir)
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    src = Path(ctx.eval) / "figures"
+    figs = sorted(src.glob("*.png")) if src.is_dir() else []
+    for p in figs:
+        shutil.copy2(p, fig_dir / p.name)
+    rel = f"figures/{fig_dir.name}"
+    order = {"plane_sweep": 0, **{m: i + 1 for i, m in enumerate(LEARNED)}}
+    runs = sorted(metrics, key=lambda r: (order.get(metrics[r].get("model"), 99), r))  # baseline first
+    lines = ["## Multi-view stereo (seed 002)", "",
+             "Synthetic tabletop test scenes (scene units metres; numbers in mm). Accuracy / completeness / overall "
+             "as DTU computes them (both clouds thinned to a common spacing, distances beyond the outlier cut "
+             "excluded) against ground-truth mesh points seen by at least one view; F-score at the eval tau. "
+             "Peak memory is the benchmark process's resident-set high-water mark on the CPU (not GPU memory); "
+             "run time is seconds per depth map on the CPU at the benchmark resolution. Published rows are DTU "
+             "numbers on GPUs from the seed's Table 1: context, not comparable values.", "",
+             "| Method | Acc. (mm) | Comp. (mm) | Overall (mm) | F-score | Peak memory | Run-time (s) |",
+             "|---|---|---|---|---|---|---|"]
+    for r in runs:
+        m = metrics[r]
+        mem = f"{_f(m.get('peak_mem_mb'), 1, 0)} MB RSS" if m.get("peak_mem_mb") is not None else "n/a"
+        lines.append(f"| **{r}** | {_f(m.get('acc'), 1000)} | {_f(m.get('comp'), 1000)} | {_f(m.get('overall'), 1000)} | "
+                     f"{_f(m.get('fscore'), 1, 3)} | {mem} | {_f(m.get('sec_per_view'), 1, 3)} |")
+    lines += published_rows(Path(ctx.root))
+    bench = next((m.get("bench") for m in metrics.values() if m.get("bench")), None)
+    if bench:
+        lines += ["", f"Benchmark: {bench['height']}x{bench['width']} pixels, {bench['views']} views, "
+                      f"{bench['threads']} CPU thread(s), a fresh process per model."]
+    c = claims(metrics)
+    if c:
+        lines += ["", "### Claims tested on our runs", "", *c]
+    # depth-map metrics
+    thr = sorted({k for m in metrics.values() for k in m if k.startswith("within_")}, key=lambda k: float(k[7:-2]))
+    lines += ["", "### Depth maps (synthetic test views)", "",
+              "| Method | AbsRel | MAE (mm) | " + " | ".join(f"share {k[7:]}" for k in thr) + " | fused points kept |",
+              "|---|---|---|" + "---|" * len(thr) + "---|"]
+    for r in runs:
+        m = metrics[r]
+        kept = [s.get("kept_share") for s in m.get("scenes", {}).values() if s.get("kept_share") is not None]
+        lines.append(f"| {r} | {_f(m.get('abs_rel'), 1, 4)} | {_f(m.get('mae'), 1000)} | " +
+                     " | ".join(_f(m.get(k), 1, 3) for k in thr) + f" | {_f(sum(kept) / len(kept) if kept else None, 1, 3)} |")
+    # real scenes and stereo
+    real = sorted({s for m in metrics.values() for s, v in m.get("scenes", {}).items() if "pixel_footprint_m" in v})
+    if real:
+        lines += ["", "### Real scenes (ground-truth cameras; no ground-truth geometry)", "",
+                  "Against points triangulated from the ground-truth cameras (SIFT matches, DLT, reprojection error "
+                  "< 1 px): acc = fused -> triangulated, comp = triangulated -> fused, F-score at 2 pixel footprints; "
+                  "spacing 1 and outlier cut 10 pixel footprints of the scene.", "",
+                  "| Method | scene | acc (mm) | comp (mm) | F-score | fused points | footprint (mm/px) |",
+                  "|---|---|---|---|---|---|---|"]
+        for r in runs:
+            for s in real:
+                v = metrics[r].get("scenes", {}).get(s)
+                if v:
+                    lines.append(f"| {r} | {s} | {_f(v.get('acc'), 1000)} | {_f(v.get('comp'), 1000)} | "
+                                 f"{_f(v.get('fscore'), 1, 3)} | {v.get('points', 'n/a')} | {_f(v.get('pixel_footprint_m'), 1000)} |")
+    stereo = sorted({s for m in metrics.values() for s, v in m.get("scenes", {}).items() if "epe" in v})
+    if stereo:
+        lines += ["", "### Rectified stereo pair (two-view sample, scored in disparity, original pixels)", "",
+                  "| Method | scene | EPE (px) | bad > 1 px | bad > 2 px | bad > 4 px |", "|---|---|---|---|---|---|"]
+        for r in runs:
+            for s in stereo:
+                v = metrics[r]["scenes"].get(s)
+                if v:
+                    lines.append(f"| {r} | {s} | {_f(v.get('epe'))} | {_f(v.get('bad_1'), 1, 3)} | "
+                                 f"{_f(v.get('bad_2'), 1, 3)} | {_f(v.get('bad_4'), 1, 3)} |")
+    if training_figure(metrics, fig_dir / "training_curves.png"):
+        lines += ["", "### Training", "", "Validation depth MAE against training steps; the dashed line is the "
+                  "plane sweep's MAE on the same validation views.", "", *crossings(metrics), "",
+                  f"![training curves]({rel}/training_curves.png)"]
+    depth_figs = [p.name for p in figs if p.name.startswith("depth_")]
+    if depth_figs:
+        lines += ["", "### Depth maps", "", "Reference image, ground-truth depth, predicted depth, absolute error "
+                  "(0-2 cm) and confidence, one row per model.", ""]
+        lines += [f"![{n}]({rel}/{n})" for n in depth_figs]
+    names = {p.name for p in figs}
+    scenes = sorted({s for m in metrics.values() for s in m.get("scenes", {})})
+    fused_rows = []
+    for sc in scenes:
+        cells = [f"![{r} {sc}]({rel}/fused_{r}_{sc}.png)" if f"fused_{r}_{sc}.png" in names else "n/a" for r in runs]
+        if any(c != "n/a" for c in cells):
+            fused_rows.append(f"| {sc} | " + " | ".join(cells) + " |")
+    if fused_rows:
+        lines += ["", "### Fused point clouds", "", "Each model's fused cloud splatted into a middle view of the scene "
+                  "(white = no point).", "", "| scene | " + " | ".join(runs) + " |", "|---|" + "---|" * len(runs),
+                  *fused_rows]
+    return "\n".join(lines) + "\n"
