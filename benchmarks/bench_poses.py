@@ -23,7 +23,7 @@ from pathlib import Path
 import pycolmap
 import yaml
 
-from reconbench.config import REPO_ROOT, deep_merge, from_dict
+from reconbench.config import REPO_ROOT, deep_merge, from_dict, load_raw, resolve
 from reconbench.poses import PosesConfig, run_poses
 from reconbench.poses.fixtures import middlebury_scene, strecha_scene
 from reconbench.poses.score import score_cameras
@@ -114,13 +114,12 @@ def main() -> None:
     ap.add_argument("--max-size", type=int, default=1600)
     ap.add_argument("--extra", action="store_true", help="also templeSparseRing and the synthetic ring")
     ap.add_argument("--skip-plain", action="store_true")
-    ap.add_argument("--profile", default="base", help="conf/poses.yaml profile merged over base (base, tiny, large)")
+    ap.add_argument("--profile", default="default", help="params.yaml profile whose `poses` section is ours")
     ap.add_argument("--set", nargs="*", default=[], help="config overrides, e.g. intrinsics_prior=none sift.max_num_features=4096")
     ap.add_argument("--json", type=Path, help="also write the results as JSON to this file")
     args = ap.parse_args()
 
-    conf = yaml.safe_load((REPO_ROOT / "conf" / "poses.yaml").read_text())
-    raw = deep_merge(conf["base"], conf.get(args.profile) or {}) if args.profile != "base" else conf["base"]
+    raw = resolve(load_raw(REPO_ROOT / "params.yaml"), args.profile)["poses"]
     cfg = from_dict(PosesConfig, deep_merge(raw, parse_set(args.set)), "poses")
     print(f"pycolmap {pycolmap.__version__}; ours: {json.dumps(parse_set(args.set) or args.profile)}", flush=True)
     results = {}

@@ -58,3 +58,21 @@ def test_repo_params_every_profile_lists_every_section():
     for name, prof in raw["profiles"].items():
         assert sections <= set(prof or {}), f"profile {name} lacks {sorted(sections - set(prof or {}))}"
         config.resolve(raw, name)
+
+
+@pytest.mark.parametrize("profile", ["default", "tiny", "large"])
+def test_repo_params_build_every_typed_section(profile):
+    """Every stage section of params.yaml, in every profile, builds its typed config (no misspelt key)."""
+    from reconbench.families import FAMILIES, family_module
+    from reconbench.flows import FlowConfig
+    from reconbench.ingest import IngestConfig
+    from reconbench.poses import PosesConfig
+
+    eff = config.resolve(config.load_raw(config.REPO_ROOT / "params.yaml"), profile)
+    config.from_dict(IngestConfig, eff["ingest"], "ingest")
+    config.from_dict(PosesConfig, eff["poses"], "poses")
+    config.from_dict(FlowConfig, eff["flow"], "flow")
+    assert eff["families"] and set(eff["families"]) <= set(FAMILIES)
+    for fam in eff["families"]:
+        cls = getattr(family_module(fam, "config"), FAMILIES[fam].config_class)
+        config.from_dict(cls, eff[fam], fam)

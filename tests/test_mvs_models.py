@@ -435,15 +435,12 @@ def test_bench_measure_in_process_and_subprocess():
 
 
 @pytest.mark.parametrize("profile", ["default", "tiny", "large"])
-def test_proposed_params_parse(profile):
-    """conf/mvs_models.yaml: every run of every profile is a valid ModelRunConfig (no misspelt key)."""
-    import yaml
+def test_repo_params_parse(profile):
+    """params.yaml: every learned mvs run of every profile is a valid ModelRunConfig (no misspelt key)."""
+    from reconbench.config import REPO_ROOT, load_raw, resolve
 
-    from reconbench.config import deep_merge
-
-    conf = yaml.safe_load((Path(__file__).parents[1] / "conf" / "mvs_models.yaml").read_text())
-    merged = deep_merge(conf["base"], conf.get(profile) or {}) if profile != "default" else conf["base"]
-    runs = {k: from_dict(ModelRunConfig, v, f"mvs.models.{k}") for k, v in merged["models"].items()}
+    models = resolve(load_raw(REPO_ROOT / "params.yaml"), profile)["mvs"]["models"]
+    runs = {k: from_dict(ModelRunConfig, v, f"mvs.models.{k}") for k, v in models.items() if k != "plane_sweep"}
     assert set(runs) == {"mvsnet", "rmvsnet", "casmvsnet"} and all(r.learned for r in runs.values())
 
 

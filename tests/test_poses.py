@@ -146,15 +146,12 @@ def test_config_from_params_dict():
         from_dict(PosesConfig, {"min_registered_ratio": 1.5}, "poses")
 
 
-def test_conf_yaml_profiles_are_valid():
-    import yaml
+def test_repo_params_profiles_are_valid():
+    from reconbench.config import REPO_ROOT, load_raw, resolve
 
-    raw = yaml.safe_load((Path(__file__).resolve().parents[1] / "conf" / "poses.yaml").read_text())
-    assert set(raw) == {"base", "tiny", "large"}
-    from reconbench.config import deep_merge
-
-    for profile in ("tiny", "large"):
-        from_dict(PosesConfig, deep_merge(raw["base"], raw[profile] or {}), f"poses[{profile}]")
+    raw = load_raw(REPO_ROOT / "params.yaml")
+    for profile in ("default", "tiny", "large"):
+        from_dict(PosesConfig, resolve(raw, profile)["poses"], f"poses[{profile}]")
 
 
 def test_report_section_writes_figures(ring_run, tmp_path):

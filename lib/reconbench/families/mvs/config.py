@@ -8,7 +8,7 @@
       fusion:   {...}      FusionConfig
       eval:     {...}      EvalConfig
 
-Field defaults are the `default` (CPU) profile; conf/mvs.yaml holds the tiny and large overrides.
+Field defaults are the `default` (CPU) profile; params.yaml `profiles` holds the tiny and large overrides.
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Typed config of the volumetric family (params section `volumetric`), seed 003.
 
-Field defaults are the `default` (CPU-sized) profile; `conf/volumetric.yaml` holds the proposed
-`tiny` and `large` overrides. One `VolumetricConfig` describes a whole run of the family:
+params.yaml's `volumetric` section is the source of truth for every profile (its `models` runs
+are sized for the CPU budget); field defaults here are what a missing key falls back to. One `VolumetricConfig` describes a whole run of the family:
 the tree generator, the renderer, the dataset, every trained model and the evaluation.
 """
 
