@@ -41,3 +41,26 @@ def test_crashing_stage_marks_run_failed(store):
     mlflow.set_tracking_uri(uri)
     runs = mlflow.search_runs(experiment_names=["reconbench"], filter_string="tags.stage = 'train@x'")
     assert list(runs["status"]) == ["FAILED"]
+
+
+def test_sigterm_marks_stage_failed(tmp_path):
+    """A stage process killed with SIGTERM leaves a FAILED run, not a RUNNING one."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    import mlflow
+
+    (tmp_path / "params.yaml").write_text("profile: default\nprofiles: {default: {}}\n")
+    script = ("from reconbench.pipeline import stage\nimport time\n"
+              "with stage('slow') as s:\n    print('started', flush=True)\n    time.sleep(60)\n")
+    env = dict(os.environ, MLFLOW_TRACKING_URI=f"sqlite:///{tmp_path / 'mlflow.db'}", RECONBENCH_ROOT=str(tmp_path))
+    proc = subprocess.Popen([sys.executable, "-c", script], env=env, stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "started"
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=60) == 128 + signal.SIGTERM
+    mlflow.set_tracking_uri(env["MLFLOW_TRACKING_URI"])
+    runs = mlflow.search_runs(experiment_names=["reconbench"], filter_string="tags.stage = 'slow'")
+    assert list(runs["status"]) == ["FAILED"]

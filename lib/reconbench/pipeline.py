@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
+import signal
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -65,6 +66,9 @@ def stage(name: str, root: Path | None = None) -> Iterator[StageEnv]:
         print(f"[{name}] error: {e}", file=sys.stderr)
         sys.exit(2)
     env = StageEnv(name, root, params)
+    # A stage killed by SIGTERM (Prefect cancel, `kill`, CI timeout) unwinds like an exception, so its
+    # MLflow run is marked FAILED and temporary outputs are cleaned up instead of left half-written.
+    signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(128 + signum))
     # The MLflow run carries the params the stage actually reads; the stage adds more via env.tracker.
     try:
         with stage_run(name, {"profile": env.profile, "seed": env.seed}, env.profile, root) as tracker:
