@@ -27,6 +27,7 @@ import statistics
 import subprocess
 import sys
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -34,7 +35,17 @@ import torch
 
 
 def rss_peak_mb() -> float:
-    """This process's resident-set high-water mark in MiB (Linux reports ru_maxrss in KiB)."""
+    """This process's resident-set high-water mark in MiB.
+
+    Linux: VmHWM from /proc/self/status, which starts afresh at exec. Not ru_maxrss: Linux carries that
+    across fork + exec, so a benchmark subprocess of a big parent (the evaluate stage) would report the
+    parent's peak. Elsewhere ru_maxrss (KiB on Linux, bytes on macOS; only Linux is measured here)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
