@@ -64,3 +64,24 @@ def test_sigterm_marks_stage_failed(tmp_path):
     mlflow.set_tracking_uri(env["MLFLOW_TRACKING_URI"])
     runs = mlflow.search_runs(experiment_names=["reconbench"], filter_string="tags.stage = 'slow'")
     assert list(runs["status"]) == ["FAILED"]
+
+
+def test_params_hash_follows_the_stages_own_section(tmp_path, monkeypatch):
+    """Two runs of stage `train@fam` differ in params_hash exactly when section `fam` differs."""
+    import mlflow
+
+    from reconbench.config import params_hash
+    from reconbench.pipeline import stage
+
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'mlflow.db'}")
+    hashes = []
+    for fam, other in [({"a": 1}, 1), ({"a": 1}, 2), ({"a": 2}, 2)]:
+        (tmp_path / "params.yaml").write_text(
+            f"profile: default\nfam: {fam}\nother: {other}\nprofiles: {{default: {{}}}}\n")
+        with stage("train@fam", root=tmp_path):
+            pass
+    mlflow.set_tracking_uri(f"sqlite:///{tmp_path / 'mlflow.db'}")
+    runs = mlflow.search_runs(experiment_names=["reconbench"], order_by=["start_time ASC"])
+    hashes = list(runs["tags.params_hash"])
+    assert hashes[0] == hashes[1] != hashes[2]  # `other` is not this stage's section; `fam` is
+    assert hashes[2] == params_hash({"profile": "default", "seed": 0, "fam": {"a": 2}})

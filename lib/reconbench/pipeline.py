@@ -71,7 +71,9 @@ def stage(name: str, root: Path | None = None) -> Iterator[StageEnv]:
     signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(128 + signum))
     # The MLflow run carries the params the stage actually reads; the stage adds more via env.tracker.
     try:
-        with stage_run(name, {"profile": env.profile, "seed": env.seed}, env.profile, root) as tracker:
+        section = name.split("@")[-1]  # "train@mvs" reads section `mvs`; "poses" reads `poses`
+        hashed = {"profile": env.profile, "seed": env.seed, section: params.get(section)}
+        with stage_run(name, {"profile": env.profile, "seed": env.seed}, env.profile, root, hashed) as tracker:
             env.tracker = tracker
             yield env
     except Exception as e:

@@ -105,8 +105,12 @@ def _key(k: str) -> str:
 
 
 @contextlib.contextmanager
-def stage_run(stage: str, params: dict[str, Any], profile: str = "default", root: Path = REPO_ROOT) -> Iterator[Tracker]:
+def stage_run(stage: str, params: dict[str, Any], profile: str = "default", root: Path = REPO_ROOT,
+              hashed: dict[str, Any] | None = None) -> Iterator[Tracker]:
     """Open an MLflow run for one stage execution; FAILED if the body raises.
+
+    `params` are logged as MLflow params; the `params_hash` tag hashes `hashed` (the stage's own params
+    section, as DVC tracks it) when given, else `params`.
 
     Set RECONBENCH_TRACKING=0 to disable tracking (e.g. a quick local debug run).
     """
@@ -129,7 +133,7 @@ def stage_run(stage: str, params: dict[str, Any], profile: str = "default", root
         "stage": stage,
         "git_commit": git_commit(root),
         "dvc_lock_hash": file_hash(root / "dvc.lock"),
-        "params_hash": params_hash(params),
+        "params_hash": params_hash(params if hashed is None else hashed),
         "profile": profile,
         "pipeline_id": pipeline_id(),
     }

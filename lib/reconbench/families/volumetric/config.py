@@ -173,25 +173,26 @@ class EvalConfig:
     real_trees: RealTreesConfig = field(default_factory=RealTreesConfig)
 
 
-def _run(model: str, loss: str, steps: int, image: str = "leafy", batch: int = 8, lr: float = 1e-3) -> ModelRunConfig:
+def _run(model: str, loss: str, steps: int, image: str = "leafy", lr: float = 2e-3) -> ModelRunConfig:
     return ModelRunConfig(model=model, loss=loss, image=image,
-                          train=TrainConfig(steps=steps, batch_size=batch, lr=lr, checkpoint_every=100,
-                                            val_every=100, log_every=10))
+                          train=TrainConfig(steps=steps, batch_size=8, lr=lr, checkpoint_every=50,
+                                            val_every=50, log_every=10))
 
 
 def default_runs() -> dict[str, ModelRunConfig]:
-    """Every run the seed's three studies need, keyed by run name (CPU-default step counts)."""
+    """Every run the seed's three studies need, keyed by run name, with the step counts of params.yaml's
+    default profile (the main run M3D-S + WBCE gets 200 steps, every study run 80)."""
     return {
-        "m3d_s_wbce": _run("m3d_s", "wbce", 1200),
-        "m3d_s_bce": _run("m3d_s", "bce", 300),
-        "m3d_s_f1": _run("m3d_s", "f1", 300),
-        "m3d_s_hybrid": _run("m3d_s", "hybrid", 300),
-        "m3d_ns_wbce": _run("m3d_ns", "wbce", 300),
-        "m3d_d_wbce": _run("m3d_d", "wbce", 300),
-        "m2d_voxel_leafy": _run("m2d_voxel", "wbce", 300, "leafy"),
-        "m2d_voxel_leafless": _run("m2d_voxel", "wbce", 300, "leafless"),
-        "m2d_points": _run("m2d_points", "chamfer", 300, "leafless"),
-        "m2d_mesh": _run("m2d_mesh", "chamfer", 300, "leafless"),
+        "m3d_s_wbce": _run("m3d_s", "wbce", 200),
+        "m3d_s_bce": _run("m3d_s", "bce", 80),
+        "m3d_s_f1": _run("m3d_s", "f1", 80),
+        "m3d_s_hybrid": _run("m3d_s", "hybrid", 80),
+        "m3d_ns_wbce": _run("m3d_ns", "wbce", 80),
+        "m3d_d_wbce": _run("m3d_d", "wbce", 80),
+        "m2d_voxel_leafy": _run("m2d_voxel", "wbce", 80, "leafy", 1e-3),
+        "m2d_voxel_leafless": _run("m2d_voxel", "wbce", 80, "leafless", 1e-3),
+        "m2d_points": _run("m2d_points", "chamfer", 80, "leafless", 1e-3),
+        "m2d_mesh": _run("m2d_mesh", "chamfer", 80, "leafless", 1e-3),
     }
 
 
