@@ -234,6 +234,17 @@ def test_soft_argmin_and_probability_mass():
     assert abs(float(M.probability_mass(p, 4, center=torch.tensor([[[5.0]]]))) - 0.85) < 1e-6
 
 
+def test_local_expectation_recovers_sub_hypothesis_depth():
+    hyp = torch.arange(10, dtype=torch.float32)[None, :, None, None].expand(1, 10, 1, 2) * 0.1 + 1.0
+    prob = torch.zeros(1, 10, 1, 2)
+    prob[0, 3:5, 0, 0] = torch.tensor([0.5, 0.5])       # truth halfway between 1.3 and 1.4
+    prob[0, 9, 0, 1], prob[0, 8, 0, 1], prob[0, 0, 0, 1] = 0.6, 0.2, 0.2   # a far outlier, winner at the end
+    center = prob.argmax(1)
+    d = M.local_expectation(prob, hyp, center, radius=1)
+    assert torch.allclose(d[0, 0], torch.tensor([1.35, 1.875]))   # (0.6*1.9 + 0.2*1.8) / 0.8; index 10 outside
+    assert torch.allclose(M.local_expectation(prob, hyp, center, 0), torch.gather(hyp, 1, center[:, None])[:, 0])
+
+
 def test_onednn_conv_equals_reference():
     torch.manual_seed(0)
     c3 = M.Conv3d(3, 5, 3, 2, 1)

@@ -86,10 +86,13 @@ class RMVSNetOptions:
     refine: bool = True
     refine_channels: int = 16
     refine_weight: float = 1.0   # weight of the L1 loss on the refined depth beside cross-entropy
+    subhypothesis_window: int = 1   # depth = expectation over the WTA hypothesis +- this many (0 = plain WTA)
 
     def __post_init__(self) -> None:
         if self.num_depth < 2:
             raise ValueError(f"num_depth must be >= 2, got {self.num_depth}")
+        if self.subhypothesis_window < 0:
+            raise ValueError(f"subhypothesis_window must be >= 0, got {self.subhypothesis_window}")
         if not self.gru_channels:
             raise ValueError("gru_channels must list at least one GRU layer")
 
@@ -181,7 +184,11 @@ class MVSNet(_Padded):
 class RMVSNet(_Padded):
     """Yao et al. 2019: the same features and variance cost, regularised slice by slice along depth by
     stacked convolutional GRUs (one cost slice in memory at a time); trained as classification over
-    hypotheses; winner-take-all depth plus the depth-residual refinement at test time."""
+    hypotheses; winner-take-all depth plus the depth-residual refinement at test time.
+
+    The WTA depth is refined below one hypothesis interval by the expectation over the winning
+    hypothesis and its `subhypothesis_window` neighbours on each side (probabilities renormalised):
+    plain WTA quantises depth to (depth_max - depth_min) / num_depth, 17 mm on our tabletops."""
 
     def __init__(self, opt: RMVSNetOptions):
         super().__init__()
@@ -200,7 +207,7 @@ class RMVSNet(_Padded):
             (M.variance_cost_slice(feats, K, extrinsics, hyp[:, d]) for d in range(hyp.shape[1])))  # (B,D,h,w)
         prob = torch.softmax(logits, dim=1)
         idx = prob.argmax(dim=1, keepdim=True)                                       # winner-take-all
-        depth_lo = torch.gather(hyp, 1, idx).squeeze(1)
+        depth_lo = M.local_expectation(prob, hyp, idx[:, 0], self.opt.subhypothesis_window)
         conf_lo = M.probability_mass(prob, window=4, center=idx[:, 0].to(prob.dtype))
         depth0 = M.upsample(depth_lo, H, W)
         out = {"logits": logits, "hypotheses": hyp, "depth_init": depth0,

@@ -200,6 +200,21 @@ def soft_argmin(prob: torch.Tensor, hyp: torch.Tensor) -> torch.Tensor:
     return (prob * hyp).sum(dim=1)
 
 
+def local_expectation(prob: torch.Tensor, hyp: torch.Tensor, center: torch.Tensor, radius: int) -> torch.Tensor:
+    """Expected depth over the hypotheses center-radius .. center+radius (clipped to [0, D), the
+    probabilities renormalised over that window): sub-hypothesis depth around a winner-take-all index.
+
+    prob, hyp (B,D,h,w); center (B,h,w) long -> (B,h,w). radius 0 is plain winner-take-all.
+    """
+    D = prob.shape[1]
+    offsets = torch.arange(-radius, radius + 1, device=prob.device)[None, :, None, None]
+    idx = center[:, None] + offsets                                   # (B,2r+1,h,w)
+    inside = (idx >= 0) & (idx < D)
+    idx = idx.clamp(0, D - 1)
+    p = torch.gather(prob, 1, idx) * inside
+    return (p * torch.gather(hyp, 1, idx)).sum(1) / p.sum(1).clamp(min=1e-12)
+
+
 def probability_mass(prob: torch.Tensor, window: int = 4, center: torch.Tensor | None = None) -> torch.Tensor:
     """MVSNet's confidence: the probability summed over `window` hypotheses around the estimate.
 

@@ -60,9 +60,10 @@ def usable_samples(arrays: Any) -> np.ndarray:
 
 def train_run(name: str, run: ModelRunConfig, train_arrays: Any, val_arrays: Any | None, out_dir: str | Path,
               log_fn: Callable[[dict[str, float], int], None] | None = None, progress: bool = True,
-              val_samples: int = 8) -> dict[str, Any]:
-    """Train one learned run on `train_arrays` (validated on up to `val_samples` of `val_arrays`);
-    write model.pt, last.pt and train.json into `out_dir`; return the train.json contents."""
+              val_samples: int = 8, validate: Callable[[Any], dict[str, float]] | None = None) -> dict[str, Any]:
+    """Train one learned run on `train_arrays` (validated on up to `val_samples` of `val_arrays`, or
+    by `validate(model) -> metrics` when given); write model.pt, last.pt and train.json into `out_dir`;
+    return the train.json contents."""
     if not run.learned:
         raise ValueError(f"run {name!r}: model {run.model!r} is not learned; nothing to train")
     out_dir = Path(out_dir)
@@ -83,8 +84,7 @@ def train_run(name: str, run: ModelRunConfig, train_arrays: Any, val_arrays: Any
     def sample_batch(rng: np.random.Generator, bs: int):
         return batch_tensors(train_arrays, np.sort(rng.choice(good, size=bs, replace=bs > len(good))))
 
-    validate = None
-    if val_arrays is not None and len(_arrays(val_arrays, "images")) > 0:
+    if validate is None and val_arrays is not None and len(_arrays(val_arrays, "images")) > 0:
         nv = len(_arrays(val_arrays, "images"))
         pick = np.unique(np.linspace(0, nv - 1, min(val_samples, nv)).round().astype(int))   # spread over views
         val = {f: _arrays(val_arrays, f)[pick] for f in FIELDS}

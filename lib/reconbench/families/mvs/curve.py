@@ -1,0 +1,127 @@
+"""Test overall error against training steps, and the budget at which each learned model crosses
+the plane sweep: the measurement behind the report's "training budget" figure.
+
+The default profile trains each learned model for a few hundred steps (the CPU share of the MVS
+stages is about 15 minutes). This module measures, once and longer, how the fused-cloud error on
+the synthetic test scenes falls with training: one run per model through the shared training loop
+(`train.train_run`), whose validation hook here fuses and scores the test scenes every `every`
+steps (DTU-style overall error, as evaluate@mvs computes it). The plane sweep is scored on the same
+scenes with the same fusion. `benchmarks/bench_mvs_steps.py` is the command; its JSON files go to
+`benchmarks/results/mvs_steps/` and the report reads them.
+
+The long run uses one learning-rate schedule over all its steps, so a point at step k is what the
+long run had reached at k, not what a k-step run with its own (cosine) schedule reaches; a crossing
+read off this curve is the budget of the long run's recipe, compared with the default run's
+own result in the report.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import torch
+
+from reconbench.config import params_hash
+from reconbench.families.mvs.config import MVSConfig
+from reconbench.families.mvs.data import load_samples, scene_views
+from reconbench.families.mvs.evaluate import fuse_scene, score_cloud, visible_mesh_points
+from reconbench.families.mvs.train import depth_errors
+
+POINT_KEYS = ("acc", "comp", "overall", "fscore")
+
+
+def test_scorer(cfg: MVSConfig, dataset_dir: Path, scenes_dir: Path, seed: int = 0
+                ) -> Callable[[Any], dict[str, float]]:
+    """A function model -> test metrics: depth maps of every test sample, fused per scene and scored
+    against the visible mesh points (mean over scenes of acc, comp, overall, fscore, in metres), plus
+    the pooled depth MAE / AbsRel."""
+    from reconbench.families.mvs.models import predict
+
+    test = load_samples(dataset_dir, "test")
+    views = {sc: scene_views(test, sc) for sc in test.scenes()}
+    gt = {sc: visible_mesh_points(Path(scenes_dir) / sc / "geometry" / "mesh.ply", v, cfg.eval.gt_points,
+                                  cfg.eval.gt_visibility_tol, seed=seed) for sc, v in views.items()}
+    ec = cfg.eval
+
+    def score(model) -> dict[str, float]:
+        depth, conf = predict(model, test, batch_size=ec.batch_size, on_bad="skip")
+        per_scene = []
+        for sc, v in views.items():
+            cloud = fuse_scene(v, depth[v["index"]], conf[v["index"]], cfg.fusion)
+            per_scene.append(score_cloud(cloud.points, gt[sc], ec.spacing, ec.outlier_cut, ec.fscore_tau))
+        out = {k: float(np.nanmean([s[k] for s in per_scene])) for k in POINT_KEYS}
+        return {**out, **depth_errors(depth, test.depth_gt, test.depth_min, test.depth_max)}
+
+    return score
+
+
+def crossing_step(points: list[dict], baseline: float, key: str = "overall") -> int | None:
+    """The first measured step whose `key` is below `baseline` (None if none is)."""
+    for p in points:
+        if np.isfinite(p.get(key, np.nan)) and p[key] < baseline:
+            return int(p["step"])
+    return None
+
+
+def measure(cfg: MVSConfig, run_name: str, dataset_dir: Path, scenes_dir: Path, work_dir: Path, steps: int,
+            every: int, lr_schedule: str = "constant", threads: int = 1, seed: int = 0,
+            progress: bool = True) -> dict[str, Any]:
+    """Train run `run_name` of cfg.models for `steps` steps, scoring the test scenes every `every` steps.
+
+    Checkpoints go to `work_dir/<run>/` (a rerun resumes there). Returns the JSON record: the run's
+    points [{step, train_seconds, acc, comp, overall, fscore, mae, abs_rel}], the plane-sweep baseline
+    on the same scenes, the crossing step, and what was measured (config hash, steps, schedule, threads).
+    """
+    from reconbench.families.mvs.models import build
+    from reconbench.families.mvs.train import train_run
+
+    if run_name not in cfg.models or not cfg.models[run_name].learned:
+        learned = [n for n, r in cfg.models.items() if r.learned]
+        raise ValueError(f"run {run_name!r} is not a learned run of this profile; learned runs: {learned}")
+    baselines = [n for n, r in cfg.models.items() if r.model == "plane_sweep"]
+    if not baselines:
+        raise ValueError("the profile has no plane_sweep run to compare against")
+    torch.set_num_threads(threads)
+    score = test_scorer(cfg, dataset_dir, scenes_dir, seed)
+    baseline = score(build(cfg.models[baselines[0]]))
+    base_run = cfg.models[run_name]
+    run = dataclasses.replace(base_run, train=dataclasses.replace(
+        base_run.train, steps=steps, val_every=every, checkpoint_every=every, lr_schedule=lr_schedule,
+        threads=threads))
+    clock = {"train": 0.0, "mark": time.perf_counter()}
+
+    def validate(model) -> dict[str, float]:
+        clock["train"] += time.perf_counter() - clock["mark"]   # training time only, scoring excluded
+        m = score(model)
+        clock["mark"] = time.perf_counter()
+        return {**m, "train_seconds": clock["train"]}
+
+    summary = train_run(run_name, run, load_samples(dataset_dir, "train"), None, Path(work_dir) / run_name,
+                        progress=progress, validate=validate)
+    points = summary["val_history"]
+    return {
+        "run": run_name, "model": run.model, "baseline_run": baselines[0], "baseline": baseline,
+        "points": points, "crossing_step": crossing_step(points, baseline["overall"]),
+        "default_steps": base_run.train.steps, "steps": steps, "every": every, "lr": run.train.lr,
+        "lr_schedule": lr_schedule, "batch_size": run.train.batch_size, "threads": threads,
+        "sec_per_step": points[-1]["train_seconds"] / steps if points and summary["resumed_from"] == 0 else None,
+        "config_hash": curve_config_hash(cfg, run_name),
+    }
+
+
+def curve_config_hash(cfg: MVSConfig, run_name: str) -> str:
+    """Hash of what a curve depends on: the tabletop data, dataset, fusion and eval settings, the run's
+    model and options and the baseline's options (not the run's step budget). The report warns when
+    the current profile's hash differs from the measured one."""
+    base = [r for r in cfg.models.values() if r.model == "plane_sweep"]
+    run = cfg.models[run_name]
+    return params_hash({"tabletop": dataclasses.asdict(cfg.tabletop), "data": dataclasses.asdict(cfg.data),
+                        "fusion": dataclasses.asdict(cfg.fusion),
+                        "eval": {k: getattr(cfg.eval, k) for k in ("spacing", "outlier_cut", "fscore_tau", "gt_points",
+                                                                  "gt_visibility_tol")},
+                        "model": run.model, "options": run.options,
+                        "baseline": base[0].options if base else None})
