@@ -126,6 +126,7 @@ stages:
       - data/eval/volumetric
       - reports/metrics/mvs.json
       - data/eval/mvs
+      - benchmarks/results/mvs_steps     # the measured training-budget curves (benchmarks/bench_mvs_steps.py)
     params:
       - profile
       - families

@@ -221,13 +221,13 @@ mvs:
       options: {num_depth: 48, window: 5, best_k: 0, temperature: 0.1, min_texture: 0.01}
     mvsnet:
       model: mvsnet
-      train: {steps: 1000, batch_size: 2, lr: 0.001, lr_schedule: cosine, grad_clip: 1.0, checkpoint_every: 100, val_every: 200,
-        log_every: 10, seed: 0, threads: 1}
+      train: {steps: 1500, batch_size: 2, lr: 0.001, lr_schedule: cosine, grad_clip: 1.0, checkpoint_every: 100, val_every: 250,
+        log_every: 10, seed: 0, threads: 0}
       options: {num_depth: 48, feat_base: 8, feat_out: 16, reg_base: 8, refine: true, refine_channels: 16}
     rmvsnet:
       model: rmvsnet
-      train: {steps: 300, batch_size: 2, lr: 0.001, lr_schedule: cosine, grad_clip: 1.0, checkpoint_every: 100, val_every: 200,
-        log_every: 10, seed: 0, threads: 1}
+      train: {steps: 500, batch_size: 2, lr: 0.001, lr_schedule: cosine, grad_clip: 1.0, checkpoint_every: 100, val_every: 250,
+        log_every: 10, seed: 0, threads: 0}
       options:
         num_depth: 48
         feat_base: 8
@@ -236,10 +236,11 @@ mvs:
         refine: true
         refine_channels: 16
         refine_weight: 1.0
+        subhypothesis_window: 1
     casmvsnet:
       model: casmvsnet
-      train: {steps: 300, batch_size: 2, lr: 0.001, lr_schedule: cosine, grad_clip: 1.0, checkpoint_every: 100, val_every: 150,
-        log_every: 10, seed: 0, threads: 1}
+      train: {steps: 500, batch_size: 2, lr: 0.001, lr_schedule: cosine, grad_clip: 1.0, checkpoint_every: 100, val_every: 250,
+        log_every: 10, seed: 0, threads: 0}
       options:
         num_depth: 48
         hypotheses: [16, 8, 4]

@@ -92,3 +92,23 @@ def test_failing_stage_keeps_earlier_outputs(repro, tmp_path):
         assert tree_digest(root / "data" / "scenes") == before
     finally:
         (root / "params.yaml").write_text(params)
+
+
+def test_budget_benchmark_and_report_section(repro, tmp_path):
+    """benchmarks/bench_mvs_steps.py on the tiny dataset; the report shows the committed curves."""
+    import sys
+
+    import numpy as np
+
+    root, _ = repro
+    proc = subprocess.run([sys.executable, "benchmarks/bench_mvs_steps.py", "--run", "mvsnet", "--steps", "2",
+                           "--every", "1", "--profile", "tiny", "--out", str(tmp_path / "out"),
+                           "--work", str(tmp_path / "work")], cwd=root, env=repo_env(root), capture_output=True,
+                          text=True)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    rec = json.loads((tmp_path / "out" / "mvsnet.json").read_text())
+    assert [p["step"] for p in rec["points"]] == [1, 2]
+    assert np.isfinite(rec["baseline"]["overall"]) and rec["profile"] == "tiny"
+    report = (root / "reports" / "report.md").read_text()
+    assert "Training budget: test overall error against steps" in report and "budget_curves.png" in report
+    assert "Measured with other data/model settings" in report     # committed curves are of the default profile

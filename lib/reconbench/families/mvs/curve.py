@@ -67,6 +67,16 @@ def crossing_step(points: list[dict], baseline: float, key: str = "overall") -> 
     return None
 
 
+def settled_step(points: list[dict], baseline: float, key: str = "overall") -> int | None:
+    """The first measured step from which every later point is below `baseline` (None if the last is not):
+    with a constant learning rate the curve is noisy, and a single early dip is not a budget."""
+    settled = None
+    for p in points:
+        below = np.isfinite(p.get(key, np.nan)) and p[key] < baseline
+        settled = (settled or int(p["step"])) if below else None
+    return settled
+
+
 def measure(cfg: MVSConfig, run_name: str, dataset_dir: Path, scenes_dir: Path, work_dir: Path, steps: int,
             every: int, lr_schedule: str = "constant", threads: int = 1, seed: int = 0,
             progress: bool = True) -> dict[str, Any]:
@@ -106,6 +116,7 @@ def measure(cfg: MVSConfig, run_name: str, dataset_dir: Path, scenes_dir: Path, 
     return {
         "run": run_name, "model": run.model, "baseline_run": baselines[0], "baseline": baseline,
         "points": points, "crossing_step": crossing_step(points, baseline["overall"]),
+        "settled_step": settled_step(points, baseline["overall"]),
         "default_steps": base_run.train.steps, "steps": steps, "every": every, "lr": run.train.lr,
         "lr_schedule": lr_schedule, "batch_size": run.train.batch_size, "threads": threads,
         "sec_per_step": points[-1]["train_seconds"] / steps if points and summary["resumed_from"] == 0 else None,
@@ -117,11 +128,19 @@ def curve_config_hash(cfg: MVSConfig, run_name: str) -> str:
     """Hash of what a curve depends on: the tabletop data, dataset, fusion and eval settings, the run's
     model and options and the baseline's options (not the run's step budget). The report warns when
     the current profile's hash differs from the measured one."""
+    from reconbench.config import from_dict
+    from reconbench.families.mvs.models import OPTIONS
+    from reconbench.families.mvs.plane_sweep import PlaneSweepOptions
+
+    def options(run) -> dict:   # parsed, defaults filled in: an option spelt out at its default is no change
+        cls = OPTIONS.get(run.model, PlaneSweepOptions)
+        return dataclasses.asdict(from_dict(cls, dict(run.options), f"options of {run.model}"))
+
     base = [r for r in cfg.models.values() if r.model == "plane_sweep"]
     run = cfg.models[run_name]
     return params_hash({"tabletop": dataclasses.asdict(cfg.tabletop), "data": dataclasses.asdict(cfg.data),
                         "fusion": dataclasses.asdict(cfg.fusion),
                         "eval": {k: getattr(cfg.eval, k) for k in ("spacing", "outlier_cut", "fscore_tau", "gt_points",
                                                                   "gt_visibility_tol")},
-                        "model": run.model, "options": run.options,
-                        "baseline": base[0].options if base else None})
+                        "model": run.model, "options": options(run),
+                        "baseline": options(base[0]) if base else None})

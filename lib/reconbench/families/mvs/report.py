@@ -3,6 +3,8 @@ tested, depth / real-scene / stereo tables, training curves, depth figures and f
 
 from __future__ import annotations
 
+import json
+import logging
 import math
 import shutil
 from pathlib import Path
@@ -10,8 +12,11 @@ from typing import Any
 
 import yaml
 
+log = logging.getLogger("reconbench.mvs.report")
+
 PUBLISHED = "mvs_dtu_tanks"
 LEARNED = ("mvsnet", "rmvsnet", "casmvsnet")
+CURVES = Path("benchmarks") / "results" / "mvs_steps"   # written by benchmarks/bench_mvs_steps.py
 
 
 def _f(x: Any, scale: float = 1.0, nd: int = 2) -> str:
@@ -125,6 +130,100 @@ def training_figure(metrics: dict, path: Path) -> bool:
     return True
 
 
+def load_curves(root: Path) -> dict[str, dict]:
+    """The long test-error-vs-steps measurements ({run: record}, see curve.measure); {} if none."""
+    out = {}
+    for p in sorted((Path(root) / CURVES).glob("*.json")):
+        try:
+            rec = json.loads(p.read_text())
+            out[rec["run"]] = rec
+        except (OSError, ValueError, KeyError) as e:
+            log.warning("%s: unreadable training-budget curve (%s); rerun benchmarks/bench_mvs_steps.py", p, e)
+    return out
+
+
+def current_curve_hashes(root: Path) -> dict[str, str]:
+    """curve_config_hash of every learned run in the params' active profile ({} if params do not parse)."""
+    from reconbench.config import section as load_section
+    from reconbench.families.mvs.config import MVSConfig
+    from reconbench.families.mvs.curve import curve_config_hash
+
+    try:
+        cfg = load_section(MVSConfig, "mvs", Path(root) / "params.yaml")
+    except (OSError, ValueError) as e:
+        log.warning("params.yaml: cannot check the curves' settings (%s)", e)
+        return {}
+    return {r: curve_config_hash(cfg, r) for r, run in cfg.models.items() if run.learned}
+
+
+def budget_figure(curves: dict[str, dict], metrics: dict, path: Path) -> None:
+    """Test overall error against training steps (long runs), the plane sweep as a dashed line, and
+    each default-profile run's own result as a star at its step budget."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.5, 3.8))
+    colors = {}
+    for r, rec in curves.items():
+        pts = rec["points"]
+        line, = ax.plot([p["step"] for p in pts], [p["overall"] * 1000 for p in pts], marker=".", label=f"{r} (long run)")
+        colors[r] = line.get_color()
+        if rec.get("crossing_step"):
+            ax.axvline(rec["crossing_step"], color=line.get_color(), ls=":", lw=1)
+    base = next(iter(curves.values()))["baseline"]["overall"] * 1000
+    ax.axhline(base, color="k", ls="--", label="plane sweep (same scenes)")
+    for r, m in metrics.items():
+        steps = (m.get("train") or {}).get("steps")
+        if steps and m.get("overall") is not None and math.isfinite(m["overall"]):
+            ax.plot([steps], [m["overall"] * 1000], marker="*", ms=12, color=colors.get(r, "gray"), ls="none",
+                    label=f"{r}: this run ({steps} steps)")
+    ax.set_xlabel("training step")
+    ax.set_ylabel("test overall error (mm)")
+    lo = min(base, *(p["overall"] * 1000 for rec in curves.values() for p in rec["points"]))
+    ax.set_ylim(lo * 0.9, base * 2.2)
+    ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def budget_lines(curves: dict[str, dict], metrics: dict, hashes: dict[str, str]) -> list[str]:
+    """One line per measured run: where its long run crosses the plane sweep, what that costs at this
+    run's measured seconds per step, and whether the curve was measured with the current settings."""
+    from reconbench.families.mvs.curve import settled_step
+
+    out = []
+    for r, rec in curves.items():
+        base = rec["baseline"]["overall"]
+        pts = rec["points"]
+        best = min(pts, key=lambda p: p["overall"]) if pts else None
+        train = (metrics.get(r) or {}).get("train") or {}
+        sps = train["seconds"] / train["steps"] if train.get("seconds") and train.get("steps") else rec.get("sec_per_step")
+        if rec.get("crossing_step"):
+            c = rec["crossing_step"]
+            prev = max([p["step"] for p in pts if p["step"] < c], default=0)
+            cost = f", about {c * sps / 60:.0f} min of training at this run's {sps:.2f} s/step" if sps else ""
+            text = (f"crosses the plane sweep ({_f(base, 1000)} mm) between steps {prev} and {c} "
+                    f"({_f(next(p['overall'] for p in pts if p['step'] == c), 1000)} mm at {c}){cost}")
+            settled = settled_step(pts, base)
+            if settled != c:
+                text += (f"; stays below it from step {settled} on" if settled else
+                         f"; but its last point ({_f(pts[-1]['overall'], 1000)} mm at {pts[-1]['step']}) is above it")
+        else:
+            text = (f"does not cross the plane sweep ({_f(base, 1000)} mm) within {rec['steps']} steps "
+                    f"(best {_f(best['overall'] if best else None, 1000)} mm at step {best['step'] if best else 'n/a'})")
+        here = metrics.get(r, {})
+        mine = (f"; this run: {train.get('steps')} steps, {_f(here.get('overall'), 1000)} mm"
+                if here.get("overall") is not None else "")
+        stale = ("" if hashes.get(r) in (None, rec.get("config_hash")) else
+                 " **Measured with other data/model settings than this profile's: rerun the benchmark.**")
+        out.append(f"- {r}: {text}{mine}.{stale}")
+    return out
+
+
 def section(metrics: dict, ctx, fig_dir: Path) -> str:
     """Markdown of the MVS section; copies the evaluate stage's figures into `fig_dir` (reports/figures/mvs)."""
     fig_dir = Path(fig_dir)
@@ -197,6 +296,19 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
         lines += ["", "### Training", "", "Validation depth MAE against training steps; the dashed line is the "
                   "plane sweep's MAE on the same validation views.", "", *crossings(metrics), "",
                   f"![training curves]({rel}/training_curves.png)"]
+    curves = load_curves(Path(ctx.root))
+    if curves:
+        budget_figure(curves, metrics, fig_dir / "budget_curves.png")
+        rec = next(iter(curves.values()))
+        lines += ["", "### Training budget: test overall error against steps", "",
+                  "The default profile trains for a few hundred steps (about 15 CPU minutes for the whole family). "
+                  "Measured once, longer (`benchmarks/bench_mvs_steps.py`): each learned model trained alone "
+                  f"through the shared loop at lr {rec['lr']:g} ({rec['lr_schedule']} schedule), batch "
+                  f"{rec['batch_size']}, {rec['threads']} CPU thread(s), the synthetic test scenes fused and scored "
+                  f"every {rec['every']} steps with this section's fusion and metrics. Stars: this pipeline run's "
+                  "own results at its step budget (cosine schedule).", "",
+                  *budget_lines(curves, metrics, current_curve_hashes(Path(ctx.root))), "",
+                  f"![training budget]({rel}/budget_curves.png)"]
     depth_figs = [p.name for p in figs if p.name.startswith("depth_")]
     if depth_figs:
         lines += ["", "### Depth maps", "", "Reference image, ground-truth depth, predicted depth, absolute error "

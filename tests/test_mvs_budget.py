@@ -1,0 +1,53 @@
+"""The MVS training-budget curve: crossing step, the report's lines and figure (known answers)."""
+
+from __future__ import annotations
+
+import json
+
+from reconbench.families.mvs import report as R
+from reconbench.families.mvs.curve import crossing_step, settled_step
+
+
+def _rec(run, overalls, base=0.004, steps_every=100, config_hash="h1"):
+    pts = [{"step": (i + 1) * steps_every, "overall": o, "train_seconds": (i + 1) * 10.0, "fscore": 0.5, "mae": 0.02}
+           for i, o in enumerate(overalls)]
+    return {"run": run, "model": run, "baseline": {"overall": base}, "points": pts,
+            "crossing_step": crossing_step(pts, base), "steps": len(pts) * steps_every, "every": steps_every,
+            "lr": 1e-3, "lr_schedule": "constant", "batch_size": 2, "threads": 1, "sec_per_step": 0.1,
+            "config_hash": config_hash}
+
+
+def test_crossing_step_is_the_first_point_below_the_baseline():
+    pts = [{"step": 100, "overall": 0.006}, {"step": 200, "overall": float("nan")}, {"step": 300, "overall": 0.0039},
+           {"step": 400, "overall": 0.0041}]
+    assert crossing_step(pts, 0.004) == 300
+    assert crossing_step(pts, 0.003) is None
+    assert crossing_step([], 0.004) is None
+    assert settled_step(pts, 0.004) is None          # the last point is above again
+    assert settled_step(pts[:3], 0.004) == 300
+    assert settled_step(pts + [{"step": 500, "overall": 0.001}], 0.0045) == 300   # 0.0041 < 0.0045 too
+
+
+def test_budget_lines_say_where_each_run_crosses():
+    curves = {"mvsnet": _rec("mvsnet", [0.006, 0.0045, 0.0038]), "rmvsnet": _rec("rmvsnet", [0.009, 0.007]),
+              "casmvsnet": _rec("casmvsnet", [0.0039, 0.0042, 0.0037, 0.0036])}
+    metrics = {"mvsnet": {"model": "mvsnet", "overall": 0.0045, "train": {"steps": 200, "seconds": 60.0}}}
+    lines = R.budget_lines(curves, metrics, {"mvsnet": "h1", "rmvsnet": "other"})
+    mv, rm, cas = lines
+    assert "between steps 0 and 100" in cas and "stays below it from step 300 on" in cas
+    assert "stays below" not in mv
+    assert "between steps 200 and 300" in mv and "3.80 mm at 300" in mv
+    assert "about 2 min of training at this run's 0.30 s/step" in mv      # 300 steps * 60 s / 200 steps
+    assert "this run: 200 steps, 4.50 mm" in mv and "rerun the benchmark" not in mv
+    assert "does not cross" in rm and "best 7.00 mm at step 200" in rm and "rerun the benchmark" in rm
+
+
+def test_report_section_reads_curves_and_draws_the_figure(tmp_path):
+    root = tmp_path / "repo"
+    (root / R.CURVES).mkdir(parents=True)
+    (root / R.CURVES / "mvsnet.json").write_text(json.dumps(_rec("mvsnet", [0.006, 0.0035])))
+    (root / R.CURVES / "broken.json").write_text("{not json")
+    curves = R.load_curves(root)
+    assert list(curves) == ["mvsnet"]
+    R.budget_figure(curves, {"mvsnet": {"overall": 0.005, "train": {"steps": 100}}}, tmp_path / "f.png")
+    assert (tmp_path / "f.png").stat().st_size > 5000
