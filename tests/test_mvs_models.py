@@ -245,6 +245,19 @@ def test_local_expectation_recovers_sub_hypothesis_depth():
     assert torch.allclose(M.local_expectation(prob, hyp, center, 0), torch.gather(hyp, 1, center[:, None])[:, 0])
 
 
+def test_two_hot_targets_have_the_truth_as_expectation():
+    hyp = (torch.arange(5.0)[None, :, None, None] * 0.1 + 1.0).expand(1, 5, 1, 3)
+    gt = torch.tensor([[[1.13, 0.5, 1.4]]])            # inside, below the range, on the last hypothesis
+    t = L.two_hot_targets(gt, hyp)
+    assert torch.allclose(t.sum(1), torch.ones(1, 1, 3))
+    assert torch.allclose(t[0, :, 0, 0], torch.tensor([0.0, 0.7, 0.3, 0.0, 0.0]))
+    assert torch.allclose((t * hyp).sum(1), torch.tensor([[[1.13, 1.0, 1.4]]]))
+    # cross-entropy against its own target distribution is minimal at logits = log(target)
+    logits = torch.log(t.clamp(min=1e-9)).requires_grad_(True)
+    F.cross_entropy(logits, t).backward()
+    assert float(logits.grad.abs().max()) < 1e-6
+
+
 def test_onednn_conv_equals_reference():
     torch.manual_seed(0)
     c3 = M.Conv3d(3, 5, 3, 2, 1)
@@ -325,6 +338,8 @@ def test_run_config_errors():
         from_dict(ModelRunConfig, {"model": "colmap"}, "mvs.models.b")
     run = from_dict(ModelRunConfig, {"model": "rmvsnet", "train": {"steps": 3}, "options": {"num_depth": 32}}, "x")
     assert run.learned and run.train.steps == 3 and not MODELS["plane_sweep"].learned
+    with pytest.raises(ConfigError, match="'nearest' or 'two_hot'"):
+        from_dict(ModelRunConfig, {"model": "rmvsnet", "options": {"label": "soft"}}, "mvs.models.c")
 
 
 def test_cascade_hypotheses_must_divide():

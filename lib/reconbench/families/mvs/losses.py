@@ -67,14 +67,32 @@ def hypothesis_labels(depth_gt: torch.Tensor, hyp: torch.Tensor) -> tuple[torch.
     return idx, valid
 
 
-def rmvsnet_loss(out: dict[str, torch.Tensor], batch: Batch, refine_weight: float = 1.0
+def two_hot_targets(depth_gt: torch.Tensor, hyp: torch.Tensor) -> torch.Tensor:
+    """Target distribution over uniformly spaced hypotheses whose expectation is the ground truth: the
+    mass split between the two hypotheses bracketing it by linear interpolation (all of it on the end
+    hypothesis outside the range). depth_gt (B,h,w), hyp (B,D,h,w) -> (B,D,h,w), rows sum to 1
+    (NaN ground truth gives an arbitrary row; mask it with hypothesis_labels' `valid`)."""
+    D = hyp.shape[1]
+    t = ((torch.nan_to_num(depth_gt, nan=0.0) - hyp[:, 0]) / (hyp[:, 1] - hyp[:, 0])).clamp(0, D - 1)
+    lo = t.floor().long().clamp(max=D - 2)
+    frac = (t - lo).unsqueeze(1)
+    target = torch.zeros_like(hyp)
+    target.scatter_(1, lo.unsqueeze(1), 1 - frac)
+    target.scatter_add_(1, lo.unsqueeze(1) + 1, frac)
+    return target
+
+
+def rmvsnet_loss(out: dict[str, torch.Tensor], batch: Batch, refine_weight: float = 1.0, label: str = "nearest"
                  ) -> tuple[torch.Tensor, dict[str, float]]:
-    """R-MVSNet: cross-entropy over depth hypotheses at cost-volume resolution (one-hot label at the
-    hypothesis nearest the ground truth) + refine_weight * L1 of the refined depth."""
+    """R-MVSNet: cross-entropy over depth hypotheses at cost-volume resolution + refine_weight * L1 of
+    the refined depth. label "nearest": one-hot at the hypothesis nearest the ground truth (R-MVSNet);
+    "two_hot": two_hot_targets, so the probabilities carry the depth below one interval and the
+    local expectation around the winner (RMVSNet.subhypothesis_window) can read it."""
     logits, hyp = out["logits"], out["hypotheses"]
     gt_lo = downsample_gt(batch["depth_gt"], *logits.shape[-2:])
     labels, valid = hypothesis_labels(gt_lo, hyp)
-    ce = F.cross_entropy(logits, labels, reduction="none")
+    target = two_hot_targets(gt_lo, hyp) if label == "two_hot" else labels
+    ce = F.cross_entropy(logits, target, reduction="none")
     ce = torch.where(valid, ce, torch.zeros_like(ce)).sum() / valid.sum().clamp(min=1)
     mask = valid_mask(batch["depth_gt"], batch["depth_min"], batch["depth_max"])
     loss = ce
@@ -104,7 +122,7 @@ def loss_for(model_name: str, options) -> Callable[[dict, Batch], tuple[torch.Te
     if model_name == "mvsnet":
         return mvsnet_loss
     if model_name == "rmvsnet":
-        return lambda out, batch: rmvsnet_loss(out, batch, options.refine_weight)
+        return lambda out, batch: rmvsnet_loss(out, batch, options.refine_weight, options.label)
     if model_name == "casmvsnet":
         return lambda out, batch: casmvsnet_loss(out, batch, tuple(options.stage_weights))
     raise ValueError(f"model {model_name!r} has no loss (is it learned?); learned models: mvsnet, rmvsnet, casmvsnet")

@@ -87,10 +87,13 @@ class RMVSNetOptions:
     refine_channels: int = 16
     refine_weight: float = 1.0   # weight of the L1 loss on the refined depth beside cross-entropy
     subhypothesis_window: int = 1   # depth = expectation over the WTA hypothesis +- this many (0 = plain WTA)
+    label: str = "two_hot"       # cross-entropy target: "nearest" hypothesis (R-MVSNet) | "two_hot" (sub-interval)
 
     def __post_init__(self) -> None:
         if self.num_depth < 2:
             raise ValueError(f"num_depth must be >= 2, got {self.num_depth}")
+        if self.label not in ("nearest", "two_hot"):
+            raise ValueError(f"label must be 'nearest' or 'two_hot', got {self.label!r}")
         if self.subhypothesis_window < 0:
             raise ValueError(f"subhypothesis_window must be >= 0, got {self.subhypothesis_window}")
         if not self.gru_channels:
