@@ -221,12 +221,12 @@ mvs:
       options: {num_depth: 48, window: 5, best_k: 0, temperature: 0.1, min_texture: 0.01}
     mvsnet:
       model: mvsnet
-      train: {steps: 1500, batch_size: 2, lr: 0.001, lr_schedule: cosine, grad_clip: 1.0, checkpoint_every: 100, val_every: 250,
+      train: {steps: 2500, batch_size: 2, lr: 0.001, lr_schedule: cosine, grad_clip: 1.0, checkpoint_every: 250, val_every: 500,
         log_every: 10, seed: 0, threads: 0}
       options: {num_depth: 48, feat_base: 8, feat_out: 16, reg_base: 8, refine: true, refine_channels: 16}
     rmvsnet:
       model: rmvsnet
-      train: {steps: 500, batch_size: 2, lr: 0.001, lr_schedule: cosine, grad_clip: 1.0, checkpoint_every: 100, val_every: 250,
+      train: {steps: 300, batch_size: 2, lr: 0.001, lr_schedule: cosine, grad_clip: 1.0, checkpoint_every: 100, val_every: 150,
         log_every: 10, seed: 0, threads: 0}
       options:
         num_depth: 48
@@ -237,6 +237,7 @@ mvs:
         refine_channels: 16
         refine_weight: 1.0
         subhypothesis_window: 1
+        label: two_hot
     casmvsnet:
       model: casmvsnet
       train: {steps: 500, batch_size: 2, lr: 0.001, lr_schedule: cosine, grad_clip: 1.0, checkpoint_every: 100, val_every: 250,

@@ -51,3 +51,18 @@ def test_report_section_reads_curves_and_draws_the_figure(tmp_path):
     assert list(curves) == ["mvsnet"]
     R.budget_figure(curves, {"mvsnet": {"overall": 0.005, "train": {"steps": 100}}}, tmp_path / "f.png")
     assert (tmp_path / "f.png").stat().st_size > 5000
+
+
+def test_claims_compare_casmvsnet_with_full_resolution_mvsnet():
+    metrics = {"plane_sweep": {"model": "plane_sweep", "overall": 0.004},
+               "mvsnet": {"model": "mvsnet", "overall": 0.0039, "peak_mem_mb": 300.0, "sec_per_view": 0.15,
+                          "full_res_bench": {"peak_mem_mb": 900.0, "forward_mem_mb": 600.0, "sec_per_view": 2.0}},
+               "casmvsnet": {"model": "casmvsnet", "overall": 0.0041, "peak_mem_mb": 330.0, "forward_mem_mb": 100.0,
+                             "sec_per_view": 0.3}}
+    lines = R.claims(metrics)
+    assert any("mvsnet beats" in x and "**holds**" in x for x in lines)
+    assert any("casmvsnet beats" in x and "**does not hold**" in x for x in lines)
+    assert any(x.startswith("- CasMVSNet uses less peak memory") and "does not hold" in x for x in lines)
+    full = [x for x in lines if "equal final resolution" in x]
+    assert len(full) == 3 and all("**holds**" in x for x in full)
+    assert "(330.000 vs 900.000)" in full[0]

@@ -82,6 +82,16 @@ def claims(metrics: dict) -> list[str]:
         r = cmp(a, b, key, less)
         if r:
             out.append(f"- {text}: {r}.")
+    full = by_model.get("mvsnet", (None, {}))[1].get("full_res_bench")
+    if full and "casmvsnet" in by_model:
+        cas = by_model["casmvsnet"][1]
+        for key, text in (("peak_mem_mb", "peak memory (MB)"), ("forward_mem_mb", "forward-pass memory (MB)"),
+                          ("sec_per_view", "time (s per depth map)")):
+            x, y = cas.get(key), full.get(key)
+            if x is not None and y is not None:
+                out.append(f"- At equal final resolution (MVSNet with its cost volume at full resolution, as "
+                           f"CasMVSNet's last stage; same D, benchmark only): CasMVSNet uses less {text}: "
+                           f"**{'holds' if x < y else 'does not hold'}** ({_f(x, 1, 3)} vs {_f(y, 1, 3)}).")
     return out
 
 
@@ -299,14 +309,13 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
     curves = load_curves(Path(ctx.root))
     if curves:
         budget_figure(curves, metrics, fig_dir / "budget_curves.png")
-        rec = next(iter(curves.values()))
+        how = "; ".join(f"{r}: {c['steps']} steps, scored every {c['every']}, lr {c['lr']:g} ({c['lr_schedule']}), "
+                        f"batch {c['batch_size']}, {c['threads']} thread(s)" for r, c in curves.items())
         lines += ["", "### Training budget: test overall error against steps", "",
-                  "The default profile trains for a few hundred steps (about 15 CPU minutes for the whole family). "
-                  "Measured once, longer (`benchmarks/bench_mvs_steps.py`): each learned model trained alone "
-                  f"through the shared loop at lr {rec['lr']:g} ({rec['lr_schedule']} schedule), batch "
-                  f"{rec['batch_size']}, {rec['threads']} CPU thread(s), the synthetic test scenes fused and scored "
-                  f"every {rec['every']} steps with this section's fusion and metrics. Stars: this pipeline run's "
-                  "own results at its step budget (cosine schedule).", "",
+                  "This run trains each learned model for its `train.steps` (stars; cosine schedule). How the test "
+                  "error falls with more training was measured once, longer (`benchmarks/bench_mvs_steps.py`): each "
+                  "learned model trained alone through the shared loop, the synthetic test scenes fused and scored "
+                  f"with this section's fusion and metrics ({how}).", "",
                   *budget_lines(curves, metrics, current_curve_hashes(Path(ctx.root))), "",
                   f"![training budget]({rel}/budget_curves.png)"]
     depth_figs = [p.name for p in figs if p.name.startswith("depth_")]
