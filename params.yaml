@@ -496,9 +496,11 @@ profiles:
         plane_sweep:
           options: {num_depth: 192, window: 7}
         mvsnet:
+          device: auto      # CUDA when torch sees one (the large profile is for a GPU box)
           train: {steps: 20000, batch_size: 4, checkpoint_every: 1000, val_every: 1000, log_every: 50, threads: 0}
           options: {num_depth: 192, feat_base: 8, feat_out: 32, reg_base: 8, refine_channels: 32}
         rmvsnet:
+          device: auto      # CUDA when torch sees one (the large profile is for a GPU box)
           train: {steps: 20000, batch_size: 4, checkpoint_every: 1000, val_every: 1000, log_every: 50, threads: 0}
           options:
             num_depth: 192
@@ -507,6 +509,7 @@ profiles:
             gru_channels: [16, 4, 2]
             refine_channels: 32
         casmvsnet:
+          device: auto      # CUDA when torch sees one (the large profile is for a GPU box)
           train: {steps: 20000, batch_size: 4, checkpoint_every: 1000, val_every: 1000, log_every: 50, threads: 0}
           options:
             num_depth: 192

@@ -486,3 +486,15 @@ def test_training_skips_bad_samples(caplog):
     with caplog.at_level(logging.WARNING):
         assert usable_samples(s).tolist() == [0]
     assert "toy_7_1/view0" in caplog.text and "all-black" in caplog.text
+
+
+def test_device_param():
+    with pytest.raises(ConfigError, match="device must be one of"):
+        from_dict(ModelRunConfig, {"model": "mvsnet", "device": "gpu"}, "mvs.models.d")
+    from reconbench.training import resolve_device
+
+    assert resolve_device("cpu").type == "cpu"
+    assert resolve_device("auto").type == ("cuda" if torch.cuda.is_available() else "cpu")
+    if not torch.cuda.is_available():
+        with pytest.raises(ValueError, match="no CUDA device"):
+            resolve_device("cuda")

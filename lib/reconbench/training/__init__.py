@@ -1,3 +1,3 @@
-from reconbench.training.loop import TrainConfig, TrainingError, TrainResult, train
+from reconbench.training.loop import DEVICES, TrainConfig, TrainingError, TrainResult, resolve_device, train
 
-__all__ = ["TrainConfig", "TrainResult", "TrainingError", "train"]
+__all__ = ["DEVICES", "TrainConfig", "TrainResult", "TrainingError", "resolve_device", "train"]

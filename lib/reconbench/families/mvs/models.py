@@ -27,7 +27,7 @@ from tqdm.auto import tqdm
 
 from reconbench.config import ConfigError, from_dict
 from reconbench.families import ModelSpec
-from reconbench.training import TrainConfig
+from reconbench.training import DEVICES, TrainConfig, resolve_device
 from reconbench.families.mvs import modules as M
 
 log = logging.getLogger(__name__)
@@ -42,10 +42,13 @@ class ModelRunConfig:
     model: str = "mvsnet"                       # a key of MODELS
     train: TrainConfig = field(default_factory=TrainConfig)
     options: dict[str, Any] = field(default_factory=dict)   # the model's options dataclass, as a dict
+    device: str = "cpu"                         # "auto" (CUDA when available), "cpu" or "cuda": training and prediction
 
     def __post_init__(self) -> None:
         if self.model not in MODELS:
             raise ValueError(f"model {self.model!r} is not registered; valid models: {sorted(MODELS)}")
+        if self.device not in DEVICES:
+            raise ValueError(f"device must be one of {list(DEVICES)}, got {self.device!r}")
         # parse the options now, so a misspelt option fails when params are read, not mid-training
         if self.model in OPTIONS:
             from_dict(OPTIONS[self.model], self.options, f"options of model {self.model!r}")
@@ -315,8 +318,14 @@ def load_model(run: ModelRunConfig, run_dir: str | Path) -> nn.Module:
             raise FileNotFoundError(f"{path}: no trained weights for model {run.model!r}; run the train@mvs stage")
         model.load_state_dict(torch.load(path, map_location="cpu", weights_only=True))
     if isinstance(model, nn.Module):
-        model.eval()
+        model.to(resolve_device(run.device)).eval()
     return model
+
+
+def model_device(model) -> torch.device:
+    """Where a model's parameters live (the CPU for a model without any, e.g. the plane sweep)."""
+    p = next(model.parameters(), None) if isinstance(model, nn.Module) else None
+    return p.device if p is not None else torch.device("cpu")
 
 
 # ----------------------------------------------------------------------------- prediction
@@ -355,12 +364,13 @@ def predict(model, arrays, batch_size: int = 1, on_bad: str = "raise", progress:
     was_training = getattr(model, "training", False)
     if isinstance(model, nn.Module):
         model.eval()
+    dev = model_device(model)
     with torch.no_grad():
         for s in tqdm(range(0, len(good), batch_size), desc="predict", disable=not progress, mininterval=2.0):
             idx = good[s:s + batch_size]
-            t = lambda a: torch.as_tensor(np.ascontiguousarray(a[idx]), dtype=torch.float32)
+            t = lambda a: torch.as_tensor(np.ascontiguousarray(a[idx]), dtype=torch.float32).to(dev)
             out = model(t(images), t(K), t(E), t(dmin), t(dmax))
-            d, c = out["depth"].numpy(), out["confidence"].numpy()
+            d, c = out["depth"].cpu().numpy(), out["confidence"].cpu().numpy()
             bad = [names[j] for j, dj in zip(idx, d) if not np.all(np.isfinite(dj))]
             if bad:
                 raise M.MVSInputError(f"model produced non-finite depth for sample(s) {bad}; check their "

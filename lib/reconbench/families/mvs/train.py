@@ -18,16 +18,17 @@ from reconbench.atomic import write_json
 from reconbench.families.mvs import losses as L
 from reconbench.families.mvs import modules as M
 from reconbench.families.mvs.models import ModelRunConfig, build, count_parameters, predict, _arrays
-from reconbench.training import train
+from reconbench.training import resolve_device, train
 
 log_module = logging.getLogger(__name__)
 
 FIELDS = ("images", "intrinsics", "extrinsics", "depth_min", "depth_max", "depth_gt")
 
 
-def batch_tensors(arrays: Any, idx: np.ndarray) -> dict[str, torch.Tensor]:
-    """The samples `idx` of MVSBatchArrays (or a dict of its fields) as float32 tensors."""
-    return {k: torch.as_tensor(np.ascontiguousarray(_arrays(arrays, k)[idx]), dtype=torch.float32) for k in FIELDS}
+def batch_tensors(arrays: Any, idx: np.ndarray, device: torch.device | str = "cpu") -> dict[str, torch.Tensor]:
+    """The samples `idx` of MVSBatchArrays (or a dict of its fields) as float32 tensors on `device`."""
+    return {k: torch.as_tensor(np.ascontiguousarray(_arrays(arrays, k)[idx]), dtype=torch.float32).to(device)
+            for k in FIELDS}
 
 
 def depth_errors(pred: np.ndarray, gt: np.ndarray, depth_min: np.ndarray, depth_max: np.ndarray) -> dict[str, float]:
@@ -73,7 +74,8 @@ def train_run(name: str, run: ModelRunConfig, train_arrays: Any, val_arrays: Any
     good = usable_samples(train_arrays)
     if len(good) == 0:
         raise ValueError(f"run {name!r}: none of the {n} train samples is usable (see the warnings above)")
-    model = build(run)
+    device = resolve_device(run.device)
+    model = build(run).to(device)
     opts = model.opt
     loss_of = L.loss_for(run.model, opts)
 
@@ -82,7 +84,7 @@ def train_run(name: str, run: ModelRunConfig, train_arrays: Any, val_arrays: Any
         return loss_of(out, batch)
 
     def sample_batch(rng: np.random.Generator, bs: int):
-        return batch_tensors(train_arrays, np.sort(rng.choice(good, size=bs, replace=bs > len(good))))
+        return batch_tensors(train_arrays, np.sort(rng.choice(good, size=bs, replace=bs > len(good))), device)
 
     if validate is None and val_arrays is not None and len(_arrays(val_arrays, "images")) > 0:
         nv = len(_arrays(val_arrays, "images"))
@@ -97,7 +99,7 @@ def train_run(name: str, run: ModelRunConfig, train_arrays: Any, val_arrays: Any
                    progress=progress)
     summary = {
         "run": name, "model": run.model, "options": dataclasses.asdict(opts),
-        "train": dataclasses.asdict(run.train), "parameters": count_parameters(model),
+        "train": dataclasses.asdict(run.train), "parameters": count_parameters(model), "device": str(device),
         **{k: v for k, v in dataclasses.asdict(result).items()},
         "final_val": result.val_history[-1] if result.val_history else None,
     }

@@ -343,9 +343,9 @@ def build_model(run: ModelRunConfig, dims: Dims, where: str = "model") -> nn.Mod
 
 
 def resolve_device(run: ModelRunConfig) -> torch.device:
-    if run.device == "cuda" and not torch.cuda.is_available():
-        raise ValueError("device 'cuda' was asked for but torch sees no CUDA device; use 'auto' or 'cpu'")
-    return torch.device("cuda" if run.device != "cpu" and torch.cuda.is_available() else "cpu")
+    from reconbench.training import resolve_device as resolve
+
+    return resolve(run.device)
 
 
 def count_params(model: nn.Module) -> int:
