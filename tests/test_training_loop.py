@@ -62,6 +62,24 @@ def test_resume_after_crash_matches_uninterrupted_run(tmp_path):
     assert torch.allclose(model2.weight, ref.weight, atol=1e-6)
 
 
+def test_rerun_of_a_finished_run_reports_the_whole_training(tmp_path):
+    import time
+
+    _, sample, loss_fn = _problem()
+    cfg = TrainConfig(steps=30, batch_size=8, lr=0.01, checkpoint_every=10, val_every=1000, log_every=5)
+
+    def slow_sample(rng, n):
+        time.sleep(0.01)     # >= 0.3 s of training in all
+        return sample(rng, n)
+
+    first = train("lin", torch.nn.Linear(2, 1, bias=False), loss_fn, slow_sample, cfg, tmp_path, progress=False)
+    again = train("lin", torch.nn.Linear(2, 1, bias=False), loss_fn, slow_sample, cfg, tmp_path, progress=False)
+    assert again.resumed_from == 30 and first.seconds >= 0.3
+    assert first.seconds <= again.seconds < first.seconds + 0.2      # not this call's ~0 s
+    assert again.final_loss == first.final_loss and np.isfinite(again.final_loss)
+    assert again.samples_per_sec == pytest.approx(30 * 8 / again.seconds)
+
+
 def test_nan_loss_stops_with_message(tmp_path):
     def loss_fn(model, batch):
         return model(batch).sum() * float("nan"), {}

@@ -104,7 +104,7 @@ def train(
         torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    start, history, val_history = 0, [], []
+    start, history, val_history, seconds_before = 0, [], [], 0.0
     last = ckpt_dir / "last.pt"
     cfg_dict = dataclasses.asdict(cfg)
     if last.exists():
@@ -113,13 +113,16 @@ def train(
             model.load_state_dict(state["model"])
             opt.load_state_dict(state["opt"])
             start, history, val_history = state["step"], state["history"], state["val_history"]
+            seconds_before = float(state.get("seconds", 0.0))
             torch.set_rng_state(state["torch_rng"])
         # a checkpoint from a different config is ignored: training restarts cleanly
 
-    def save(step: int) -> None:
+    def save(step: int, seconds: float | None = None) -> None:
+        seconds = seconds_before + time.perf_counter() - t0 if seconds is None else seconds
         with atomic_path(last) as tmp:
             torch.save({"model": model.state_dict(), "opt": opt.state_dict(), "step": step, "cfg": cfg_dict,
-                        "history": history, "val_history": val_history, "torch_rng": torch.get_rng_state()}, tmp)
+                        "history": history, "val_history": val_history, "torch_rng": torch.get_rng_state(),
+                        "seconds": seconds}, tmp)
 
     t0 = time.perf_counter()
     loss_val = float("nan")
@@ -161,10 +164,13 @@ def train(
             save(done)
     bar.close()
     model.eval()
-    seconds = time.perf_counter() - t0
-    ran = cfg.steps - start
-    save(cfg.steps)
+    # totals over every invocation that trained this run (a resumed or already finished run reports the
+    # whole training, not just this call's share)
+    seconds = seconds_before + time.perf_counter() - t0
+    save(cfg.steps, seconds)
+    if start == cfg.steps and history:
+        loss_val = history[-1]["loss"]
     with atomic_path(ckpt_dir / "model.pt") as tmp:
         torch.save(model.state_dict(), tmp)
-    return TrainResult(cfg.steps, seconds, ran * cfg.batch_size / max(seconds, 1e-9), loss_val, history,
+    return TrainResult(cfg.steps, seconds, cfg.steps * cfg.batch_size / max(seconds, 1e-9), loss_val, history,
                        val_history, start)
