@@ -1,7 +1,6 @@
 """Volumetric networks, training runs, loading and prediction (tiny sizes, seconds on a CPU)."""
 
 import json
-from dataclasses import dataclass
 from types import SimpleNamespace
 
 import numpy as np
@@ -9,33 +8,22 @@ import pytest
 import torch
 
 from reconbench.config import ConfigError, from_dict
+from reconbench.families.volumetric.data import VoxelSplit
 from reconbench.families.volumetric.models import (MODELS, Dims, ModelRunConfig, ResNet18Encoder,
                                                    build_model, count_params, encode_partial)
 from reconbench.families.volumetric.train import check_split, load_model, predict, train_run
 from reconbench.training import TrainingError
 
 
-@dataclass
-class Split:  # the fields of reconbench.families.volumetric.data.VoxelSplit
-    partial: np.ndarray
-    unknown_mask: np.ndarray
-    target: np.ndarray
-    image_leafy: np.ndarray
-    image_leafless: np.ndarray
-    points: np.ndarray
-    tree_id: np.ndarray
-    species: np.ndarray
-    view: np.ndarray
-
-
-def toy_split(n=12, g=8, s=32, p=20, seed=0) -> Split:
+def toy_split(n=12, g=8, s=32, p=20, seed=0) -> VoxelSplit:
     """Random occupied/free/unknown grids whose target is exactly the occupied input voxels (a copy task)."""
     rng = np.random.default_rng(seed)
     u = rng.random((n, g, g, g))
     partial = np.where(u < 0.1, 1.0, np.where(u < 0.6, 0.5, 0.0)).astype(np.float32)
     img = rng.random((n, 3, s, s), dtype=np.float32)
-    return Split(partial, partial == 0.5, (partial == 1).astype(np.uint8), img, img[:, ::-1].copy(),
-                 rng.random((n, p, 3), dtype=np.float32), np.arange(n), np.zeros(n, int), np.zeros(n, int))
+    return VoxelSplit(partial, partial == 0.5, (partial == 1).astype(np.uint8), img, img[:, ::-1].copy(),
+                      rng.random((n, p, 3), dtype=np.float32), np.arange(n), np.zeros(n, int), np.zeros(n, int),
+                      np.array([f"toy_{i:02d}" for i in range(n)]))
 
 
 SMALL_M3D = {"widths": [16, 16], "convs_per_level": 1}  # >= 16 channels: the fast CPU conv3d path
