@@ -312,7 +312,7 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
         how = "; ".join(f"{r}: {c['steps']} steps, scored every {c['every']}, lr {c['lr']:g} ({c['lr_schedule']}), "
                         f"batch {c['batch_size']}, {c['threads']} thread(s)" for r, c in curves.items())
         lines += ["", "### Training budget: test overall error against steps", "",
-                  "This run trains each learned model for its `train.steps` (stars; cosine schedule). How the test "
+                  "This run trains each learned model for its `train.steps` (stars: its own results). How the test "
                   "error falls with more training was measured once, longer (`benchmarks/bench_mvs_steps.py`): each "
                   "learned model trained alone through the shared loop, the synthetic test scenes fused and scored "
                   f"with this section's fusion and metrics ({how}).", "",
