@@ -4,7 +4,9 @@
 scene.json          name, kind, units, up axis, provenance, license, extra metadata
 images/NNNN.png     8-bit RGB
 depth/NNNN.npy      optional, float32 z-depth in metres, NaN = unknown
-masks/NNNN.png      optional
+masks/              optional per-pixel labels at pixel centres, 8-bit grey PNGs:
+  class/NNNN.png      semantic class id (0 = background); names in masks/classes.json `classes`
+  instance/NNNN.png   instance id (0 = background); `instance_class` maps it to its class
 cameras.parquet     one row per view (see CAMERA_COLUMNS); OpenCV axes, world-to-camera R, t
 geometry/           optional: mesh.ply, points.ply, skeleton.parquet, anything else
 ```
@@ -193,6 +195,15 @@ class Scene:
         from PIL import Image
 
         return np.asarray(Image.open(self.image_paths()[i]).convert("RGB"))
+
+    def load_masks(self, i: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """(class (H, W), instance (H, W)) uint8 label maps of view i, or None if the scene has none."""
+        from PIL import Image
+
+        c, n = (self.root / "masks" / sub / f"{i:04d}.png" for sub in ("class", "instance"))
+        if not (c.exists() and n.exists()):
+            return None
+        return np.asarray(Image.open(c)), np.asarray(Image.open(n))
 
     def load_depth(self, i: int) -> np.ndarray | None:
         """(H, W) float32 z-depth of view i in metres (NaN unknown), or None."""

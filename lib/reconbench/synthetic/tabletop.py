@@ -4,7 +4,13 @@ Ingest kind `synthetic_tabletop`. Each scene is about half a metre across and is
 open3d's RaycastingScene (headless, CPU) from views on a hemisphere, with exact cameras, z-depth
 and the ground-truth mesh:
 
-    <name>_NN/images/NNNN.png, depth/NNNN.npy, cameras.parquet, scene.json, geometry/mesh.ply
+    <name>_NN/images/NNNN.png, depth/NNNN.npy, cameras.parquet, scene.json, geometry/mesh.ply,
+              masks/class/NNNN.png, masks/instance/NNNN.png, masks/classes.json
+
+The masks are per-pixel labels at pixel centres (the rays of the depth map), 8-bit single-channel
+PNGs: class 0 background (no hit), 1 table, 2 box, 3 sphere, 4 cylinder (`CLASSES`); instance 0
+background, i + 1 entry i of scene.json `extra.objects` (entry 0 is the table, "ground").
+Adding them left every other output byte-identical (the MVS family reads those).
 
 Shading is Lambertian (view independent, so photo-consistency holds) with a directional light,
 an ambient term and cast shadows. Textures are solid (a function of the 3D point), so no UV
@@ -27,6 +33,8 @@ from reconbench.scene import Camera, SceneInfo, look_at, write_cameras, write_sc
 log = logging.getLogger("reconbench.synthetic.tabletop")
 
 BACKGROUND_RGB = np.array([0.08, 0.08, 0.09])
+CLASSES = ("background", "table", "box", "sphere", "cylinder")
+_KIND_CLASS = {"ground": 1, "box": 2, "sphere": 3, "cylinder": 4}
 
 
 @dataclass
@@ -233,6 +241,16 @@ class TabletopRenderer:
         t = self._cast(o, d)["t"].reshape(cam.height, cam.width)
         return np.where(np.isfinite(t), t, np.nan).astype(np.float32)
 
+    def labels(self, cam: Camera, kinds: list[str]) -> tuple[np.ndarray, np.ndarray]:
+        """(class, instance) uint8 maps (H, W) at pixel centres; `kinds` per object, index 0 the ground."""
+        o, d = pixel_rays(cam, 1)
+        hit = self._cast(o, d)
+        ok = np.isfinite(hit["t"])
+        inst = np.zeros(ok.shape, np.int64)
+        inst[ok] = self.face_object[hit["prim"][ok]] + 1
+        lut = np.array([0] + [_KIND_CLASS[k] for k in kinds])
+        return lut[inst].reshape(cam.height, cam.width).astype(np.uint8), inst.reshape(cam.height, cam.width).astype(np.uint8)
+
     def color(self, cam: Camera, sub: int) -> np.ndarray:
         """(H, W, 3) uint8 image, `sub` x `sub` rays per pixel averaged."""
         o, d = pixel_rays(cam, sub)
@@ -283,6 +301,33 @@ def write_mesh_ply(path: Path, vertices: np.ndarray, faces: np.ndarray) -> None:
         raise OSError(f"{path}: open3d could not write the mesh")
 
 
+def write_masks(scene_dir: Path, view: int, cls: np.ndarray, inst: np.ndarray, compress: int = 3) -> None:
+    """masks/class/NNNN.png and masks/instance/NNNN.png (8-bit grey), written atomically."""
+    from PIL import Image
+
+    from reconbench.atomic import atomic_path
+
+    for sub, arr in (("class", cls), ("instance", inst)):
+        path = Path(scene_dir) / "masks" / sub / f"{view:04d}.png"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_path(path) as tmp:
+            Image.fromarray(arr, "L").save(tmp, format="PNG", compress_level=compress)
+
+
+def write_mask_legend(scene_dir: Path, kinds: list[str]) -> None:
+    """masks/classes.json: class names by id and the class of each instance id."""
+    import json
+
+    from reconbench.atomic import atomic_path
+
+    legend = {"classes": list(CLASSES), "instance_class": [0] + [_KIND_CLASS[k] for k in kinds],
+              "ignore": "none: every pixel is labelled (0 = background)"}
+    path = Path(scene_dir) / "masks" / "classes.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(legend, indent=2) + "\n")
+
+
 def ingest(src, scenes_root: Path, ctx) -> list[str]:
     """Ingest reader for kind `synthetic_tabletop`: write `src.options.n_scenes` scenes `<name>_NN`.
 
@@ -303,6 +348,8 @@ def ingest(src, scenes_root: Path, ctx) -> list[str]:
         for cam in sc["cameras"]:
             save_png(scene_dir / cam.image, sc["renderer"].color(cam, cfg.supersample), compress)
             save_depth(scene_dir, cam.view, sc["renderer"].depth(cam))
+            write_masks(scene_dir, cam.view, *sc["renderer"].labels(cam, sc["kinds"]), compress)
+        write_mask_legend(scene_dir, sc["kinds"])
         write_cameras(scene_dir / "cameras.parquet", sc["cameras"])
         write_mesh_ply(scene_dir / "geometry" / "mesh.ply", sc["vertices"], sc["faces"])
         write_scene_info(scene_dir, SceneInfo(
