@@ -83,12 +83,13 @@ def bench_dataset(cfg, n_trees: int) -> dict:
 
 def bench_m3d(cfg, steps: int, threads: int, widths: list[int] | None = None) -> dict:
     from reconbench.families.volumetric.losses import wbce
-    from reconbench.families.volumetric.models import Dims, build_model
+    from reconbench.families.base import build_model
+    from reconbench.families.volumetric.registry import Dims
 
     torch.set_num_threads(threads)
     run = cfg.models["m3d_s_wbce"]
     if widths:
-        run = dataclasses.replace(run, options={**run.options, "widths": widths})
+        run = dataclasses.replace(run, options=dataclasses.replace(run.options, widths=widths))
     G = cfg.data.grid
     model = build_model(run, Dims(grid=G, image_channels=cfg.data.image_channels, image_size=cfg.data.image_size,
                                   n_points=cfg.data.n_points))

@@ -59,12 +59,13 @@ def _inputs(model: nn.Module, batch: int, grid: int, channels: int, size: int) -
 def _worker(job: dict, queue: mp.Queue) -> None:
     """One measurement in a fresh process, so its peak memory is its own."""
     from reconbench.families.volumetric.losses import wbce, chamfer
-    from reconbench.families.volumetric.models import Dims, ModelRunConfig, build_model, count_params
+    from reconbench.families.base import build_model, count_parameters as count_params
+    from reconbench.families.volumetric.registry import Dims, ModelRunConfig
 
     torch.set_num_threads(job["threads"])
     torch.manual_seed(0)
     dims = Dims(grid=job["grid"], image_channels=job["channels"], image_size=job["size"], n_points=job["points"])
-    model = build_model(ModelRunConfig(model=job["model"], options=job.get("options", {})), dims)
+    model = build_model(ModelRunConfig(model=job["model"], loss=job.get("loss") or ("wbce" if job["model"].startswith("m3d") or job["model"] == "m2d_voxel" else "chamfer"), options=job.get("options", {})), dims)
     base_rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     bs = job["batch"]
     x = _inputs(model, bs, job["grid"], job["channels"], job["size"])

@@ -15,8 +15,9 @@ from reconbench.config import ConfigError, from_dict
 from reconbench.families.mvs import losses as L
 from reconbench.families.mvs import modules as M
 from reconbench.families.mvs.bench import measure, measure_in_subprocess
-from reconbench.families.mvs.models import (MODELS, CasMVSNetOptions, ModelRunConfig, build, load_model,
-                                            predict)
+from reconbench.families.base import build_model, load_model
+from reconbench.families.mvs.models import predict
+from reconbench.families.mvs.registry import MODELS, CasMVSNetOptions, ModelRunConfig
 from reconbench.families.mvs.train import depth_errors, train_run
 from reconbench.training import TrainConfig
 
@@ -286,7 +287,7 @@ def test_conv_gru_is_a_gru():
 @pytest.mark.parametrize("name", LEARNED)
 def test_model_outputs_and_gradients(name):
     s = toy_samples(2, V=3, H=30, W=38, seed=3)                  # not a multiple of 4: padded inside
-    model = MODELS[name].build(SMALL[name])
+    model = MODELS[name].create(SMALL[name])
     out = model(*tensors(s))
     assert out["depth"].shape == out["confidence"].shape == (2, 30, 38)
     conf = out["confidence"].detach()
@@ -303,7 +304,7 @@ def test_model_outputs_and_gradients(name):
 @pytest.mark.parametrize("name", LEARNED)
 def test_prediction_does_not_depend_on_batch(name):
     s = toy_samples(3, V=3, H=32, W=40, seed=4)
-    model = build(ModelRunConfig(model=name, options=SMALL[name]))
+    model = build_model(ModelRunConfig(model=name, options=SMALL[name]), None)
     d1, c1 = predict(model, s, batch_size=1)
     d3, c3 = predict(model, s, batch_size=3)
     assert np.allclose(d1, d3, atol=1e-4) and np.allclose(c1, c3, atol=1e-4)
@@ -311,7 +312,7 @@ def test_prediction_does_not_depend_on_batch(name):
 
 def test_cascade_depth_stays_in_range_and_narrows():
     s = toy_samples(1, V=3, H=32, W=40, seed=5)
-    model = MODELS["casmvsnet"].build(SMALL["casmvsnet"])
+    model = MODELS["casmvsnet"].create(SMALL["casmvsnet"])
     with torch.no_grad():
         out = model(*tensors(s))
     lo, hi = float(s["depth_min"][0]), float(s["depth_max"][0])
@@ -324,7 +325,7 @@ def test_cascade_depth_stays_in_range_and_narrows():
 
 def test_mvsnet_refinement_starts_as_identity():
     s = toy_samples(1, V=3, H=32, W=40, seed=6)
-    out = MODELS["mvsnet"].build(SMALL["mvsnet"])(*tensors(s))
+    out = MODELS["mvsnet"].create(SMALL["mvsnet"])(*tensors(s))
     assert torch.allclose(out["depth"], out["depth_init"])
 
 
@@ -369,7 +370,7 @@ def _bad(kind: str) -> dict:
                                         ("black", "all-black"), ("overlap", "does not overlap")])
 def test_bad_samples_raise_naming_the_sample(kind, match):
     s = _bad(kind)
-    model = MODELS["mvsnet"].build(SMALL["mvsnet"])
+    model = MODELS["mvsnet"].create(SMALL["mvsnet"])
     with pytest.raises(M.MVSInputError, match=f"toy_7_1/view0.*{match}|{match}") as e:
         predict(model, s)
     assert "toy_7_1/view0" in str(e.value)
@@ -378,7 +379,7 @@ def test_bad_samples_raise_naming_the_sample(kind, match):
 def test_bad_samples_skipped_and_logged(caplog):
     s = _bad("range")
     with caplog.at_level(logging.WARNING):
-        depth, conf = predict(MODELS["mvsnet"].build(SMALL["mvsnet"]), s, on_bad="skip")
+        depth, conf = predict(MODELS["mvsnet"].create(SMALL["mvsnet"]), s, on_bad="skip")
     assert "toy_7_1/view0" in caplog.text
     assert np.isfinite(depth[0]).all() and np.isnan(depth[1]).all() and (conf[1] == 0).all()
 
@@ -438,7 +439,7 @@ def test_training_learns_toy_scenes_and_resumes(tmp_path):
     assert saved["model"] == "mvsnet" and saved["steps"] == 60 and saved["parameters"] > 0
     mid = ((va["depth_min"] + va["depth_max"]) / 2)[:, None, None] * np.ones_like(va["depth_gt"])
     trivial = depth_errors(mid, va["depth_gt"], va["depth_min"], va["depth_max"])["mae"]
-    model = load_model(run, out)
+    model = load_model(out, run)
     depth, _ = predict(model, va)
     learned = depth_errors(depth, va["depth_gt"], va["depth_min"], va["depth_max"])["mae"]
     assert learned < 0.6 * trivial, (learned, trivial)
@@ -475,7 +476,7 @@ def test_cascade_confidence_is_informative():
     per-stage probability masses over at most half of each stage's hypotheses)."""
     s = toy_samples(1, V=3, H=32, W=40, seed=8)
     with torch.no_grad():
-        conf = MODELS["casmvsnet"].build(SMALL["casmvsnet"])(*tensors(s))["confidence"]
+        conf = MODELS["casmvsnet"].create(SMALL["casmvsnet"])(*tensors(s))["confidence"]
     assert float(conf.max()) < 0.999 and float(conf.min()) >= 0
 
 

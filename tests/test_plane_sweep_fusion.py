@@ -7,6 +7,9 @@ import pytest
 import torch
 
 from reconbench.families.mvs import fusion, plane_sweep
+from reconbench.families.mvs.registry import MODELS
+
+PS = MODELS["plane_sweep"]
 from reconbench.families.mvs.evaluate import render_points
 from reconbench.config import ConfigError
 
@@ -48,7 +51,7 @@ def test_doctests():
 
 
 def test_plane_sweep_recovers_a_fronto_parallel_plane():
-    model = plane_sweep.build({"num_depth": 41, "window": 5})  # planes every 2.5 cm; 1.5 m is plane 20
+    model = PS.create({"num_depth": 41, "window": 5})  # planes every 2.5 cm; 1.5 m is plane 20
     with torch.no_grad():
         out = model(*plane_sample())
     d = out["depth"][0].numpy()
@@ -61,7 +64,7 @@ def test_plane_sweep_recovers_a_fronto_parallel_plane():
 
 def test_plane_sweep_subplane_refinement_between_planes():
     # 11 planes from 1.04 m in 0.1 m steps: the plane at 1.5 m falls between hypotheses 1.44 and 1.54
-    model = plane_sweep.build({"num_depth": 11})
+    model = PS.create({"num_depth": 11})
     imgs, Ks, Es, _, _ = plane_sample()
     with torch.no_grad():
         out = model(imgs, Ks, Es, torch.tensor([1.04]), torch.tensor([2.04]))  # planes at 1.44, 1.54
@@ -73,16 +76,16 @@ def test_textureless_reference_gets_zero_confidence():
     imgs, Ks, Es, dmin, dmax = plane_sample()
     imgs[:] = 0.5  # flat grey everywhere
     with torch.no_grad():
-        out = plane_sweep.build({})(imgs, Ks, Es, dmin, dmax)
+        out = PS.create({})(imgs, Ks, Es, dmin, dmax)
     assert float(out["confidence"].max()) == 0.0
     assert torch.isfinite(out["depth"]).all()
 
 
 def test_plane_sweep_rejects_bad_options():
     with pytest.raises(ConfigError, match="window"):
-        plane_sweep.build({"window": 4})
+        PS.create({"window": 4})
     with pytest.raises(ConfigError, match="valid keys"):
-        plane_sweep.build({"windw": 5})
+        PS.create({"windw": 5})
 
 
 def test_box_mean_matches_direct_average():

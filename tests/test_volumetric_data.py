@@ -246,17 +246,18 @@ def test_rgbd_and_depth_images_have_the_right_channels(tmp_path):
 
 def oracle(monkeypatch, noise: float = 0.0):
     """Replace the model side with an oracle that returns the ground truth as probabilities."""
+    import reconbench.families.base as base_mod
     import reconbench.families.volumetric.train as train_mod
 
-    def load_model(cfg, ctx, run_name):
-        return SimpleNamespace(run=cfg.models[run_name])
+    def load_model(run_dir, run=None, device=None):
+        return SimpleNamespace(run=run)
 
     def predict(run_name, model, split, batch_size=8, run=None, progress=True):
         if model.run.model in ("m2d_points", "m2d_mesh"):
             return split.points.copy()
         return split.target.astype(np.float32) * 0.8 + 0.1
 
-    monkeypatch.setattr(train_mod, "load_model", load_model)
+    monkeypatch.setattr(base_mod, "load_model", load_model)
     monkeypatch.setattr(train_mod, "predict", predict)
 
 

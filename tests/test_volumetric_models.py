@@ -9,9 +9,11 @@ import torch
 
 from reconbench.config import ConfigError, from_dict
 from reconbench.families.volumetric.data import VoxelSplit
-from reconbench.families.volumetric.models import (MODELS, Dims, ModelRunConfig, ResNet18Encoder,
-                                                   build_model, count_params, encode_partial)
-from reconbench.families.volumetric.train import check_split, load_model, predict, train_run
+from reconbench.families.base import build_model, load_model
+from reconbench.families.base import count_parameters as count_params
+from reconbench.families.volumetric.models import ResNet18Encoder, encode_partial
+from reconbench.families.volumetric.registry import MODELS, Dims, ModelRunConfig
+from reconbench.families.volumetric.train import check_split, predict, train_run
 from reconbench.training import TrainingError
 
 
@@ -55,7 +57,7 @@ def test_resnet18_trunk_has_the_standard_parameter_count():
 @pytest.mark.parametrize("name", sorted(MODELS))
 def test_every_model_builds_and_has_the_output_shape(name):
     dims = Dims(grid=16, image_channels=3, image_size=32, n_points=20)
-    net = build_model(run_of(name, "wbce"), dims).eval()
+    net = build_model(run_of(name, MODELS[name].losses[0]), dims).eval()
     x = torch.rand(2, 16, 16, 16) if net.input_kind == "partial" else torch.rand(2, 3, 32, 32)
     y = net(x)
     want = {"voxel": (2, 16, 16, 16), "points": (2, 20, 3), "mesh": (2, 42, 3)}[net.output_kind]
@@ -83,12 +85,14 @@ def test_grid_not_a_multiple_of_the_stride_is_a_clear_error():
         net(torch.zeros(1, 10, 10, 10))
 
 
-def test_unknown_option_lists_the_valid_ones():
-    run = ModelRunConfig(model="m3d_s", options={"widht": [8]})
-    with pytest.raises(ConfigError, match="widths"):
-        build_model(run, Dims(grid=16))
-    with pytest.raises(ConfigError, match="registered models"):
-        build_model(ModelRunConfig(model="m4d"), Dims(grid=16))
+def test_unknown_option_or_model_fails_when_params_load():
+    params = {"model": "m3d_s", "options": {"widht": [8]}}
+    with pytest.raises(ConfigError, match="valid keys: .*'widths'"):
+        from_dict(ModelRunConfig, params, "volumetric.models.r")
+    with pytest.raises(ConfigError, match="valid keys: .*'pos_weight'"):
+        from_dict(ModelRunConfig, {"model": "m3d_s", "loss_options": {"pos_wieght": 2}}, "volumetric.models.r")
+    with pytest.raises(ConfigError, match="valid models"):
+        from_dict(ModelRunConfig, {"model": "m4d"}, "volumetric.models.r")
 
 
 def test_m3d_learns_the_copy_task(tmp_path):
@@ -119,24 +123,30 @@ def test_train_load_predict_round_trip(tmp_path, model, loss):
     split = toy_split()
     run = run_of(model, loss, steps=2, image="leafless")
     train_run(model, run, split, split, tmp_path / "models" / model, progress=False)
-    cfg, ctx = SimpleNamespace(models={model: run}), SimpleNamespace(models=tmp_path / "models")
-    net = load_model(cfg, ctx, model)
+    net = load_model(tmp_path / "models" / model, run)
     out = predict(model, net, split, batch_size=5, progress=False)
     if net.output_kind == "voxel":
         assert out.shape == split.target.shape and out.min() >= 0 and out.max() <= 1
     else:
         assert out.shape[0] == 12 and out.shape[2] == 3
-    # predictions come from the saved weights, and M2D reads the image the run names
+    # the loaded weights are the trained ones (not the seeded initialisation a fresh build gives),
+    # and M2D reads the image the run names
+    saved = torch.load(tmp_path / "models" / model / "model.pt", weights_only=True)
+    dims = Dims(**json.loads((tmp_path / "models" / model / "run.json").read_text())["dims"])
+    fresh = build_model(run, dims).eval()
+    assert all(torch.equal(v, saved[k]) for k, v in net.state_dict().items())
+    assert any(not torch.equal(v, fresh.state_dict()[k]) for k, v in saved.items() if v.is_floating_point())
     x = torch.from_numpy(split.image_leafless[:2] if net.input_kind == "image" else split.partial[:2])
-    y = net(x)
+    fresh.load_state_dict(saved)
+    y = fresh(x)
     ref = torch.sigmoid(y) if net.output_kind == "voxel" else y
     np.testing.assert_allclose(out[:2], ref.detach().numpy(), atol=1e-5)
 
 
 def test_mismatched_loss_and_bad_inputs_are_rejected(tmp_path):
     split = toy_split()
-    with pytest.raises(ConfigError, match="outputs points"):
-        train_run("x", run_of("m2d_points", "wbce"), split, None, tmp_path, progress=False)
+    with pytest.raises(ConfigError, match="does not fit m2d_points"):
+        run_of("m2d_points", "wbce")
     split.partial[3, 0, 0, 0] = np.nan
     with pytest.raises(ValueError, match="sample 3"):
         check_split(split, "train split")
@@ -163,7 +173,7 @@ def test_load_model_refuses_weights_of_another_config(tmp_path):
     run = run_of("m3d_s", "bce", steps=1)
     train_run("r", run, split, None, tmp_path / "r", progress=False)
     other = run_of("m3d_s", "bce", steps=1, options={"widths": [16, 16, 16]})
-    with pytest.raises(ValueError, match="different config"):
-        load_model(SimpleNamespace(models={"r": other}), SimpleNamespace(models=tmp_path), "r")
-    with pytest.raises(FileNotFoundError, match="no trained model"):
-        load_model(SimpleNamespace(models={"q": run}), SimpleNamespace(models=tmp_path), "q")
+    with pytest.raises(ValueError, match="another config"):
+        load_model(tmp_path / "r", other)
+    with pytest.raises(FileNotFoundError, match="no trained run"):
+        load_model(tmp_path / "q", run)

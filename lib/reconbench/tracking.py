@@ -98,6 +98,47 @@ class Tracker:
         if self._mlflow:
             self._mlflow.set_tags(tags)
 
+    @contextlib.contextmanager
+    def child_run(self, name: str, params: dict[str, Any]) -> Iterator["ModelRunTracker | None"]:
+        """A nested MLflow run for one model run of a family stage (FAILED if the body raises), so the
+        MLflow UI's compare view puts the models of a family side by side. Yields None when not tracking."""
+        if not self._mlflow:
+            yield None
+            return
+        mlflow = self._mlflow
+        parent = mlflow.active_run()
+        tags = {k: v for k, v in (parent.data.tags if parent else {}).items() if not k.startswith("mlflow.")}
+        tags.update({"model_run": name, "parent_stage": tags.get("stage", "")})
+        mlflow.start_run(run_name=name, nested=True, tags=tags)
+        child = ModelRunTracker(mlflow)
+        try:
+            child.log_params(params)
+            yield child
+        except BaseException:
+            mlflow.end_run(status="FAILED")
+            raise
+        mlflow.end_run(status="FINISHED")
+
+
+class ModelRunTracker(Tracker):
+    """The tracker of one model run (a child run): also logs the trained weights as an MLflow model."""
+
+    def log_model(self, run_dir: str | Path) -> None:
+        """Log the run folder's trained model (families.base.load_model) as an MLflow PyTorch model, with
+        run.json and train.json beside it."""
+        if not self._mlflow:
+            return
+        import mlflow.pytorch
+        import torch
+
+        from reconbench.families.base import load_model
+
+        run_dir = Path(run_dir)
+        model = load_model(run_dir, device="cpu")
+        extra = [str(p) for p in (run_dir / "run.json", run_dir / "train.json") if p.is_file()]
+        mlflow.pytorch.log_model(model, name="model", pip_requirements=[f"torch=={torch.__version__.split('+')[0]}"],
+                                 extra_files=extra)
+
 
 def _key(k: str) -> str:
     # MLflow keys allow alphanumerics, _ - . space / only

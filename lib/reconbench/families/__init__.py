@@ -1,17 +1,9 @@
 """Model-family registry, as data (the nerfstudio method-registry idea).
 
-A family is a subpackage `reconbench.families.<name>` with the same small surface:
-
-- `config.<FamilySpec.config_class>`  typed config, read from params section `<name>`
-- `dataset.build(cfg, ctx)`      writes `data/datasets/<name>/` (Parquet manifests + array shards)
-- `train.train_all(cfg, ctx)`    trains every model in `cfg.models` into `data/models/<name>/`
-- `evaluate.evaluate_all(cfg, ctx) -> dict`  metrics for `reports/metrics/<name>.json`,
-                                 per-sample Parquet and figures under `data/eval/<name>/`
-- `report.section(metrics, ctx) -> str`      the family's Markdown section of the report
-- `models.MODELS`                dict name -> ModelSpec: adding a model is one entry there
-
-The DVC stages `dataset@<name>`, `train@<name>`, `evaluate@<name>` (dvc.yaml `foreach` over
-params `families`) call these through `stages/family.py`.
+A family is a subpackage `reconbench.families.<name>`; its surface and everything the families share
+(`train_all`, run folders, fingerprints, `load_model`) are in `families/base.py`. The DVC stages
+`dataset@<name>`, `train@<name>`, `evaluate@<name>` (dvc.yaml `foreach`) call it through
+`stages/family.py` and `families/runner.py`.
 """
 
 from __future__ import annotations
@@ -20,7 +12,6 @@ import importlib
 from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
-from typing import Any, Callable
 
 
 @dataclass(frozen=True)
@@ -29,16 +20,6 @@ class FamilySpec:
     seed_doc: str
     summary: str
     config_class: str  # name of the typed config dataclass in `<family>/config.py`
-
-
-@dataclass(frozen=True)
-class ModelSpec:
-    """One registered model: how to build it and what it is."""
-
-    name: str
-    summary: str
-    build: Callable[..., Any]
-    learned: bool = True
 
 
 FAMILIES: dict[str, FamilySpec] = {

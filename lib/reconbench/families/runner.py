@@ -27,7 +27,9 @@ def run_family_step(step: str, family: str, env: StageEnv) -> None:
     if step == "dataset":
         family_module(family, "dataset").build(cfg, ctx)
     elif step == "train":
-        summary = family_module(family, "train").train_all(cfg, ctx, env.tracker.log_metrics)
+        from reconbench.families.base import train_all
+
+        summary = train_all(family_module(family, "train").TRAINING, cfg, ctx, env.tracker)
         if summary:
             env.tracker.log_metrics({"summary": _numeric(summary)})
     else:

@@ -21,44 +21,11 @@ import torch
 from tqdm.auto import tqdm
 
 from reconbench.atomic import atomic_path
+from reconbench.training.config import TrainConfig
 
 
 class TrainingError(RuntimeError):
     pass
-
-
-DEVICES = ("auto", "cpu", "cuda")
-
-
-def resolve_device(device: str) -> torch.device:
-    """A run's `device` param -> torch.device: "auto" = CUDA when torch sees one, else the CPU."""
-    if device not in DEVICES:
-        raise ValueError(f"device must be one of {list(DEVICES)}, got {device!r}")
-    if device == "cuda" and not torch.cuda.is_available():
-        raise ValueError("device 'cuda' was asked for but torch sees no CUDA device; use 'auto' or 'cpu'")
-    return torch.device("cuda" if device != "cpu" and torch.cuda.is_available() else "cpu")
-
-
-@dataclass
-class TrainConfig:
-    steps: int = 1000
-    batch_size: int = 8
-    lr: float = 1e-3
-    weight_decay: float = 0.0
-    lr_schedule: str = "cosine"   # "cosine" | "constant"
-    warmup_steps: int = 0
-    grad_clip: float = 0.0        # 0 = off
-    checkpoint_every: int = 200
-    val_every: int = 200
-    log_every: int = 10
-    seed: int = 0
-    threads: int = 0              # torch intra-op threads; 0 = leave as is
-
-    def __post_init__(self) -> None:
-        if self.steps < 1 or self.batch_size < 1:
-            raise ValueError(f"steps and batch_size must be >= 1 (got {self.steps}, {self.batch_size})")
-        if self.lr_schedule not in ("cosine", "constant"):
-            raise ValueError(f"lr_schedule must be 'cosine' or 'constant', got {self.lr_schedule!r}")
 
 
 @dataclass
@@ -91,12 +58,15 @@ def train(
     validate: Callable[[torch.nn.Module], dict[str, float]] | None = None,
     log: Callable[[dict[str, float], int], None] | None = None,
     progress: bool = True,
+    fingerprint: str | None = None,
 ) -> TrainResult:
     """Train `model` for `cfg.steps` steps.
 
     loss_fn(model, batch) -> (scalar loss, {metric: float}); sample_batch(rng, batch_size) -> batch;
     validate(model) -> {metric: float} (called in eval mode under no_grad).
     Checkpoints go to `ckpt_dir/last.pt`; the final weights to `ckpt_dir/model.pt`.
+    fingerprint: identifies what is being trained (families.base.fingerprint_hash: config, dataset, code,
+    seed); a checkpoint is resumed only when it carries the same one (and the same TrainConfig).
     """
     ckpt_dir = Path(ckpt_dir)
     ckpt_dir.mkdir(parents=True, exist_ok=True)
@@ -109,19 +79,19 @@ def train(
     cfg_dict = dataclasses.asdict(cfg)
     if last.exists():
         state = torch.load(last, map_location="cpu", weights_only=False)
-        if state.get("cfg") == cfg_dict:
+        if state.get("cfg") == cfg_dict and state.get("fingerprint") == fingerprint:
             model.load_state_dict(state["model"])
             opt.load_state_dict(state["opt"])
             start, history, val_history = state["step"], state["history"], state["val_history"]
             seconds_before = float(state.get("seconds", 0.0))
             torch.set_rng_state(state["torch_rng"])
-        # a checkpoint from a different config is ignored: training restarts cleanly
+        # a checkpoint of another config, dataset or code is ignored: training restarts cleanly
 
     def save(step: int, seconds: float | None = None) -> None:
         seconds = seconds_before + time.perf_counter() - t0 if seconds is None else seconds
         with atomic_path(last) as tmp:
             torch.save({"model": model.state_dict(), "opt": opt.state_dict(), "step": step, "cfg": cfg_dict,
-                        "history": history, "val_history": val_history, "torch_rng": torch.get_rng_state(),
+                        "fingerprint": fingerprint, "history": history, "val_history": val_history, "torch_rng": torch.get_rng_state(),
                         "seconds": seconds}, tmp)
 
     t0 = time.perf_counter()
@@ -166,8 +136,9 @@ def train(
     model.eval()
     # totals over every invocation that trained this run (a resumed or already finished run reports the
     # whole training, not just this call's share)
-    seconds = seconds_before + time.perf_counter() - t0
-    save(cfg.steps, seconds)
+    seconds = seconds_before + (time.perf_counter() - t0 if start < cfg.steps else 0.0)
+    if start < cfg.steps:
+        save(cfg.steps, seconds)
     if start == cfg.steps and history:
         loss_val = history[-1]["loss"]
     with atomic_path(ckpt_dir / "model.pt") as tmp:

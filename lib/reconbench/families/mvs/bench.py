@@ -67,7 +67,8 @@ def measure(model_name: str, options: dict | None, H: int, W: int, V: int, runs:
     """Time `runs` forward passes (after `warmup`) of a freshly built model on one (H, W) sample with V
     views, in this process. Returns sec_per_view (median over runs), sec_all, peak_mem_mb,
     forward_mem_mb, threads and the shapes. Call it in a fresh process for meaningful memory."""
-    from reconbench.families.mvs.models import MODELS, count_parameters
+    from reconbench.families.base import count_parameters
+    from reconbench.families.mvs.registry import MODELS
 
     if model_name not in MODELS:
         raise ValueError(f"unknown model {model_name!r}; registered: {sorted(MODELS)}")
@@ -76,7 +77,8 @@ def measure(model_name: str, options: dict | None, H: int, W: int, V: int, runs:
     if threads > 0:
         torch.set_num_threads(threads)
     torch.manual_seed(0)
-    model = MODELS[model_name].build(options or {})
+    spec = MODELS[model_name]
+    model = spec.build(spec.parse_options(options or {}, f"options of model {model_name!r}"), None)
     model.eval()
     inputs = bench_inputs(H, W, V)
     before = rss_peak_mb()

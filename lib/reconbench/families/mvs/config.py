@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from reconbench.families.mvs.models import ModelRunConfig
+from reconbench.families.mvs.registry import ModelRunConfig
 from reconbench.synthetic.tabletop import TabletopConfig
 
 

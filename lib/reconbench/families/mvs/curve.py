@@ -86,7 +86,7 @@ def measure(cfg: MVSConfig, run_name: str, dataset_dir: Path, scenes_dir: Path, 
     points [{step, train_seconds, acc, comp, overall, fscore, mae, abs_rel}], the plane-sweep baseline
     on the same scenes, the crossing step, and what was measured (config hash, steps, schedule, threads).
     """
-    from reconbench.families.mvs.models import build
+    from reconbench.families.base import build_model
     from reconbench.families.mvs.train import train_run
 
     if run_name not in cfg.models or not cfg.models[run_name].learned:
@@ -97,7 +97,7 @@ def measure(cfg: MVSConfig, run_name: str, dataset_dir: Path, scenes_dir: Path, 
         raise ValueError("the profile has no plane_sweep run to compare against")
     torch.set_num_threads(threads)
     score = test_scorer(cfg, dataset_dir, scenes_dir, seed)
-    baseline = score(build(cfg.models[baselines[0]]))
+    baseline = score(build_model(cfg.models[baselines[0]], None))
     base_run = cfg.models[run_name]
     run = dataclasses.replace(base_run, train=dataclasses.replace(
         base_run.train, steps=steps, val_every=every, checkpoint_every=every, lr_schedule=lr_schedule,
@@ -128,13 +128,8 @@ def curve_config_hash(cfg: MVSConfig, run_name: str) -> str:
     """Hash of what a curve depends on: the tabletop data, dataset, fusion and eval settings, the run's
     model and options and the baseline's options (not the run's step budget). The report warns when
     the current profile's hash differs from the measured one."""
-    from reconbench.config import from_dict
-    from reconbench.families.mvs.models import OPTIONS
-    from reconbench.families.mvs.plane_sweep import PlaneSweepOptions
-
     def options(run) -> dict:   # parsed, defaults filled in: an option spelt out at its default is no change
-        cls = OPTIONS.get(run.model, PlaneSweepOptions)
-        return dataclasses.asdict(from_dict(cls, dict(run.options), f"options of {run.model}"))
+        return dataclasses.asdict(run.options)
 
     base = [r for r in cfg.models.values() if r.model == "plane_sweep"]
     run = cfg.models[run_name]

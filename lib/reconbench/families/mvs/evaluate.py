@@ -205,7 +205,8 @@ def depth_figure(path: Path, title: str, image: np.ndarray, gt: np.ndarray, pred
 
 def evaluate_all(cfg: MVSConfig, ctx, progress: bool = True, bench: bool = True) -> dict:
     """Evaluate every run of cfg.models; returns the reports/metrics/mvs.json dict (see module doc)."""
-    from reconbench.families.mvs.models import load_model, predict
+    from reconbench.families.base import model_for_eval
+    from reconbench.families.mvs.models import predict
 
     ec, fc = cfg.eval, cfg.fusion
     splits = list_splits(ctx.dataset)
@@ -228,7 +229,7 @@ def evaluate_all(cfg: MVSConfig, ctx, progress: bool = True, bench: bool = True)
     per_view: list[dict] = []
     predictions: dict[str, dict[str, tuple[np.ndarray, np.ndarray]]] = {}
     for run_name, run in tqdm(list(cfg.models.items()), desc="evaluate mvs runs", disable=not progress):
-        model = load_model(run, Path(ctx.models) / run_name)
+        model = model_for_eval(run, Path(ctx.models) / run_name)
         res: dict = {"model": run.model, "scenes": {}}
         predictions[run_name] = {}
         for split, arrays in loaded.items():

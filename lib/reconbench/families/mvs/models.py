@@ -1,22 +1,9 @@
-"""MVS models, registered as data: plane sweep (classical), MVSNet, R-MVSNet, CasMVSNet.
-
-Every model's forward has one signature (the MVS family contract)::
-
-    model(images (B,V,3,H,W) in [0,1], intrinsics (B,V,3,3) at (H,W), extrinsics (B,V,4,4)
-          world-to-camera, depth_min (B,), depth_max (B,)) -> dict
-
-with at least `depth` (B,H,W) and `confidence` (B,H,W) in [0,1] at full sample resolution,
-plus model-specific entries that its loss in `losses.py` reads. View 0 is the reference.
-
-A run in params is a `ModelRunConfig`: which registered model, its training config, and the
-model's options (each model's options dataclass below; an unknown key is a ConfigError).
-"""
+"""The learned MVS networks: MVSNet, R-MVSNet, CasMVSNet (registered in registry.py, which holds
+their options and the forward contract), and batched prediction for every MVS model."""
 
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -25,113 +12,10 @@ from torch import nn
 import torch.nn.functional as F
 from tqdm.auto import tqdm
 
-from reconbench.config import ConfigError, from_dict
-from reconbench.families import ModelSpec
-from reconbench.training import DEVICES, TrainConfig, resolve_device
 from reconbench.families.mvs import modules as M
+from reconbench.families.mvs.registry import CasMVSNetOptions, MVSNetOptions, RMVSNetOptions
 
 log = logging.getLogger(__name__)
-
-
-# ----------------------------------------------------------------------------- run config
-
-@dataclass
-class ModelRunConfig:
-    """One model run of the MVS family: `models: {<run name>: {model, train, options}}` in params."""
-
-    model: str = "mvsnet"                       # a key of MODELS
-    train: TrainConfig = field(default_factory=TrainConfig)
-    options: dict[str, Any] = field(default_factory=dict)   # the model's options dataclass, as a dict
-    device: str = "cpu"                         # "auto" (CUDA when available), "cpu" or "cuda": training and prediction
-
-    def __post_init__(self) -> None:
-        if self.model not in MODELS:
-            raise ValueError(f"model {self.model!r} is not registered; valid models: {sorted(MODELS)}")
-        if self.device not in DEVICES:
-            raise ValueError(f"device must be one of {list(DEVICES)}, got {self.device!r}")
-        # parse the options now, so a misspelt option fails when params are read, not mid-training
-        if self.model in OPTIONS:
-            from_dict(OPTIONS[self.model], self.options, f"options of model {self.model!r}")
-        elif self.model == "plane_sweep":
-            from reconbench.families.mvs.plane_sweep import PlaneSweepOptions
-            from_dict(PlaneSweepOptions, self.options, "options of model 'plane_sweep'")
-
-    @property
-    def learned(self) -> bool:
-        return MODELS[self.model].learned
-
-
-# ----------------------------------------------------------------------------- options
-
-@dataclass
-class MVSNetOptions:
-    num_depth: int = 48          # D fronto-parallel hypotheses, uniform in depth over [depth_min, depth_max]
-    feat_base: int = 8           # channels of the first feature layer (MVSNet: 8)
-    feat_out: int = 16           # feature channels C at 1/4 resolution (MVSNet: 32)
-    reg_base: int = 8            # channels of the 3D U-Net's first level (MVSNet: 8)
-    refine: bool = True          # depth-residual refinement network
-    refine_channels: int = 16    # MVSNet: 32
-    feature_scale: int = 4       # cost volume at 1/feature_scale resolution (MVSNet: 4; 1 = full, for the benchmark)
-
-    def __post_init__(self) -> None:
-        if self.num_depth < 2:
-            raise ValueError(f"num_depth must be >= 2, got {self.num_depth}")
-        if self.feature_scale not in (1, 2, 4):
-            raise ValueError(f"feature_scale must be 1, 2 or 4, got {self.feature_scale}")
-
-
-@dataclass
-class RMVSNetOptions:
-    num_depth: int = 48
-    feat_base: int = 8
-    feat_out: int = 16
-    gru_channels: list[int] = field(default_factory=lambda: [16, 4, 2])   # R-MVSNet: 16, 4, 2
-    refine: bool = True
-    refine_channels: int = 16
-    refine_weight: float = 1.0   # weight of the L1 loss on the refined depth beside cross-entropy
-    subhypothesis_window: int = 1   # depth = expectation over the WTA hypothesis +- this many (0 = plain WTA)
-    label: str = "two_hot"       # cross-entropy target: "nearest" hypothesis (R-MVSNet) | "two_hot" (sub-interval)
-
-    def __post_init__(self) -> None:
-        if self.num_depth < 2:
-            raise ValueError(f"num_depth must be >= 2, got {self.num_depth}")
-        if self.label not in ("nearest", "two_hot"):
-            raise ValueError(f"label must be 'nearest' or 'two_hot', got {self.label!r}")
-        if self.subhypothesis_window < 0:
-            raise ValueError(f"subhypothesis_window must be >= 0, got {self.subhypothesis_window}")
-        if not self.gru_channels:
-            raise ValueError("gru_channels must list at least one GRU layer")
-
-
-@dataclass
-class CasMVSNetOptions:
-    """A cascade of cost volumes at 1/4, 1/2 and full resolution (CasMVSNet: 48, 32, 8 hypotheses
-    with interval ratios 4, 2, 1 of the finest interval (depth_max - depth_min) / num_depth)."""
-
-    num_depth: int = 48                                                   # finest-interval count over the range
-    hypotheses: list[int] = field(default_factory=lambda: [16, 8, 4])     # per stage, coarse to fine
-    interval_ratios: list[float] = field(default_factory=lambda: [3.0, 1.5, 0.75])
-    feat_base: int = 8
-    reg_base: int = 8
-    stage_weights: list[float] = field(default_factory=lambda: [0.5, 1.0, 2.0])
-
-    def __post_init__(self) -> None:
-        n = len(self.hypotheses)
-        if n < 1 or n > 3 or len(self.interval_ratios) != n or len(self.stage_weights) != n:
-            raise ValueError(f"hypotheses, interval_ratios and stage_weights need the same length 1..3 "
-                             f"(one per stage), got {self.hypotheses}, {self.interval_ratios}, {self.stage_weights}")
-        if any(d < 2 for d in self.hypotheses):
-            raise ValueError(f"every stage needs >= 2 hypotheses, got {self.hypotheses}")
-        # stage 1 must span the whole range: hypotheses[0] * interval_ratios[0] finest intervals == num_depth
-        if abs(self.hypotheses[0] * self.interval_ratios[0] - self.num_depth) > 1e-6:
-            raise ValueError(
-                f"stage 1 must cover the depth range: hypotheses[0] * interval_ratios[0] = "
-                f"{self.hypotheses[0]} * {self.interval_ratios[0]} = {self.hypotheses[0] * self.interval_ratios[0]:g} "
-                f"but num_depth = {self.num_depth}; choose num_depth divisible by interval_ratios[0] and set "
-                f"hypotheses[0] = num_depth / interval_ratios[0]")
-
-
-OPTIONS: dict[str, type] = {"mvsnet": MVSNetOptions, "rmvsnet": RMVSNetOptions, "casmvsnet": CasMVSNetOptions}
 
 
 # ----------------------------------------------------------------------------- models
@@ -141,6 +25,11 @@ class _Padded(nn.Module):
     runs `_forward`, crops every (B,H,W) output back."""
 
     multiple = 4
+
+    @classmethod
+    def build(cls, options: Any, dims: Any = None) -> "_Padded":
+        """The registry's builder: the network from its typed options (the MVS family has no data dims)."""
+        return cls(options)
 
     def forward(self, images, intrinsics, extrinsics, depth_min, depth_max) -> dict[str, torch.Tensor]:
         M.check_shapes(images, intrinsics, extrinsics, depth_min, depth_max)
@@ -264,62 +153,6 @@ class CasMVSNet(_Padded):
         out["depth"] = out[f"depth_stage{len(feats)}"]
         out["confidence"] = conf.clamp(0, 1)           # product over stages: every stage must be sure
         return out
-
-
-# ----------------------------------------------------------------------------- registry
-
-def _options(model: str, options: dict | Any):
-    cls = OPTIONS[model]
-    return options if isinstance(options, cls) else from_dict(cls, dict(options or {}), f"options of model {model!r}")
-
-
-def build_mvsnet(options: dict | MVSNetOptions | None = None) -> MVSNet:
-    return MVSNet(_options("mvsnet", options))
-
-
-def build_rmvsnet(options: dict | RMVSNetOptions | None = None) -> RMVSNet:
-    return RMVSNet(_options("rmvsnet", options))
-
-
-def build_casmvsnet(options: dict | CasMVSNetOptions | None = None) -> CasMVSNet:
-    return CasMVSNet(_options("casmvsnet", options))
-
-
-def build_plane_sweep(options: dict | None = None):
-    """The classical baseline lives in plane_sweep.py (DATA engineer); imported lazily."""
-    from reconbench.families.mvs import plane_sweep
-    return plane_sweep.build(options or {})
-
-
-MODELS: dict[str, ModelSpec] = {
-    "plane_sweep": ModelSpec("plane_sweep", "fronto-parallel plane sweep, windowed NCC, winner-take-all (no learning)",
-                             build_plane_sweep, learned=False),
-    "mvsnet": ModelSpec("mvsnet", "2D CNN features, variance cost volume, 3D U-Net, soft-argmin, refinement",
-                        build_mvsnet),
-    "rmvsnet": ModelSpec("rmvsnet", "MVSNet cost, stacked conv-GRU regularisation along depth, cross-entropy",
-                         build_rmvsnet),
-    "casmvsnet": ModelSpec("casmvsnet", "cascade of cost volumes at 1/4, 1/2, 1 resolution with narrowing ranges",
-                           build_casmvsnet),
-}
-
-
-def build(run: ModelRunConfig) -> nn.Module:
-    """The model of one run, freshly initialised (seeded by run.train.seed)."""
-    torch.manual_seed(run.train.seed)
-    return MODELS[run.model].build(run.options)
-
-
-def load_model(run: ModelRunConfig, run_dir: str | Path) -> nn.Module:
-    """Build the run's model and load `run_dir/model.pt` (learned models); eval mode."""
-    model = build(run)
-    if run.learned:
-        path = Path(run_dir) / "model.pt"
-        if not path.is_file():
-            raise FileNotFoundError(f"{path}: no trained weights for model {run.model!r}; run the train@mvs stage")
-        model.load_state_dict(torch.load(path, map_location="cpu", weights_only=True))
-    if isinstance(model, nn.Module):
-        model.to(resolve_device(run.device)).eval()
-    return model
 
 
 def model_device(model) -> torch.device:

@@ -17,32 +17,14 @@ Same call signature as the learned models:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import Any
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-from reconbench.config import from_dict
 from reconbench.families.mvs import modules as M
-
-
-@dataclass
-class PlaneSweepOptions:
-    num_depth: int = 48          # D planes (the learned models default to 48 too)
-    window: int = 5              # NCC patch side (odd)
-    best_k: int = 0              # aggregate the best k source costs per plane; 0 = mean over all sources
-    temperature: float = 0.1     # of the softmax turning costs into the confidence
-    min_texture: float = 0.01    # reference patch std (intensity in [0,1]) below which confidence = 0
-    eps: float = 1e-4            # added to the NCC variances
-
-    def __post_init__(self) -> None:
-        if self.num_depth < 3:
-            raise ValueError(f"num_depth must be >= 3 (the sub-hypothesis fit needs neighbours), got {self.num_depth}")
-        if self.window < 1 or self.window % 2 == 0:
-            raise ValueError(f"window must be a positive odd number, got {self.window}")
-        if self.best_k < 0 or self.temperature <= 0:
-            raise ValueError(f"need best_k >= 0 and temperature > 0, got {self.best_k}, {self.temperature}")
+from reconbench.families.mvs.registry import PlaneSweepOptions
 
 
 def to_gray(images: torch.Tensor) -> torch.Tensor:
@@ -150,8 +132,6 @@ class PlaneSweep(nn.Module):
         return {"depth": depth, "confidence": conf.clamp(0, 1), "cost": agg}
 
 
-def build(options: dict | PlaneSweepOptions | None = None) -> PlaneSweep:
-    """The plane-sweep model from its options (a dict from params, checked for unknown keys)."""
-    opt = options if isinstance(options, PlaneSweepOptions) else from_dict(
-        PlaneSweepOptions, dict(options or {}), "options of model 'plane_sweep'")
-    return PlaneSweep(opt)
+def build(options: PlaneSweepOptions, dims: Any = None) -> PlaneSweep:
+    """The registry's builder."""
+    return PlaneSweep(options)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from reconbench.families.volumetric.models import ModelRunConfig
+from reconbench.families.volumetric.registry import ModelRunConfig
 from reconbench.training import TrainConfig
 
 SPECIES = ("olive", "maple", "walnut", "pine", "linden")

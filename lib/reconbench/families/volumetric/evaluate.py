@@ -243,8 +243,8 @@ def real_tree_samples(cfg, folder: Path, views: tuple[int, ...] = (0, 6, 12, 18)
 
 def evaluate_all(cfg, ctx, progress: bool = True) -> dict:
     """Score every run of cfg.models on the test split (see the module docstring) -> volumetric.json content."""
-    from reconbench.families.volumetric.models import OUTPUT_OF
-    from reconbench.families.volumetric.train import load_model, predict
+    from reconbench.families.base import load_model
+    from reconbench.families.volumetric.train import predict
 
     val, test = load_split(ctx.dataset, "val"), load_split(ctx.dataset, "test")
     meta = read_meta(ctx.dataset)
@@ -261,8 +261,8 @@ def evaluate_all(cfg, ctx, progress: bool = True) -> dict:
         curves["baselines"][name] = cv
         per_sample[f"{name}_f1"] = ps[:, -1]
     for run_name, run in cfg.models.items():
-        model = load_model(cfg, ctx, run_name)
-        kind = OUTPUT_OF[run.model]
+        model = load_model(Path(ctx.models) / run_name, run)
+        kind = run.spec.output_kind
         key = model_key(run)
         info = {"model_key": key, "model": run.model, "loss": run.loss, "image": run.image, "output": kind}
         train_json = Path(ctx.models) / run_name / "train.json"
@@ -311,13 +311,14 @@ def evaluate_all(cfg, ctx, progress: bool = True) -> dict:
 
 def evaluate_real_trees(cfg, ctx, metrics: dict, progress: bool = True) -> dict:
     """The sim-to-real row: the synthetic-trained run `eval.real_trees.run` completing the laser scans."""
-    from reconbench.families.volumetric.train import load_model, predict
+    from reconbench.families.base import load_model
+    from reconbench.families.volumetric.train import predict
 
     rt = cfg.eval.real_trees
     folder = Path(ctx.shared_data) / rt.folder
     split, rows = real_tree_samples(cfg, folder)
     run = cfg.models[rt.run]
-    model = load_model(cfg, ctx, rt.run)
+    model = load_model(Path(ctx.models) / rt.run, run)
     t_cal = metrics[model_key(run)][run.loss]["threshold_calibrated"]
     pred = predict(rt.run, model, split, cfg.eval.batch_size, run=run, progress=progress)
     thresholds, sweep = list(cfg.eval.thresholds), sweep_grid(cfg)

@@ -8,41 +8,13 @@ Every loss returns a scalar tensor (mean over the batch).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 
-
-@dataclass
-class LossOptions:
-    """Options of the losses (params `volumetric.models.<run>.loss_options`).
-
-    pos_weight:    WBCE weight of occupied voxels relative to free ones; 0 = from the occupancy
-                   frequency f of the training targets: ((1 - f) / f) ** weight_power
-    weight_power:  1 = the full inverse-frequency ratio, 0.5 = its square root (a moderate weight,
-                   which keeps probabilities calibrated enough to threshold)
-    f1_weight:     weight of the soft-F1 term in the hybrid loss (hybrid = WBCE + f1_weight * F1 loss)
-    emd_blur:      geomloss Sinkhorn blur (length scale, grid-cube units) approximating the EMD
-    dcd_alpha:     density-aware Chamfer temperature alpha (Wu et al. 2021 use 1000 on squared
-                   distances of unit-scale shapes; here on plain distances, so ~ 1 / typical spacing)
-    mesh_edge_weight: weight of the mean squared edge length regulariser of the mesh decoder
-    """
-
-    pos_weight: float = 0.0
-    weight_power: float = 0.5
-    f1_weight: float = 1.0
-    emd_blur: float = 0.01
-    dcd_alpha: float = 40.0
-    mesh_edge_weight: float = 0.1
-
-    def __post_init__(self) -> None:
-        if self.pos_weight < 0 or self.weight_power < 0 or self.f1_weight < 0:
-            raise ValueError("pos_weight, weight_power and f1_weight must be >= 0")
-        if self.emd_blur <= 0 or self.dcd_alpha <= 0:
-            raise ValueError("emd_blur and dcd_alpha must be > 0")
+from reconbench.families.volumetric.registry import POINT_LOSSES, VOXEL_LOSSES, LossOptions  # noqa: F401 (re-exported)
 
 
 def occupancy_pos_weight(targets: np.ndarray, power: float = 0.5) -> float:
@@ -168,8 +140,6 @@ def sample_mesh_surface(verts: torch.Tensor, faces: torch.Tensor, n: int, genera
     return t[:, :, 0] + u * (t[:, :, 1] - t[:, :, 0]) + v * (t[:, :, 2] - t[:, :, 0])
 
 
-VOXEL_LOSSES = ("bce", "wbce", "f1", "masked_l1", "hybrid")
-POINT_LOSSES = ("chamfer", "emd", "dcd")
 
 # name -> loss(pred, target, mask, opts, pos_weight); one signature so train.py can call any of them.
 LOSSES: dict[str, Callable[..., torch.Tensor]] = {

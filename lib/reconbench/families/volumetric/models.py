@@ -1,7 +1,6 @@
 """Volumetric-family networks (seed 003, chapter 4): M2D image-to-3D and M3D voxel completion.
 
-Run configs come first in this file because `config.py` (the dataset engineer's) imports
-`ModelRunConfig` from here; the networks follow.
+Their options, data dims and registry entries are in registry.py (pure data, read when params load).
 """
 
 from __future__ import annotations
@@ -13,102 +12,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from reconbench.config import ConfigError, from_dict
-from reconbench.families import ModelSpec
-from reconbench.training import TrainConfig
-
-
-@dataclass
-class ModelRunConfig:
-    """One trained run of the family: params `volumetric.models.<run_name>`.
-
-    model:   a key of MODELS (m2d_voxel, m2d_points, m2d_mesh, m3d_s, m3d_ns, m3d_d)
-    loss:    a key of LOSSES (bce, wbce, f1, masked_l1, hybrid for voxels; chamfer, emd, dcd for points/mesh)
-    image:   which view the M2D models see: "leafy" or "leafless" (ignored by M3D, which reads `partial`)
-    train:   the generic training loop's config
-    options: model options, checked against the model's options dataclass when the model is built
-             (M3DOptions or M2DOptions below; an unknown key is a ConfigError listing the valid ones)
-    loss_options: loss options, checked against LossOptions in losses.py
-    device:  "auto" (CUDA when available, else CPU), "cpu" or "cuda"
-    """
-
-    model: str = "m3d_s"
-    loss: str = "wbce"
-    image: str = "leafy"
-    train: TrainConfig = field(default_factory=TrainConfig)
-    options: dict[str, Any] = field(default_factory=dict)
-    loss_options: dict[str, Any] = field(default_factory=dict)
-    device: str = "auto"
-
-    def __post_init__(self) -> None:
-        if self.device not in ("auto", "cpu", "cuda"):
-            raise ValueError(f"device must be 'auto', 'cpu' or 'cuda', got {self.device!r}")
-        if self.image not in ("leafy", "leafless"):
-            raise ValueError(f"image must be 'leafy' or 'leafless', got {self.image!r}")
-
-
-# ----------------------------------------------------------------------------------------------
-# Options (validated from ModelRunConfig.options with reconbench.config.from_dict)
-# ----------------------------------------------------------------------------------------------
-
-@dataclass
-class M3DOptions:
-    """3D encoder-decoder (seed 4.2). `widths[i]` channels at level i, each level 1/2 the resolution.
-
-    widths:           encoder channels per level (seed, large profile: [64, 128, 256]); the grid size
-                      must be a multiple of 2**len(widths) (the network's stride)
-    convs_per_level:  3x3x3 convolutions per block (seed: 1; 2 with batch norm trains far better here)
-    batch_norm:       BatchNorm3d after every convolution
-    one_hot:          encode the input {free 0, unknown 0.5, occupied 1} as three indicator channels
-                      instead of one scalar channel (the seed feeds the scalar)
-    deep_extra_levels / deep_extra_convs: what M3D-D adds to the same widths (another level at twice
-                      the last width, and more convolutions per block); ignored by m3d_s and m3d_ns
-    """
-
-    widths: list[int] = field(default_factory=lambda: [16, 32, 64])
-    convs_per_level: int = 2
-    batch_norm: bool = True
-    one_hot: bool = True
-    deep_extra_levels: int = 1
-    deep_extra_convs: int = 1
-
-    def __post_init__(self) -> None:
-        if not self.widths or any(w < 1 for w in self.widths):
-            raise ValueError(f"widths must be a non-empty list of positive ints, got {self.widths}")
-        if self.convs_per_level < 1 or self.deep_extra_levels < 0 or self.deep_extra_convs < 0:
-            raise ValueError("convs_per_level must be >= 1 and deep_extra_* >= 0")
-
-
-@dataclass
-class M2DOptions:
-    """ResNet18 image encoder -> latent -> fully connected decoder (seed 4.1).
-
-    base_width:     channels of the first ResNet stage (ResNet18: 64; stages use 1x, 2x, 4x, 8x)
-    latent:         size of the latent vector (seed: 512)
-    hidden:         decoder hidden layer widths after the latent (seed: [1024, 2048, 4096, 4096, 8096])
-    n_vertices_subdiv: icosphere subdivisions of the mesh template (2 -> 162 vertices, 320 faces)
-    template_radius: radius of the template sphere in grid-cube units, centred at (0.5, 0.5, 0.5)
-    """
-
-    base_width: int = 32
-    latent: int = 512
-    hidden: list[int] = field(default_factory=lambda: [512, 1024])
-    n_vertices_subdiv: int = 2
-    template_radius: float = 0.3
-
-    def __post_init__(self) -> None:
-        if self.base_width < 1 or self.latent < 1 or any(h < 1 for h in self.hidden):
-            raise ValueError("base_width, latent and hidden widths must be positive")
-
-
-@dataclass(frozen=True)
-class Dims:
-    """Data shapes a model is built for (read from the dataset, saved with the model)."""
-
-    grid: int                 # G of the (G, G, G) voxel grids
-    image_channels: int = 3   # C of the (C, S, S) images
-    image_size: int = 64      # S
-    n_points: int = 1000      # P of the (P, 3) ground-truth points
+from reconbench.families.volumetric.registry import Dims, M2DOptions, M3DOptions
 
 
 # ----------------------------------------------------------------------------------------------
@@ -184,20 +88,6 @@ class M3D(nn.Module):
                 x = torch.cat([x, skip], dim=1)
             x = block(x)
         return self.head(x).squeeze(1)
-
-
-def _m3d_builder(variant: str) -> Callable[[dict, Dims], M3D]:
-    def build(options: dict, dims: Dims) -> M3D:
-        o = from_dict(M3DOptions, options, f"{variant}.options")
-        widths, convs = list(o.widths), o.convs_per_level
-        if variant == "m3d_d":
-            for _ in range(o.deep_extra_levels):
-                widths.append(widths[-1] * 2)
-            convs += o.deep_extra_convs
-        net = M3D(widths, convs, o.batch_norm, o.one_hot, skips=(variant != "m3d_ns"))
-        net.check_grid(dims.grid)
-        return net
-    return build
 
 
 # ----------------------------------------------------------------------------------------------
@@ -305,48 +195,26 @@ def icosphere_template(subdivisions: int, radius: float) -> tuple[torch.Tensor, 
     return verts, torch.as_tensor(np.asarray(sphere.faces), dtype=torch.int64)
 
 
-def _m2d_builder(kind: str) -> Callable[[dict, Dims], M2D]:
-    def build(options: dict, dims: Dims) -> M2D:
-        return M2D(kind, from_dict(M2DOptions, options, f"m2d_{kind}.options"), dims)
+def build_m3d(variant: str) -> Callable[[M3DOptions, Dims], M3D]:
+    """The registry's builder of an M3D variant ("m3d_s", "m3d_ns", "m3d_d")."""
+    def build(o: M3DOptions, dims: Dims) -> M3D:
+        widths, convs = list(o.widths), o.convs_per_level
+        if variant == "m3d_d":
+            for _ in range(o.deep_extra_levels):
+                widths.append(widths[-1] * 2)
+            convs += o.deep_extra_convs
+        net = M3D(widths, convs, o.batch_norm, o.one_hot, skips=(variant != "m3d_ns"))
+        net.check_grid(dims.grid)
+        return net
     return build
 
 
-# What each model reads from a VoxelSplit and what it outputs (train.py and predict use these).
-INPUT_OF = {"m3d_s": "partial", "m3d_ns": "partial", "m3d_d": "partial",
-            "m2d_voxel": "image", "m2d_points": "image", "m2d_mesh": "image"}
-OUTPUT_OF = {"m3d_s": "voxel", "m3d_ns": "voxel", "m3d_d": "voxel",
-             "m2d_voxel": "voxel", "m2d_points": "points", "m2d_mesh": "mesh"}
-
-MODELS: dict[str, ModelSpec] = {
-    "m3d_s": ModelSpec("m3d_s", "M3D-S: 3D conv encoder-decoder with skip connections (seed M64S)",
-                       _m3d_builder("m3d_s")),
-    "m3d_ns": ModelSpec("m3d_ns", "M3D-NS: the same without skip connections (seed M64NS)",
-                        _m3d_builder("m3d_ns")),
-    "m3d_d": ModelSpec("m3d_d", "M3D-D: deeper, one more level and more convolutions per block (seed M64D)",
-                       _m3d_builder("m3d_d")),
-    "m2d_voxel": ModelSpec("m2d_voxel", "M2D voxel: ResNet18 -> FC decoder -> G^3 occupancy", _m2d_builder("voxel")),
-    "m2d_points": ModelSpec("m2d_points", "M2D points: ResNet18 -> FC decoder -> P x 3 points",
-                            _m2d_builder("points")),
-    "m2d_mesh": ModelSpec("m2d_mesh", "M2D mesh: ResNet18 -> FC decoder -> offsets of a fixed icosphere template",
-                          _m2d_builder("mesh")),
-}
+def build_m2d(kind: str) -> Callable[[M2DOptions, Dims], M2D]:
+    """The registry's builder of an M2D decoder kind ("voxel", "points", "mesh")."""
+    def build(o: M2DOptions, dims: Dims) -> M2D:
+        return M2D(kind, o, dims)
+    return build
 
 
-def build_model(run: ModelRunConfig, dims: Dims, where: str = "model") -> nn.Module:
-    """Build the network of one run for data of shapes `dims` (ValueError/ConfigError on bad options)."""
-    if run.model not in MODELS:
-        raise ConfigError(f"{where}.model: unknown model {run.model!r}; registered models: {sorted(MODELS)}")
-    net = MODELS[run.model].build(run.options, dims)
-    net.input_kind = INPUT_OF[run.model]
-    net.output_kind = OUTPUT_OF[run.model]
-    return net
-
-
-def resolve_device(run: ModelRunConfig) -> torch.device:
-    from reconbench.training import resolve_device as resolve
-
-    return resolve(run.device)
-
-
-def count_params(model: nn.Module) -> int:
-    return sum(p.numel() for p in model.parameters())
+m3d_s, m3d_ns, m3d_d = build_m3d("m3d_s"), build_m3d("m3d_ns"), build_m3d("m3d_d")
+m2d_voxel, m2d_points, m2d_mesh = build_m2d("voxel"), build_m2d("points"), build_m2d("mesh")

@@ -1,17 +1,14 @@
-"""Training, loading and prediction for every run in `volumetric.models` (train@volumetric).
+"""train@volumetric: the family's training hooks for the shared loop (families.base.train_all), and
+prediction for evaluation.
 
-Each run trains through the one generic loop (reconbench.training.train) into
-`ctx.models/<run_name>/`: `last.pt` (checkpoint, resumable), `model.pt` (final weights),
-`run.json` (the run config, data shapes and class weight, written first so a resumed run can tell
-whether its checkpoint is still valid) and `train.json` (the TrainResult summary).
+Each run trains into `ctx.models/<run_name>/` (run.json, last.pt, model.pt, train.json; families.base).
+A voxel batch is {"x", "target", "mask"}, a point/mesh batch {"x", "points"}, drawn uniformly with
+replacement; the WBCE class weight comes from the training targets and is part of the fingerprint.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import json
 import logging
-import time
 from pathlib import Path
 from typing import Any, Callable
 
@@ -19,15 +16,12 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from reconbench.atomic import write_json
-from reconbench.config import ConfigError, from_dict
-from reconbench.families.volumetric.losses import (LOSSES, POINT_LOSSES, VOXEL_LOSSES, LossOptions,
-                                                   mesh_edge_length, occupancy_pos_weight,
+from reconbench.families.base import FamilyTraining, RunHooks, TrainData, array_digest, jsonable
+from reconbench.families.base import train_run as base_train_run
+from reconbench.families.volumetric.losses import (LOSSES, LossOptions, mesh_edge_length, occupancy_pos_weight,
                                                    sample_mesh_surface)
-from reconbench.families.volumetric.models import (MODELS, OUTPUT_OF, Dims, ModelRunConfig, build_model,
-                                                   count_params, resolve_device)
+from reconbench.families.volumetric.registry import MODELS, Dims, ModelRunConfig
 from reconbench.metrics import voxels as voxel_metrics
-from reconbench.training import train
 
 Batch = dict[str, torch.Tensor]
 log_module = logging.getLogger(__name__)
@@ -65,18 +59,6 @@ def check_split(split: Any, where: str) -> None:
             i = int(np.argmin(finite))
             raise ValueError(f"{where}: {field} of sample {i} (tree {split.tree_id[i]}, view {split.view[i]}) "
                              "has NaN/inf values; rebuild the dataset")
-
-
-def check_run(name: str, run: ModelRunConfig) -> None:
-    """The model/loss pairing must make sense: voxel losses for voxel outputs, point losses for points/meshes."""
-    where = f"volumetric.models.{name}"
-    if run.model not in MODELS:
-        raise ConfigError(f"{where}.model: unknown model {run.model!r}; registered: {sorted(MODELS)}")
-    if run.loss not in LOSSES:
-        raise ConfigError(f"{where}.loss: unknown loss {run.loss!r}; registered: {sorted(LOSSES)}")
-    wanted = VOXEL_LOSSES if OUTPUT_OF[run.model] == "voxel" else POINT_LOSSES
-    if run.loss not in wanted:
-        raise ConfigError(f"{where}.loss: {run.model} outputs {OUTPUT_OF[run.model]}s; use one of {list(wanted)}")
 
 
 def model_input(model: torch.nn.Module, run: ModelRunConfig, split: Any) -> np.ndarray:
@@ -163,95 +145,47 @@ def make_validate(model: torch.nn.Module, run: ModelRunConfig, split: Any | None
     return validate
 
 
-def _fingerprint(run: ModelRunConfig, dims: Dims, pos_weight: float) -> dict:
-    return {"run": dataclasses.asdict(run), "dims": dataclasses.asdict(dims), "pos_weight": pos_weight}
-
-
-def train_run(name: str, run: ModelRunConfig, train_split: Any, val_split: Any | None, out_dir: Path,
-              log: Callable[[dict[str, float], int], None] | None = None, progress: bool = True,
-              val_samples: int = 32, checked: bool = False) -> dict:
-    """Train one run into `out_dir`; returns the train.json summary (also written there).
-    `checked`: the splits already passed check_split (train_all checks them once for all runs)."""
-    check_run(name, run)
-    if not checked:
-        check_split(train_split, "train split")
-        if val_split is not None:
-            check_split(val_split, "val split")
-    dims = dims_of(train_split)
-    opts = from_dict(LossOptions, run.loss_options, f"volumetric.models.{name}.loss_options")
-    pos_weight = opts.pos_weight or occupancy_pos_weight(train_split.target, opts.weight_power)
-    torch.manual_seed(run.train.seed)
-    device = resolve_device(run)
-    model = build_model(run, dims, f"volumetric.models.{name}").to(device)
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    fp = _fingerprint(run, dims, pos_weight)
-    run_json = out_dir / "run.json"
-    if run_json.exists() and json.loads(run_json.read_text()) != json.loads(json.dumps(fp)):
-        (out_dir / "last.pt").unlink(missing_ok=True)  # config changed: the checkpoint is not this run's
-    write_json(run_json, fp)
-    result = train(name, model, make_loss_fn(model, run, opts, pos_weight),
-                   make_sample_batch(model, run, train_split, device), run.train, out_dir,
-                   validate=make_validate(model, run, val_split, opts, pos_weight, val_samples),
-                   log=log, progress=progress)
-    summary = {"run": name, "model": run.model, "loss": run.loss, "image": run.image, "device": str(device),
-               "params": count_params(model), "pos_weight": pos_weight, "dims": dataclasses.asdict(dims),
-               **dataclasses.asdict(result)}
-    previous = out_dir / "train.json"
-    if result.resumed_from == result.steps and previous.exists():
-        # nothing left to train: keep the timings of the run that did the work
-        old = json.loads(previous.read_text())
-        summary.update({k: old[k] for k in ("seconds", "samples_per_sec") if k in old})
-    write_json(previous, summary)
-    return summary
-
-
-def train_all(cfg: Any, ctx: Any, log: Callable[[dict[str, float], int], None] | None = None,
-              progress: bool = True) -> dict:
-    """Train every run of `cfg.models` (VolumetricConfig) on the dataset at ctx.dataset -> {run_name: summary}."""
+def load_data(cfg: Any, ctx: Any) -> TrainData:
+    """The train split and (where present) the val split of ctx.dataset, checked once for all runs."""
     from reconbench.families.volumetric.data import load_split
 
-    if not cfg.models:
-        raise ConfigError("volumetric.models is empty: nothing to train")
-    for name, run in cfg.models.items():
-        check_run(name, run)
     train_split = load_split(ctx.dataset, "train")
     try:
         val_split = load_split(ctx.dataset, "val")
     except (FileNotFoundError, KeyError, ValueError) as e:
         log_module.warning("no validation split (%s): training without validation", e)
         val_split = None
-    check_split(train_split, f"{ctx.dataset} train split")
+    return training_data(train_split, val_split, str(ctx.dataset))
+
+
+def training_data(train_split: Any, val_split: Any | None, where: str = "dataset") -> TrainData:
+    check_split(train_split, f"{where} train split")
     if val_split is not None:
-        check_split(val_split, f"{ctx.dataset} val split")
-    out = {}
-    for name, run in cfg.models.items():
-        t0 = time.perf_counter()
-        out[name] = train_run(name, run, train_split, val_split, ctx.models / name, log=log,
-                               progress=progress, checked=True)
-        out[name]["wall_seconds"] = time.perf_counter() - t0
-    return out
+        check_split(val_split, f"{where} val split")
+    return TrainData(train_split, val_split, dims_of(train_split), array_digest(train_split, val_split))
 
 
-def load_model(cfg: Any, ctx: Any, run_name: str) -> torch.nn.Module:
-    """Rebuild a trained run's network from its config and saved data shapes; load model.pt; eval mode."""
-    if run_name not in cfg.models:
-        raise KeyError(f"run {run_name!r} is not in volumetric.models; runs: {sorted(cfg.models)}")
-    run = cfg.models[run_name]
-    folder = Path(ctx.models) / run_name
-    weights, meta = folder / "model.pt", folder / "run.json"
-    if not weights.exists() or not meta.exists():
-        raise FileNotFoundError(f"{folder}: no trained model (model.pt/run.json); run the train@volumetric stage")
-    saved = json.loads(meta.read_text())
-    if saved["run"] != json.loads(json.dumps(dataclasses.asdict(run))):
-        raise ValueError(f"{meta}: run {run_name!r} was trained with a different config than "
-                         f"volumetric.models.{run_name} now has; rerun the train@volumetric stage")
-    dims = Dims(**saved["dims"])
-    model = build_model(run, dims, f"volumetric.models.{run_name}")
-    model.load_state_dict(torch.load(weights, map_location="cpu", weights_only=True))
-    model.to(resolve_device(run))
-    model.run_config = run
-    return model.eval()
+def hooks(name: str, run: ModelRunConfig, model: torch.nn.Module, data: TrainData, device: torch.device,
+          val_samples: int = 32) -> RunHooks:
+    """Loss, batches and validation of one volumetric run."""
+    opts = run.loss_options
+    pos_weight = opts.pos_weight or occupancy_pos_weight(data.train.target, opts.weight_power)
+    return RunHooks(make_loss_fn(model, run, opts, pos_weight), make_sample_batch(model, run, data.train, device),
+                    make_validate(model, run, data.val, opts, pos_weight, val_samples),
+                    summary={"loss": run.loss, "image": run.image, "pos_weight": pos_weight,
+                             "dims": jsonable(data.dims)},
+                    fingerprint={"pos_weight": pos_weight})
+
+
+TRAINING = FamilyTraining("volumetric", MODELS, load_data, hooks,
+                          code=("reconbench.families.volumetric.losses", __name__))
+
+
+def train_run(name: str, run: ModelRunConfig, train_split: Any, val_split: Any | None, out_dir: Path,
+              log: Callable[[dict[str, float], int], None] | None = None, progress: bool = True) -> dict:
+    """Train one run on in-memory splits (tests, benchmarks); returns its train.json summary."""
+    return base_train_run(TRAINING, name, run, training_data(train_split, val_split), out_dir, log=log,
+                          progress=progress)
 
 
 @torch.no_grad()
@@ -259,7 +193,7 @@ def predict(run_name: str, model: torch.nn.Module, split: Any, batch_size: int =
             run: ModelRunConfig | None = None, progress: bool = True) -> np.ndarray:
     """Model outputs for every sample of `split`: (N, G, G, G) float32 probabilities for voxel models,
     (N, P, 3) points for m2d_points, (N, V, 3) vertices (faces: model.faces) for m2d_mesh."""
-    run = run or getattr(model, "run_config", None) or ModelRunConfig(model="m3d_s")
+    run = run or model.run_config
     x_all = model_input(model, run, split)
     model.eval()
     dev = next(model.parameters()).device

@@ -1,0 +1,95 @@
+"""families.base: fingerprints decide what retrains; load_model rebuilds a run from its folder alone."""
+
+import dataclasses
+import importlib
+import json
+import logging
+import sys
+from types import SimpleNamespace
+
+import pytest
+import torch
+
+from reconbench.config import from_dict
+from reconbench.families import base
+from reconbench.families.volumetric import train as vt
+from reconbench.families.volumetric.registry import ModelRunConfig
+from test_volumetric_models import SMALL_M3D, toy_split
+
+torch.set_num_threads(1)
+
+
+def _run(loss="bce", **options):
+    return from_dict(ModelRunConfig, {"model": "m3d_s", "loss": loss, "options": {**SMALL_M3D, **options},
+                                      "train": {"steps": 2, "batch_size": 2, "checkpoint_every": 1}}, "t")
+
+
+@pytest.fixture(scope="module")
+def split():
+    return toy_split(6)
+
+
+def _train_all(cfg, tmp_path, split):
+    training = dataclasses.replace(vt.TRAINING, load_data=lambda c, x: vt.training_data(split, None))
+    return base.train_all(training, cfg, SimpleNamespace(models=tmp_path), progress=False)
+
+
+def test_only_the_changed_run_retrains(tmp_path, split, caplog):
+    cfg = SimpleNamespace(models={"a": _run(), "b": _run("f1")})
+    first = _train_all(cfg, tmp_path, split)
+    assert {n: s["resumed_from"] for n, s in first.items()} == {"a": 0, "b": 0}
+    # change nothing: nothing retrains
+    again = _train_all(cfg, tmp_path, split)
+    assert {n: s["resumed_from"] for n, s in again.items()} == {"a": 2, "b": 2}
+    # change one run's option: only that run starts over, and the log names the option
+    cfg.models["b"] = _run("f1", batch_norm=False)
+    with caplog.at_level(logging.INFO, logger="reconbench.families"):
+        third = _train_all(cfg, tmp_path, split)
+    assert {n: s["resumed_from"] for n, s in third.items()} == {"a": 2, "b": 0}
+    assert "config.options.batch_norm" in caplog.text and "b: training starts over" in caplog.text
+
+
+def test_an_edit_of_the_loss_module_retrains_the_runs_using_it(tmp_path, split, monkeypatch, caplog):
+    cfg = SimpleNamespace(models={"a": _run()})
+    _train_all(cfg, tmp_path, split)
+    real = base._source_hash
+
+    def edited(names):
+        return {m: ("edited" if m.endswith("volumetric.losses") else h) for m, h in real(names).items()}
+
+    monkeypatch.setattr(base, "_source_hash", edited)
+    with caplog.at_level(logging.INFO, logger="reconbench.families"):
+        out = _train_all(cfg, tmp_path, split)
+    assert out["a"]["resumed_from"] == 0
+    assert "source of reconbench.families.volumetric.losses" in caplog.text
+
+
+def test_a_rebuilt_dataset_retrains(tmp_path, split):
+    cfg = SimpleNamespace(models={"a": _run()})
+    _train_all(cfg, tmp_path, split)
+    other = toy_split(6, seed=5)
+    assert _train_all(cfg, tmp_path, other)["a"]["resumed_from"] == 0
+
+
+def test_source_hash_follows_the_file_bytes(tmp_path, monkeypatch):
+    monkeypatch.syspath_prepend(str(tmp_path))
+    (tmp_path / "reconbench_probe.py").write_text("X = 1\n")
+    mod = importlib.import_module("reconbench_probe")
+    h1 = base._source_hash({"reconbench_probe"})
+    (tmp_path / "reconbench_probe.py").write_text("X = 2\n")
+    h2 = base._source_hash({"reconbench_probe"})
+    assert h1["reconbench_probe"] != h2["reconbench_probe"]
+    sys.modules.pop(mod.__name__, None)
+
+
+def test_load_model_needs_only_the_folder_and_refuses_unfinished_runs(tmp_path, split):
+    run = _run()
+    vt.train_run("r", run, split, None, tmp_path / "r", progress=False)
+    net = base.load_model(tmp_path / "r")        # no params: run.json says what to build
+    saved = torch.load(tmp_path / "r" / "model.pt", weights_only=True)
+    assert all(torch.equal(v, saved[k]) for k, v in net.state_dict().items())
+    meta = json.loads((tmp_path / "r" / "run.json").read_text())
+    assert meta["model"] == "m3d_s" and meta["options"]["widths"] == SMALL_M3D["widths"]
+    (tmp_path / "r" / "model.pt").unlink()
+    with pytest.raises(FileNotFoundError, match="did not finish"):
+        base.load_model(tmp_path / "r")
