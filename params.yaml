@@ -6,7 +6,7 @@
 profile: default
 seed: 0                   # feeds every generator: the same params give the same bytes
 # model families run by dataset@/train@/evaluate@ (registry: lib/reconbench/families/__init__.py)
-families: [volumetric, mvs]
+families: [volumetric, mvs, splat]
 
 ingest:
   max_image_size: 1600    # long side in px; larger images (Strecha 3072x2048) are downscaled, K scaled to match
@@ -269,6 +269,42 @@ mvs:
     bench_threads: 1
     render_scale: 2.0
 
+splat:
+  # feed-forward Gaussian splatting (seed 004) on the tabletop scenes of the ingest source `tabletop`
+  # (their class / instance masks); real scenes are evaluated only (cross-dataset)
+  data: {image_size: 64, val_scenes: 1, test_scenes: 2, real_scenes: [fountain_p11, temple_sparse_ring], poses_source: gt}
+  # order matters: the teacher trains first; the teacher branch (frozen backbone, trains decoder, heads and
+  # H_reg) next; the three students start from it with H_reg frozen and equal budgets (Table 8)
+  models:
+    teacher:
+      model: teacher2d
+      train: {steps: 400, batch_size: 16, lr: 0.001, lr_schedule: cosine, checkpoint_every: 200, val_every: 200,
+        log_every: 20, seed: 0, threads: 0}
+      options: {dim: 128, depth: 6, heads: 4, decoder_width: 32, depth_weight: 1.0}
+    teacher_branch:
+      model: splatnet
+      train: &splat_train {steps: 150, batch_size: 1, lr: 0.0005, lr_schedule: cosine, grad_clip: 1.0,
+        checkpoint_every: 50, val_every: 150, log_every: 10, seed: 0, threads: 0}
+      options: &splat_opts {mode: frozen, rank: 8, teacher: teacher, init_from: "", freeze_reg_head: false, window: 4,
+        intra_layers: 2, n_local: 2, decoder_width: 32, sem_dim: 8, ins_dim: 8, reg_dim: 32, gaussian_stride: 2,
+        scale_max: 0.03, depth_min: 0.1, depth_max: 3.0, context: 2, targets: 2, tile_size: 8}
+    frozen:
+      model: splatnet
+      train: *splat_train
+      options: {<<: *splat_opts, mode: frozen, init_from: teacher_branch, freeze_reg_head: true}
+    full:
+      model: splatnet
+      train: *splat_train
+      options: {<<: *splat_opts, mode: full, init_from: teacher_branch, freeze_reg_head: true}
+    lora:
+      model: splatnet
+      train: *splat_train
+      options: {<<: *splat_opts, mode: lora, init_from: teacher_branch, freeze_reg_head: true}
+    per_scene_opt:
+      model: per_scene
+      options: {steps: 100, lr: 0.01, stride: 2, scale: 0.01, opacity: 0.5, w_dssim: 0.2, w_sem: 0.2, tile_size: 8}
+  eval: {views: [2, 4, 8], targets: 2, episodes: 2, probe_steps: 150, probe_lr: 0.05, seed: 0}
+
 flow:
   retries: 1              # a failed DVC stage is retried this many times by the Prefect flow
   retry_delay_s: 10
@@ -281,6 +317,7 @@ profiles:
     poses: {}
     volumetric: {}
     mvs: {}
+    splat: {}
   tiny:
     ingest:
       max_image_size: 640
@@ -390,6 +427,21 @@ profiles:
             interval_ratios: [2.0, 1.0, 0.5]
             feat_base: 4
             reg_base: 4
+    splat:
+      data: {image_size: 32, val_scenes: 1, test_scenes: 1, real_scenes: []}
+      models:
+        teacher:
+          train: {steps: 6, batch_size: 4, checkpoint_every: 3, val_every: 6, log_every: 2}
+          options: {dim: 32, depth: 4, heads: 2, decoder_width: 8}
+        teacher_branch: &tiny_splat
+          train: {steps: 3, checkpoint_every: 2, val_every: 3, log_every: 1}
+          options: {decoder_width: 8, sem_dim: 4, ins_dim: 4, reg_dim: 8, rank: 2, window: 2, intra_layers: 1}
+        frozen: *tiny_splat
+        full: *tiny_splat
+        lora: *tiny_splat
+        per_scene_opt:
+          options: {steps: 3}
+      eval: {views: [2, 4, 8], targets: 2, episodes: 1, probe_steps: 5}
   large:
     ingest:
       max_image_size: 3072      # Strecha at full resolution
@@ -517,3 +569,21 @@ profiles:
             interval_ratios: [4.0, 2.0, 1.0]
             feat_base: 8
             reg_base: 8
+    splat:
+      data: {image_size: 128, test_scenes: 4}
+      models:
+        teacher:
+          device: auto
+          train: {steps: 20000, batch_size: 64, checkpoint_every: 2000, val_every: 2000, log_every: 50}
+          options: {dim: 384, depth: 12, heads: 6, decoder_width: 64}
+        teacher_branch: &large_splat
+          device: auto
+          train: {steps: 20000, checkpoint_every: 1000, val_every: 1000, log_every: 50, lr: 0.0001}
+          options: {decoder_width: 64, sem_dim: 64, ins_dim: 8, reg_dim: 64, rank: 16, window: 16, context: 8,
+            gaussian_stride: 1}
+        frozen: *large_splat
+        full: *large_splat
+        lora: *large_splat
+        per_scene_opt:
+          options: {steps: 2000, stride: 1}
+      eval: {views: [2, 8, 16], episodes: 8, probe_steps: 1000}

@@ -28,6 +28,8 @@ FAMILIES: dict[str, FamilySpec] = {
                              "VolumetricConfig"),
     "mvs": FamilySpec("mvs", "002_8023ac341bbcd73c.txt",
                       "multi-view stereo: plane sweep, MVSNet, R-MVSNet, CasMVSNet, depth fusion", "MVSConfig"),
+    "splat": FamilySpec("splat", "004_b3901d6d40b1eb8e.txt",
+                        "feed-forward Gaussian splatting from posed views: frozen teacher, LoRA student", "SplatConfig"),
 }
 
 

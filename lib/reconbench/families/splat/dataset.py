@@ -1,0 +1,206 @@
+"""dataset@splat: tabletop scenes (with class / instance masks) and real posed scenes as view arrays.
+
+Every view is resized to S x S (S = data.image_size; K scaled per axis) and stored once; episodes
+(context + target views) are drawn from them at training and evaluation time (`episode_views`).
+Splits are by scene: the last `test_scenes` sorted tabletop scenes test, the `val_scenes` before
+them validate, the rest train; real scenes (`real`) are only evaluated (cross-dataset, never trained).
+
+    data/datasets/splat/{train,val,test,real}.npz   images uint8 [N, S, S, 3], depth float32 [N, S, S]
+        (NaN unknown), cls / inst uint8 [N, S, S] (255 = unlabelled), viewmats float32 [N, 4, 4]
+        (world-to-camera), Ks float32 [N, 3, 3] (rasterizer convention: pixel u's centre at u + 0.5),
+        scene int32 [N] (index into the manifest's scene list of that split), view int32 [N]
+    data/datasets/splat/manifest.json               scenes per split, sizes, class names
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+from reconbench.atomic import atomic_path, write_json
+from reconbench.scene import Camera, Scene, SceneError, list_scenes, read_cameras
+from reconbench.synthetic.tabletop import CLASSES
+
+log = logging.getLogger("reconbench.splat.dataset")
+SPLITS = ("train", "val", "test", "real")
+FIELDS = ("images", "depth", "cls", "inst", "viewmats", "Ks", "scene", "view")
+UNLABELLED = 255
+
+
+class DatasetError(ValueError):
+    pass
+
+
+@dataclass
+class Views:
+    """The stored views of one split (fields as in the module docstring) and its scene names."""
+
+    images: np.ndarray
+    depth: np.ndarray
+    cls: np.ndarray
+    inst: np.ndarray
+    viewmats: np.ndarray
+    Ks: np.ndarray
+    scene: np.ndarray
+    view: np.ndarray
+    names: list[str]
+
+    def scene_views(self, s: int) -> np.ndarray:
+        """Row indices of scene s, in view order."""
+        return np.nonzero(self.scene == s)[0]
+
+
+def raster_K(cam: Camera, size: int) -> np.ndarray:
+    """K of `cam` for its image resized to size x size, in the rasterizer's pixel convention.
+
+    Scene cameras put pixel centres at integer coordinates; the rasterizer (gsplat) at u + 0.5.
+    """
+    sx, sy = size / cam.width, size / cam.height
+    return np.array([[cam.fx * sx, 0.0, (cam.cx + 0.5) * sx], [0.0, cam.fy * sy, (cam.cy + 0.5) * sy], [0, 0, 1.0]])
+
+
+def nearest(a: np.ndarray, size: int) -> np.ndarray:
+    """(h, w) map -> (size, size) by the nearest sample at the new pixel centres (labels, depth)."""
+    h, w = a.shape
+    v = np.clip(np.floor((np.arange(size) + 0.5) * h / size), 0, h - 1).astype(int)
+    u = np.clip(np.floor((np.arange(size) + 0.5) * w / size), 0, w - 1).astype(int)
+    return a[v[:, None], u[None]]
+
+
+def resize_rgb(img: np.ndarray, size: int) -> np.ndarray:
+    return np.asarray(Image.fromarray(img).convert("RGB").resize((size, size), Image.Resampling.BOX))
+
+
+def scene_views(sc: Scene, cams: list[Camera], size: int) -> dict[str, np.ndarray]:
+    """Arrays of one scene's views (those with an image and a camera)."""
+    paths = {int(p.stem): p for p in sc.image_paths()}
+    rows = {k: [] for k in FIELDS if k != "scene"}
+    for cam in cams:
+        if cam.view not in paths:
+            log.warning("scene %s: view %d has a camera but no image; skipped", sc.name, cam.view)
+            continue
+        img = np.asarray(Image.open(paths[cam.view]).convert("RGB"))
+        if img.shape[:2] != (cam.height, cam.width):
+            raise DatasetError(f"{paths[cam.view]}: image is {img.shape[1]}x{img.shape[0]} but its camera says "
+                               f"{cam.width}x{cam.height}; re-run ingest")
+        depth = sc.load_depth(cam.view)
+        masks = sc.load_masks(cam.view)
+        rows["images"].append(resize_rgb(img, size))
+        rows["depth"].append(nearest(depth, size).astype(np.float32) if depth is not None
+                             else np.full((size, size), np.nan, np.float32))
+        rows["cls"].append(nearest(masks[0], size) if masks else np.full((size, size), UNLABELLED, np.uint8))
+        rows["inst"].append(nearest(masks[1], size) if masks else np.full((size, size), UNLABELLED, np.uint8))
+        rows["viewmats"].append(cam.world_to_cam.astype(np.float32))
+        rows["Ks"].append(raster_K(cam, size).astype(np.float32))
+        rows["view"].append(cam.view)
+    return {k: np.stack(v) for k, v in rows.items()} if rows["images"] else {}
+
+
+def split_tabletop(names: list[str], val: int, test: int) -> dict[str, list[str]]:
+    names = sorted(names)
+    if len(names) < val + test + 1:
+        raise DatasetError(f"splat: {len(names)} tabletop scene(s) cannot fill val={val}, test={test} and a train "
+                           "split; raise the tabletop n_scenes or lower splat.data.val_scenes / test_scenes")
+    n_train = len(names) - val - test
+    return {"train": names[:n_train], "val": names[n_train:n_train + val], "test": names[n_train + val:]}
+
+
+def _cameras(sc: Scene, poses_root: Path, source: str) -> list[Camera]:
+    if source == "sfm":
+        cams = read_cameras(poses_root / sc.name / "cameras.parquet")
+    else:
+        cams = sc.cameras()
+    if not cams:
+        raise SceneError(f"scene {sc.name!r}: no {source} cameras; the splat family needs posed views")
+    return cams
+
+
+def build(cfg, ctx) -> dict:
+    """Write the split arrays and manifest.json under ctx.dataset (atomically, manifest last)."""
+    dc = cfg.data
+    scenes = {s.name: s for s in list_scenes(ctx.scenes)}
+    tabletop = [n for n, s in scenes.items() if s.info.kind == "synthetic_tabletop"]
+    if not tabletop:
+        raise DatasetError(f"{ctx.scenes}: no scene of kind synthetic_tabletop; add a synthetic_tabletop source "
+                           "to ingest.sources (the splat family trains on its labelled views)")
+    assignment = split_tabletop(tabletop, dc.val_scenes, dc.test_scenes)
+    real = []
+    for name in dc.real_scenes:
+        if name not in scenes:
+            log.info("splat: real scene %s is not ingested (optional source missing?); skipped", name)
+            continue
+        real.append(name)
+    assignment["real"] = real
+    out = Path(ctx.dataset)
+    out.mkdir(parents=True, exist_ok=True)
+    manifest = {"image_size": dc.image_size, "classes": list(CLASSES), "splits": {}}
+    for split in SPLITS:
+        parts, names = [], []
+        for name in assignment[split]:
+            sc = scenes[name]
+            try:
+                arrays = scene_views(sc, _cameras(sc, Path(ctx.poses), dc.poses_source if split == "real" else "gt"),
+                                     dc.image_size)
+            except SceneError as e:
+                if split == "real":
+                    log.warning("splat: real scene %s skipped: %s", name, e)
+                    continue
+                raise
+            if not arrays:
+                log.warning("splat: scene %s has no usable views; skipped", name)
+                continue
+            if split != "real" and not (arrays["cls"] != UNLABELLED).any():
+                raise DatasetError(f"scene {name!r} has no masks/ (class, instance); re-run ingest with this version "
+                                   "of the tabletop generator")
+            arrays["scene"] = np.full(len(arrays["view"]), len(names), np.int32)
+            parts.append(arrays)
+            names.append(name)
+        merged = {k: np.concatenate([p[k] for p in parts]) if parts else np.zeros((0,)) for k in FIELDS}
+        with atomic_path(out / f"{split}.npz") as tmp:
+            np.savez(tmp, **merged)
+        manifest["splits"][split] = {"scenes": names, "views": int(sum(len(p["view"]) for p in parts))}
+    write_json(out / "manifest.json", manifest)
+    log.info("splat dataset: %s", {k: v["views"] for k, v in manifest["splits"].items()})
+    return manifest
+
+
+def load_views(dataset: Path, split: str) -> Views:
+    """One split's arrays; a clear error when the dataset stage has not run."""
+    manifest_path = Path(dataset) / "manifest.json"
+    path = Path(dataset) / f"{split}.npz"
+    if not manifest_path.is_file() or not path.is_file():
+        raise FileNotFoundError(f"{path}: splat dataset missing; run `dvc repro dataset@splat`")
+    names = json.loads(manifest_path.read_text())["splits"][split]["scenes"]
+    with np.load(path) as z:
+        if z["images"].ndim != 4:  # an empty split
+            S = json.loads(manifest_path.read_text())["image_size"]
+            return Views(np.zeros((0, S, S, 3), np.uint8), np.zeros((0, S, S), np.float32), np.zeros((0, S, S), np.uint8),
+                         np.zeros((0, S, S), np.uint8), np.zeros((0, 4, 4), np.float32), np.zeros((0, 3, 3), np.float32),
+                         np.zeros(0, np.int32), np.zeros(0, np.int32), [])
+        return Views(**{k: z[k] for k in FIELDS}, names=names)
+
+
+def optical_axes(viewmats: np.ndarray) -> np.ndarray:
+    """World-frame viewing directions [N, 3] (third row of R)."""
+    return viewmats[:, 2, :3]
+
+
+def episode_views(viewmats: np.ndarray, n_context: int, n_targets: int, anchor: int) -> tuple[np.ndarray, np.ndarray] | None:
+    """Context = the n_context views whose optical axes are closest to view `anchor`'s (it included);
+    targets = the next n_targets closest (so targets lie among the context views, as in the seed's
+    interpolation protocol). None when the scene has fewer than n_context + n_targets views."""
+    n = len(viewmats)
+    if n < n_context + n_targets:
+        return None
+    ax = optical_axes(viewmats)
+    centres = -np.einsum("nji,nj->ni", viewmats[:, :3, :3], viewmats[:, :3, 3])
+    cos = ax @ ax[anchor]
+    dist = np.linalg.norm(centres - centres[anchor], axis=1)
+    order = np.lexsort((dist, -np.round(cos, 6)))
+    order = np.r_[anchor, order[order != anchor]]
+    return order[:n_context], order[n_context:n_context + n_targets]

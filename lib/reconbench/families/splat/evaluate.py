@@ -1,0 +1,277 @@
+"""evaluate@splat: held-out target views of the test scenes, real scenes, the 2D probe, poses from rays.
+
+For every splatnet run and the per-scene baseline, and every context-view count of eval.views (the
+seed's Table 1), the same episodes (context + target views, drawn with eval.seed) are scored:
+PSNR / SSIM of the rendered targets (metrics/images.py), depth AbsRel and delta<1.25 of the
+rendered target depth where the ground truth is finite (metrics/depth.py), mIoU / mAcc of the
+rendered semantics over the whole test split (metrics/segmentation.py), and the relative-pose AUC
+at 5/10/20 degrees of the context cameras recovered from the predicted ray maps (metrics/poses.py).
+A view count that no test scene can fill (fewer views than context + targets) is skipped with a log line.
+
+The 2D probe (the seed's Table 8, 2D column): a linear 1x1 classifier of the procedural classes on
+the frozen backbone's last-layer features (single views), trained on the train split and scored
+(mIoU) on the test split; "before" = the teacher, "after" = the run's backbone (LoRA merged).
+"""
+
+from __future__ import annotations
+
+import copy
+import logging
+import resource
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from reconbench.families.base import load_model
+from reconbench.families.splat.backbone import ViT, merge_lora
+from reconbench.families.splat.dataset import UNLABELLED, Views, episode_views, load_views
+from reconbench.families.splat.models import build_per_scene
+from reconbench.families.splat.per_scene import render as render_per_scene
+from reconbench.families.splat.rays import pose_from_rays
+from reconbench.families.splat.train import dims_for, episode
+from reconbench.metrics import depth as D
+from reconbench.metrics.images import psnr, ssim
+from reconbench.metrics.poses import pair_errors, pose_auc, relative_pose_errors
+from reconbench.metrics.segmentation import confusion_matrix, scores
+from reconbench.render import RasterConfig
+
+log = logging.getLogger("reconbench.splat.evaluate")
+NUM_CLASSES = 5
+
+
+def episodes(v: Views, n_ctx: int, n_tgt: int, per_scene: int, seed: int) -> list[tuple[int, np.ndarray, np.ndarray]]:
+    """(scene, context rows, target rows) for every scene that has enough views; the anchors are a
+    function of (seed, scene, draw), the same for every method."""
+    out = []
+    for s in range(len(v.names)):
+        rows = v.scene_views(s)
+        if len(rows) < n_ctx + n_tgt:
+            continue
+        rng = np.random.default_rng([seed, s])
+        for a in rng.choice(len(rows), size=min(per_scene, len(rows)), replace=False):
+            c, t = episode_views(v.viewmats[rows], n_ctx, n_tgt, int(a))
+            out.append((s, rows[c], rows[t]))
+    return out
+
+
+@dataclass
+class Scores:
+    psnr: list
+    ssim: list
+    abs_rel: list
+    delta1: list
+    conf: np.ndarray
+    pose_errors: list
+
+    @classmethod
+    def empty(cls) -> "Scores":
+        return cls([], [], [], [], np.zeros((NUM_CLASSES, NUM_CLASSES + 1), np.int64), [])
+
+    def add_view(self, rgb: np.ndarray, gt_rgb: np.ndarray, depth: np.ndarray, gt_depth: np.ndarray,
+                 sem: np.ndarray | None, gt_cls: np.ndarray) -> None:
+        self.psnr.append(psnr(np.clip(rgb, 0, 1), gt_rgb))
+        self.ssim.append(ssim(np.clip(rgb, 0, 1), gt_rgb))
+        if np.isfinite(gt_depth).any():
+            self.abs_rel.append(D.abs_rel(np.where(depth > 0, depth, np.nan), gt_depth))
+            self.delta1.append(D.delta_k(np.where(depth > 0, depth, np.nan), gt_depth, 1))
+        if sem is not None and (gt_cls != UNLABELLED).any():
+            self.conf += confusion_matrix(sem, gt_cls, NUM_CLASSES, UNLABELLED)
+
+    def summary(self) -> dict[str, float | None]:
+        s = scores(self.conf) if self.conf.sum() else None
+        out = {"psnr": _mean(self.psnr), "ssim": _mean(self.ssim), "abs_rel": _mean(self.abs_rel),
+               "delta1": _mean(self.delta1), "miou": s.miou if s else None, "macc": s.macc if s else None,
+               "episodes_views": len(self.psnr)}
+        if self.pose_errors:
+            out.update(dict(zip(("pose_auc5", "pose_auc10", "pose_auc20"), pose_auc(np.concatenate(self.pose_errors)))))
+        return out
+
+
+def _mean(x: list) -> float | None:
+    x = [v for v in x if v is not None and np.isfinite(v)]
+    return float(np.mean(x)) if x else None
+
+
+def _np(t: torch.Tensor) -> np.ndarray:
+    return t.detach().cpu().numpy()
+
+
+def pose_errors(maps: dict[str, torch.Tensor], b: dict[str, torch.Tensor]) -> np.ndarray:
+    """Relative-pose errors (max of rotation / translation angle) of the context cameras from the rays."""
+    est, gt = [], []
+    for i in range(len(b["ctx_vm"])):
+        vm = pose_from_rays(maps["origin"][i].double(), maps["direction"][i].double(), b["ctx_K"][i].double(),
+                            maps["conf"][i, 0].double())
+        est.append(SimpleNamespace(R=_np(vm[:3, :3]), t=_np(vm[:3, 3])))
+        g = b["ctx_vm"][i].double()
+        gt.append(SimpleNamespace(R=_np(g[:3, :3]), t=_np(g[:3, 3])))
+    return pair_errors(relative_pose_errors(gt, est))
+
+
+def eval_splatnet(net, v: Views, eps, tile_size: int, scale: dict[int, float] | None = None) -> tuple[Scores, float]:
+    """Scores over the episodes and mean ms per episode (context -> Gaussians -> targets, no grad)."""
+    sc, times = Scores.empty(), []
+    raster = RasterConfig(tile_size=tile_size)
+    S = v.images.shape[1]
+    with torch.no_grad():
+        for s, c, t in eps:
+            b = episode(v, c, t)
+            if scale:
+                for k in ("ctx_vm", "tgt_vm"):
+                    b[k] = b[k].clone()
+                    b[k][:, :3, 3] *= scale[s]
+            t0 = time.perf_counter()
+            maps, g = net(b["ctx_img"], b["ctx_vm"], b["ctx_K"])
+            out = net.render(g, b["tgt_vm"], b["tgt_K"], S, S, raster)
+            times.append(time.perf_counter() - t0)
+            sem = out["sem_logits"].argmax(1)
+            depth = out["depth"] / (scale[s] if scale else 1.0)
+            for i in range(len(t)):
+                sc.add_view(_np(out["rgb"][i].permute(1, 2, 0)), _np(b["tgt_img"][i].permute(1, 2, 0)),
+                            _np(depth[i, 0]), _np(b["tgt_depth"][i, 0]), _np(sem[i]), _np(b["tgt_cls"][i]))
+            if len(c) >= 2:
+                sc.pose_errors.append(pose_errors(maps, b))
+    return sc, 1000 * float(np.mean(times)) if times else float("nan")
+
+
+def eval_per_scene(model, v: Views, eps, seed: int) -> tuple[Scores, float]:
+    sc, times = Scores.empty(), []
+    S = v.images.shape[1]
+    for s, c, t in eps:
+        b = episode(v, c, t)
+        t0 = time.perf_counter()
+        g = model.fit(b["ctx_img"], b["ctx_depth"], b["ctx_cls"], b["ctx_vm"], b["ctx_K"], NUM_CLASSES, seed)
+        with torch.no_grad():
+            out = render_per_scene(g, b["tgt_vm"], b["tgt_K"], S, model.options.tile_size)
+        times.append(time.perf_counter() - t0)
+        sem = out["sem_logits"].argmax(1)
+        for i in range(len(t)):
+            sc.add_view(_np(out["rgb"][i].permute(1, 2, 0)), _np(b["tgt_img"][i].permute(1, 2, 0)),
+                        _np(out["depth"][i, 0]), _np(b["tgt_depth"][i, 0]), _np(sem[i]), _np(b["tgt_cls"][i]))
+    return sc, 1000 * float(np.mean(times)) if times else float("nan")
+
+
+# ----------------------------------------------------------------------------- 2D probe
+
+
+def backbone_features(vit: ViT, v: Views, idx: np.ndarray) -> torch.Tensor:
+    with torch.no_grad():
+        img = torch.as_tensor(v.images[idx]).permute(0, 3, 1, 2).float().div(255)
+        return torch.cat([vit.features(img[i : i + 16]) for i in range(0, len(img), 16)])
+
+
+def linear_probe(vit: ViT, train: Views, test: Views, steps: int, lr: float, seed: int, max_views: int = 256) -> float:
+    """mIoU on `test` of a 1x1 linear classifier trained on `train`, on the frozen features (bilinear to S)."""
+    rng = np.random.default_rng(seed)
+    tr = np.sort(rng.choice(len(train.view), size=min(max_views, len(train.view)), replace=False))
+    te = np.arange(len(test.view))
+    f_tr, f_te = backbone_features(vit, train, tr), backbone_features(vit, test, te)
+    S = train.images.shape[1]
+    y_tr = torch.as_tensor(train.cls[tr]).long()
+    torch.manual_seed(seed)
+    head = torch.nn.Conv2d(f_tr.shape[1], NUM_CLASSES, 1)
+    opt = torch.optim.Adam(head.parameters(), lr=lr)
+    mu, sd = f_tr.mean((0, 2, 3), keepdim=True), f_tr.std((0, 2, 3), keepdim=True) + 1e-6
+    for step in range(steps):
+        i = torch.as_tensor(np.random.default_rng([seed, step]).choice(len(tr), size=min(32, len(tr)), replace=False))
+        logits = F.interpolate(head((f_tr[i] - mu) / sd), size=(S, S), mode="bilinear", align_corners=False)
+        loss = F.cross_entropy(logits, y_tr[i], ignore_index=UNLABELLED)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    with torch.no_grad():
+        pred = F.interpolate(head((f_te - mu) / sd), size=(S, S), mode="bilinear", align_corners=False).argmax(1)
+    return scores(confusion_matrix(pred.numpy(), test.cls[te], NUM_CLASSES, UNLABELLED)).miou
+
+
+def student_vit(net) -> ViT:
+    """The run's backbone as a single-view ViT (LoRA merged into its weights)."""
+    return merge_lora(copy.deepcopy(net.backbone.vit)).eval()
+
+
+# ----------------------------------------------------------------------------- all runs
+
+
+def real_scales(real: Views, train: Views, n_ctx: int) -> dict[int, float]:
+    """Per real scene, the factor that brings its camera spacing to the training scenes' (the scale
+    of the world is not observable from images; the heads predict depth in tabletop metres)."""
+    def spacing(v: Views, s: int) -> float:
+        rows = v.scene_views(s)
+        c = -np.einsum("nji,nj->ni", v.viewmats[rows, :3, :3], v.viewmats[rows, :3, 3])
+        d = np.linalg.norm(c[:, None] - c[None], axis=-1)
+        d[d == 0] = np.inf
+        return float(np.median(d.min(1)))
+    ref = float(np.median([spacing(train, s) for s in range(len(train.names))]))
+    return {s: ref / spacing(real, s) for s in range(len(real.names))}
+
+
+def evaluate_all(cfg, ctx) -> dict[str, Any]:
+    ec = cfg.eval
+    test = load_views(ctx.dataset, "test")
+    train = load_views(ctx.dataset, "train")
+    real = load_views(ctx.dataset, "real")
+    dims = dims_for(cfg, NUM_CLASSES)
+    out: dict[str, Any] = {}
+    view_eps = {}
+    for n in ec.views:
+        eps = episodes(test, n, ec.targets, ec.episodes, ec.seed)
+        if not eps:
+            log.warning("splat eval: no test scene has %d context + %d target views; %d views skipped", n, ec.targets, n)
+            continue
+        view_eps[n] = eps
+    teacher_run = next(name for name, r in cfg.models.items() if r.model == "teacher2d")
+    teacher = load_model(Path(ctx.models) / teacher_run, cfg.models[teacher_run])
+    probe_before = linear_probe(teacher.vit, train, test, ec.probe_steps, ec.probe_lr, ec.seed)
+    main_run = None
+    for name, run in cfg.models.items():
+        if run.model == "teacher2d":
+            out[name] = {"model": run.model, "probe": {"before": probe_before, "after": probe_before},
+                         "steps": run.train.steps}
+            continue
+        if run.model == "per_scene":
+            continue
+        net = load_model(Path(ctx.models) / name, run)
+        row: dict[str, Any] = {"model": run.model, "mode": run.options.mode, "views": {}}
+        for n, eps in view_eps.items():
+            sc, ms = eval_splatnet(net, test, eps, run.options.tile_size)
+            row["views"][str(n)] = sc.summary()
+            if n == min(view_eps):
+                row["ms_per_scene"] = ms
+        row["probe"] = {"before": probe_before,
+                        "after": linear_probe(student_vit(net), train, test, ec.probe_steps, ec.probe_lr, ec.seed)}
+        trainable, total = net.trainable_share()
+        row.update({"trainable_params": trainable, "student_params": total, "trainable_share": trainable / total,
+                    "steps": run.train.steps, "peak_mem_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024})
+        out[name] = row
+        if run.options.mode == "lora" or main_run is None:
+            main_run = (name, net)
+    for name, run in cfg.models.items():
+        if run.model != "per_scene":
+            continue
+        model = build_per_scene(run.options, dims)
+        row = {"model": run.model, "views": {}, "steps": run.options.steps}
+        for n, eps in view_eps.items():
+            sc, ms = eval_per_scene(model, test, eps, ec.seed)
+            row["views"][str(n)] = sc.summary()
+            if n == min(view_eps):
+                row["ms_per_scene"] = ms
+        out["per_scene_opt" if "per_scene_opt" not in out else name] = row
+    out["real"] = {}
+    if main_run is not None and len(real.names):
+        name, net = main_run
+        n_ctx = min(view_eps) if view_eps else 2
+        scale = real_scales(real, train, n_ctx)
+        for s, scene in enumerate(real.names):
+            eps = [e for e in episodes(real, n_ctx, ec.targets, ec.episodes, ec.seed) if e[0] == s]
+            if not eps:
+                log.warning("splat eval: real scene %s has fewer than %d views; skipped", scene, n_ctx + ec.targets)
+                continue
+            sc, _ = eval_splatnet(net, real, eps, cfg.models[name].options.tile_size, scale)
+            out["real"][scene] = {"psnr": _mean(sc.psnr), "ssim": _mean(sc.ssim), "run": name, "context_views": n_ctx}
+    return out

@@ -1,0 +1,106 @@
+"""The splat family's models as data: options dataclasses and registry entries (no torch here).
+
+- `teacher2d`: the teacher ViT (patch 8, 64x64) pretrained on a 2D task, single views: semantic
+  segmentation of the procedural classes plus depth. Stands in for DINOv3.
+- `splatnet`: the feed-forward model (posed context views -> per-pixel Gaussians), with the
+  backbone `frozen` / `full` / `lora`; `init_from` starts a run from another splatnet run (the
+  teacher branch) and `freeze_reg_head` keeps its H_reg fixed, as the seed's student does.
+- `per_scene`: per-scene optimised Gaussians (Feature-3DGS-like baseline), not learned: it is
+  optimised at evaluation time on each test scene's context views.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from reconbench.families.base import ModelSpec, RunConfig, lazy
+
+MODES = ("frozen", "full", "lora")
+
+
+@dataclass
+class Teacher2DOptions:
+    dim: int = 128
+    depth: int = 6
+    heads: int = 4
+    decoder_width: int = 32
+    depth_weight: float = 1.0      # L1 depth term next to the segmentation cross-entropy
+
+    def __post_init__(self) -> None:
+        if self.dim % self.heads or self.depth < 4:
+            raise ValueError(f"teacher2d: dim {self.dim} must divide by heads {self.heads}, depth >= 4 (got {self.depth})")
+
+
+@dataclass
+class SplatNetOptions:
+    mode: str = "lora"
+    rank: int = 8
+    teacher: str = "teacher"       # the teacher2d run whose weights the backbone starts from
+    init_from: str = ""            # a splatnet run whose decoder / heads / tokens this run starts from
+    freeze_reg_head: bool = False  # H_reg fixed (the student branch)
+    window: int = 4                # W views per cross-view window
+    intra_layers: int = 2          # L_s
+    n_local: int = 2
+    decoder_width: int = 32
+    sem_dim: int = 8
+    ins_dim: int = 8
+    reg_dim: int = 32
+    gaussian_stride: int = 2       # one Gaussian per stride x stride context pixels
+    scale_max: float = 0.03        # Gaussian scale <= scale_max x depth
+    depth_min: float = 0.1
+    depth_max: float = 3.0
+    context: int = 2               # context views per training episode
+    targets: int = 2               # target views rendered per episode
+    tile_size: int = 8             # rasterizer tile edge (px)
+    w_rgb: float = 1.0
+    w_dssim: float = 0.2
+    w_depth: float = 0.5
+    w_ray: float = 0.2
+    w_sem: float = 0.2
+    w_ins: float = 0.05
+    w_align: float = 0.05
+    w_reg: float = 0.2
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f"splatnet: mode {self.mode!r}; valid: {', '.join(MODES)}")
+        if self.rank < 1 or self.context < 1 or self.targets < 1 or self.gaussian_stride < 1:
+            raise ValueError("splatnet: rank, context, targets and gaussian_stride must be >= 1")
+        if not 0 < self.depth_min < self.depth_max:
+            raise ValueError(f"splatnet: need 0 < depth_min < depth_max, got {self.depth_min}, {self.depth_max}")
+
+
+@dataclass
+class PerSceneOptions:
+    steps: int = 150               # optimisation steps per test scene (on its context views only)
+    lr: float = 0.01
+    stride: int = 2                # one Gaussian per stride x stride context pixels (from their depth)
+    scale: float = 0.01            # initial scale x depth
+    opacity: float = 0.5
+    w_dssim: float = 0.2
+    w_sem: float = 0.2
+    tile_size: int = 8
+
+    def __post_init__(self) -> None:
+        if self.steps < 0 or self.lr <= 0 or self.stride < 1:
+            raise ValueError("per_scene: need steps >= 0, lr > 0, stride >= 1")
+
+
+MODELS: dict[str, ModelSpec] = {
+    "teacher2d": ModelSpec("teacher2d", "small ViT (patch 8, 64x64) pretrained on 2D segmentation + depth",
+                           lazy("reconbench.families.splat.models:build_teacher"), Teacher2DOptions,
+                           input_kind="image", output_kind="segmentation+depth"),
+    "splatnet": ModelSpec("splatnet", "feed-forward Gaussians from posed views (teacher-student, LoRA)",
+                          lazy("reconbench.families.splat.models:build_splatnet"), SplatNetOptions,
+                          input_kind="posed_views", output_kind="gaussians"),
+    "per_scene": ModelSpec("per_scene", "per-scene optimised Gaussians from context depth (Feature-3DGS-like)",
+                           lazy("reconbench.families.splat.models:build_per_scene"), PerSceneOptions,
+                           input_kind="posed_views", output_kind="gaussians", learned=False),
+}
+
+
+@dataclass
+class SplatRunConfig(RunConfig):
+    @classmethod
+    def registry(cls) -> dict[str, ModelSpec]:
+        return MODELS

@@ -1,0 +1,80 @@
+"""The splat family end to end on the tiny profile (outside DVC): dataset, train_all, evaluate, report."""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import types
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from reconbench import config
+from reconbench.families import StageContext
+from reconbench.families.base import load_model, train_all
+from reconbench.families.splat import dataset as DS
+from reconbench.families.splat import evaluate as EV
+from reconbench.families.splat import report as RP
+from reconbench.families.splat.config import SplatConfig
+from reconbench.families.splat.train import TRAINING
+from reconbench.synthetic.tabletop import ingest
+
+REPO = Path(__file__).resolve().parents[1]
+torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    root = tmp_path_factory.mktemp("splat")
+    src = types.SimpleNamespace(name="tabletop", options={"n_scenes": 3, "views": 8, "width": 64, "height": 48,
+                                                          "supersample": 1})
+    ingest(src, root / "data" / "scenes", types.SimpleNamespace(seed=0))
+    cfg = config.section(SplatConfig, "splat", REPO / "params.yaml", profile="tiny")
+    ctx = StageContext(root=root, family="splat")
+    manifest = DS.build(cfg, ctx)
+    summary = train_all(TRAINING, cfg, ctx, tracker=None, progress=False)
+    return cfg, ctx, manifest, summary
+
+
+def test_dataset_splits_by_scene(trained):
+    cfg, ctx, manifest, _ = trained
+    sp = manifest["splits"]
+    assert [len(sp[k]["scenes"]) for k in ("train", "val", "test")] == [1, 1, 1]
+    assert not set(sp["train"]["scenes"]) & set(sp["test"]["scenes"])
+    v = DS.load_views(ctx.dataset, "test")
+    S = cfg.data.image_size
+    assert v.images.shape == (8, S, S, 3) and v.cls.max() >= 2 and np.isfinite(v.depth).mean() > 0.5
+
+
+def test_training_order_and_modes(trained):
+    cfg, ctx, _, summary = trained
+    assert list(summary) == ["teacher", "teacher_branch", "frozen", "full", "lora"]
+    share = {k: summary[k]["trainable_params"] for k in ("frozen", "full", "lora")}
+    assert share["frozen"] < share["lora"] < share["full"]
+    net = load_model(Path(ctx.models) / "lora", cfg.models["lora"])
+    teacher = load_model(Path(ctx.models) / "teacher", cfg.models["teacher"])
+    # the student's frozen teacher copy holds the trained teacher's weights
+    assert all(torch.equal(a, b) for a, b in zip(net.teacher.state_dict().values(), teacher.vit.state_dict().values()))
+    branch = load_model(Path(ctx.models) / "teacher_branch", cfg.models["teacher_branch"])
+    assert all(torch.equal(a, b) for a, b in zip(net.heads.reg.state_dict().values(), branch.heads.reg.state_dict().values()))
+
+
+def test_evaluate_and_report(trained, caplog):
+    cfg, ctx, _, _ = trained
+    with caplog.at_level(logging.WARNING):
+        metrics = EV.evaluate_all(cfg, ctx)
+    assert "8 views skipped" in caplog.text  # 8 context + 2 targets > 8 views: a logged skip, not a crash
+    for run in ("frozen", "full", "lora", "per_scene_opt"):
+        assert set(metrics[run]["views"]) == {"2", "4"}
+        v = metrics[run]["views"]["2"]
+        for k in ("psnr", "ssim", "abs_rel", "delta1", "miou", "macc"):
+            assert v[k] is not None and math.isfinite(v[k]), (run, k)
+    lora = metrics["lora"]
+    assert set(lora["probe"]) == {"before", "after"} and lora["steps"] == 3 and lora["trainable_params"] > 0
+    assert 0 <= lora["views"]["2"]["pose_auc20"] <= 1
+    json.dumps(metrics)  # the metrics file is plain JSON
+    md = RP.section(metrics, ctx, ctx.root / "figs")
+    assert "| lora | 2 |" in md and "Forgetting" in md
