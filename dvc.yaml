@@ -76,6 +76,8 @@ stages:
         - stages/family.py
         - lib/reconbench/training
         - lib/reconbench/families/${item}
+        - lib/reconbench/render          # the splat family's rasterizer (shared by families)
+        - lib/reconbench/metrics         # splat's D-SSIM loss
         - data/datasets/${item}
       params:
         - profile
@@ -95,6 +97,7 @@ stages:
       deps:
         - stages/family.py
         - lib/reconbench/families/${item}
+        - lib/reconbench/render
         - lib/reconbench/metrics
         - data/datasets/${item}
         - data/models/${item}
@@ -127,6 +130,9 @@ stages:
       - reports/metrics/mvs.json
       - data/eval/mvs
       - benchmarks/results/mvs_steps     # the measured training-budget curves (benchmarks/bench_mvs_steps.py)
+      - reports/metrics/splat.json
+      - data/eval/splat
+      - benchmarks/results/render.json   # rasterizer figures (benchmarks/bench_render.py)
     params:
       - profile
       - families

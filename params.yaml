@@ -278,13 +278,13 @@ splat:
   models:
     teacher:
       model: teacher2d
-      train: {steps: 400, batch_size: 16, lr: 0.001, lr_schedule: cosine, checkpoint_every: 200, val_every: 200,
-        log_every: 20, seed: 0, threads: 0}
+      train: {steps: 150, batch_size: 8, lr: 0.001, lr_schedule: cosine, checkpoint_every: 50, val_every: 150,
+        log_every: 10, seed: 0, threads: 0}
       options: {dim: 128, depth: 6, heads: 4, decoder_width: 32, depth_weight: 1.0}
     teacher_branch:
       model: splatnet
-      train: &splat_train {steps: 150, batch_size: 1, lr: 0.0005, lr_schedule: cosine, grad_clip: 1.0,
-        checkpoint_every: 50, val_every: 150, log_every: 10, seed: 0, threads: 0}
+      train: &splat_train {steps: 120, batch_size: 1, lr: 0.0005, lr_schedule: cosine, grad_clip: 1.0,
+        checkpoint_every: 40, val_every: 120, log_every: 10, seed: 0, threads: 0}
       options: &splat_opts {mode: frozen, rank: 8, teacher: teacher, init_from: "", freeze_reg_head: false, window: 4,
         intra_layers: 2, n_local: 2, decoder_width: 32, sem_dim: 8, ins_dim: 8, reg_dim: 32, gaussian_stride: 2,
         scale_max: 0.03, depth_min: 0.1, depth_max: 3.0, context: 2, targets: 2, tile_size: 8}
@@ -302,7 +302,7 @@ splat:
       options: {<<: *splat_opts, mode: lora, init_from: teacher_branch, freeze_reg_head: true}
     per_scene_opt:
       model: per_scene
-      options: {steps: 100, lr: 0.01, stride: 2, scale: 0.01, opacity: 0.5, w_dssim: 0.2, w_sem: 0.2, tile_size: 8}
+      options: {steps: 50, lr: 0.01, stride: 2, scale: 0.01, opacity: 0.5, w_dssim: 0.2, w_sem: 0.2, tile_size: 8}
   eval: {views: [2, 4, 8], targets: 2, episodes: 2, probe_steps: 150, probe_lr: 0.05, seed: 0}
 
 flow:

@@ -78,3 +78,4 @@ def test_evaluate_and_report(trained, caplog):
     json.dumps(metrics)  # the metrics file is plain JSON
     md = RP.section(metrics, ctx, ctx.root / "figs")
     assert "| lora | 2 |" in md and "Forgetting" in md
+    assert (ctx.eval / "targets.parquet").is_file() and (ctx.eval / "figures" / "renders_2views.png").is_file()

@@ -68,10 +68,16 @@ class Scores:
     delta1: list
     conf: np.ndarray
     pose_errors: list
+    first: np.ndarray | None = None   # rendered targets of the first episode [T, S, S, 3] (figure)
 
     @classmethod
     def empty(cls) -> "Scores":
         return cls([], [], [], [], np.zeros((NUM_CLASSES, NUM_CLASSES + 1), np.int64), [])
+
+    def rows(self, method: str, views: int) -> list[dict]:
+        """Per-target-view rows (the per-sample table)."""
+        return [{"method": method, "views": views, "target": i, "psnr": p, "ssim": q} for i, (p, q) in
+                enumerate(zip(self.psnr, self.ssim))]
 
     def add_view(self, rgb: np.ndarray, gt_rgb: np.ndarray, depth: np.ndarray, gt_depth: np.ndarray,
                  sem: np.ndarray | None, gt_cls: np.ndarray) -> None:
@@ -131,6 +137,8 @@ def eval_splatnet(net, v: Views, eps, tile_size: int, scale: dict[int, float] | 
             out = net.render(g, b["tgt_vm"], b["tgt_K"], S, S, raster)
             times.append(time.perf_counter() - t0)
             sem = out["sem_logits"].argmax(1)
+            if sc.first is None:
+                sc.first = _np(out["rgb"].clamp(0, 1).permute(0, 2, 3, 1))
             depth = out["depth"] / (scale[s] if scale else 1.0)
             for i in range(len(t)):
                 sc.add_view(_np(out["rgb"][i].permute(1, 2, 0)), _np(b["tgt_img"][i].permute(1, 2, 0)),
@@ -151,6 +159,8 @@ def eval_per_scene(model, v: Views, eps, seed: int) -> tuple[Scores, float]:
             out = render_per_scene(g, b["tgt_vm"], b["tgt_K"], S, model.options.tile_size)
         times.append(time.perf_counter() - t0)
         sem = out["sem_logits"].argmax(1)
+        if sc.first is None:
+            sc.first = _np(out["rgb"].clamp(0, 1).permute(0, 2, 3, 1))
         for i in range(len(t)):
             sc.add_view(_np(out["rgb"][i].permute(1, 2, 0)), _np(b["tgt_img"][i].permute(1, 2, 0)),
                         _np(out["depth"][i, 0]), _np(b["tgt_depth"][i, 0]), _np(sem[i]), _np(b["tgt_cls"][i]))
@@ -229,6 +239,7 @@ def evaluate_all(cfg, ctx) -> dict[str, Any]:
     teacher = load_model(Path(ctx.models) / teacher_run, cfg.models[teacher_run])
     probe_before = linear_probe(teacher.vit, train, test, ec.probe_steps, ec.probe_lr, ec.seed)
     main_run = None
+    table, firsts = [], {}
     for name, run in cfg.models.items():
         if run.model == "teacher2d":
             out[name] = {"model": run.model, "probe": {"before": probe_before, "after": probe_before},
@@ -241,6 +252,8 @@ def evaluate_all(cfg, ctx) -> dict[str, Any]:
         for n, eps in view_eps.items():
             sc, ms = eval_splatnet(net, test, eps, run.options.tile_size)
             row["views"][str(n)] = sc.summary()
+            table += sc.rows(name, n)
+            firsts.setdefault(n, {})[name] = sc.first
             if n == min(view_eps):
                 row["ms_per_scene"] = ms
         row["probe"] = {"before": probe_before,
@@ -259,6 +272,8 @@ def evaluate_all(cfg, ctx) -> dict[str, Any]:
         for n, eps in view_eps.items():
             sc, ms = eval_per_scene(model, test, eps, ec.seed)
             row["views"][str(n)] = sc.summary()
+            table += sc.rows(name, n)
+            firsts.setdefault(n, {})[name] = sc.first
             if n == min(view_eps):
                 row["ms_per_scene"] = ms
         out["per_scene_opt" if "per_scene_opt" not in out else name] = row
@@ -274,4 +289,35 @@ def evaluate_all(cfg, ctx) -> dict[str, Any]:
                 continue
             sc, _ = eval_splatnet(net, real, eps, cfg.models[name].options.tile_size, scale)
             out["real"][scene] = {"psnr": _mean(sc.psnr), "ssim": _mean(sc.ssim), "run": name, "context_views": n_ctx}
+    write_outputs(Path(ctx.eval), table, firsts, test, view_eps)
     return out
+
+
+def write_outputs(eval_dir: Path, table: list[dict], firsts: dict, test: Views, view_eps: dict) -> None:
+    """data/eval/splat/targets.parquet (one row per rendered target view) and figures/renders_<V>views.png."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import pandas as pd
+
+    from reconbench.atomic import atomic_path
+
+    eval_dir.mkdir(parents=True, exist_ok=True)
+    with atomic_path(eval_dir / "targets.parquet") as tmp:
+        pd.DataFrame(table, columns=["method", "views", "target", "psnr", "ssim"]).to_parquet(tmp, index=False)
+    fig_dir = eval_dir / "figures"
+    fig_dir.mkdir(exist_ok=True)
+    for n, renders in firsts.items():
+        _, c, t = view_eps[n][0]
+        cols = [("context", test.images[c[0]]), ("target (GT)", test.images[t[0]])] + \
+               [(name, r[0]) for name, r in renders.items() if r is not None]
+        fig, axes = plt.subplots(1, len(cols), figsize=(2 * len(cols), 2.3))
+        for ax, (title, img) in zip(np.atleast_1d(axes), cols):
+            ax.imshow(img)
+            ax.set_title(title, fontsize=8)
+            ax.axis("off")
+        fig.tight_layout()
+        with atomic_path(fig_dir / f"renders_{n}views.png") as tmp:
+            fig.savefig(tmp, dpi=100)
+        plt.close(fig)

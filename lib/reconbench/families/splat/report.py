@@ -60,7 +60,15 @@ def claims(metrics: dict) -> list[str]:
 
 
 def section(metrics: dict, ctx, fig_dir: Path) -> str:
+    import shutil
+
     root = Path(ctx.root)
+    fig_dir = Path(fig_dir)
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    src = Path(ctx.eval) / "figures"
+    figs = sorted(src.glob("*.png")) if src.is_dir() else []
+    for p in figs:
+        shutil.copy2(p, fig_dir / p.name)
     lines = ["## Feed-forward Gaussian splatting (seed 004, DINOv3D at small scale)", "",
              "Stand-ins (the weights of DINOv3, VGGT, LSeg, SAM, CLIP and LPIPS cannot be had here): the teacher is a "
              "small ViT (patch 8, 64x64) pretrained in the pipeline on 2D semantic segmentation + depth of single "
@@ -95,6 +103,8 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
         for s, m in metrics["real"].items():
             lines.append(f"| {s} | {m['run']} | {m['context_views']} | {_f(m['psnr'])} | {_f(m['ssim'], 3)} |")
     lines += ["", "Claims:", ""] + (claims(metrics) or ["- (not enough runs to test the claims)"])
+    for p in figs:
+        lines += ["", f"![{p.stem}](figures/{fig_dir.name}/{p.name})"]
     bench = root / BENCH
     if bench.is_file():
         b = json.loads(bench.read_text())
