@@ -33,6 +33,7 @@ def trained(tmp_path_factory):
                                                           "supersample": 1})
     ingest(src, root / "data" / "scenes", types.SimpleNamespace(seed=0))
     cfg = config.section(SplatConfig, "splat", REPO / "params.yaml", profile="tiny")
+    cfg.data.real_scenes = ["tabletop_00", "missing_scene"]  # exercises the real-scene path (and a logged skip)
     ctx = StageContext(root=root, family="splat")
     manifest = DS.build(cfg, ctx)
     summary = train_all(TRAINING, cfg, ctx, tracker=None, progress=False)
@@ -75,6 +76,7 @@ def test_evaluate_and_report(trained, caplog):
     lora = metrics["lora"]
     assert set(lora["probe"]) == {"before", "after"} and lora["steps"] == 3 and lora["trainable_params"] > 0
     assert 0 <= lora["views"]["2"]["pose_auc20"] <= 1
+    assert math.isfinite(metrics["real"]["tabletop_00"]["psnr"]) and "missing_scene" not in metrics["real"]
     json.dumps(metrics)  # the metrics file is plain JSON
     md = RP.section(metrics, ctx, ctx.root / "figs")
     assert "| lora | 2 |" in md and "Forgetting" in md
