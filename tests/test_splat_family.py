@@ -81,3 +81,19 @@ def test_evaluate_and_report(trained, caplog):
     md = RP.section(metrics, ctx, ctx.root / "figs")
     assert "| lora | 2 |" in md and "Forgetting" in md
     assert (ctx.eval / "targets.parquet").is_file() and (ctx.eval / "figures" / "renders_2views.png").is_file()
+
+
+def test_episode_views_nearest_axes_and_too_few_views():
+    from reconbench.scene import look_at
+
+    def vm(az):
+        R, t = look_at(np.array([np.cos(az), np.sin(az), 0.5]), np.zeros(3))
+        M = np.eye(4)
+        M[:3, :3], M[:3, 3] = R, t
+        return M
+
+    vms = np.stack([vm(a) for a in np.radians([0, 30, 60, 90, 180, 270])])
+    ctx, tgt = DS.episode_views(vms, 2, 2, anchor=1)
+    assert ctx.tolist() == [1, 0] or ctx.tolist() == [1, 2]
+    assert set(tgt.tolist()) <= {0, 2, 3} and 4 not in tgt and 5 not in tgt
+    assert DS.episode_views(vms, 5, 2, anchor=0) is None  # 7 > 6 views: the caller logs a skip

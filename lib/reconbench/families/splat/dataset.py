@@ -78,7 +78,10 @@ def resize_rgb(img: np.ndarray, size: int) -> np.ndarray:
 
 def scene_views(sc: Scene, cams: list[Camera], size: int) -> dict[str, np.ndarray]:
     """Arrays of one scene's views (those with an image and a camera)."""
-    paths = {int(p.stem): p for p in sc.image_paths()}
+    paths = {int(p.stem): p for p in sc.image_paths() if p.stem.isdigit()}
+    unposed = sorted(set(paths) - {c.view for c in cams})
+    if unposed:
+        log.warning("scene %s: view(s) %s have no camera (no pose); skipped", sc.name, unposed[:10])
     rows = {k: [] for k in FIELDS if k != "scene"}
     for cam in cams:
         if cam.view not in paths:
