@@ -1,6 +1,6 @@
 # Two commands: `make repro` (default pipeline) and `make test` (the test suite).
 # Both set everything up from nothing first (scripts/setup.sh is idempotent).
-.PHONY: setup repro test tiny bench serve mlflow-ui clean
+.PHONY: setup repro test tiny bench serve mlflow-ui lock clean
 
 setup:
 	@bash scripts/setup.sh
@@ -22,3 +22,8 @@ serve: setup
 
 mlflow-ui: setup
 	@.venv/bin/mlflow ui --backend-store-uri sqlite:///mlflow.db
+
+# Exact versions of every dependency, resolved from pyproject.toml (torch comes from the local CPU wheel).
+lock: setup
+	@.venv/bin/pip-compile --quiet --extra test --strip-extras --no-emit-index-url --no-emit-find-links \
+	  -o requirements.lock pyproject.toml

@@ -2,14 +2,40 @@
 # (the venv's python: run through `reconbench run`, `make repro`, or with .venv/bin on PATH).
 # Each stage depends on its own params section in the active profile AND in every profile, so a
 # change to any profile's section re-runs only that stage (DVC cannot follow the `profile:` switch).
+# Deps are the files each stage imports or reads, no more (tests/test_stage_deps.py and the end-to-end test
+# check imports against them), so an edit re-runs only the stages it can change. A family's stages use the
+# same role files in every family (config, registry, data, dataset, models, losses, train, evaluate, report)
+# plus the family's own extras named in `vars.family_code` (a slot may repeat a role file when the family has
+# no extra there). Metrics files are `cache: false`: committed to git, so `dvc metrics diff` works anywhere.
 # Outs are `persist: true`: DVC leaves the previous output in place while a stage runs; the stage
 # itself replaces it atomically at the end, so a failed run never destroys the last good output
 # (and training checkpoints survive a crash, for resume).
+vars:
+  - family_code:        # the families (keep in step with params `families`) and their extra modules
+      volumetric:
+        data_extra: lib/reconbench/synthetic/trees.py
+        model_extra: lib/reconbench/families/volumetric/models.py
+        train_extra: lib/reconbench/metrics
+        eval_extra: lib/reconbench/families/volumetric/report.py        # evaluate draws the figures
+        eval_extra2: lib/reconbench/synthetic/trees.py
+      mvs:
+        data_extra: lib/reconbench/families/mvs/fusion.py
+        model_extra: lib/reconbench/families/mvs/modules.py
+        train_extra: lib/reconbench/families/mvs/modules.py
+        eval_extra: lib/reconbench/families/mvs/plane_sweep.py
+        eval_extra2: lib/reconbench/families/mvs/bench.py
+
 stages:
   ingest:
     cmd: python stages/ingest.py
     deps:
       - stages/ingest.py
+      - lib/reconbench/__init__.py
+      - lib/reconbench/atomic.py
+      - lib/reconbench/config.py
+      - lib/reconbench/pipeline.py
+      - lib/reconbench/tracking.py
+      - lib/reconbench/depcheck.py
       - lib/reconbench/ingest
       - lib/reconbench/synthetic
       - lib/reconbench/scene.py
@@ -28,7 +54,15 @@ stages:
     cmd: python stages/poses.py
     deps:
       - stages/poses.py
+      - lib/reconbench/__init__.py
+      - lib/reconbench/atomic.py
+      - lib/reconbench/config.py
+      - lib/reconbench/pipeline.py
+      - lib/reconbench/tracking.py
+      - lib/reconbench/depcheck.py
+      - lib/reconbench/scene.py
       - lib/reconbench/poses
+      - lib/reconbench/metrics/__init__.py
       - lib/reconbench/metrics/poses.py
       - lib/reconbench/geometry.py
       - data/scenes
@@ -43,93 +77,176 @@ stages:
           persist: true
     metrics:
       - reports/metrics/poses.json:
+          cache: false
           persist: true
 
   dataset:
-    foreach: ${families}
+    foreach: ${family_code}
     do:
-      cmd: python stages/family.py dataset ${item}
+      cmd: python stages/family.py dataset ${key}
       deps:
+        - lib/reconbench/__init__.py
+        - lib/reconbench/atomic.py
+        - lib/reconbench/config.py
+        - lib/reconbench/pipeline.py
+        - lib/reconbench/tracking.py
+        - lib/reconbench/depcheck.py
+        - lib/reconbench/scene.py
         - stages/family.py
+        - lib/reconbench/families/__init__.py
+        - lib/reconbench/families/base.py
         - lib/reconbench/families/runner.py
-        - lib/reconbench/families/${item}
-        - lib/reconbench/synthetic
-        - lib/reconbench/metrics
+        - lib/reconbench/training/__init__.py
+        - lib/reconbench/training/config.py
+        - lib/reconbench/families/${key}/__init__.py
+        - lib/reconbench/families/${key}/config.py
+        - lib/reconbench/families/${key}/registry.py
+        - lib/reconbench/families/${key}/data.py
+        - lib/reconbench/families/${key}/dataset.py
+        - ${item.data_extra}
+        - lib/reconbench/synthetic/__init__.py
+        - lib/reconbench/synthetic/ring_scene.py
+        - lib/reconbench/synthetic/tabletop.py
+        - lib/reconbench/geometry.py
         - data/scenes
         - data/poses
       params:
         - profile
         - seed
-        - ${item}
-        - profiles.default.${item}
-        - profiles.tiny.${item}
-        - profiles.large.${item}
+        - ${key}
+        - profiles.default.${key}
+        - profiles.tiny.${key}
+        - profiles.large.${key}
       outs:
-        - data/datasets/${item}:
+        - data/datasets/${key}:
             persist: true
 
   train:
-    foreach: ${families}
+    foreach: ${family_code}
     do:
-      cmd: python stages/family.py train ${item}
+      cmd: python stages/family.py train ${key}
       deps:
+        - lib/reconbench/__init__.py
+        - lib/reconbench/atomic.py
+        - lib/reconbench/config.py
+        - lib/reconbench/pipeline.py
+        - lib/reconbench/tracking.py
+        - lib/reconbench/depcheck.py
+        - lib/reconbench/scene.py
         - stages/family.py
-        - lib/reconbench/training
-        - lib/reconbench/families/${item}
-        - data/datasets/${item}
+        - lib/reconbench/families/__init__.py
+        - lib/reconbench/families/base.py
+        - lib/reconbench/families/runner.py
+        - lib/reconbench/training/__init__.py
+        - lib/reconbench/training/config.py
+        - lib/reconbench/families/${key}/__init__.py
+        - lib/reconbench/families/${key}/config.py
+        - lib/reconbench/families/${key}/registry.py
+        - lib/reconbench/families/${key}/data.py
+        - lib/reconbench/families/${key}/models.py
+        - lib/reconbench/families/${key}/losses.py
+        - lib/reconbench/families/${key}/train.py
+        - ${item.model_extra}
+        - ${item.train_extra}
+        - lib/reconbench/training/loop.py
+        - data/datasets/${key}
       params:
         - profile
         - seed
-        - ${item}
-        - profiles.default.${item}
-        - profiles.tiny.${item}
-        - profiles.large.${item}
+        - ${key}
+        - profiles.default.${key}
+        - profiles.tiny.${key}
+        - profiles.large.${key}
       outs:
-        - data/models/${item}:
+        - data/models/${key}:
             persist: true
 
   evaluate:
-    foreach: ${families}
+    foreach: ${family_code}
     do:
-      cmd: python stages/family.py evaluate ${item}
+      cmd: python stages/family.py evaluate ${key}
       deps:
+        - lib/reconbench/__init__.py
+        - lib/reconbench/atomic.py
+        - lib/reconbench/config.py
+        - lib/reconbench/pipeline.py
+        - lib/reconbench/tracking.py
+        - lib/reconbench/depcheck.py
+        - lib/reconbench/scene.py
         - stages/family.py
-        - lib/reconbench/families/${item}
+        - lib/reconbench/families/__init__.py
+        - lib/reconbench/families/base.py
+        - lib/reconbench/families/runner.py
+        - lib/reconbench/training/__init__.py
+        - lib/reconbench/training/config.py
+        - lib/reconbench/families/${key}/__init__.py
+        - lib/reconbench/families/${key}/config.py
+        - lib/reconbench/families/${key}/registry.py
+        - lib/reconbench/families/${key}/data.py
+        - lib/reconbench/families/${key}/dataset.py
+        - lib/reconbench/families/${key}/models.py
+        - lib/reconbench/families/${key}/losses.py
+        - lib/reconbench/families/${key}/train.py
+        - lib/reconbench/families/${key}/evaluate.py
+        - ${item.data_extra}
+        - ${item.model_extra}
+        - ${item.eval_extra}
+        - ${item.eval_extra2}
+        - lib/reconbench/synthetic/__init__.py
+        - lib/reconbench/synthetic/ring_scene.py
+        - lib/reconbench/synthetic/tabletop.py
+        - lib/reconbench/geometry.py
         - lib/reconbench/metrics
-        - data/datasets/${item}
-        - data/models/${item}
+        - lib/reconbench/training/loop.py
+        - data/datasets/${key}
+        - data/models/${key}
         - data/scenes
       params:
         - profile
         - seed
-        - ${item}
-        - profiles.default.${item}
-        - profiles.tiny.${item}
-        - profiles.large.${item}
+        - ${key}
+        - profiles.default.${key}
+        - profiles.tiny.${key}
+        - profiles.large.${key}
       outs:
-        - data/eval/${item}:
+        - data/eval/${key}:
             persist: true
       metrics:
-        - reports/metrics/${item}.json:
+        - reports/metrics/${key}.json:
+            cache: false
             persist: true
 
   report:
     cmd: python stages/report.py
     deps:
       - stages/report.py
+      - lib/reconbench/__init__.py
+      - lib/reconbench/atomic.py
+      - lib/reconbench/config.py
+      - lib/reconbench/pipeline.py
+      - lib/reconbench/tracking.py
+      - lib/reconbench/depcheck.py
+      - lib/reconbench/scene.py
       - lib/reconbench/report
       - lib/reconbench/poses/report.py
-      - reports/metrics/poses.json
+      - lib/reconbench/families/__init__.py
+      - lib/reconbench/families/volumetric/report.py
+      - lib/reconbench/families/mvs/report.py
+      - ../shared/reference/published.yaml       # the seeds' published numbers (labelled reference rows)
+      - benchmarks/results/mvs_steps            # the measured training-budget curves (benchmarks/bench_mvs_steps.py)
+      - data/scenes                             # the Scenes table
       - data/poses
-      - lib/reconbench/families
-      - reports/metrics/volumetric.json
+      - reports/metrics/poses.json
       - data/eval/volumetric
-      - reports/metrics/mvs.json
+      - reports/metrics/volumetric.json
       - data/eval/mvs
-      - benchmarks/results/mvs_steps     # the measured training-budget curves (benchmarks/bench_mvs_steps.py)
+      - reports/metrics/mvs.json
     params:
       - profile
+      - seed
       - families
+      - mvs
+      - volumetric
     outs:
       - reports/index.html
       - reports/report.md

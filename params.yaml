@@ -193,7 +193,7 @@ volumetric:
     emd_points: 500
     n_figure_trees: 4
     batch_size: 16
-    real_trees: {enabled: true, folder: tree_pointclouds_real, run: m3d_s_wbce, hpr_factor: 100.0}
+    real_trees: {enabled: true, source: trees_real, run: m3d_s_wbce, hpr_factor: 100.0}
 
 mvs:
   tabletop: *mvs_tabletop   # = the ingest source `tabletop` (one definition, YAML anchor)

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Set up everything from nothing, idempotently: Debian packages open3d needs, a venv in the repo,
-# torch==2.13.0 (CPU, from local disk) first, then the project and its dependencies.
+# torch==2.13.0 (CPU, from local disk) first, then the exact versions of requirements.lock (pip-tools,
+# `make lock` regenerates it from pyproject.toml), then the project itself without resolving again.
 # Re-running on a set-up machine skips what is done (stamp keyed on pyproject.toml + this script).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -23,7 +24,7 @@ if [ ${#missing[@]} -gt 0 ]; then
 fi
 
 # 2. venv + Python packages.
-stamp_key=$(cat pyproject.toml scripts/setup.sh | sha256sum | cut -c1-16)
+stamp_key=$(cat pyproject.toml requirements.lock scripts/setup.sh | sha256sum | cut -c1-16)
 if [ -f .setup-stamp ] && [ "$(cat .setup-stamp)" = "$stamp_key" ] && [ -x .venv/bin/python ]; then
   echo "[setup] environment up to date (.venv)"
   exit 0
@@ -31,7 +32,8 @@ fi
 [ -x .venv/bin/python ] || "$PY" -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip
 .venv/bin/python -m pip install -q torch==2.13.0
-.venv/bin/python -m pip install -q -e ".[test]"
+.venv/bin/python -m pip install -q -r requirements.lock
+.venv/bin/python -m pip install -q --no-deps -e .
 .venv/bin/python -c "import torch, open3d, pycolmap, trimesh, mlflow, prefect, dvc; assert torch.__version__.startswith('2.13.0'), torch.__version__"
 echo "$stamp_key" > .setup-stamp
 echo "[setup] done"

@@ -16,7 +16,8 @@ pytestmark = pytest.mark.slow
 
 
 def dvc(root: Path, *args: str, check: bool = True) -> subprocess.CompletedProcess:
-    proc = subprocess.run(["dvc", *args], cwd=root, env=repo_env(root), capture_output=True, text=True)
+    env = dict(repo_env(root), RECONBENCH_IMPORT_LOG=str(root / "imports.jsonl"))   # see reconbench.depcheck
+    proc = subprocess.run(["dvc", *args], cwd=root, env=env, capture_output=True, text=True)
     if check and proc.returncode != 0:
         raise AssertionError(f"dvc {' '.join(args)} failed:\n{proc.stdout[-4000:]}\n{proc.stderr[-4000:]}")
     return proc
@@ -48,6 +49,46 @@ def test_repro_writes_report_and_metrics(repro):
     assert poses["scenes"], poses
     scene, m = next(iter(poses["scenes"].items()))
     assert 0.0 <= m["registered_ratio"] <= 1.0 and "auc@5" in m
+
+
+def _numeric_leaves(d, prefix=""):
+    if isinstance(d, dict):
+        for k, v in d.items():
+            yield from _numeric_leaves(v, f"{prefix}{k}.")
+    elif isinstance(d, (int, float)) and not isinstance(d, bool):
+        yield prefix.rstrip("."), d
+
+
+def test_every_family_metrics_file_is_complete_and_finite(repro):
+    """Each registered family in params writes its metrics; every number in them is finite, and every
+    configured run is scored (NaN metrics or a silently skipped model fail here)."""
+    import math
+
+    from reconbench import config
+
+    root, _ = repro
+    params = config.resolve(config.load_raw(root / "params.yaml"))
+    for fam in params["families"]:
+        m = json.loads((root / "reports" / "metrics" / f"{fam}.json").read_text())
+        bad = [k for k, v in _numeric_leaves(m) if not math.isfinite(v)]
+        assert not bad, f"{fam}.json has non-finite values at {bad[:10]}"
+        runs = params[fam]["models"].keys()
+        text = json.dumps(m)
+        missing = [r for r in runs if f'"{r}"' not in text]
+        assert not missing, f"{fam}.json does not score the runs {missing}"
+
+
+def test_every_stage_imports_only_declared_deps(repro):
+    """What each stage of the real run imported (lazy imports included) lies under its dvc.yaml deps."""
+    from reconbench.depcheck import expand_stages, undeclared
+
+    root, _ = repro
+    stages = expand_stages(yaml.safe_load((root / "dvc.yaml").read_text()))
+    seen = [json.loads(line) for line in (root / "imports.jsonl").read_text().splitlines()]
+    assert {r["stage"] for r in seen} >= set(stages), "some stage did not record its imports"
+    for rec in seen:
+        missing = undeclared(rec["files"], stages[rec["stage"]]["deps"], root)
+        assert not missing, f"stage {rec['stage']} imports files not in its dvc.yaml deps: {missing}"
 
 
 def test_second_repro_is_a_noop(repro):

@@ -308,15 +308,22 @@ def test_normalize_scan_places_the_tree_like_a_synthetic_one():
     assert (p[:, 2].max() + p[:, 2].min()) / 2 == pytest.approx(0.5)
 
 
-def test_real_scans_become_partial_grids():
-    """Real data: the AdTree laser scans in ../shared/data (fails, not skips, when missing)."""
-    from reconbench.families.volumetric.evaluate import real_tree_samples
+def test_real_scans_become_partial_grids(tmp_path):
+    """Real data: the AdTree laser scans in ../shared/data (fails, not skips, when missing), read as the
+    pipeline reads them: ingested as `pointcloud` scenes."""
+    from reconbench.config import from_dict
+    from reconbench.families.volumetric.evaluate import real_tree_samples, scan_scenes
+    from reconbench.ingest import IngestConfig, run_ingest
 
     folder = SHARED / "data" / "tree_pointclouds_real"
     assert folder.is_dir(), f"{folder} missing: the real-data tests need ../shared/data"
+    icfg = from_dict(IngestConfig, {"sources": [{"name": "trees_real", "kind": "pointcloud", "path": str(folder)}]},
+                     "ingest")
+    run_ingest(icfg, tmp_path / "scenes", seed=0, repo_root=tmp_path)
     cfg = tiny_cfg()
-    split, rows = real_tree_samples(cfg, folder, views=(0,))
+    split, rows = real_tree_samples(cfg, scan_scenes(tmp_path / "scenes", "trees_real"), views=(0,))
     assert len(split) == len(list(folder.glob("*.xyz"))) == 6
+    assert {r["scan"] for r in rows} == {f.stem for f in folder.glob("*.xyz")}
     assert set(np.unique(split.partial)) <= {0.0, 0.5, 1.0}
     for r in rows:
         assert 0 < r["n_visible"] < r["n_points"]                        # hidden-point removal removed some

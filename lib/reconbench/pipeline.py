@@ -50,7 +50,7 @@ def is_user_error(e: BaseException) -> bool:
     """Errors the project raises for bad input or params (ValueError subclasses such as ConfigError,
     SceneError, IngestError, DatasetError; TrainingError): reported as one line, without a traceback.
     Anything else is a bug and keeps its traceback."""
-    from reconbench.training.loop import TrainingError
+    from reconbench.training.config import TrainingError
 
     return isinstance(e, (ValueError, TrainingError)) and type(e).__module__.startswith("reconbench")
 
@@ -66,6 +66,9 @@ def stage(name: str, root: Path | None = None) -> Iterator[StageEnv]:
         print(f"[{name}] error: {e}", file=sys.stderr)
         sys.exit(2)
     env = StageEnv(name, root, params)
+    from reconbench.depcheck import register_at_exit
+
+    register_at_exit(name)   # records this stage's imports when RECONBENCH_IMPORT_LOG is set (tests)
     # A stage killed by SIGTERM (Prefect cancel, `kill`, CI timeout) unwinds like an exception, so its
     # MLflow run is marked FAILED and temporary outputs are cleaned up instead of left half-written.
     signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(128 + signum))

@@ -26,6 +26,9 @@ from typing import Any, Iterator
 from reconbench.config import REPO_ROOT, flatten, params_hash
 
 EXPERIMENT = "reconbench"
+# No telemetry from anything the project starts (MLflow 3 sends usage data unless told not to).
+os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
+os.environ.setdefault("DO_NOT_TRACK", "true")
 log = logging.getLogger("reconbench.tracking")
 
 
@@ -137,7 +140,7 @@ class ModelRunTracker(Tracker):
         model = load_model(run_dir, device="cpu")
         extra = [str(p) for p in (run_dir / "run.json", run_dir / "train.json") if p.is_file()]
         mlflow.pytorch.log_model(model, name="model", pip_requirements=[f"torch=={torch.__version__.split('+')[0]}"],
-                                 extra_files=extra)
+                                 extra_files=extra, serialization_format="pickle")
 
 
 def _key(k: str) -> str:

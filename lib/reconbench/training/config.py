@@ -7,6 +7,10 @@ from dataclasses import dataclass
 DEVICES = ("auto", "cpu", "cuda")
 
 
+class TrainingError(RuntimeError):
+    """Training cannot go on (e.g. the loss became NaN); the message names the model, step and fix."""
+
+
 def resolve_device(device: str):
     """A run's `device` param -> torch.device: "auto" = CUDA when torch sees one, else the CPU."""
     import torch

@@ -21,11 +21,7 @@ import torch
 from tqdm.auto import tqdm
 
 from reconbench.atomic import atomic_path
-from reconbench.training.config import TrainConfig
-
-
-class TrainingError(RuntimeError):
-    pass
+from reconbench.training.config import TrainConfig, TrainingError
 
 
 @dataclass

@@ -141,13 +141,13 @@ class DataConfig:
 class RealTreesConfig:
     """Sim-to-real row: laser scans completed by the synthetic-trained M3D model.
 
-    folder:     under ../shared/data
+    source:     the ingest source (kind `pointcloud`) whose scenes hold the scans (data/scenes/<source>_*)
     run:        the model run (a key of `models`) that completes the scans
     hpr_factor: open3d hidden-point-removal radius = hpr_factor * camera distance (larger keeps more)
     """
 
     enabled: bool = True
-    folder: str = "tree_pointclouds_real"
+    source: str = "trees_real"
     run: str = "m3d_s_wbce"
     hpr_factor: float = 100.0
 

@@ -151,13 +151,25 @@ def points_to_grid(points: np.ndarray, G: int) -> np.ndarray:
 
 # ----------------------------------------------------------------------------- real trees
 
-def read_xyz(path: Path) -> np.ndarray:
-    """(N, 3) float64 points of an ASCII `x y z` file; raises ValueError naming the file if unusable."""
-    try:
-        pts = np.loadtxt(path, usecols=(0, 1, 2), dtype=np.float64, ndmin=2)
-    except ValueError as e:
-        raise ValueError(f"{path}: not an 'x y z' point file ({e})") from e
-    pts = pts[np.all(np.isfinite(pts), 1)]
+def scan_scenes(scenes_root: Path, source: str) -> list[Path]:
+    """The canonical scenes the ingest source `source` (kind `pointcloud`) made of the real scans:
+    `<source>` (one file) or `<source>_<scan>` (a folder of scans), each with geometry/points.ply."""
+    root = Path(scenes_root)
+    found = [p for p in sorted(root.glob(f"{source}*")) if (p.name == source or p.name.startswith(f"{source}_"))
+             and (p / "geometry" / "points.ply").is_file()]
+    if not found:
+        raise FileNotFoundError(f"{root}: no point-cloud scenes of the ingest source {source!r}; add it to "
+                                f"ingest.sources (kind pointcloud) or set volumetric.eval.real_trees.enabled: false")
+    return found
+
+
+def read_scan(scene_dir: Path) -> np.ndarray:
+    """(N, 3) float64 points of a point-cloud scene; raises ValueError naming the file if unusable."""
+    import open3d as o3d
+
+    path = scene_dir / "geometry" / "points.ply"
+    pts = np.asarray(o3d.io.read_point_cloud(str(path)).points, np.float64)
+    pts = pts[np.all(np.isfinite(pts), 1)] if len(pts) else pts.reshape(0, 3)
     if len(pts) < 100:
         raise ValueError(f"{path}: only {len(pts)} finite points; a tree scan needs more")
     return pts
@@ -190,7 +202,8 @@ def splat_depth(points: np.ndarray, cam, radius_px: int) -> np.ndarray:
     return np.where(np.isfinite(depth), depth, np.nan).astype(np.float32)
 
 
-def real_tree_samples(cfg, folder: Path, views: tuple[int, ...] = (0, 6, 12, 18)) -> tuple[VoxelSplit, list[dict]]:
+def real_tree_samples(cfg, scenes: list[Path], views: tuple[int, ...] = (0, 6, 12, 18)
+                      ) -> tuple[VoxelSplit, list[dict]]:
     """Partial grids of the laser scans seen from ring views `views`, built like the synthetic D3D inputs.
 
     Each scan is normalised into the unit cube, rotated into the view-aligned frame, reduced to the
@@ -200,9 +213,7 @@ def real_tree_samples(cfg, folder: Path, views: tuple[int, ...] = (0, 6, 12, 18)
     """
     import open3d as o3d
 
-    files = sorted(folder.glob("*.xyz"))
-    if not files:
-        raise FileNotFoundError(f"{folder}: no .xyz scans; is ../shared/data present?")
+    files = list(scenes)
     d, r = cfg.data, cfg.render
     G, extent = d.grid, d.grid_extent
     pitch, origin = extent / G, D.grid_origin(extent)
@@ -211,7 +222,7 @@ def real_tree_samples(cfg, folder: Path, views: tuple[int, ...] = (0, 6, 12, 18)
     eye = ref.center
     codes, targets, rows = [], [], []
     for f in files:
-        pts = normalize_scan(read_xyz(f), cfg.trees.scale)
+        pts = normalize_scan(read_scan(f), cfg.trees.scale)
         for view in views:
             angle = T.view_angle(cams[view % len(cams)])
             pv = pts @ T.rot_z(-angle).T                              # view-aligned frame
@@ -226,7 +237,7 @@ def real_tree_samples(cfg, folder: Path, views: tuple[int, ...] = (0, 6, 12, 18)
             codes.append(code)
             targets.append(target)
             occ = code == D.OCCUPIED
-            rows.append({"scan": f.stem, "view": view, "n_points": len(pts), "n_visible": len(seen),
+            rows.append({"scan": f.name.removeprefix(f"{cfg.eval.real_trees.source}_"), "view": view, "n_points": len(pts), "n_visible": len(seen),
                          "n_target": int(target.sum()), "n_seen": int((occ & (target > 0)).sum())})
     code = np.stack(codes)
     n = len(code)
@@ -315,8 +326,7 @@ def evaluate_real_trees(cfg, ctx, metrics: dict, progress: bool = True) -> dict:
     from reconbench.families.volumetric.train import predict
 
     rt = cfg.eval.real_trees
-    folder = Path(ctx.shared_data) / rt.folder
-    split, rows = real_tree_samples(cfg, folder)
+    split, rows = real_tree_samples(cfg, scan_scenes(ctx.scenes, rt.source))
     run = cfg.models[rt.run]
     model = load_model(Path(ctx.models) / rt.run, run)
     t_cal = metrics[model_key(run)][run.loss]["threshold_calibrated"]

@@ -1,0 +1,48 @@
+"""Every DVC stage declares the files it imports (the entry script's imports and, for family stages,
+the step module the runner loads), so an edit re-runs exactly the stages it can change. The end-to-end
+test checks the same for everything a real run imported, lazy imports included."""
+
+import os
+from pathlib import Path
+
+import pytest
+import yaml
+
+from reconbench.depcheck import expand_stages, imported_files, undeclared
+
+REPO = Path(__file__).resolve().parents[1]
+STAGES = expand_stages(yaml.safe_load((REPO / "dvc.yaml").read_text()))
+
+
+def _entry_imports(script: str) -> str:
+    return "\n".join(line for line in (REPO / script).read_text().splitlines() if line.startswith(("import ", "from ")))
+
+
+@pytest.mark.parametrize("name", sorted(STAGES))
+def test_stage_imports_are_declared_deps(name):
+    stage = STAGES[name]
+    script = stage["cmd"].split()[1]
+    code = _entry_imports(script)
+    if "@" in name:
+        step, family = name.split("@")
+        code += (f"\nfrom reconbench.families.runner import load_family_config"
+                 f"\nimport reconbench.families.{family}.{step}")
+    env = dict(os.environ, PYTHONPATH=str(REPO / "lib"))
+    missing = undeclared(imported_files(code, REPO, env), stage["deps"], REPO)
+    assert not missing, f"{name} imports files missing from its dvc.yaml deps: {missing}"
+
+
+def test_families_in_dvc_yaml_match_params():
+    raw = yaml.safe_load((REPO / "params.yaml").read_text())
+    dvc_families = {n.split("@")[1] for n in STAGES if n.startswith("train@")}
+    assert dvc_families == set(raw["families"]), "dvc.yaml vars.family_code and params `families` differ"
+
+
+def test_report_of_one_family_is_not_a_dep_of_its_training():
+    for fam in {n.split("@")[1] for n in STAGES if "@" in n}:
+        report = f"lib/reconbench/families/{fam}/report.py"
+        assert report in STAGES["report"]["deps"]
+        for step in ("dataset", "train"):
+            assert undeclared([report], STAGES[f"{step}@{fam}"]["deps"], REPO) == [report], \
+                f"{step}@{fam} depends on {report}: a report edit would rebuild or retrain"
+        assert f"lib/reconbench/families/{fam}/models.py" not in STAGES[f"dataset@{fam}"]["deps"]
