@@ -94,7 +94,7 @@ volumetric:
         batch_norm: true
         one_hot: true
       loss_options: {weight_power: 0.5}
-      train: {steps: 200, batch_size: 8, lr: 0.002, checkpoint_every: 50, val_every: 50, log_every: 10}
+      train: {steps: 100, batch_size: 8, lr: 0.002, checkpoint_every: 50, val_every: 50, log_every: 10}
     m3d_s_bce:
       model: m3d_s
       loss: bce
@@ -103,7 +103,7 @@ volumetric:
         convs_per_level: 2
         batch_norm: true
         one_hot: true
-      train: {steps: 80, batch_size: 8, lr: 0.002, checkpoint_every: 40, val_every: 40, log_every: 10}
+      train: {steps: 100, batch_size: 8, lr: 0.002, checkpoint_every: 50, val_every: 50, log_every: 10}
     m3d_s_f1:
       model: m3d_s
       loss: f1
@@ -112,7 +112,7 @@ volumetric:
         convs_per_level: 2
         batch_norm: true
         one_hot: true
-      train: {steps: 80, batch_size: 8, lr: 0.002, checkpoint_every: 40, val_every: 40, log_every: 10}
+      train: {steps: 100, batch_size: 8, lr: 0.002, checkpoint_every: 50, val_every: 50, log_every: 10}
     m3d_s_hybrid:
       model: m3d_s
       loss: hybrid
@@ -122,7 +122,7 @@ volumetric:
         batch_norm: true
         one_hot: true
       loss_options: {weight_power: 0.5, f1_weight: 1.0}
-      train: {steps: 80, batch_size: 8, lr: 0.002, checkpoint_every: 40, val_every: 40, log_every: 10}
+      train: {steps: 100, batch_size: 8, lr: 0.002, checkpoint_every: 50, val_every: 50, log_every: 10}
     m3d_ns_wbce:
       model: m3d_ns
       loss: wbce
@@ -132,7 +132,7 @@ volumetric:
         batch_norm: true
         one_hot: true
       loss_options: {weight_power: 0.5}
-      train: {steps: 80, batch_size: 8, lr: 0.002, checkpoint_every: 40, val_every: 40, log_every: 10}
+      train: {steps: 100, batch_size: 8, lr: 0.002, checkpoint_every: 50, val_every: 50, log_every: 10}
     m3d_d_wbce:
       model: m3d_d
       loss: wbce
@@ -144,7 +144,7 @@ volumetric:
         deep_extra_levels: 1
         deep_extra_convs: 1
       loss_options: {weight_power: 0.5}
-      train: {steps: 80, batch_size: 8, lr: 0.002, checkpoint_every: 40, val_every: 40, log_every: 10}
+      train: {steps: 100, batch_size: 8, lr: 0.002, checkpoint_every: 50, val_every: 50, log_every: 10}
     m2d_voxel_leafy:
       model: m2d_voxel
       loss: wbce
@@ -154,7 +154,7 @@ volumetric:
         latent: 512
         hidden: [512, 1024]
       loss_options: {weight_power: 0.5}
-      train: {steps: 80, batch_size: 8, lr: 0.001, checkpoint_every: 40, val_every: 40, log_every: 10}
+      train: {steps: 100, batch_size: 8, lr: 0.001, checkpoint_every: 50, val_every: 50, log_every: 10}
     m2d_voxel_leafless:
       model: m2d_voxel
       loss: wbce
@@ -164,7 +164,7 @@ volumetric:
         latent: 512
         hidden: [512, 1024]
       loss_options: {weight_power: 0.5}
-      train: {steps: 80, batch_size: 8, lr: 0.001, checkpoint_every: 40, val_every: 40, log_every: 10}
+      train: {steps: 100, batch_size: 8, lr: 0.001, checkpoint_every: 50, val_every: 50, log_every: 10}
     m2d_points:
       model: m2d_points
       loss: chamfer
@@ -173,7 +173,7 @@ volumetric:
         base_width: 32
         latent: 512
         hidden: [512, 1024]
-      train: {steps: 80, batch_size: 8, lr: 0.001, checkpoint_every: 40, val_every: 40, log_every: 10}
+      train: {steps: 100, batch_size: 8, lr: 0.001, checkpoint_every: 50, val_every: 50, log_every: 10}
     m2d_mesh:
       model: m2d_mesh
       loss: chamfer
@@ -185,7 +185,7 @@ volumetric:
         n_vertices_subdiv: 2
         template_radius: 0.3
       loss_options: {mesh_edge_weight: 0.1}
-      train: {steps: 80, batch_size: 8, lr: 0.001, checkpoint_every: 40, val_every: 40, log_every: 10}
+      train: {steps: 100, batch_size: 8, lr: 0.001, checkpoint_every: 50, val_every: 50, log_every: 10}
   eval:
     thresholds: [0.3, 0.4, 0.5, 0.55]
     sweep: [0.05, 0.95, 0.025]
@@ -290,6 +290,8 @@ profiles:
            height: 48, supersample: 1}}
         - {name: trees, kind: synthetic_trees, options: {trees: &tiny_trees {n_trees: 6, flushes: [3, 4]},
            render: &tiny_render {n_views: 8, view_step_deg: 45.0, image_size: 64}}}
+        - {name: trees_real, kind: pointcloud, path: ../shared/data/tree_pointclouds_real, optional: true,
+           options: {provenance: "AdTree laser scans (Du et al., Remote Sensing 2019)"}}
     poses:
       sift: {max_image_size: 640, max_num_features: 2048}
     volumetric:
@@ -301,7 +303,7 @@ profiles:
           options:
             widths: [16, 16]
             convs_per_level: 1
-          train: {steps: 4, batch_size: 2, checkpoint_every: 2, val_every: 2, log_every: 1}
+          train: {steps: 2, batch_size: 2, checkpoint_every: 2, val_every: 2, log_every: 1}
         m3d_s_bce:
           options:
             widths: [16, 16]

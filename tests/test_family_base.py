@@ -93,3 +93,17 @@ def test_load_model_needs_only_the_folder_and_refuses_unfinished_runs(tmp_path, 
     (tmp_path / "r" / "model.pt").unlink()
     with pytest.raises(FileNotFoundError, match="did not finish"):
         base.load_model(tmp_path / "r")
+
+
+def test_runs_a_study_compares_must_have_equal_budgets():
+    from reconbench.config import ConfigError
+    from reconbench.families.volumetric.config import VolumetricConfig
+
+    params = {"models": {"a": {"model": "m3d_s", "train": {"steps": 5}},
+                         "b": {"model": "m3d_ns", "train": {"steps": 6}},
+                         "c": {"model": "m2d_points", "loss": "chamfer", "train": {"steps": 9}}},
+              "eval": {"real_trees": {"enabled": False}}}
+    with pytest.raises(ConfigError, match=r"unequal budgets \(a: 5 steps x batch 8, b: 6 steps"):
+        from_dict(VolumetricConfig, params, "volumetric")
+    params["models"]["b"]["train"]["steps"] = 5          # the point decoder is compared only with its kind
+    assert from_dict(VolumetricConfig, params, "volumetric").models["c"].train.steps == 9

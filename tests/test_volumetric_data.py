@@ -263,6 +263,7 @@ def oracle(monkeypatch, noise: float = 0.0):
 
 def test_evaluate_all_with_an_oracle(tiny, monkeypatch):
     from reconbench.families.volumetric import evaluate as E
+    from reconbench.families.volumetric import figures as F
     from reconbench.families.volumetric import report as R
 
     cfg, ctx = tiny
@@ -270,14 +271,18 @@ def test_evaluate_all_with_an_oracle(tiny, monkeypatch):
     cfg = dataclasses.replace(cfg, eval=dataclasses.replace(cfg.eval, real_trees=dataclasses.replace(
         cfg.eval.real_trees, enabled=False)))
     m = E.evaluate_all(cfg, ctx, progress=False)
-    main = m["m3d_s"]["wbce"]
+    runs = m["runs"]
+    assert set(runs) == set(cfg.models)                                  # keyed by run name, every run
+    assert all(runs[n]["steps"] == cfg.models[n].train.steps for n in runs)
+    main = next(v for v in runs.values() if v["model"] == "m3d_s" and v["loss"] == "wbce")
+    pts = next(v for v in runs.values() if v["model"] == "m2d_points")
     # the oracle's probabilities are 0.9 on the target and 0.1 elsewhere: perfect at every t in (0.1, 0.9]
     for t in ("0.3", "0.4", "0.5", "0.55", "calibrated"):
         assert main[f"f1@{t}"] == pytest.approx(1.0) and main[f"iou@{t}"] == pytest.approx(1.0)
     assert 0.1 < main["threshold_calibrated"] <= 0.9
-    assert m["m2d_points_leafless"]["chamfer"]["chamfer"] == pytest.approx(0.0)
-    assert m["m2d_points_leafless"]["chamfer"]["fscore@0.02"] == pytest.approx(1.0)
-    assert m["m2d_points_leafless"]["chamfer"]["emd"] == pytest.approx(0.0, abs=1e-9)
+    assert pts["chamfer"] == pytest.approx(0.0)
+    assert pts["fscore@0.02"] == pytest.approx(1.0)
+    assert pts["emd"] == pytest.approx(0.0, abs=1e-9)
     # copy baseline: the input's occupied voxels, scored independently here
     test = Dt.load_split(ctx.dataset, "test")
     from reconbench.metrics.voxels import f1
@@ -287,10 +292,11 @@ def test_evaluate_all_with_an_oracle(tiny, monkeypatch):
     assert m["baselines"]["copy"]["f1_unknown@0.3"] == pytest.approx(0.0)   # occupied voxels are never unknown
     assert set(m["difficulty"]) >= {"skeleton_seen_share", "foliage_share_of_input"}
     assert (ctx.eval / "per_sample.parquet").is_file()
-    for name in R.FIGURES:
+    for name in F.FIGURES:
         assert (ctx.eval / "figures" / name).is_file()
     md = R.section(m, ctx, ctx.root / "reports" / "figures" / "volumetric")
     assert "Table 5.2" in md and "0.870" in md and "figures/volumetric/study3_losses.png" in md
+    assert "| steps |" in md or "| run | steps |" in md
     assert (ctx.root / "reports" / "figures" / "volumetric" / "qualitative.png").is_file()
     assert any("meets" in s for s in R.findings(m))
 

@@ -29,6 +29,7 @@ import hashlib
 import importlib
 import json
 import logging
+import re
 import sys
 import time
 from dataclasses import dataclass, field
@@ -120,6 +121,18 @@ class RunConfig:
     @property
     def learned(self) -> bool:
         return self.spec.learned
+
+
+RUN_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
+
+
+def check_run_names(models: dict[str, Any], where: str) -> None:
+    """Run names become folder and file names (data/models/<family>/<run>/) and report labels: letters,
+    digits and `_ . -` only, starting with a letter or digit."""
+    for name in models:
+        if not isinstance(name, str) or not RUN_NAME.fullmatch(name) or len(name) > 100:
+            raise ConfigError(f"{where}: run name {name!r} is not allowed; use letters, digits and _ . - only "
+                              f"(it names the run's folder under data/models)")
 
 
 # ----------------------------------------------------------------------------- what a family supplies
@@ -315,6 +328,7 @@ def train_all(training: FamilyTraining, cfg: Any, ctx: Any, tracker: Any = None,
     stage's run (when `tracker` tracks) with its typed options as params, its per-step losses, its
     summary and its weights as an MLflow PyTorch model.
     """
+    check_run_names(cfg.models, f"{training.family}.models")
     runs = {name: run for name, run in cfg.models.items() if run.learned}
     if not runs:
         return {}

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import matplotlib
@@ -11,46 +10,38 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pyarrow.parquet as pq  # noqa: E402
-import yaml  # noqa: E402
-
 from reconbench.atomic import atomic_path  # noqa: E402
 from reconbench.config import REPO_ROOT  # noqa: E402
 from reconbench.metrics.poses import pair_errors  # noqa: E402
+from reconbench.report.tables import esc, fmt, md_table, published, published_path  # noqa: E402
 
-PUBLISHED = REPO_ROOT.parent / "shared" / "reference" / "published.yaml"
 FIG_REL = "figures/poses"
 
 
 def _fmt(v, scale: float = 1.0, digits: int = 3) -> str:
-    if v is None or (isinstance(v, float) and not math.isfinite(v)):
-        return "n/a"
-    return f"{v * scale:.{digits}f}"
+    return fmt(v, scale, digits)
 
 
 def metrics_table(metrics: dict) -> list[str]:
-    rows = ["| scene | status | registered | AUC@5 | AUC@10 | AUC@20 | centre err median (mm) | max (mm) | "
-            "median / extent | reproj (px) | s / image | note |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    rows = []
     for name, m in sorted(metrics.get("scenes", {}).items()):
         reg = f"{m['num_registered']}/{m['num_images']}" if "num_registered" in m else "n/a"
-        rows.append(f"| {name} | {m.get('status', '?')} | {reg} | {_fmt(m.get('auc@5'))} | {_fmt(m.get('auc@10'))} | "
-                    f"{_fmt(m.get('auc@20'))} | {_fmt(m.get('center_err_median_m'), 1000, 1)} | "
-                    f"{_fmt(m.get('center_err_max_m'), 1000, 1)} | {_fmt(m.get('center_err_rel'), 1, 5)} | "
-                    f"{_fmt(m.get('reproj_err_px'), 1, 2)} | {_fmt(m.get('sec_per_image'), 1, 1)} | "
-                    f"{m.get('reason', '').replace('|', '/')} |")
-    return rows
+        rows.append([name, m.get("status", "?"), reg, _fmt(m.get("auc@5")), _fmt(m.get("auc@10")),
+                     _fmt(m.get("auc@20")), _fmt(m.get("center_err_median_m"), 1000, 1),
+                     _fmt(m.get("center_err_max_m"), 1000, 1), _fmt(m.get("center_err_rel"), 1, 5),
+                     _fmt(m.get("reproj_err_px"), 1, 2), _fmt(m.get("sec_per_image"), 1, 1), m.get("reason", "")])
+    return md_table(["scene", "status", "registered", "AUC@5", "AUC@10", "AUC@20", "centre err median (mm)",
+                     "max (mm)", "median / extent", "reproj (px)", "s / image", "note"], rows)
 
 
-def published_rows(path: Path = PUBLISHED) -> list[str]:
+def published_rows(root: Path = REPO_ROOT) -> list[str]:
     """Reference rows of relative_pose_auc (two-view pose on other data), or a note if the file is absent."""
-    if not path.is_file():
-        return [f"(published reference numbers not found at {path})"]
-    ref = yaml.safe_load(path.read_text()).get("relative_pose_auc", {})
-    rows = ["| published, RealEstate10K/ACID, other data | dataset | AUC@5 | AUC@10 | AUC@20 |", "|---|---|---|---|---|"]
-    for dataset in ("realestate10k", "acid"):
-        for method, vals in (ref.get(dataset) or {}).items():
-            rows.append(f"| {method} (published) | {dataset} | " + " | ".join(_fmt(v) for v in vals) + " |")
-    return rows
+    ref = published(root, "relative_pose_auc")
+    if not ref:
+        return [f"(published reference numbers not found at {esc(published_path(root))})"]
+    rows = [[f"{method} (published)", dataset, *vals] for dataset in ("realestate10k", "acid")
+            for method, vals in (ref.get(dataset) or {}).items()]
+    return md_table(["published, RealEstate10K/ACID, other data", "dataset", "AUC@5", "AUC@10", "AUC@20"], rows)
 
 
 def _pca_axes(points: np.ndarray) -> np.ndarray:
@@ -115,7 +106,7 @@ def _read_centers(path: Path) -> dict | None:
             "est": np.array([v if v is not None else [np.nan] * 3 for v in t["est_aligned"]], float).reshape(-1, 3)}
 
 
-def section(metrics: dict, poses_root: Path, fig_dir: Path) -> str:
+def section(metrics: dict, poses_root: Path, fig_dir: Path, root: Path = REPO_ROOT) -> str:
     """Markdown of the report's poses section; figures are written to fig_dir and linked as figures/poses/."""
     poses_root, fig_dir = Path(poses_root), Path(fig_dir)
     fig_dir.mkdir(parents=True, exist_ok=True)
@@ -127,7 +118,7 @@ def section(metrics: dict, poses_root: Path, fig_dir: Path) -> str:
            "of feature extraction, matching and mapping per image.", "",
            *metrics_table(metrics), "",
            "Reference (two-view relative pose from the seed documents, measured on other data, not a target):", "",
-           *published_rows(), ""]
+           *published_rows(root), ""]
     pair_errs = {}
     for name in sorted(metrics.get("scenes", {})):
         pairs_path = poses_root / name / "pairs.parquet"
@@ -138,7 +129,7 @@ def section(metrics: dict, poses_root: Path, fig_dir: Path) -> str:
         centers = _read_centers(poses_root / name / "centers.parquet")
         if centers is not None and len(centers["view"]) >= 3:
             camera_figure(name, centers, fig_dir / f"cameras_{name}.png")
-            out += [f"![{name} cameras]({FIG_REL}/cameras_{name}.png)", ""]
+            out += [f"![{esc(name)} cameras]({FIG_REL}/cameras_{name}.png)", ""]
     if pair_errs:
         error_figure(pair_errs, fig_dir / "pair_errors.png")
         out += [f"![relative pose errors]({FIG_REL}/pair_errors.png)", ""]

@@ -4,6 +4,10 @@ Sections: run summary, camera poses (SfM vs ground truth), then one section per 
 (each family's `report.section(metrics, ctx, fig_dir) -> markdown`), then data credits.
 Figures are matplotlib PNGs under reports/figures/<section>/, linked from report.md and inlined
 (base64) into index.html so it opens offline with no external assets.
+
+The HTML page is the jinja2 template templates/report.html.j2 with autoescaping on; each section's
+Markdown reaches it as HTML that Python-Markdown made from text in which every user-named string was
+escaped (report.tables), so a scene, source, run or path name can never become markup.
 """
 
 from __future__ import annotations
@@ -16,9 +20,12 @@ from pathlib import Path
 from typing import Any
 
 import markdown
+from jinja2 import Environment, FileSystemLoader, select_autoescape
+from markupsafe import Markup
 
 from reconbench.atomic import atomic_dir, atomic_path
 from reconbench.families import FAMILIES, StageContext, family_module
+from reconbench.report.tables import esc, esc_code, md_table
 from reconbench.scene import list_scenes
 from reconbench.tracking import git_commit
 
@@ -30,14 +37,6 @@ data); Image Matching Challenge 2021 / YFCC100M (Sacre Coeur, via hloc); Du et a
 (AdTree laser scans). Published numbers are from the seed documents (`../shared/reference/published.yaml`),
 measured on other data and hardware: context, not targets."""
 
-HTML_HEAD = """<!doctype html><html><head><meta charset="utf-8"><title>reconbench report</title>
-<style>body{font-family:system-ui,sans-serif;max-width:1200px;margin:2em auto;padding:0 1em;color:#222}
-table{border-collapse:collapse;margin:1em 0;font-size:0.9em}th,td{border:1px solid #ccc;padding:3px 7px;text-align:right}
-th{background:#f0f0f0}td:first-child,th:first-child{text-align:left}img{max-width:100%;border:1px solid #eee}
-code{background:#f5f5f5;padding:0 3px}h2{border-bottom:2px solid #ddd;margin-top:2em}</style></head><body>
-"""
-
-
 def load_metrics(path: Path) -> dict[str, Any] | None:
     return json.loads(path.read_text()) if path.is_file() else None
 
@@ -46,22 +45,22 @@ def summary_section(root: Path, params: dict[str, Any]) -> str:
     by_kind: dict[str, list] = {}
     for sc in list_scenes(root / "data" / "scenes"):
         by_kind.setdefault(sc.info.kind, []).append(sc)
-    rows = ["| scene | kind | images | GT cameras | provenance |", "|---|---|---|---|---|"]
+    rows = []
     for kind, scenes in by_kind.items():
         if len(scenes) > 6:  # procedural sets (trees, tabletops): one row per set
             sc = scenes[0]
-            rows.append(f"| {len(scenes)} scenes ({scenes[0].name} ... {scenes[-1].name}) | {kind} | "
-                        f"{len(sc.image_paths())} each | {'yes' if sc.info.has_gt_cameras else 'no'} | "
-                        f"{sc.info.provenance[:80]} |")
+            rows.append([f"{len(scenes)} scenes ({scenes[0].name} ... {scenes[-1].name})", kind,
+                         f"{len(sc.image_paths())} each", "yes" if sc.info.has_gt_cameras else "no",
+                         sc.info.provenance[:80]])
             continue
         for sc in scenes:
-            rows.append(f"| {sc.name} | {sc.info.kind} | {len(sc.image_paths())} | "
-                        f"{'yes' if sc.info.has_gt_cameras else 'no'} | {sc.info.provenance[:80]} |")
+            rows.append([sc.name, sc.info.kind, len(sc.image_paths()), "yes" if sc.info.has_gt_cameras else "no",
+                         sc.info.provenance[:80]])
     return "\n".join([
         "# reconbench report", "",
-        f"Profile `{params.get('profile')}`, seed {params.get('seed', 0)}, git commit `{git_commit(root)[:10]}`, "
-        f"written {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}.", "",
-        "## Scenes", "", *rows, ""])
+        f"Profile `{esc_code(params.get('profile'))}`, seed {esc(params.get('seed', 0))}, git commit "
+        f"`{git_commit(root)[:10]}`, written {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}.", "",
+        "## Scenes", "", *md_table(["scene", "kind", "images", "GT cameras", "provenance"], rows), ""])
 
 
 def build_sections(root: Path, params: dict[str, Any], fig_root: Path) -> list[str]:
@@ -70,7 +69,7 @@ def build_sections(root: Path, params: dict[str, Any], fig_root: Path) -> list[s
     sections = [summary_section(root, params)]
     poses = load_metrics(root / "reports" / "metrics" / "poses.json")
     if poses is not None:
-        sections.append(poses_section(poses, root / "data" / "poses", fig_root / "poses"))
+        sections.append(poses_section(poses, root / "data" / "poses", fig_root / "poses", root))
     for fam in params.get("families", []) or []:
         if fam not in FAMILIES:
             raise ValueError(f"params families: unknown family {fam!r}; registered: {sorted(FAMILIES)}")
@@ -96,13 +95,23 @@ def inline_images(html: str, fig_dir: Path) -> str:
     return re.sub(r'src="figures/([^"]+\.png)"', repl, html)
 
 
+def render_html(sections_md: list[str], params: dict[str, Any], commit: str, fig_dir: Path) -> str:
+    """index.html from the report template (autoescaped); each Markdown section becomes HTML first."""
+    env = Environment(loader=FileSystemLoader(Path(__file__).parent / "templates"),
+                      autoescape=select_autoescape(["html", "j2"]), keep_trailing_newline=True)
+    sections = [Markup(inline_images(markdown.markdown(md, extensions=["tables", "fenced_code"]), fig_dir))
+                for md in sections_md]
+    return env.get_template("report.html.j2").render(sections=sections, profile=params.get("profile"),
+                                                     commit=commit[:10])
+
+
 def build_report(root: Path, params: dict[str, Any]) -> Path:
     """Write reports/report.md, reports/index.html and reports/figures/; returns reports/."""
     out = root / "reports"
     with atomic_dir(out / "figures") as fig_root:
-        md = "\n\n".join(build_sections(root, params, fig_root))
-        html = HTML_HEAD + markdown.markdown(md, extensions=["tables", "fenced_code"]) + "</body></html>\n"
-        html = inline_images(html, fig_root)
+        sections = build_sections(root, params, fig_root)
+        md = "\n\n".join(sections)
+        html = render_html(sections, params, git_commit(root), fig_root)
     # figures are in place now; the documents follow (each atomically)
     with atomic_path(out / "report.md") as tmp:
         tmp.write_text(md)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from reconbench.families.base import check_run_names
 from reconbench.families.mvs.registry import ModelRunConfig
 from reconbench.synthetic.tabletop import TabletopConfig
 
@@ -124,6 +125,9 @@ class MVSConfig:
     models: dict[str, ModelRunConfig] = field(default_factory=_default_models)
     fusion: FusionConfig = field(default_factory=FusionConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
+
+    def __post_init__(self) -> None:
+        check_run_names(self.models, "models")
 
     @property
     def poses_source(self) -> str:

@@ -10,7 +10,7 @@ import shutil
 from pathlib import Path
 from typing import Any
 
-import yaml
+from reconbench.report.tables import Markup, bold_if_unequal, esc, fmt, md_table, published
 
 log = logging.getLogger("reconbench.mvs.report")
 
@@ -20,18 +20,12 @@ CURVES = Path("benchmarks") / "results" / "mvs_steps"   # written by benchmarks/
 
 
 def _f(x: Any, scale: float = 1.0, nd: int = 2) -> str:
-    """Format a number (None / NaN -> 'n/a')."""
-    if x is None or (isinstance(x, float) and not math.isfinite(x)):
-        return "n/a"
-    return f"{x * scale:.{nd}f}"
+    return fmt(x, scale, nd)
 
 
-def published_rows(root: Path) -> list[str]:
-    """Table-1 rows from ../shared/reference/published.yaml, labelled as published (DTU, GPU)."""
-    p = root.parent / "shared" / "reference" / "published.yaml"
-    if not p.is_file():
-        return []
-    ref = (yaml.safe_load(p.read_text()) or {}).get(PUBLISHED)
+def published_rows(root: Path) -> list[list]:
+    """Table-1 rows from the seeds' published numbers, labelled as published (DTU, GPU)."""
+    ref = published(root, PUBLISHED)
     if not ref:
         return []
     names = ref["metrics"]
@@ -40,8 +34,8 @@ def published_rows(root: Path) -> list[str]:
         v = dict(zip(names, vals))
         mem = f"{v['gpu_mem_gb']} GB GPU" if v.get("gpu_mem_gb") is not None else "n/a"
         rt = f"{v['runtime_s']} (GPU)" if v.get("runtime_s") is not None else "n/a"
-        rows.append(f"| *published, DTU:* {method} | {_f(v['dtu_acc_mm'], 1, 3)} | {_f(v['dtu_comp_mm'], 1, 3)} | "
-                    f"{_f(v['dtu_overall_mm'], 1, 3)} | n/a | {mem} | {rt} |")
+        rows.append([Markup(f"*published, DTU:* {esc(method)}"), "-", _f(v["dtu_acc_mm"], 1, 3),
+                     _f(v["dtu_comp_mm"], 1, 3), _f(v["dtu_overall_mm"], 1, 3), "n/a", mem, rt])
     return rows
 
 
@@ -57,7 +51,7 @@ def claims(metrics: dict) -> list[str]:
                 run, m = by_model[name]
                 o = m.get("overall")
                 ok = o is not None and b is not None and o < b
-                out.append(f"- {run} beats the plane-sweep baseline in overall error: **{'holds' if ok else 'does not hold'}** "
+                out.append(f"- {esc(run)} beats the plane-sweep baseline in overall error: **{'holds' if ok else 'does not hold'}** "
                            f"({_f(o, 1000)} mm vs {_f(b, 1000)} mm).")
 
     def cmp(a: str, b: str, key: str, less: bool) -> str | None:
@@ -108,7 +102,7 @@ def crossings(metrics: dict) -> list[str]:
             continue
         first = next((h["step"] for h in hist if h.get("mae") is not None and h["mae"] < base), None)
         last = hist[-1].get("mae")
-        out.append(f"- {r}: validation MAE {_f(last, 1000)} mm after {hist[-1]['step']} steps vs plane sweep "
+        out.append(f"- {esc(r)}: validation MAE {_f(last, 1000)} mm after {hist[-1]['step']} steps vs plane sweep "
                    f"{_f(base, 1000)} mm; " + (f"below the baseline from step {first} on (first validation below it)."
                                                if first is not None else "never below the baseline within the budget."))
     return out
@@ -230,7 +224,7 @@ def budget_lines(curves: dict[str, dict], metrics: dict, hashes: dict[str, str])
                 if here.get("overall") is not None else "")
         stale = ("" if hashes.get(r) in (None, rec.get("config_hash")) else
                  " **Measured with other data/model settings than this profile's: rerun the benchmark.**")
-        out.append(f"- {r}: {text}{mine}.{stale}")
+        out.append(f"- {esc(r)}: {text}{mine}.{stale}")
     return out
 
 
@@ -251,15 +245,19 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
              "excluded) against ground-truth mesh points seen by at least one view; F-score at the eval tau. "
              "Peak memory is the benchmark process's resident-set high-water mark on the CPU (not GPU memory); "
              "run time is seconds per depth map on the CPU at the benchmark resolution. Published rows are DTU "
-             "numbers on GPUs from the seed's Table 1: context, not comparable values.", "",
-             "| Method | Acc. (mm) | Comp. (mm) | Overall (mm) | F-score | Peak memory | Run-time (s) |",
-             "|---|---|---|---|---|---|---|"]
+             "numbers on GPUs from the seed's Table 1: context, not comparable values. Steps: each learned run's "
+             "training steps (bold: the runs here had different budgets, sized by their CPU cost; the training-budget "
+             "curves below show each model's error against steps).", ""]
+    steps = bold_if_unequal({r: (metrics[r].get("train") or {}).get("steps") for r in runs
+                             if metrics[r].get("model") != "plane_sweep"})
+    table1 = []
     for r in runs:
         m = metrics[r]
         mem = f"{_f(m.get('peak_mem_mb'), 1, 0)} MB RSS" if m.get("peak_mem_mb") is not None else "n/a"
-        lines.append(f"| **{r}** | {_f(m.get('acc'), 1000)} | {_f(m.get('comp'), 1000)} | {_f(m.get('overall'), 1000)} | "
-                     f"{_f(m.get('fscore'), 1, 3)} | {mem} | {_f(m.get('sec_per_view'), 1, 3)} |")
-    lines += published_rows(Path(ctx.root))
+        table1.append([Markup(f"**{esc(r)}**"), steps.get(r, "-"), _f(m.get("acc"), 1000), _f(m.get("comp"), 1000),
+                       _f(m.get("overall"), 1000), _f(m.get("fscore"), 1, 3), mem, _f(m.get("sec_per_view"), 1, 3)])
+    lines += md_table(["Method", "steps", "Acc. (mm)", "Comp. (mm)", "Overall (mm)", "F-score", "Peak memory",
+                       "Run-time (s)"], table1 + published_rows(Path(ctx.root)))
     bench = next((m.get("bench") for m in metrics.values() if m.get("bench")), None)
     if bench:
         lines += ["", f"Benchmark: {bench['height']}x{bench['width']} pixels, {bench['views']} views, "
@@ -269,39 +267,34 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
         lines += ["", "### Claims tested on our runs", "", *c]
     # depth-map metrics
     thr = sorted({k for m in metrics.values() for k in m if k.startswith("within_")}, key=lambda k: float(k[7:-2]))
-    lines += ["", "### Depth maps (synthetic test views)", "",
-              "| Method | AbsRel | MAE (mm) | " + " | ".join(f"share {k[7:]}" for k in thr) + " | fused points kept |",
-              "|---|---|---|" + "---|" * len(thr) + "---|"]
+    lines += ["", "### Depth maps (synthetic test views)", ""]
+    depth_rows = []
     for r in runs:
         m = metrics[r]
         kept = [s.get("kept_share") for s in m.get("scenes", {}).values() if s.get("kept_share") is not None]
-        lines.append(f"| {r} | {_f(m.get('abs_rel'), 1, 4)} | {_f(m.get('mae'), 1000)} | " +
-                     " | ".join(_f(m.get(k), 1, 3) for k in thr) + f" | {_f(sum(kept) / len(kept) if kept else None, 1, 3)} |")
+        depth_rows.append([r, steps.get(r, "-"), _f(m.get("abs_rel"), 1, 4), _f(m.get("mae"), 1000),
+                           *(_f(m.get(k), 1, 3) for k in thr), _f(sum(kept) / len(kept) if kept else None, 1, 3)])
+    lines += md_table(["Method", "steps", "AbsRel", "MAE (mm)", *(f"share {k[7:]}" for k in thr), "fused points kept"],
+                      depth_rows)
     # real scenes and stereo
     real = sorted({s for m in metrics.values() for s, v in m.get("scenes", {}).items() if "pixel_footprint_m" in v})
     if real:
         lines += ["", "### Real scenes (ground-truth cameras; no ground-truth geometry)", "",
                   "Against points triangulated from the ground-truth cameras (SIFT matches, DLT, reprojection error "
                   "< 1 px): acc = fused -> triangulated, comp = triangulated -> fused, F-score at 2 pixel footprints; "
-                  "spacing 1 and outlier cut 10 pixel footprints of the scene.", "",
-                  "| Method | scene | acc (mm) | comp (mm) | F-score | fused points | footprint (mm/px) |",
-                  "|---|---|---|---|---|---|---|"]
-        for r in runs:
-            for s in real:
-                v = metrics[r].get("scenes", {}).get(s)
-                if v:
-                    lines.append(f"| {r} | {s} | {_f(v.get('acc'), 1000)} | {_f(v.get('comp'), 1000)} | "
-                                 f"{_f(v.get('fscore'), 1, 3)} | {v.get('points', 'n/a')} | {_f(v.get('pixel_footprint_m'), 1000)} |")
+                  "spacing 1 and outlier cut 10 pixel footprints of the scene.", ""]
+        lines += md_table(["Method", "steps", "scene", "acc (mm)", "comp (mm)", "F-score", "fused points",
+                           "footprint (mm/px)"],
+                          [[r, steps.get(r, "-"), sc, _f(v.get("acc"), 1000), _f(v.get("comp"), 1000),
+                            _f(v.get("fscore"), 1, 3), v.get("points"), _f(v.get("pixel_footprint_m"), 1000)]
+                           for r in runs for sc in real if (v := metrics[r].get("scenes", {}).get(sc))])
     stereo = sorted({s for m in metrics.values() for s, v in m.get("scenes", {}).items() if "epe" in v})
     if stereo:
-        lines += ["", "### Rectified stereo pair (two-view sample, scored in disparity, original pixels)", "",
-                  "| Method | scene | EPE (px) | bad > 1 px | bad > 2 px | bad > 4 px |", "|---|---|---|---|---|---|"]
-        for r in runs:
-            for s in stereo:
-                v = metrics[r]["scenes"].get(s)
-                if v:
-                    lines.append(f"| {r} | {s} | {_f(v.get('epe'))} | {_f(v.get('bad_1'), 1, 3)} | "
-                                 f"{_f(v.get('bad_2'), 1, 3)} | {_f(v.get('bad_4'), 1, 3)} |")
+        lines += ["", "### Rectified stereo pair (two-view sample, scored in disparity, original pixels)", ""]
+        lines += md_table(["Method", "steps", "scene", "EPE (px)", "bad > 1 px", "bad > 2 px", "bad > 4 px"],
+                          [[r, steps.get(r, "-"), sc, _f(v.get("epe")), _f(v.get("bad_1"), 1, 3),
+                            _f(v.get("bad_2"), 1, 3), _f(v.get("bad_4"), 1, 3)]
+                           for r in runs for sc in stereo if (v := metrics[r]["scenes"].get(sc))])
     if training_figure(metrics, fig_dir / "training_curves.png"):
         lines += ["", "### Training", "", "Validation depth MAE against training steps; the dashed line is the "
                   "plane sweep's MAE on the same validation views.", "", *crossings(metrics), "",
@@ -327,11 +320,11 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
     scenes = sorted({s for m in metrics.values() for s in m.get("scenes", {})})
     fused_rows = []
     for sc in scenes:
-        cells = [f"![{r} {sc}]({rel}/fused_{r}_{sc}.png)" if f"fused_{r}_{sc}.png" in names else "n/a" for r in runs]
+        cells = [Markup(f"![{esc(r)} {esc(sc)}]({rel}/fused_{r}_{sc}.png)") if f"fused_{r}_{sc}.png" in names
+                 else "n/a" for r in runs]
         if any(c != "n/a" for c in cells):
-            fused_rows.append(f"| {sc} | " + " | ".join(cells) + " |")
+            fused_rows.append([sc, *cells])
     if fused_rows:
         lines += ["", "### Fused point clouds", "", "Each model's fused cloud splatted into a middle view of the scene "
-                  "(white = no point).", "", "| scene | " + " | ".join(runs) + " |", "|---|" + "---|" * len(runs),
-                  *fused_rows]
+                  "(white = no point).", "", *md_table(["scene", *runs], fused_rows)]
     return "\n".join(lines) + "\n"

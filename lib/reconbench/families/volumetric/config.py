@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from reconbench.families.base import check_run_names
 from reconbench.families.volumetric.registry import ModelRunConfig
 from reconbench.training import TrainConfig
 
@@ -180,20 +181,35 @@ def _run(model: str, loss: str, steps: int, image: str = "leafy", lr: float = 2e
 
 
 def default_runs() -> dict[str, ModelRunConfig]:
-    """Every run the seed's three studies need, keyed by run name, with the step counts of params.yaml's
-    default profile (the main run M3D-S + WBCE gets 200 steps, every study run 80)."""
+    """Every run the seed's three studies need, keyed by run name, with the equal budget of params.yaml's
+    default profile (100 steps of batch 8 each)."""
     return {
-        "m3d_s_wbce": _run("m3d_s", "wbce", 200),
-        "m3d_s_bce": _run("m3d_s", "bce", 80),
-        "m3d_s_f1": _run("m3d_s", "f1", 80),
-        "m3d_s_hybrid": _run("m3d_s", "hybrid", 80),
-        "m3d_ns_wbce": _run("m3d_ns", "wbce", 80),
-        "m3d_d_wbce": _run("m3d_d", "wbce", 80),
-        "m2d_voxel_leafy": _run("m2d_voxel", "wbce", 80, "leafy", 1e-3),
-        "m2d_voxel_leafless": _run("m2d_voxel", "wbce", 80, "leafless", 1e-3),
-        "m2d_points": _run("m2d_points", "chamfer", 80, "leafless", 1e-3),
-        "m2d_mesh": _run("m2d_mesh", "chamfer", 80, "leafless", 1e-3),
+        "m3d_s_wbce": _run("m3d_s", "wbce", 100),
+        "m3d_s_bce": _run("m3d_s", "bce", 100),
+        "m3d_s_f1": _run("m3d_s", "f1", 100),
+        "m3d_s_hybrid": _run("m3d_s", "hybrid", 100),
+        "m3d_ns_wbce": _run("m3d_ns", "wbce", 100),
+        "m3d_d_wbce": _run("m3d_d", "wbce", 100),
+        "m2d_voxel_leafy": _run("m2d_voxel", "wbce", 100, "leafy", 1e-3),
+        "m2d_voxel_leafless": _run("m2d_voxel", "wbce", 100, "leafless", 1e-3),
+        "m2d_points": _run("m2d_points", "chamfer", 100, "leafless", 1e-3),
+        "m2d_mesh": _run("m2d_mesh", "chamfer", 100, "leafless", 1e-3),
     }
+
+
+def check_equal_budgets(models: dict[str, ModelRunConfig]) -> None:
+    """The studies compare runs of the same output kind (voxel runs in studies 1-3; point and mesh decoders
+    with each other): those must train for the same steps at the same batch size, or a verdict would favour
+    the run with more budget. Raises ValueError naming the runs and their budgets."""
+    groups: dict[str, dict[str, tuple[int, int]]] = {}
+    for name, run in models.items():
+        kind = "voxel" if run.spec.output_kind == "voxel" else "points/mesh"
+        groups.setdefault(kind, {})[name] = (run.train.steps, run.train.batch_size)
+    for kind, budgets in groups.items():
+        if len(set(budgets.values())) > 1:
+            listed = ", ".join(f"{n}: {s} steps x batch {b}" for n, (s, b) in sorted(budgets.items()))
+            raise ValueError(f"models: the {kind} runs are compared in one study but have unequal budgets "
+                             f"({listed}); give them the same train.steps and train.batch_size")
 
 
 @dataclass
@@ -205,6 +221,8 @@ class VolumetricConfig:
     eval: EvalConfig = field(default_factory=EvalConfig)
 
     def __post_init__(self) -> None:
+        check_run_names(self.models, "models")
+        check_equal_budgets(self.models)
         if self.eval.real_trees.enabled and self.eval.real_trees.run not in self.models:
             raise ValueError(f"eval.real_trees.run {self.eval.real_trees.run!r} is not a configured run; "
                              f"configured runs: {sorted(self.models)}")

@@ -7,17 +7,14 @@ the partial input alone (true completion). Point and mesh outputs get Chamfer, F
 against the leafless tree's surface points, and voxel scores of their voxelised points.
 
 Writes under ctx.eval: per_sample.parquet, curves.json, real_trees.parquet and figures/*.png, and
-returns the content of reports/metrics/volumetric.json::
+returns the content of reports/metrics/volumetric.json, keyed by run name::
 
-    {"<model>": {"<loss>": {"f1@0.3": .., "iou@0.3": .., ..., "f1@calibrated": .., "threshold_calibrated": ..,
-                            "f1_unknown@0.3": .., ...}},
+    {"runs": {"<run name>": {"model": .., "loss": .., "image": .., "output": .., "steps": .., "batch_size": ..,
+                             "seconds": .., "f1@0.3": .., "iou@0.3": .., ..., "f1@calibrated": ..,
+                             "threshold_calibrated": .., "f1_unknown@0.3": .., ...}},
      "baselines": {"copy": {...}, "copy_dilated": {...}},
      "difficulty": {"skeleton_seen_share": .., "foliage_share_of_input": .., ...},
-     "real_trees": {same keys, "run": .., "n_samples": .., "baselines": {...}},
-     "runs": {"<run name>": {"model_key": .., "loss": .., "train_seconds": .., ...}}}
-
-M2D runs are keyed `<model>_<image>` (e.g. m2d_voxel_leafy, m2d_voxel_leafless) since the same
-model is trained on both inputs; M3D runs by their model name.
+     "real_trees": {same keys, "run": .., "n_samples": .., "baselines": {...}}}
 """
 
 from __future__ import annotations
@@ -41,10 +38,6 @@ log = logging.getLogger("reconbench.volumetric.evaluate")
 
 def _tkey(t: float) -> str:
     return f"{t:g}"
-
-
-def model_key(run) -> str:
-    return f"{run.model}_{run.image}" if run.model.startswith("m2d") else run.model
 
 
 def sweep_grid(cfg) -> np.ndarray:
@@ -274,12 +267,12 @@ def evaluate_all(cfg, ctx, progress: bool = True) -> dict:
     for run_name, run in cfg.models.items():
         model = load_model(Path(ctx.models) / run_name, run)
         kind = run.spec.output_kind
-        key = model_key(run)
-        info = {"model_key": key, "model": run.model, "loss": run.loss, "image": run.image, "output": kind}
+        info = {"model": run.model, "loss": run.loss, "image": run.image, "output": kind,
+                "steps": run.train.steps, "batch_size": run.train.batch_size}
         train_json = Path(ctx.models) / run_name / "train.json"
         if train_json.is_file():
             tj = json.loads(train_json.read_text())
-            info.update({k: tj[k] for k in ("steps", "seconds", "samples_per_sec", "final_loss") if k in tj})
+            info.update({k: tj[k] for k in ("seconds", "samples_per_sec", "final_loss") if k in tj})
         pred = predict(run_name, model, test, cfg.eval.batch_size, run=run, progress=progress)
         if kind == "voxel":
             pv = predict(run_name, model, val, cfg.eval.batch_size, run=run, progress=progress)
@@ -297,8 +290,7 @@ def evaluate_all(cfg, ctx, progress: bool = True) -> dict:
             per_sample[f"{run_name}_chamfer"] = a[:, 0]
             per_sample[f"{run_name}_fscore"] = a[:, 1]
             per_sample[f"{run_name}_emd"] = a[:, 2]
-        metrics.setdefault(key, {})[run.loss] = m
-        metrics["runs"][run_name] = info
+        metrics["runs"][run_name] = {**info, **m}
         curves["runs"][run_name] = {**cv, **info}
     diff = dict(meta.get("difficulty", {}))
     occ = test.partial >= 0.75
@@ -310,26 +302,31 @@ def evaluate_all(cfg, ctx, progress: bool = True) -> dict:
     ctx.eval.mkdir(parents=True, exist_ok=True)
     rt = cfg.eval.real_trees
     if rt.enabled:
-        metrics["real_trees"] = evaluate_real_trees(cfg, ctx, metrics, progress)
+        try:
+            scans = scan_scenes(ctx.scenes, rt.source)
+        except FileNotFoundError as e:   # the source is optional (../shared may be absent): skip the row, say so
+            log.warning("sim-to-real row skipped: %s", e)
+        else:
+            metrics["real_trees"] = evaluate_real_trees(cfg, ctx, metrics, scans, progress)
     with atomic_path(ctx.eval / "per_sample.parquet") as tmp:
         per_sample.to_parquet(tmp, index=False)
     write_json(ctx.eval / "curves.json", curves)
-    from reconbench.families.volumetric import report
+    from reconbench.families.volumetric import figures
 
-    report.make_figures(metrics, curves, test, preds_for_figure, cfg, ctx.eval / "figures")
+    figures.make_figures(metrics, curves, test, preds_for_figure, cfg, ctx.eval / "figures")
     return metrics
 
 
-def evaluate_real_trees(cfg, ctx, metrics: dict, progress: bool = True) -> dict:
+def evaluate_real_trees(cfg, ctx, metrics: dict, scans: list[Path], progress: bool = True) -> dict:
     """The sim-to-real row: the synthetic-trained run `eval.real_trees.run` completing the laser scans."""
     from reconbench.families.base import load_model
     from reconbench.families.volumetric.train import predict
 
     rt = cfg.eval.real_trees
-    split, rows = real_tree_samples(cfg, scan_scenes(ctx.scenes, rt.source))
+    split, rows = real_tree_samples(cfg, scans)
     run = cfg.models[rt.run]
     model = load_model(Path(ctx.models) / rt.run, run)
-    t_cal = metrics[model_key(run)][run.loss]["threshold_calibrated"]
+    t_cal = metrics["runs"][rt.run]["threshold_calibrated"]
     pred = predict(rt.run, model, split, cfg.eval.batch_size, run=run, progress=progress)
     thresholds, sweep = list(cfg.eval.thresholds), sweep_grid(cfg)
     m, _, ps = score_voxels(pred, split, thresholds, sweep, t_cal)

@@ -1,8 +1,8 @@
-"""The volumetric family's report section and figures (seed 003's three studies, with its numbers).
+"""The volumetric family's report section (seed 003's three studies, with its numbers).
 
-`make_figures(...)` is called by evaluate.py and writes ctx.eval/figures/*.png;
-`section(metrics, ctx, fig_dir)` copies them into `fig_dir` and returns the Markdown section,
-with the seed's published numbers (../shared/reference/published.yaml) as labelled reference rows.
+`section(metrics, ctx, fig_dir)` copies the figures evaluate@volumetric drew (figures.py) into `fig_dir`
+and returns the Markdown section, with the seed's published numbers as labelled reference rows. Every
+table names each run and prints its training steps (bold where a table's runs differ).
 """
 
 from __future__ import annotations
@@ -10,211 +10,50 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
-import numpy as np
+from reconbench.families.volumetric.figures import FIGURES, STUDY2, STUDY3
+from reconbench.report.tables import Markup, bold_if_unequal, esc, esc_code, fmt, md_table, published
 
 SEED_REF = "seed 003 (published, own synthetic trees at 64^3)"
-FIGURES = ("study1_m2d_vs_m3d.png", "study2_architectures.png", "study3_losses.png", "qualitative.png")
-STUDY2 = (("m3d_s", "M3D-S (skips)"), ("m3d_ns", "M3D-NS (no skips)"), ("m3d_d", "M3D-D (deeper)"))
-STUDY3 = (("f1", "F1 loss"), ("wbce", "WBCE"), ("bce", "BCE"), ("hybrid", "hybrid WBCE+F1"))
-
-
-def load_published(root: Path) -> dict:
-    """The seed-003 block of ../shared/reference/published.yaml next to `root` (else next to this
-    checkout); {} if neither exists."""
-    import yaml
-
-    from reconbench.config import REPO_ROOT
-
-    for base in (Path(root), REPO_ROOT):
-        p = base.parent / "shared" / "reference" / "published.yaml"
-        if p.is_file():
-            return (yaml.safe_load(p.read_text()) or {}).get("tree_reconstruction", {})
-    return {}
 
 
 def _fmt(x) -> str:
-    if x is None or (isinstance(x, float) and not np.isfinite(x)):
-        return "n/a"
-    return f"{x:.3f}" if isinstance(x, float) else str(x)
+    return fmt(x, 1.0, 3)
 
 
-def _main_run(metrics: dict, cfg_run: str | None = None) -> tuple[str, str] | None:
-    for name, info in metrics.get("runs", {}).items():
-        if (cfg_run and name == cfg_run) or (not cfg_run and info["model"] == "m3d_s" and info["loss"] == "wbce"):
-            return info["model_key"], info["loss"]
+def _get(metrics: dict, model: str, loss: str, image: str | None = None) -> dict | None:
+    """The metrics of the first run (in params order) of `model` trained with `loss` (and `image`)."""
+    for m in metrics.get("runs", {}).values():
+        if m.get("model") == model and m.get("loss") == loss and (image is None or m.get("image") == image):
+            return m
     return None
 
 
-# ----------------------------------------------------------------------------- figures
-
-def _plot_curves(ax_f1, ax_iou, curve: dict, label: str, style: str = "-", color=None) -> None:
-    ax_f1.plot(curve["thresholds"], curve["f1"], style, label=label, color=color)
-    ax_iou.plot(curve["thresholds"], curve["iou"], style, label=label, color=color)
+def _runs(metrics: dict, model: str, loss: str | None = None, image: str | None = None) -> list[tuple[str, dict]]:
+    return [(n, m) for n, m in metrics.get("runs", {}).items() if m.get("model") == model
+            and (loss is None or m.get("loss") == loss) and (image is None or m.get("image") == image)]
 
 
-def _finish(fig, axes, path: Path, title: str) -> None:
-    for ax, name in zip(axes, ("F1", "IoU")):
-        ax.set_xlabel("threshold t")
-        ax.set_ylabel(name)
-        ax.set_ylim(0, 1)
-        ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=7)
-    fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-
-
-def _runs_where(curves: dict, **match) -> list[tuple[str, dict]]:
-    return [(n, c) for n, c in curves["runs"].items() if all(c.get(k) == v for k, v in match.items())]
-
-
-def make_figures(metrics: dict, curves: dict, test, preds: dict, cfg, fig_dir: Path) -> None:
-    """The three studies' F1/IoU-vs-threshold figures and the qualitative figure, into fig_dir."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig_dir.mkdir(parents=True, exist_ok=True)
-    pub = load_published(Path(cfg_root(cfg)))
-    ts_seed = (pub.get("loss_table") or {}).get("thresholds", [0.3, 0.4, 0.5, 0.55])
-
-    def add_baselines(a, b):
-        for (name, c), grey in zip(curves["baselines"].items(), ("0.2", "0.55", "0.75")):
-            _plot_curves(a, b, c, f"baseline: {name}", ":", color=grey)
-
-    # study 1: M2D vs M3D
-    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
-    for n, c in _runs_where(curves, model="m2d_voxel") + _runs_where(curves, model="m3d_s", loss="wbce") \
-            + _runs_where(curves, model="m3d_s", loss="bce"):
-        _plot_curves(a, b, c, f"{n}")
-    add_baselines(a, b)
-    ref = pub.get("image_to_3d_vs_3d_to_3d_f1_at_0.3", {})
-    if ref:
-        a.scatter([0.3], [ref.get("m2d_voxel")], marker="x", color="k", label="seed M2D @0.3")
-        a.scatter([0.3], [ref.get("m3d")], marker="*", color="k", label="seed M3D @0.3")
-    _finish(fig, (a, b), fig_dir / FIGURES[0], "Study 1: image-to-3D (M2D) vs 3D-to-3D (M3D), test split")
-    plt.close(fig)
-    # study 2: architectures
-    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
-    for model, label in STUDY2:
-        for n, c in _runs_where(curves, model=model, loss="wbce"):
-            _plot_curves(a, b, c, f"{label} [{n}]")
-    add_baselines(a, b)
-    _finish(fig, (a, b), fig_dir / FIGURES[1], "Study 2: M3D architectures (WBCE), test split")
-    plt.close(fig)
-    # study 3: losses, with the seed's Table 5.2 as markers
-    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
-    table = pub.get("loss_table", {})
-    for (loss, label), color in zip(STUDY3, ("C0", "C1", "C2", "C3")):
-        for n, c in _runs_where(curves, model="m3d_s", loss=loss):
-            a.plot(c["thresholds"], c["f1"], "-", color=color, label=f"{label} [{n}]")
-            b.plot(c["thresholds"], c["iou"], "-", color=color, label=f"{label} [{n}]")
-        ref = table.get(f"{loss}_loss")
-        if ref:
-            a.plot(ts_seed, ref["f1"], "x--", color=color, alpha=0.6, label=f"seed {label}")
-            b.plot(ts_seed, ref["iou"], "x--", color=color, alpha=0.6)
-    add_baselines(a, b)
-    _finish(fig, (a, b), fig_dir / FIGURES[2], "Study 3: loss functions for M3D-S (dashed: seed Table 5.2)")
-    plt.close(fig)
-    qualitative_figure(metrics, test, preds, cfg, fig_dir / FIGURES[3])
-
-
-def cfg_root(cfg) -> Path:
-    """Repo root (for ../shared); the config does not carry it, so use the package location."""
-    from reconbench.config import REPO_ROOT
-
-    return REPO_ROOT
-
-
-def _voxel_scatter(ax, grid: np.ndarray, color, alpha=1.0, size=None) -> None:
-    z, y, x = np.nonzero(grid)
-    size = size or (180.0 / grid.shape[0]) ** 2 / 4   # about one voxel wide in a 3-inch panel
-    ax.scatter(x, y, z, s=size, c=color, alpha=alpha, marker="s", linewidths=0, depthshade=True)
-
-
-def qualitative_figure(metrics: dict, test, preds: dict, cfg, path: Path) -> None:
-    """A few test trees: input view, partial grid, main-run prediction (calibrated t), ground truth."""
-    import matplotlib.pyplot as plt
-
-    main = cfg.eval.real_trees.run if cfg.eval.real_trees.run in preds else next(iter(preds), None)
-    n = min(cfg.eval.n_figure_trees, len(test))
-    if main is None or n == 0:
-        return
-    run = cfg.models[main]
-    from reconbench.families.volumetric.evaluate import model_key
-
-    t = metrics[model_key(run)][run.loss]["threshold_calibrated"]
-    # one sample per species first, so the figure shows different trees
-    order, seen = [], set()
-    for i, sp in enumerate(test.species):
-        if sp not in seen:
-            order.append(i)
-            seen.add(sp)
-    order = (order + [i for i in range(len(test)) if i not in order])[:n]
-    G = test.grid
-    fig = plt.figure(figsize=(12, 3 * n))
-    for r, i in enumerate(order):
-        img = test.image_leafy[i]
-        ax = fig.add_subplot(n, 4, 4 * r + 1)
-        ax.imshow(np.transpose(img[:3], (1, 2, 0)).clip(0, 1) if img.shape[0] >= 3 else img[0], cmap="gray")
-        ax.set_title(f"{test.sample[i]} ({test.species[i]})\nleafy input view", fontsize=8)
-        ax.axis("off")
-        panels = [("partial input: occupied (green), unknown (grey)", None),
-                  (f"{main} prediction (t={t:.2f})", preds[main][i] >= t), ("ground truth", test.target[i] > 0)]
-        for c, (title, grid) in enumerate(panels):
-            ax = fig.add_subplot(n, 4, 4 * r + 2 + c, projection="3d")
-            if grid is None:
-                unk = test.unknown_mask[i]
-                keep = np.zeros_like(unk)
-                keep[::2, ::2, ::2] = True        # every 8th unknown voxel, or the plot is a grey block
-                _voxel_scatter(ax, unk & keep, "0.6", alpha=0.12)
-                _voxel_scatter(ax, test.partial[i] >= 0.75, "forestgreen")
-            else:
-                _voxel_scatter(ax, grid, "saddlebrown")
-            ax.set_xlim(0, G)
-            ax.set_ylim(0, G)
-            ax.set_zlim(0, G)
-            ax.set_box_aspect((1, 1, 1))
-            ax.view_init(elev=8, azim=-90)      # looking along +y, as the camera does
-            ax.set_axis_off()
-            ax.set_title(title, fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-
-
-# ----------------------------------------------------------------------------- Markdown
-
-def _row(label: str, m: dict, ts: list[float], extra: bool = True) -> str:
-    cells = [label]
+def _cells(m: dict, ts: list[float], baseline: bool = False) -> list:
+    cells = []
     for t in ts:
-        cells += [_fmt(m.get(f"f1@{t:g}")), _fmt(m.get(f"iou@{t:g}"))]
-    if extra:
-        t_cal = "binary" if label.startswith("baseline") else _fmt(m.get("threshold_calibrated"))
-        cells += [_fmt(m.get("f1@calibrated")), t_cal, _fmt(m.get("f1_unknown@calibrated"))]
-    return "| " + " | ".join(cells) + " |"
+        cells += [m.get(f"f1@{t:g}"), m.get(f"iou@{t:g}")]
+    t_cal = "binary" if baseline else m.get("threshold_calibrated")
+    return cells + [m.get("f1@calibrated"), t_cal, m.get("f1_unknown@calibrated")]
 
 
-def _header(ts: list[float], extra: bool = True) -> str:
-    cols = ["model"] + [f"{k}@{t:g}" for t in ts for k in ("F1", "IoU")]
-    if extra:
-        cols += ["F1@cal", "t_cal", "F1 unknown@cal"]
-    return "| " + " | ".join(cols) + " |\n|" + "---|" * len(cols)
+def _header(ts: list[float]) -> list[str]:
+    return ["run", "steps"] + [f"{k}@{t:g}" for t in ts for k in ("F1", "IoU")] + ["F1@cal", "t_cal", "F1 unknown@cal"]
 
 
-def _seed_row(label: str, f1: list, iou: list | None, ts: list[float], extra: bool = True) -> str:
-    cells = [label]
-    for k in range(len(ts)):
-        cells += [_fmt(f1[k]) if f1 and k < len(f1) and f1[k] is not None else "n/a",
-                  _fmt(iou[k]) if iou and k < len(iou) and iou[k] is not None else "n/a"]
-    if extra:
-        cells += ["n/a", "n/a", "n/a"]
-    return "| " + " | ".join(cells) + " |"
-
-
-def _get(metrics: dict, model: str, loss: str) -> dict | None:
-    return (metrics.get(model) or {}).get(loss)
+def study_table(metrics: dict, runs: list[tuple[str, str, dict]], ts: list[float],
+                baselines: dict | None = None, seed_rows: list[list] | None = None) -> list[str]:
+    """One study's table: trivial baselines, then each (run, label, metrics) with its steps (bold when
+    the runs compared here trained for different numbers of steps), then the seed's reference rows."""
+    steps = bold_if_unequal({name: m.get("steps") for name, _, m in runs})
+    rows = [[f"baseline: {name}", "-", *_cells(m, ts, baseline=True)] for name, m in (baselines or {}).items()]
+    rows += [[Markup(f"{esc(label)} [`{esc_code(name)}`]"), steps[name], *_cells(m, ts)] for name, label, m in runs]
+    rows += seed_rows or []
+    return md_table(_header(ts), rows)
 
 
 def findings(metrics: dict) -> list[str]:
@@ -224,7 +63,7 @@ def findings(metrics: dict) -> list[str]:
     base = metrics.get("baselines", {})
     best_base_name = max(base, key=lambda k: base[k]["f1@calibrated"]) if base else None
     main = _get(metrics, "m3d_s", "wbce")
-    if main and best_base_name:
+    if main and best_base_name and main.get("f1_unknown@calibrated") is not None:
         b = base[best_base_name]["f1@calibrated"]
         gap = main["f1@calibrated"] - b
         out.append(f"M3D-S + WBCE at its calibrated threshold (t={main['threshold_calibrated']:.3f}): F1 "
@@ -244,8 +83,7 @@ def findings(metrics: dict) -> list[str]:
             holds = vals[0] > vals[1] > vals[2]
             out.append(f"Seed: WBCE > F1 loss > BCE. Here ({label}): WBCE {vals[0]:.3f}, F1 loss {vals[1]:.3f}, "
                        f"BCE {vals[2]:.3f}: {'holds' if holds else 'does not hold'}.")
-    m2d = [_get(metrics, k, l) for k in ("m2d_voxel_leafy", "m2d_voxel_leafless") for l in ("wbce", "bce", "f1", "hybrid")]
-    m2d = [m for m in m2d if m]
+    m2d = [m for m in metrics.get("runs", {}).values() if m.get("model") == "m2d_voxel"]
     if s and m2d:
         best2d = max(f(m) for m in m2d)
         out.append(f"Seed: M3D > M2D. Here (F1@cal): M3D-S {f(s):.3f} vs best M2D voxel {best2d:.3f}: "
@@ -268,7 +106,7 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
     for name in FIGURES:
         if (src / name).is_file():
             shutil.copy2(src / name, fig_dir / name)
-    pub = load_published(Path(ctx.root))
+    pub = published(Path(ctx.root), "tree_reconstruction")
     ts = [0.3, 0.4, 0.5, 0.55]
     diff = metrics.get("difficulty", {})
     base = metrics.get("baselines", {})
@@ -276,10 +114,13 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
     L.append("Question: from one view of a tree in leaf, can a model recover the branch skeleton behind the foliage, "
              "and is a partial 3D input (M3D) better than an image (M2D)? Procedural trees (olive, maple, walnut, pine, "
              "linden; 3-7 flushes; pruned below 0.4 of the height; scale 0.6), 24 views at 15 degrees, camera 1.5 m, "
-             "90 degree FOV. Scores are means over test samples (trees never shared between splits).")
+             "90 degree FOV. Scores are means over test samples (trees never shared between splits). Every run a "
+             "study compares trains for the same number of steps (params are refused otherwise); the steps column "
+             "says how many.")
     L.append("")
-    L.append(f"Setting used: input **{diff.get('d3d_input')}** tree, target **{diff.get('target')}**, grid "
-             f"**{diff.get('grid')}^3**; {diff.get('n_train')} train / {diff.get('n_val')} val / {diff.get('n_test')} test samples.")
+    L.append(f"Setting used: input **{esc(diff.get('d3d_input'))}** tree, target **{esc(diff.get('target'))}**, grid "
+             f"**{esc(diff.get('grid'))}^3**; {esc(diff.get('n_train'))} train / {esc(diff.get('n_val'))} val / "
+             f"{esc(diff.get('n_test'))} test samples.")
     L.append("")
     L.append("**How hard the task is** (pooled over the whole dataset): the input shows "
              f"{_pct(diff.get('skeleton_seen_share'))} of the ground-truth skeleton voxels as occupied "
@@ -288,90 +129,72 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
              f"lies in the unknown region; {_pct(diff.get('target_carved_share'))} of it was wrongly carved free.")
     by = diff.get("skeleton_seen_share_by_species") or {}
     if by:
-        L.append("Skeleton seen in the input, by species: " + ", ".join(f"{k} {_pct(v)}" for k, v in sorted(by.items()))
+        L.append("Skeleton seen in the input, by species: " + ", ".join(f"{esc(k)} {_pct(v)}" for k, v in sorted(by.items()))
                  + ". The prediction of the trivial copy baseline is exactly these seen voxels plus the foliage.")
     L.append("")
 
-    def rows_for(models: list[tuple[str, str, str]]) -> list[str]:
-        out = [_header(ts)]
-        for name in base:
-            out.append(_row(f"baseline: {name}", base[name], ts))
-        for key, loss, label in models:
-            m = _get(metrics, key, loss)
-            if m:
-                out.append(_row(label, m, ts))
-        return out
+    def seed_row(label: str, f1: list) -> list:
+        return [label, "-"] + [x for k in range(len(ts)) for x in ((f1[k] if k < len(f1) else None), None)] + \
+            [None, None, None]
 
     # study 1
     L += ["### Study 1: M2D vs M3D (same trees and views, tree in leaf)", ""]
-    L += rows_for([("m2d_voxel_leafless", l, f"M2D voxel, leafless input ({l})") for l in ("wbce", "bce")]
-                  + [("m2d_voxel_leafy", l, f"M2D voxel, leafy input ({l})") for l in ("wbce", "bce")]
-                  + [("m3d_s", "wbce", "M3D-S (WBCE)"), ("m3d_s", "bce", "M3D-S (BCE, the seed's study-1 loss)")])
+    s1 = [(n, f"M2D voxel, {m.get('image')} input ({m.get('loss')})", m) for n, m in _runs(metrics, "m2d_voxel")]
+    s1 += [(n, f"M3D-S ({m.get('loss')})", m) for loss in ("wbce", "bce") for n, m in _runs(metrics, "m3d_s", loss)]
     ref = pub.get("image_to_3d_vs_3d_to_3d_f1_at_0.3", {})
-    if ref:
-        L.append(_seed_row(f"{SEED_REF}: M2D voxel", [ref.get("m2d_voxel")], None, ts))
-        L.append(_seed_row(f"{SEED_REF}: M3D", [ref.get("m3d")], None, ts))
+    seeds = [seed_row(f"{SEED_REF}: M2D voxel", [ref.get("m2d_voxel")]), seed_row(f"{SEED_REF}: M3D", [ref.get("m3d")])] \
+        if ref else []
+    L += study_table(metrics, s1, ts, base, seeds)
     L += ["", f"![study 1](figures/volumetric/{FIGURES[0]})", ""]
     # study 2
     L += ["### Study 2: M3D architectures (WBCE)", ""]
-    L += rows_for([(k, "wbce", label) for k, label in STUDY2])
+    s2 = [(n, label, m) for k, label in STUDY2 for n, m in _runs(metrics, k, "wbce")]
     v = pub.get("m3d_variants_f1", {})
-    if v:
-        L.append(f"| {SEED_REF} | F1 skip {v.get('skip')}, no-skip {v.get('no_skip')}, deep {v.get('deep')} |" + " |" * 10)
+    seeds = [[f"{SEED_REF}: skip / no-skip / deep F1", "-",
+              Markup(f"{fmt(v.get('skip'))} / {fmt(v.get('no_skip'))} / {fmt(v.get('deep'))}")]] if v else []
+    L += study_table(metrics, s2, ts, base, seeds)
     L += ["", f"![study 2](figures/volumetric/{FIGURES[1]})", ""]
     # study 3, layout of the seed's Table 5.2
     L += ["### Study 3: loss functions (layout of the seed's Table 5.2), M3D-S", ""]
-    losses = [(k, lab) for k, lab in STUDY3 if _get(metrics, "m3d_s", k)]
-    cols = ["threshold"] + [f"{lab} {m}" for _, lab in losses for m in ("F1", "IoU")]
-    L.append("| " + " | ".join(cols) + " |")
-    L.append("|" + "---|" * len(cols))
-    for t in ts:
-        cells = [f"{t:.2f}"]
-        for k, _ in losses:
-            m = _get(metrics, "m3d_s", k)
-            cells += [_fmt(m.get(f"f1@{t:g}")), _fmt(m.get(f"iou@{t:g}"))]
-        L.append("| " + " | ".join(cells) + " |")
-    cells = ["calibrated (t)"]
-    for k, _ in losses:
-        m = _get(metrics, "m3d_s", k)
-        cells += [f"{_fmt(m.get('f1@calibrated'))} (t={m.get('threshold_calibrated', 0):.2f})", _fmt(m.get("iou@calibrated"))]
-    L.append("| " + " | ".join(cells) + " |")
+    s3 = [(n, lab, m) for k, lab in STUDY3 for n, m in _runs(metrics, "m3d_s", k)]
+    steps = bold_if_unequal({n: m.get("steps") for n, _, m in s3})
+    header = ["threshold"] + [Markup(f"{esc(lab)} [`{esc_code(n)}`] {k}") for n, lab, _ in s3 for k in ("F1", "IoU")]
+    rows = [[f"{t:.2f}"] + [x for _, _, m in s3 for x in (m.get(f"f1@{t:g}"), m.get(f"iou@{t:g}"))] for t in ts]
+    rows.append(["calibrated (t)"] + [x for _, _, m in s3 for x in (
+        Markup(f"{_fmt(m.get('f1@calibrated'))} (t={fmt(m.get('threshold_calibrated'), 1, 2)})"), m.get("iou@calibrated"))])
+    rows.append(["steps"] + [x for n, _, _ in s3 for x in (steps[n], "")])
+    L += md_table(header, rows)
     table = pub.get("loss_table", {})
     if table:
-        L += ["", f"Seed Table 5.2 ({SEED_REF}):", "",
-              "| threshold | F1 loss F1 | F1 loss IoU | WBCE F1 | WBCE IoU | BCE F1 | BCE IoU |", "|---|---|---|---|---|---|---|"]
-        for j, t in enumerate(table.get("thresholds", [])):
-            cells = [f"{t:.2f}"]
-            for k in ("f1_loss", "wbce_loss", "bce_loss"):
-                cells += [_fmt(table[k]["f1"][j]), _fmt(table[k]["iou"][j])]
-            L.append("| " + " | ".join(cells) + " |")
+        L += ["", f"Seed Table 5.2 ({SEED_REF}):", ""]
+        L += md_table(["threshold", "F1 loss F1", "F1 loss IoU", "WBCE F1", "WBCE IoU", "BCE F1", "BCE IoU"],
+                      [[f"{t:.2f}"] + [table[k][q][j] for k in ("f1_loss", "wbce_loss", "bce_loss") for q in ("f1", "iou")]
+                       for j, t in enumerate(table.get("thresholds", []))])
     L += ["", f"![study 3](figures/volumetric/{FIGURES[2]})", ""]
     # point / mesh decoders
-    pts = [(n, i) for n, i in metrics.get("runs", {}).items() if i.get("output") in ("points", "mesh")]
+    pts = [(n, m) for n, m in metrics.get("runs", {}).items() if m.get("output") in ("points", "mesh")]
     if pts:
-        tau = next((k for k in _get(metrics, pts[0][1]["model_key"], pts[0][1]["loss"]) if k.startswith("fscore@")), "fscore")
-        L += ["### M2D point and mesh decoders (leafless input)", "",
-              f"| run | loss | Chamfer (L2, sum of both directions, grid-cube units) | {tau} | EMD | voxelised F1 |",
-              "|---|---|---|---|---|---|"]
-        for n, i in pts:
-            m = _get(metrics, i["model_key"], i["loss"])
-            L.append(f"| {n} | {i['loss']} | {_fmt(m.get('chamfer'))} | {_fmt(m.get(tau))} | {_fmt(m.get('emd'))} | "
-                     f"{_fmt(m.get('f1@0.5'))} |")
+        tau = next((k for k in pts[0][1] if k.startswith("fscore@")), "fscore")
+        steps = bold_if_unequal({n: m.get("steps") for n, m in pts})
+        L += ["### M2D point and mesh decoders (leafless input)", ""]
+        L += md_table(["run", "steps", "loss", "Chamfer (L2, sum of both directions, grid-cube units)", tau, "EMD",
+                       "voxelised F1"],
+                      [[n, steps[n], m.get("loss"), m.get("chamfer"), m.get(tau), m.get("emd"), m.get("f1@0.5")]
+                       for n, m in pts])
         L.append("")
     # real trees
     rt = metrics.get("real_trees")
     if rt:
         L += ["### Sim to real: laser-scanned trees", "",
-              f"{rt.get('n_scans')} AdTree scans (Du et al., Remote Sensing 2019, GPL-3.0), normalised into the unit cube, "
-              f"seen from {rt.get('n_samples') // max(1, rt.get('n_scans', 1))} ring views each (open3d hidden-point removal), "
-              f"turned into partial grids the same way as the synthetic inputs and completed by `{rt.get('run')}` trained "
+              f"{esc(rt.get('n_scans'))} AdTree scans (Du et al., Remote Sensing 2019, GPL-3.0), normalised into the unit cube, "
+              f"seen from {rt.get('n_samples', 0) // max(1, rt.get('n_scans', 1))} ring views each (open3d hidden-point removal), "
+              f"turned into partial grids the same way as the synthetic inputs and completed by `{esc_code(rt.get('run'))}` trained "
               f"on synthetic trees only (threshold calibrated on the synthetic validation split). The target is the "
               f"voxelised full scan, which is itself incomplete: a scanner misses self-occluded parts, so some correct "
-              f"completions count as false positives. The input shows {_pct(rt.get('skeleton_seen_share'))} of the scan's voxels.", "",
-              _header(ts)]
-        for name, m in rt.get("baselines", {}).items():
-            L.append(_row(f"baseline: {name}", m, ts))
-        L.append(_row(f"{rt.get('run')} (sim-to-real)", rt, ts))
+              f"completions count as false positives. The input shows {_pct(rt.get('skeleton_seen_share'))} of the scan's voxels.", ""]
+        run_m = metrics.get("runs", {}).get(rt.get("run"), {})
+        L += study_table(metrics, [(rt.get("run"), "sim-to-real", {**rt, "steps": run_m.get("steps")})], ts,
+                         rt.get("baselines", {}))
         L.append("")
     L += ["### Findings", ""] + [f"- {s}" for s in findings(metrics)] + [""]
     L += [f"![qualitative](figures/volumetric/{FIGURES[3]})", "",
