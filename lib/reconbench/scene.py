@@ -13,6 +13,7 @@ geometry/           optional: mesh.ply, points.ply, skeleton.parquet, anything e
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Iterable
@@ -28,6 +29,39 @@ CAMERA_COLUMNS = ("view", "image", "width", "height", "fx", "fy", "cx", "cy", "d
 
 class SceneError(ValueError):
     """A scene on disk is missing or malformed; the message names the file and the fix."""
+
+
+# A scene or source name becomes a folder name: no separators, no "." / "..", no leading "." or "-".
+SCENE_NAME_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]{0,199}$")
+
+
+def check_scene_name(name: object, what: str = "scene name") -> str:
+    """`name` if it is a valid scene/source name (letters, digits, `_ . -`; starts with a letter, digit or `_`;
+    at most 200 characters), else SceneError naming it and the rule."""
+    if not isinstance(name, str) or not SCENE_NAME_RE.match(name):
+        raise SceneError(f"{what} {name!r} is not allowed: use letters, digits and _ . - (starting with a letter, "
+                         f"digit or _, at most 200 characters), e.g. {_suggest(name)!r}")
+    return name
+
+
+def _suggest(name: object) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", str(name)).lstrip(".-_")[:200] or "scene"
+
+
+def scene_dir(scenes_root: str | Path, name: str) -> Path:
+    """`scenes_root/<name>`: the one place a scene folder path is built (every reader and generator uses it).
+
+    Validates `name` (see `check_scene_name`) and refuses a path that resolves outside `scenes_root`
+    (e.g. through a symlink), so no source name can make ingest write anywhere else. Does not create it.
+    """
+    check_scene_name(name)
+    root = Path(scenes_root)
+    d = root / name
+    real_root, real = root.resolve(), d.resolve()
+    if real.parent != real_root:
+        raise SceneError(f"scene folder {d} resolves to {real}, outside {real_root}; remove the link or rename "
+                         f"the source")
+    return d
 
 
 @dataclass

@@ -15,6 +15,8 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, ImageOps
 
+from reconbench.scene import SCENE_NAME_RE, scene_dir
+
 log = logging.getLogger("reconbench.ingest")
 
 IMAGE_EXTENSIONS = (".jpg", ".jpeg", ".png", ".ppm", ".pgm", ".bmp", ".tif", ".tiff", ".webp")
@@ -42,23 +44,19 @@ class IngestContext:
         return p if p.is_absolute() else self.repo_root / p
 
 
-_NAME_OK = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
-
-
 def scene_name(*parts: str) -> str:
     """Join parts with '_' and replace characters unsafe in folder names: ("trees", "Lille 2") -> "trees_Lille_2"."""
     name = "_".join(p for p in parts if p)
     name = re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("_.")
-    if not _NAME_OK.match(name):
+    if not SCENE_NAME_RE.match(name):
         raise IngestError(f"cannot build a valid scene name from {parts!r}")
     return name
 
 
 def new_scene_dir(scenes_root: Path, name: str) -> Path:
-    """Create the empty folder `scenes_root/<name>/`; a second scene of the same name is an error."""
-    if not _NAME_OK.match(name):
-        raise IngestError(f"scene name {name!r} is not a valid folder name (use letters, digits, _ . -)")
-    d = Path(scenes_root) / name
+    """Create the empty folder `scenes_root/<name>/` (path from `reconbench.scene.scene_dir`, which validates
+    the name and refuses anything outside `scenes_root`); a second scene of the same name is an error."""
+    d = scene_dir(scenes_root, name)
     if d.exists():
         raise IngestError(f"duplicate scene name {name!r}: two sources produce it; rename one source")
     d.mkdir(parents=True)
@@ -137,23 +135,36 @@ def save_depth(scene_dir: Path, i: int, depth: np.ndarray) -> None:
     np.save(scene_dir / "depth" / f"{i:04d}.npy", depth)
 
 
-def license_note(folder: Path, fallback: str = "") -> str:
-    """A short license/citation note from the first SOURCE_* (else README*) file in `folder` or its parent.
+_LICENSE_FILE = re.compile(r"licen[cs]e|copying", re.IGNORECASE)
+_LICENSE_LINE = re.compile(r"licen[cs]|copyright|terms of use|\(c\)|\bcc[- ]by", re.IGNORECASE)
 
-    Returns "<file name>: <first meaningful lines>" (at most ~400 characters), or `fallback`.
+
+def _meaningful_lines(text: str) -> list[str]:
+    lines = [ln.strip(" #=-*\t") for ln in text.splitlines()]
+    return [ln for ln in lines if ln and not ln.startswith(("<", "!["))]
+
+
+def license_note(folder: Path, fallback: str = "") -> str:
+    """A short license note for a dataset folder (or file), never its description.
+
+    The first license file (name containing LICENSE/LICENCE/COPYING) in `folder` or its parent gives
+    "<file name>: <first lines>"; else the lines of a SOURCE_*/README* file in `folder` itself that mention a
+    license or copyright give "<file name>: <those lines>"; else `fallback`. At most ~400 characters of file text.
     """
     folder = Path(folder)
     if folder.is_file():
         folder = folder.parent
-    for pattern in ("SOURCE_*", "README*"):
-        for d in (folder, folder.parent):
-            files = sorted(p for p in d.glob(pattern) if p.is_file())
-            if files:
-                text = files[0].read_text(errors="replace")
-                lines = [ln.strip(" #=-*\t") for ln in text.splitlines()]
-                lines = [ln for ln in lines if ln and not ln.startswith(("<", "!["))]
-                summary = " ".join(lines[:4])[:400]
-                return f"{files[0].name}: {summary}" + (f" | {fallback}" if fallback else "")
+    dirs = (folder, folder.parent)
+    for d in dirs:
+        files = sorted(p for p in d.iterdir() if p.is_file() and _LICENSE_FILE.search(p.name)) if d.is_dir() else []
+        if files:
+            summary = " ".join(_meaningful_lines(files[0].read_text(errors="replace"))[:4])[:400]
+            return f"{files[0].name}: {summary}" + (f" | {fallback}" if fallback else "")
+    for pattern in ("SOURCE_*", "README*"):  # the folder's own notes only: a parent README describes others
+        for f in sorted(p for p in folder.glob(pattern) if p.is_file()):
+            lines = [ln for ln in _meaningful_lines(f.read_text(errors="replace")) if _LICENSE_LINE.search(ln)]
+            if lines:
+                return f"{f.name}: {' '.join(lines[:4])[:400]}" + (f" | {fallback}" if fallback else "")
     return fallback
 
 

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from reconbench.ingest.registry import PROCEDURAL_KINDS, READERS
+from reconbench.scene import check_scene_name
 
 
 @dataclass
@@ -33,8 +34,7 @@ class SourceConfig:
     def __post_init__(self) -> None:
         if self.kind not in READERS:
             raise ValueError(f"source {self.name!r}: unknown kind {self.kind!r}; valid kinds: {sorted(READERS)}")
-        if not self.name:
-            raise ValueError("source name must not be empty")
+        check_scene_name(self.name, "source name")  # it names a folder under data/scenes
         if self.kind not in PROCEDURAL_KINDS and not self.path:
             raise ValueError(f"source {self.name!r} (kind {self.kind}) needs a `path`")
 

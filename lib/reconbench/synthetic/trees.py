@@ -37,6 +37,7 @@ import pyarrow.parquet as pq
 from tqdm.auto import tqdm
 
 from reconbench.scene import Camera, SceneInfo, look_at, write_cameras, write_scene_info
+from reconbench.scene import scene_dir as scene_folder
 
 log = logging.getLogger("reconbench.synthetic.trees")
 
@@ -568,7 +569,7 @@ def ingest(src, scenes_root: Path, ctx) -> list[str]:
         name = f"{src.name}_{i:04d}"
         tree = make_tree(i, species, flushes, seed, tcfg.prune_height, tcfg.scale, tcfg.bark_sides,
                          tcfg.leaf_density, tcfg.max_segments, name)
-        scene_dir = Path(scenes_root) / name
+        scene_dir = scene_folder(scenes_root, name)  # validated, inside scenes_root
         if scene_dir.exists():
             raise TreeError(f"duplicate scene name {name!r}: two sources produce it; rename one source")
         write_scene(scene_dir, tree, cams, tcfg, rcfg, seed, compress)
