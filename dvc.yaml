@@ -1,5 +1,6 @@
-# The pipeline graph: the only place stages are wired. Every stage is `python stages/<name>.py`
-# (the venv's python: run through `reconbench run`, `make repro`, or with .venv/bin on PATH).
+# The pipeline graph: the only place stages are wired. Every stage is `scripts/python stages/<name>.py`
+# (scripts/python finds the venv's python: activated venv, the repo's .venv, or PATH; so plain
+# `dvc repro` in an activated venv and `.venv/bin/dvc repro` both work).
 # Each stage depends on its own params section in the active profile AND in every profile, so a
 # change to any profile's section re-runs only that stage (DVC cannot follow the `profile:` switch).
 # Outs are `persist: true`: DVC leaves the previous output in place while a stage runs; the stage
@@ -7,7 +8,7 @@
 # (and training checkpoints survive a crash, for resume).
 stages:
   ingest:
-    cmd: python stages/ingest.py
+    cmd: scripts/python stages/ingest.py
     deps:
       - stages/ingest.py
       - lib/reconbench/ingest
@@ -25,7 +26,7 @@ stages:
           persist: true
 
   poses:
-    cmd: python stages/poses.py
+    cmd: scripts/python stages/poses.py
     deps:
       - stages/poses.py
       - lib/reconbench/poses
@@ -48,7 +49,7 @@ stages:
   dataset:
     foreach: ${families}
     do:
-      cmd: python stages/family.py dataset ${item}
+      cmd: scripts/python stages/family.py dataset ${item}
       deps:
         - stages/family.py
         - lib/reconbench/families/runner.py
@@ -71,7 +72,7 @@ stages:
   train:
     foreach: ${families}
     do:
-      cmd: python stages/family.py train ${item}
+      cmd: scripts/python stages/family.py train ${item}
       deps:
         - stages/family.py
         - lib/reconbench/training
@@ -91,7 +92,7 @@ stages:
   evaluate:
     foreach: ${families}
     do:
-      cmd: python stages/family.py evaluate ${item}
+      cmd: scripts/python stages/family.py evaluate ${item}
       deps:
         - stages/family.py
         - lib/reconbench/families/${item}
@@ -114,7 +115,7 @@ stages:
             persist: true
 
   report:
-    cmd: python stages/report.py
+    cmd: scripts/python stages/report.py
     deps:
       - stages/report.py
       - lib/reconbench/report

@@ -1,10 +1,12 @@
 """`reconbench` console script: the pipeline's operations in one place.
 
     reconbench run [--profile tiny|default|large] [--flow]   run the pipeline (dvc repro, or the Prefect flow)
-    reconbench serve [--cron "0 3 * * *"]                    serve the Prefect flow on a cron schedule
-    reconbench ingest PATH [--name N] [--kind K]             add a folder as a source, then pose + score it
+    reconbench serve [--cron "0 3 * * *" | --interval S]     serve the Prefect flow on a schedule (needs a server)
+    reconbench ingest PATH [--name N] [--kind K] [--no-run]  add a folder as a source, then pose + score it
     reconbench stages                                        list the DVC stages in graph order
     reconbench ui                                            how to open the MLflow and Prefect UIs
+
+Every user error (bad argument, params, input folder) is one line on stderr and exit code 2.
 """
 
 from __future__ import annotations
@@ -19,7 +21,9 @@ import time
 import uuid
 from pathlib import Path
 
-from reconbench.config import REPO_ROOT, ConfigError, load_raw
+import yaml
+
+from reconbench.config import REPO_ROOT, ConfigError, check_sections, load_raw, resolve
 
 
 def _env(root: Path) -> dict[str, str]:
@@ -47,6 +51,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     root = Path(args.root)
     if args.profile:
         set_profile(root / "params.yaml", args.profile)
+    resolve(check_sections(load_raw(root / "params.yaml"), str(root / "params.yaml")))
     env = _env(root)
     t0 = time.perf_counter()
     if args.flow:
@@ -70,7 +75,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 def cmd_serve(args: argparse.Namespace) -> int:
     from reconbench.flows import serve
 
-    serve(Path(args.root), cron=args.cron)
+    serve(Path(args.root), cron=args.cron, interval_s=args.interval)
     return 0
 
 
@@ -81,37 +86,155 @@ def cmd_stages(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_source(params_path: Path, name: str, kind: str, path: str) -> None:
-    """Append a source to `ingest.sources` in params.yaml, keeping comments (ruamel round trip)."""
-    from ruamel.yaml import YAML
+def _yaml_scalar(value: str) -> str:
+    """`value` as a YAML flow scalar: plain when it reads back as the same string, else double-quoted."""
+    plain = str(value)
+    try:
+        if plain and yaml.safe_load(f"k: {{v: {plain}}}")["k"]["v"] == plain:
+            return plain
+    except yaml.YAMLError:
+        pass
+    return json.dumps(plain)  # a JSON string is a valid YAML double-quoted scalar
 
-    yaml = YAML()
-    yaml.preserve_quotes = True
-    data = yaml.load(params_path.read_text())
-    sources = data["ingest"]["sources"]
-    if any(s["name"] == name for s in sources):
-        raise ConfigError(f"a source named {name!r} is already in {params_path}; pass --name to choose another")
-    sources.append({"name": name, "kind": kind, "path": path})
-    with open(params_path, "w") as f:
-        yaml.dump(data, f)
+
+def _child(node: yaml.Node | None, key: str) -> tuple[yaml.Node, yaml.Node] | None:
+    """(key node, value node) of `key` in a composed YAML mapping node, or None."""
+    if isinstance(node, yaml.MappingNode):
+        for k, v in node.value:
+            if isinstance(k, yaml.ScalarNode) and k.value == key:
+                return k, v
+    return None
+
+
+def _end_line(node: yaml.Node) -> int:
+    """0-based line of the last character of `node` (block collections end where their last value ends)."""
+    while not getattr(node, "flow_style", True) and node.value:
+        last = node.value[-1]
+        node = last[1] if isinstance(node, yaml.MappingNode) else last
+    mark = node.end_mark
+    # a block scalar (| or >) ends at column 0 of the line after its text
+    return mark.line - 1 if mark.column == 0 and mark.line > node.start_mark.line else mark.line
+
+
+def sources_key(raw: dict) -> list[str]:
+    """Where the active profile reads `ingest.sources`: its own override if it has one, else the base list."""
+    name = raw.get("profile", "default")
+    prof = (raw.get("profiles") or {}).get(name) or {}
+    if isinstance(prof.get("ingest"), dict) and "sources" in prof["ingest"]:
+        return ["profiles", str(name), "ingest", "sources"]
+    return ["ingest", "sources"]
+
+
+def with_source(text: str, entry: dict[str, str], where: str = "params.yaml") -> str:
+    """params.yaml `text` with `entry` appended to the sources list the active profile reads.
+
+    One line is inserted after the list's last item; every other line stays byte-identical (a YAML
+    round trip would re-wrap the file). Refuses (ConfigError, one line) where the list is not a block
+    list, is an anchor/alias, or already has a source of that name.
+    """
+    raw = yaml.safe_load(text) or {}
+    keys = sources_key(raw)
+    dotted = ".".join(keys)
+    node = yaml.compose(text)
+    pair = None
+    for k in keys:
+        pair = _child(node, k)
+        if pair is None:
+            raise ConfigError(f"{where}: has no `{dotted}` list; add the source there by hand")
+        node = pair[1]
+    key_node, seq = pair
+    after_colon = text[key_node.end_mark.index:seq.start_mark.index + 1].lstrip(" :\t")
+    if not isinstance(seq, yaml.SequenceNode) or seq.flow_style or not seq.value or after_colon[:1] in ("*", "&"):
+        raise ConfigError(f"{where}: `{dotted}` is not a plain block list of sources (`- {{...}}` lines); "
+                          f"add the source there by hand")
+    current = resolve(raw)["ingest"]["sources"]
+    if any(isinstance(s, dict) and s.get("name") == entry["name"] for s in current):
+        raise ConfigError(f"a source named {entry['name']!r} is already in {where} {dotted}; pass --name to "
+                          f"choose another")
+    lines = text.splitlines(keepends=True)
+    at = _end_line(seq)
+    newline = "\r\n" if lines[at].endswith("\r\n") else "\n"
+    if not lines[at].endswith("\n"):
+        lines[at] += newline
+    item = ", ".join(f"{k}: {_yaml_scalar(v)}" for k, v in entry.items())
+    lines.insert(at + 1, " " * seq.start_mark.column + f"- {{{item}}}" + newline)
+    new = "".join(lines)
+    # Check the edit did exactly this: the active sources gained `entry`, nothing else changed.
+    new_raw = yaml.safe_load(new)
+    target = new_raw
+    for k in keys:
+        target = target[k]
+    added = target.pop() if target and target[-1] == entry else None
+    if added is None or new_raw != raw or resolve(yaml.safe_load(new))["ingest"]["sources"] != current + [entry]:
+        raise ConfigError(f"{where}: could not add the source to `{dotted}` safely; add it there by hand")
+    return new
+
+
+def add_source(params_path: Path, name: str, kind: str, path: str) -> None:
+    """Append a source where the active profile reads `ingest.sources`; only one line of params.yaml changes."""
+    from reconbench.atomic import atomic_path
+
+    new = with_source(params_path.read_text(), {"name": name, "kind": kind, "path": path}, str(params_path))
+    with atomic_path(params_path) as tmp:
+        tmp.write_text(new)
+
+
+def check_source(entry: dict[str, str], root: Path) -> list[str]:
+    """Validate a new source before it goes into params.yaml: its kind and name (SourceConfig), then that its
+    reader really reads the folder (into a throw-away folder). Returns the scene names it would produce.
+
+    Raises ConfigError/IngestError (one line) on failure, or when a scene name is taken by an existing scene.
+    """
+    import tempfile
+
+    from reconbench.config import from_dict
+    from reconbench.ingest import IngestConfig, IngestContext, SourceConfig, get_reader
+
+    src = from_dict(SourceConfig, dict(entry), f"reconbench ingest: new source {entry['name']!r}")
+    raw = load_raw(root / "params.yaml")
+    params = resolve(raw)
+    ing = params.get("ingest") or {}
+    cfg = from_dict(IngestConfig, {k: v for k, v in ing.items() if k != "sources"}, "ingest")
+    ctx = IngestContext(seed=int(params.get("seed", 0)), max_image_size=cfg.max_image_size, repo_root=root,
+                        png_compress_level=1)
+    with tempfile.TemporaryDirectory(prefix="reconbench-ingest-check-") as tmp:
+        names = get_reader(src.kind)(src, Path(tmp), ctx)
+    existing = root / "data" / "scenes"
+    taken = sorted(n for n in names if (existing / n).exists())
+    if taken:
+        raise ConfigError(f"scene name(s) {taken} already exist in {existing}; pass --name to choose another")
+    return names
+
+
+def default_source_name(path: Path) -> str:
+    """A valid source name from a folder or file name: "My Photos (2)" -> "My_Photos_2"."""
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", path.stem if path.is_file() else path.name).strip("_.-") or "source"
 
 
 def cmd_ingest(args: argparse.Namespace) -> int:
-    from reconbench.ingest import detect_format
+    from reconbench.ingest import READERS, detect_format
 
     root = Path(args.root)
-    folder = Path(args.path).resolve()
+    params_path = root / "params.yaml"
+    folder = Path(args.path).expanduser().resolve()
     if not folder.exists():
-        print(f"error: {folder} does not exist", file=sys.stderr)
-        return 2
+        raise ConfigError(f"{folder}: does not exist; pass a folder of images, a dataset folder or a point cloud file")
+    if args.kind and args.kind not in READERS:
+        raise ConfigError(f"--kind {args.kind!r} is not a source kind; valid kinds: {sorted(READERS)}")
     kind = args.kind or detect_format(folder)
-    name = args.name or re.sub(r"[^A-Za-z0-9_.-]+", "_", folder.name)
+    name = args.name or default_source_name(folder)
     try:
         rel = os.path.relpath(folder, root)
     except ValueError:
         rel = str(folder)
-    add_source(root / "params.yaml", name, kind, rel)
-    print(f"[reconbench] added source {name!r} (kind {kind}) -> params.yaml ingest.sources")
+    entry = {"name": name, "kind": kind, "path": rel}
+    before = params_path.read_text()
+    raw = check_sections(load_raw(params_path), str(params_path))
+    with_source(before, entry, str(params_path))  # refuses early where the entry cannot go in
+    names = check_source(entry, root)
+    add_source(params_path, name, kind, rel)
+    print(f"[reconbench] added source {name!r} (kind {kind}, {len(names)} scene(s)) -> params.yaml "
+          f"{'.'.join(sources_key(raw))}")
     if args.no_run:
         return 0
     rc = subprocess.call([str(Path(sys.executable).with_name("dvc")), "repro", "poses"], cwd=root, env=_env(root))
@@ -119,7 +242,7 @@ def cmd_ingest(args: argparse.Namespace) -> int:
         return rc
     metrics = json.loads((root / "reports" / "metrics" / "poses.json").read_text())["scenes"]
     for scene, m in metrics.items():
-        if scene == name or scene.startswith(name):
+        if scene in names:
             print(f"[reconbench] {scene}: " + ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
                                                          for k, v in m.items()))
     return 0
@@ -127,12 +250,33 @@ def cmd_ingest(args: argparse.Namespace) -> int:
 
 def cmd_ui(args: argparse.Namespace) -> int:
     print("MLflow:  .venv/bin/mlflow ui --backend-store-uri sqlite:///mlflow.db   (http://127.0.0.1:5000)")
-    print("Prefect: .venv/bin/prefect server start   (http://127.0.0.1:4200), then `reconbench serve` in another shell")
+    print("Prefect: PREFECT_SERVER_ANALYTICS_ENABLED=false .venv/bin/prefect server start --host 127.0.0.1   "
+          "(http://127.0.0.1:4200), then `PREFECT_API_URL=http://127.0.0.1:4200/api reconbench serve` in another shell")
     return 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line usage errors (its default prints the usage block first)."""
+
+    def error(self, message: str):
+        print(f"{self.prog}: error: {message} (see {self.prog} --help)", file=sys.stderr)
+        sys.exit(2)
+
+
+def _is_user_error(e: BaseException) -> bool:
+    """The project's own input errors (ConfigError, IngestError, SceneError, ...: ValueErrors raised by
+    reconbench modules) and missing files; anything else is a bug and keeps its traceback."""
+    return (isinstance(e, ValueError) and type(e).__module__.startswith("reconbench")) or \
+        isinstance(e, (FileNotFoundError, NotADirectoryError))
+
+
+def _check_root(root: Path) -> None:
+    if not (root / "params.yaml").is_file() or not (root / "dvc.yaml").is_file():
+        raise ConfigError(f"--root {root}: not a reconbench checkout (needs params.yaml and dvc.yaml)")
+
+
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="reconbench", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = _Parser(prog="reconbench", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--root", default=str(REPO_ROOT), help="repository root (default: this checkout)")
     sub = p.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("run", help="run the pipeline")
@@ -140,14 +284,16 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--flow", action="store_true", help="run through the Prefect flow instead of plain dvc repro")
     r.add_argument("--force", action="store_true", help="dvc repro --force")
     r.set_defaults(fn=cmd_run)
-    s = sub.add_parser("serve", help="serve the Prefect flow on a cron schedule")
-    s.add_argument("--cron", default=None)
+    s = sub.add_parser("serve", help="serve the Prefect flow on a schedule (needs a running Prefect server)")
+    when = s.add_mutually_exclusive_group()
+    when.add_argument("--cron", default=None, help="cron schedule (default: flow.cron in params.yaml)")
+    when.add_argument("--interval", type=float, default=None, help="run every INTERVAL seconds instead of cron")
     s.set_defaults(fn=cmd_serve)
     st = sub.add_parser("stages", help="list DVC stages in graph order")
     st.set_defaults(fn=cmd_stages)
     i = sub.add_parser("ingest", help="add a folder as a source and score its poses")
     i.add_argument("path")
-    i.add_argument("--name")
+    i.add_argument("--name", help="source name (default: from the folder name)")
     i.add_argument("--kind", help="source kind (default: detected)")
     i.add_argument("--no-run", action="store_true", help="only add the source to params.yaml")
     i.set_defaults(fn=cmd_ingest)
@@ -155,9 +301,14 @@ def main(argv: list[str] | None = None) -> int:
     u.set_defaults(fn=cmd_ui)
     args = p.parse_args(argv)
     try:
+        if args.cmd != "ui":
+            _check_root(Path(args.root))
         return args.fn(args)
-    except ConfigError as e:
-        print(f"error: {e}", file=sys.stderr)
+    except Exception as e:
+        if not _is_user_error(e) or os.environ.get("RECONBENCH_DEBUG"):
+            raise
+        msg = " ".join(str(e).split())  # one line, whatever the message held
+        print(f"error: {msg}", file=sys.stderr)
         return 2
 
 

@@ -70,6 +70,27 @@ def resolve(raw: dict, profile: str | None = None) -> dict:
     return out
 
 
+# Top-level params.yaml keys besides the registered model families (reconbench.families.FAMILIES).
+KNOWN_SECTIONS: tuple[str, ...] = ("profile", "seed", "families", "ingest", "poses", "flow", "profiles")
+
+
+def check_sections(raw: dict, where: str = "params.yaml") -> dict:
+    """`raw` (as loaded by `load_raw`) if its top-level keys and each profile's keys are known sections or
+    registered families; else ConfigError naming the key and listing both (a misspelt section such as
+    `volumetirc:` would otherwise be ignored silently)."""
+    from reconbench.families import FAMILIES
+
+    known = set(KNOWN_SECTIONS) | set(FAMILIES)
+    scopes = [(where, raw)] + [(f"{where} profiles.{name}", prof) for name, prof in
+                               (raw.get("profiles") or {}).items() if isinstance(prof, dict)]
+    for scope, mapping in scopes:
+        unknown = sorted(str(k) for k in mapping if k not in known or (scope != where and k in ("profile", "profiles")))
+        if unknown:
+            raise ConfigError(f"{scope}: unknown top-level key(s) {unknown}; known sections: "
+                              f"{sorted(KNOWN_SECTIONS)}, registered families: {sorted(FAMILIES)}")
+    return raw
+
+
 def _is_dataclass_type(tp: Any) -> bool:
     return isinstance(tp, type) and dataclasses.is_dataclass(tp)
 

@@ -4,7 +4,10 @@
 (`dvc repro -s <stage>`: DVC alone decides whether the stage is stale; it holds a repo lock, so
 stages run sequentially), streams each stage's output into the Prefect log, fails on a non-zero
 exit, and retries a failed stage `flow.retries` times. `serve()` serves it as a deployment on a cron
-schedule (`flow.cron` in params.yaml).
+schedule (`flow.cron` in params.yaml); a schedule needs a running Prefect server (`PREFECT_API_URL`),
+so `serve()` refuses to start without one and names the commands that start it.
+
+Every Prefect client and server the project starts runs with telemetry off (`offline_env`).
 """
 
 from __future__ import annotations
@@ -16,7 +19,23 @@ import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
-from reconbench.config import REPO_ROOT, from_dict, load_raw, resolve
+from reconbench.config import REPO_ROOT, ConfigError, from_dict, load_raw, resolve
+
+# Prefect phones home unless told not to: server analytics (PREFECT_SERVER_ANALYTICS_ENABLED) and the
+# client SDK's usage events (DO_NOT_TRACK). Set for this process before Prefect is imported, and
+# inherited by every child (prefect server, flow-run subprocesses, DVC stages).
+TELEMETRY_OFF = {"PREFECT_SERVER_ANALYTICS_ENABLED": "false", "DO_NOT_TRACK": "1"}
+
+
+class ServeError(ConfigError):
+    """`reconbench serve` cannot schedule anything (no Prefect server, bad schedule); names the fix."""
+
+
+def offline_env(env: dict[str, str] | None = None) -> dict[str, str]:
+    """Turn Prefect telemetry off in `env` (default: os.environ, changed in place) and return it."""
+    env = os.environ if env is None else env
+    env.update(TELEMETRY_OFF)
+    return env
 
 
 @dataclass
@@ -63,6 +82,7 @@ def run_dvc_stage(stage: str, root: Path, pipeline_id: str, echo=print) -> None:
 
 
 def _make_flow():
+    offline_env()
     from prefect import flow, get_run_logger, task
 
     @task(name="dvc-stage", task_run_name="{stage}")
@@ -102,7 +122,63 @@ def get_flow():
     return _FLOW
 
 
-def serve(root: Path = REPO_ROOT, cron: str | None = None) -> None:
-    """Serve the flow as a deployment on a cron schedule (blocks; Ctrl-C to stop)."""
+def __getattr__(name: str):
+    # `reconbench.flows.pipeline_flow` is the served deployment's entrypoint (module path): a flow run
+    # started by the server imports it from here, without Prefect being imported on plain module import.
+    if name == "pipeline_flow":
+        return get_flow()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+SERVER_HINT = ("start one in another shell with `PREFECT_SERVER_ANALYTICS_ENABLED=false .venv/bin/prefect server "
+               "start --host 127.0.0.1 --port 4200`, then run `PREFECT_API_URL=http://127.0.0.1:4200/api "
+               "reconbench serve`")
+
+
+def server_url() -> str:
+    """The API URL of the running Prefect server that PREFECT_API_URL (env or Prefect profile) names.
+
+    ServeError (with the commands to run) when it is unset, because Prefect then uses an ephemeral
+    in-process server that never runs schedules, or when that server does not answer /health.
+    """
+    offline_env()
+    import httpx
+    from prefect.settings import PREFECT_API_URL
+
+    url = PREFECT_API_URL.value()
+    if not url:
+        raise ServeError(f"no Prefect server: PREFECT_API_URL is not set, and an ephemeral server never runs "
+                         f"schedules; {SERVER_HINT}")
+    try:
+        ok = httpx.get(f"{url.rstrip('/')}/health", timeout=5.0).status_code == 200
+    except httpx.HTTPError as e:
+        raise ServeError(f"no Prefect server answers at PREFECT_API_URL={url} ({type(e).__name__}); "
+                         f"{SERVER_HINT}") from e
+    if not ok:
+        raise ServeError(f"the Prefect server at PREFECT_API_URL={url} is not healthy (GET /health failed); "
+                         f"{SERVER_HINT}")
+    return url
+
+
+def serve(root: Path = REPO_ROOT, cron: str | None = None, interval_s: float | None = None) -> None:
+    """Serve the flow as a deployment on a cron schedule, or every `interval_s` seconds (blocks; Ctrl-C to stop).
+
+    Needs a running Prefect server (see `server_url`); raises ServeError before serving anything otherwise.
+    """
     cfg = flow_config(root)
-    get_flow().serve(name=cfg.deployment, cron=cron or cfg.cron, parameters={"root": str(root)})
+    if interval_s is not None and not interval_s > 0:
+        raise ServeError(f"--interval must be a positive number of seconds, got {interval_s}")
+    schedule = {"interval": interval_s} if interval_s else {"cron": cron or cfg.cron}
+    if "cron" in schedule:
+        from prefect.client.schemas.schedules import CronSchedule
+
+        try:
+            CronSchedule(cron=schedule["cron"])
+        except ValueError as e:
+            raise ServeError(f"invalid cron schedule {schedule['cron']!r} (flow.cron or --cron); use five fields "
+                             f"such as '0 3 * * *'") from e
+    server_url()
+    from prefect.types.entrypoint import EntrypointType
+
+    get_flow().serve(name=cfg.deployment, parameters={"root": str(root)}, entrypoint_type=EntrypointType.MODULE_PATH,
+                     **schedule)

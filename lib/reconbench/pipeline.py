@@ -61,7 +61,7 @@ def stage(name: str, root: Path | None = None) -> Iterator[StageEnv]:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s",
                         datefmt="%H:%M:%S", stream=sys.stderr)
     try:
-        params = config.resolve(config.load_raw(root / "params.yaml"))
+        params = config.resolve(config.check_sections(config.load_raw(root / "params.yaml"), str(root / "params.yaml")))
     except config.ConfigError as e:
         print(f"[{name}] error: {e}", file=sys.stderr)
         sys.exit(2)
