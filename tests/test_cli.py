@@ -36,3 +36,176 @@ def test_add_source_keeps_comments_and_refuses_duplicates(tmp_path):
     assert [s["name"] for s in yaml.safe_load(text)["ingest"]["sources"]] == ["ring", "desk"]
     with pytest.raises(ConfigError, match="already"):
         cli.add_source(p, "desk", "images", "/data/desk")
+
+
+# ----------------------------------------------------------------------------- user errors and `ingest`
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+REPO_PARAMS = """\
+# reconbench params for CLI tests; this comment and the wrapping below must survive an ingest
+profile: {profile}
+seed: 0
+families: []
+ingest:
+  max_image_size: 64
+  sources:
+    - {{name: ring, kind: synthetic_ring,
+       options: {{n_views: 3, width: 32, height: 24}}}}
+    - name: long
+      kind: synthetic_ring
+      options: {{n_views: 3, width: 32,
+                height: 24}}
+
+flow: {{retries: 0}}
+profiles:
+  default:
+    ingest: {{}}
+  tiny:
+    ingest:
+      sources:
+        - {{name: ring, kind: synthetic_ring, options: {{n_views: 3}}}}   # tiny ring
+    flow: {{}}
+"""
+
+
+def make_repo(tmp_path: Path, profile: str = "default") -> Path:
+    root = tmp_path / "repo"
+    root.mkdir()
+    (root / "params.yaml").write_text(REPO_PARAMS.format(profile=profile))
+    (root / "dvc.yaml").write_text("stages: {}\n")
+    return root
+
+
+def photo_folder(path: Path, n: int = 3) -> Path:
+    path.mkdir(parents=True)
+    rng = np.random.default_rng(0)
+    for i in range(n):
+        Image.fromarray(rng.integers(0, 255, (24, 32, 3), dtype=np.uint8)).save(path / f"img{i}.png")
+    return path
+
+
+def run_cli(argv, capsys) -> tuple[int, str, str]:
+    try:
+        rc = cli.main(argv)
+    except SystemExit as e:  # argparse
+        rc = e.code
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def assert_one_line_error(rc, err, *needles):
+    lines = err.strip().splitlines()
+    assert rc != 0 and len(lines) == 1, (rc, err)
+    assert "Traceback" not in err
+    for n in needles:
+        assert n in err, err
+
+
+@pytest.mark.parametrize("profile, key", [("default", "ingest.sources"), ("tiny", "profiles.tiny.ingest.sources")])
+def test_ingest_adds_one_line_where_the_active_profile_reads_sources(tmp_path, capsys, profile, key):
+    import difflib
+
+    import yaml
+
+    from reconbench.config import load_raw, resolve
+
+    root = make_repo(tmp_path, profile)
+    before = (root / "params.yaml").read_text()
+    photos = photo_folder(tmp_path / "my photos")
+    rc, out, err = run_cli(["--root", str(root), "ingest", str(photos), "--no-run"], capsys)
+    assert rc == 0, err
+    after = (root / "params.yaml").read_text()
+    diff = [d for d in difflib.unified_diff(before.splitlines(), after.splitlines(), lineterm="", n=0)
+            if d[:1] in "+-" and not d.startswith(("+++", "---"))]
+    assert len(diff) == 1 and diff[0].startswith("+") and "name: my_photos" in diff[0], diff
+    assert key in out
+    sources = resolve(load_raw(root / "params.yaml"))["ingest"]["sources"]
+    assert sources[-1] == {"name": "my_photos", "kind": "images", "path": "../my photos"}
+    # the active list gained it, nothing else did
+    raw = yaml.safe_load(after)
+    other = raw["profiles"]["tiny"]["ingest"]["sources"] if profile == "default" else raw["ingest"]["sources"]
+    assert "my_photos" not in [s["name"] for s in other]
+
+
+@pytest.mark.parametrize("make_input, args, needle", [
+    (lambda t: t / "missing", [], "does not exist"),
+    (lambda t: (t / "empty").mkdir() or t / "empty", [], "no known layout"),
+    (lambda t: (t / "txt").mkdir() or [(t / "txt" / f"{i}.txt").write_text("x") for i in range(3)] and t / "txt",
+     [], "no known layout"),
+    (lambda t: (t / "fake").mkdir() or [(t / "fake" / f"{i}.jpg").write_text("not a jpeg") for i in range(3)]
+     and t / "fake", [], "cannot read image"),
+    (lambda t: photo_folder(t / "p1"), ["--kind", "foo"], "valid kinds"),
+    (lambda t: photo_folder(t / "p2"), ["--kind", "strecha"], "not a Strecha folder"),
+    (lambda t: photo_folder(t / "p3"), ["--name", "../../etc"], "not allowed"),
+    (lambda t: photo_folder(t / "p4"), ["--name", "ring"], "already"),
+    (lambda t: photo_folder(t / "p5", n=2), [], "need at least 3"),
+])
+def test_ingest_bad_input_is_one_line_and_leaves_params_byte_identical(tmp_path, capsys, make_input, args, needle):
+    root = make_repo(tmp_path)
+    before = (root / "params.yaml").read_bytes()
+    target = make_input(tmp_path)
+    rc, out, err = run_cli(["--root", str(root), "ingest", str(target), "--no-run", *args], capsys)
+    assert_one_line_error(rc, err, needle)
+    assert (root / "params.yaml").read_bytes() == before
+    assert not (root / "data").exists() and not (tmp_path / "etc").exists()
+
+
+def test_ingest_refuses_a_sources_list_it_cannot_edit_line_by_line(tmp_path, capsys):
+    root = make_repo(tmp_path)
+    (root / "params.yaml").write_text(REPO_PARAMS.format(profile="tiny").replace(
+        "      sources:\n        - {name: ring, kind: synthetic_ring, options: {n_views: 3}}   # tiny ring\n",
+        "      sources: [{name: ring, kind: synthetic_ring}]\n"))
+    before = (root / "params.yaml").read_bytes()
+    rc, out, err = run_cli(["--root", str(root), "ingest", str(photo_folder(tmp_path / "p")), "--no-run"], capsys)
+    assert_one_line_error(rc, err, "profiles.tiny.ingest.sources", "by hand")
+    assert (root / "params.yaml").read_bytes() == before
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["run", "--profile", "huge"], "valid"),
+    (["run", "--bogus"], "unrecognized arguments"),
+    (["serve", "--interval", "-5"], "positive"),
+    (["serve", "--interval", "soon"], "invalid float"),
+    (["serve", "--cron", "every day"], "cron"),
+    (["stages", "extra"], "unrecognized arguments"),
+    (["ui", "--bogus"], "unrecognized arguments"),
+    (["frobnicate"], "invalid choice"),
+    (["ingest"], "required"),
+])
+def test_every_subcommand_reports_a_bad_argument_in_one_line(tmp_path, capsys, argv, needle):
+    root = make_repo(tmp_path)
+    before = (root / "params.yaml").read_bytes()
+    rc, out, err = run_cli(["--root", str(root), *argv], capsys)
+    assert_one_line_error(rc, err, needle)
+    assert (root / "params.yaml").read_bytes() == before
+
+
+def test_a_bad_root_or_misspelt_section_is_one_line(tmp_path, capsys):
+    rc, out, err = run_cli(["--root", str(tmp_path / "nowhere"), "stages"], capsys)
+    assert_one_line_error(rc, err, "not a reconbench checkout")
+    root = make_repo(tmp_path)
+    (root / "params.yaml").write_text(REPO_PARAMS.format(profile="default") + "volumetirc: {}\n")
+    for argv in (["run"], ["ingest", str(photo_folder(tmp_path / "p")), "--no-run"]):
+        rc, out, err = run_cli(["--root", str(root), *argv], capsys)
+        assert_one_line_error(rc, err, "volumetirc", "known sections", "registered families")
+
+
+def test_serve_without_a_prefect_server_exits_nonzero_with_the_command(tmp_path):
+    """In a subprocess: Prefect reads PREFECT_API_URL when it is first imported."""
+    import os
+
+    root = make_repo(tmp_path)
+    env = {k: v for k, v in os.environ.items() if not k.startswith("PREFECT_API")}
+    env |= {"PREFECT_HOME": str(tmp_path / "prefect"), "PYTHONPATH": str(Path(cli.__file__).parents[1])}
+    proc = subprocess.run([sys.executable, "-m", "reconbench.cli", "--root", str(root), "serve", "--interval", "5"],
+                          env=env, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert_one_line_error(proc.returncode, proc.stderr, "no Prefect server", "prefect server start --host 127.0.0.1",
+                          "PREFECT_API_URL=")
+    assert "served" not in proc.stdout.lower()

@@ -12,6 +12,8 @@ Every user error (bad argument, params, input folder) is one line on stderr and 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import json
 import os
 import re
@@ -197,7 +199,10 @@ def check_source(entry: dict[str, str], root: Path) -> list[str]:
     cfg = from_dict(IngestConfig, {k: v for k, v in ing.items() if k != "sources"}, "ingest")
     ctx = IngestContext(seed=int(params.get("seed", 0)), max_image_size=cfg.max_image_size, repo_root=root,
                         png_compress_level=1)
-    with tempfile.TemporaryDirectory(prefix="reconbench-ingest-check-") as tmp:
+    print(f"[reconbench] checking that the {src.kind} reader can read {entry['path']} ...", flush=True)
+    # the readers' progress bars would garble the one-line error; the stage shows them (and any warnings) later
+    with tempfile.TemporaryDirectory(prefix="reconbench-ingest-check-") as tmp, \
+            contextlib.redirect_stderr(io.StringIO()):
         names = get_reader(src.kind)(src, Path(tmp), ctx)
     existing = root / "data" / "scenes"
     taken = sorted(n for n in names if (existing / n).exists())
