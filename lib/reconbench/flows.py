@@ -58,7 +58,14 @@ def stage_order(root: Path = REPO_ROOT) -> list[str]:
     with Repo(str(root)) as repo:
         graph = repo.index.graph  # edges point from a stage to the stages it depends on
         order = list(reversed(list(nx.topological_sort(graph))))
-        return [s.addressing for s in order if s.addressing not in ("dvc.yaml",) and not s.is_data_source]
+        return [_address(s, root) for s in order if s.addressing not in ("dvc.yaml",) and not s.is_data_source]
+
+
+def _address(stage, root: Path) -> str:
+    """The stage's `dvc repro -s` address relative to `root` (DVC's own `addressing` is relative to the cwd,
+    which for a flow run started by a Prefect server is not the repo)."""
+    rel = Path(os.path.relpath(stage.path, root))
+    return stage.name if rel == Path("dvc.yaml") else f"{rel.as_posix()}:{stage.name}"
 
 
 def dvc_bin() -> str:
