@@ -190,6 +190,10 @@ def test_a_bad_root_or_misspelt_section_is_one_line(tmp_path, capsys):
     rc, out, err = run_cli(["--root", str(tmp_path / "nowhere"), "stages"], capsys)
     assert_one_line_error(rc, err, "not a reconbench checkout")
     root = make_repo(tmp_path)
+    (root / "dvc.yaml").write_text("stages:\n  a: {cmd: [unclosed\n")
+    rc, out, err = run_cli(["--root", str(root), "stages"], capsys)
+    assert_one_line_error(rc, err, "dvc.yaml")
+    (root / "dvc.yaml").write_text("stages: {}\n")
     (root / "params.yaml").write_text(REPO_PARAMS.format(profile="default") + "volumetirc: {}\n")
     for argv in (["run"], ["ingest", str(photo_folder(tmp_path / "p")), "--no-run"]):
         rc, out, err = run_cli(["--root", str(root), *argv], capsys)

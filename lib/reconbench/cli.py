@@ -82,9 +82,15 @@ def cmd_serve(args: argparse.Namespace) -> int:
 
 
 def cmd_stages(args: argparse.Namespace) -> int:
+    from dvc.exceptions import DvcException
+
     from reconbench.flows import stage_order
 
-    print("\n".join(stage_order(Path(args.root))))
+    try:
+        order = stage_order(Path(args.root))
+    except DvcException as e:  # e.g. a malformed dvc.yaml: DVC's own message names the file and line
+        raise ConfigError(f"{Path(args.root) / 'dvc.yaml'}: {e}") from e
+    print("\n".join(order))
     return 0
 
 
