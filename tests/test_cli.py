@@ -156,11 +156,14 @@ def test_ingest_bad_input_is_one_line_and_leaves_params_byte_identical(tmp_path,
     assert not (root / "data").exists() and not (tmp_path / "etc").exists()
 
 
-def test_ingest_refuses_a_sources_list_it_cannot_edit_line_by_line(tmp_path, capsys):
+@pytest.mark.parametrize("replacement", ["      sources: [{name: ring, kind: synthetic_ring}]\n",
+                                         "      sources: *base\n"])
+def test_ingest_refuses_a_sources_list_it_cannot_edit_line_by_line(tmp_path, capsys, replacement):
     root = make_repo(tmp_path)
-    (root / "params.yaml").write_text(REPO_PARAMS.format(profile="tiny").replace(
+    text = REPO_PARAMS.format(profile="tiny").replace("  sources:\n", "  sources: &base\n", 1)
+    (root / "params.yaml").write_text(text.replace(
         "      sources:\n        - {name: ring, kind: synthetic_ring, options: {n_views: 3}}   # tiny ring\n",
-        "      sources: [{name: ring, kind: synthetic_ring}]\n"))
+        replacement))
     before = (root / "params.yaml").read_bytes()
     rc, out, err = run_cli(["--root", str(root), "ingest", str(photo_folder(tmp_path / "p")), "--no-run"], capsys)
     assert_one_line_error(rc, err, "profiles.tiny.ingest.sources", "by hand")

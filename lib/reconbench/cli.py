@@ -151,8 +151,10 @@ def with_source(text: str, entry: dict[str, str], where: str = "params.yaml") ->
             raise ConfigError(f"{where}: has no `{dotted}` list; add the source there by hand")
         node = pair[1]
     key_node, seq = pair
-    after_colon = text[key_node.end_mark.index:seq.start_mark.index + 1].lstrip(" :\t")
-    if not isinstance(seq, yaml.SequenceNode) or seq.flow_style or not seq.value or after_colon[:1] in ("*", "&"):
+    # an alias (`sources: *x`) composes to the anchored node, which starts before its key
+    aliased = seq.start_mark.index < key_node.end_mark.index
+    anchored = text[key_node.end_mark.index:seq.start_mark.index + 1].lstrip(" :\t")[:1] == "&"
+    if not isinstance(seq, yaml.SequenceNode) or seq.flow_style or not seq.value or aliased or anchored:
         raise ConfigError(f"{where}: `{dotted}` is not a plain block list of sources (`- {{...}}` lines); "
                           f"add the source there by hand")
     current = resolve(raw)["ingest"]["sources"]
