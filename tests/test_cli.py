@@ -216,3 +216,21 @@ def test_serve_without_a_prefect_server_exits_nonzero_with_the_command(tmp_path)
     assert_one_line_error(proc.returncode, proc.stderr, "no Prefect server", "prefect server start --host 127.0.0.1",
                           "PREFECT_API_URL=")
     assert "served" not in proc.stdout.lower()
+
+
+@pytest.mark.parametrize("profile", ["default", "tiny", "large"])
+def test_the_repo_params_gain_exactly_one_line_in_every_profile(profile):
+    import re
+
+    from reconbench.config import DEFAULT_PARAMS, resolve
+
+    text = re.sub(r"(?m)^profile:\s*\S+", f"profile: {profile}", DEFAULT_PARAMS.read_text(), count=1)
+    entry = {"name": "desk", "kind": "images", "path": "../shared/my desk: photos"}
+    new = cli.with_source(text, entry)
+    old_lines, new_lines = text.splitlines(keepends=True), new.splitlines(keepends=True)
+    assert len(new_lines) == len(old_lines) + 1
+    [at] = [i for i, line in enumerate(new_lines) if "name: desk" in line]
+    assert new_lines[:at] + new_lines[at + 1:] == old_lines
+    import yaml
+
+    assert resolve(yaml.safe_load(new))["ingest"]["sources"] == resolve(yaml.safe_load(text))["ingest"]["sources"] + [entry]
