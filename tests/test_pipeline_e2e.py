@@ -115,6 +115,33 @@ def test_mlflow_runs_grouped_and_tagged(repro):
     assert runs["tags.params_hash"].str.len().eq(12).all()
 
 
+def test_every_model_run_is_a_finished_child_run_with_a_logged_model(repro):
+    """train@<family> has one MLflow child run per learned model (the compare view's rows), FINISHED, with
+    the model's options as params and its weights logged as an MLflow PyTorch model."""
+    import mlflow
+
+    from reconbench import config
+    from reconbench.families.runner import family_config
+
+    root, _ = repro
+    mlflow.set_tracking_uri(f"sqlite:///{root / 'mlflow.db'}")
+    exp = mlflow.get_experiment_by_name("reconbench")
+    runs = mlflow.search_runs(experiment_ids=[exp.experiment_id])
+    params = config.resolve(config.load_raw(root / "params.yaml"))
+    logged = {m.source_run_id for m in mlflow.search_logged_models(experiment_ids=[exp.experiment_id],
+                                                                   output_format="list")}
+    for fam in params["families"]:
+        parent = runs[runs["tags.stage"] == f"train@{fam}"]
+        assert len(parent) == 1
+        kids = runs[runs["tags.mlflow.parentRunId"] == parent["run_id"].iloc[0]]
+        learned = {n for n, r in family_config(fam, params).models.items() if r.learned}
+        assert set(kids["tags.model_run"]) == learned, fam
+        assert set(kids["status"]) == {"FINISHED"}
+        assert (kids["tags.pipeline_id"] == parent["tags.pipeline_id"].iloc[0]).all()
+        assert set(kids["run_id"]) <= logged, f"{fam}: a model run logged no MLflow model"
+        assert kids["params.model"].notna().all()
+
+
 def test_failing_stage_keeps_earlier_outputs(repro, tmp_path):
     root, _ = repro
     before = tree_digest(root / "data" / "scenes")

@@ -12,9 +12,16 @@ from reconbench.pipeline import StageEnv
 STEPS = ("dataset", "train", "evaluate")
 
 
-def load_family_config(family: str, env: StageEnv):
+def family_config(family: str, params: dict):
+    """The typed config of `family` from resolved params (profile applied)."""
+    from reconbench.config import from_dict
+
     cfg_cls = getattr(family_module(family, "config"), FAMILIES[family].config_class)
-    return env.section(cfg_cls, family)
+    return from_dict(cfg_cls, params.get(family, {}), family)
+
+
+def load_family_config(family: str, env: StageEnv):
+    return family_config(family, env.params)
 
 
 def run_family_step(step: str, family: str, env: StageEnv) -> None:
