@@ -15,6 +15,7 @@ import torch
 from reconbench import config
 from reconbench.families import StageContext
 from reconbench.families.base import load_model, train_all
+from reconbench.families.splat import data as DT
 from reconbench.families.splat import dataset as DS
 from reconbench.families.splat import evaluate as EV
 from reconbench.families.splat import report as RP
@@ -93,7 +94,7 @@ def test_episode_views_nearest_axes_and_too_few_views():
         return M
 
     vms = np.stack([vm(a) for a in np.radians([0, 30, 60, 90, 180, 270])])
-    ctx, tgt = DS.episode_views(vms, 2, 2, anchor=1)
+    ctx, tgt = DT.episode_views(vms, 2, 2, anchor=1)
     assert ctx.tolist() == [1, 0] or ctx.tolist() == [1, 2]
     assert set(tgt.tolist()) <= {0, 2, 3} and 4 not in tgt and 5 not in tgt
-    assert DS.episode_views(vms, 5, 2, anchor=0) is None  # 7 > 6 views: the caller logs a skip
+    assert DT.episode_views(vms, 5, 2, anchor=0) is None  # 7 > 6 views: the caller logs a skip

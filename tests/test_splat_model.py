@@ -7,9 +7,9 @@ import pytest
 import torch
 
 from reconbench.families.splat import losses as L
-from reconbench.families.splat.backbone import CrossViewConfig, ViT, ViTConfig
-from reconbench.families.splat.heads import HeadConfig
-from reconbench.families.splat.model import SplatNet, SplatNetConfig
+from reconbench.families.splat.nets.backbone import CrossViewConfig, ViT, ViTConfig
+from reconbench.families.splat.nets.heads import HeadConfig
+from reconbench.families.splat.nets.model import SplatNet, SplatNetConfig
 from reconbench.scene import look_at
 
 torch.set_num_threads(1)

@@ -9,10 +9,10 @@ import pytest
 import torch
 
 from reconbench.families.splat import losses as L
-from reconbench.families.splat.backbone import (Block, CrossViewConfig, LoRALinear, MultiViewBackbone, ViT, ViTConfig,
+from reconbench.families.splat.nets.backbone import (Block, CrossViewConfig, LoRALinear, MultiViewBackbone, ViT, ViTConfig,
                                                 camera_embedding, merge_lora, n_params, set_mode, windows)
-from reconbench.families.splat.heads import HeadConfig, Heads, gaussians_from_maps
-from reconbench.families.splat.rays import camera_rays, pose_from_rays, project
+from reconbench.families.splat.nets.heads import HeadConfig, Heads, gaussians_from_maps
+from reconbench.families.splat.nets.rays import camera_rays, pose_from_rays, project
 
 torch.set_num_threads(1)
 SMALL = ViTConfig(dim=32, depth=4, heads=2)

@@ -50,7 +50,7 @@ def is_user_error(e: BaseException) -> bool:
     """Errors the project raises for bad input or params (ValueError subclasses such as ConfigError,
     SceneError, IngestError, DatasetError; TrainingError): reported as one line, without a traceback.
     Anything else is a bug and keeps its traceback."""
-    from reconbench.training.loop import TrainingError
+    from reconbench.training.config import TrainingError
 
     return isinstance(e, (ValueError, TrainingError)) and type(e).__module__.startswith("reconbench")
 
@@ -61,11 +61,14 @@ def stage(name: str, root: Path | None = None) -> Iterator[StageEnv]:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s",
                         datefmt="%H:%M:%S", stream=sys.stderr)
     try:
-        params = config.resolve(config.load_raw(root / "params.yaml"))
+        params = config.resolve(config.check_sections(config.load_raw(root / "params.yaml"), str(root / "params.yaml")))
     except config.ConfigError as e:
         print(f"[{name}] error: {e}", file=sys.stderr)
         sys.exit(2)
     env = StageEnv(name, root, params)
+    from reconbench.depcheck import register_at_exit
+
+    register_at_exit(name)   # records this stage's imports when RECONBENCH_IMPORT_LOG is set (tests)
     # A stage killed by SIGTERM (Prefect cancel, `kill`, CI timeout) unwinds like an exception, so its
     # MLflow run is marked FAILED and temporary outputs are cleaned up instead of left half-written.
     signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(128 + signum))

@@ -29,11 +29,11 @@ import torch
 import torch.nn.functional as F
 
 from reconbench.families.base import load_model
-from reconbench.families.splat.backbone import ViT, merge_lora
-from reconbench.families.splat.dataset import UNLABELLED, Views, episode_views, load_views
+from reconbench.families.splat.nets.backbone import ViT, merge_lora
+from reconbench.families.splat.data import UNLABELLED, Views, episode_views, load_views
 from reconbench.families.splat.models import build_per_scene
-from reconbench.families.splat.per_scene import render as render_per_scene
-from reconbench.families.splat.rays import pose_from_rays
+from reconbench.families.splat.nets.per_scene import render as render_per_scene
+from reconbench.families.splat.nets.rays import pose_from_rays
 from reconbench.families.splat.train import dims_for, episode
 from reconbench.metrics import depth as D
 from reconbench.metrics.images import psnr, ssim

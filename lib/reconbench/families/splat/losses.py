@@ -14,7 +14,7 @@ from torch import Tensor
 
 from reconbench.metrics.images import ssim_torch
 
-from .rays import project
+from .nets.rays import project
 
 
 @dataclass(frozen=True)

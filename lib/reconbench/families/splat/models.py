@@ -13,9 +13,9 @@ import torch.nn as nn
 import torch.nn.functional as F
 from torch import Tensor
 
-from .backbone import CrossViewConfig, LoRALinear, ViT, ViTConfig
-from .heads import Fuse, HeadConfig
-from .model import SplatNet, SplatNetConfig
+from .nets.backbone import CrossViewConfig, LoRALinear, ViT, ViTConfig
+from .nets.heads import Fuse, HeadConfig
+from .nets.model import SplatNet, SplatNetConfig
 
 
 @dataclass
@@ -107,7 +107,7 @@ class PerScene(nn.Module):
 
     def fit(self, imgs: Tensor, depth: Tensor, cls: Tensor, viewmats: Tensor, Ks: Tensor, num_classes: int,
             seed: int = 0) -> dict[str, Tensor]:
-        from .per_scene import optimise
+        from .nets.per_scene import optimise
 
         return optimise(self.options, imgs, depth, cls, viewmats, Ks, num_classes, seed)
 

@@ -19,9 +19,9 @@ import torch
 from reconbench.config import ConfigError
 from reconbench.families.base import FamilyTraining, RunHooks, TrainData, file_digest
 from reconbench.families.splat import losses as L
-from reconbench.families.splat.dataset import UNLABELLED, Views, episode_views, load_views
+from reconbench.families.splat.data import UNLABELLED, Views, episode_views, load_views
 from reconbench.families.splat.models import SplatDims, load_init, load_teacher
-from reconbench.families.splat.rays import camera_rays
+from reconbench.families.splat.nets.rays import camera_rays
 from reconbench.families.splat.registry import MODELS, SplatRunConfig
 from reconbench.render import RasterConfig
 

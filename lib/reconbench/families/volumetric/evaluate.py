@@ -7,17 +7,14 @@ the partial input alone (true completion). Point and mesh outputs get Chamfer, F
 against the leafless tree's surface points, and voxel scores of their voxelised points.
 
 Writes under ctx.eval: per_sample.parquet, curves.json, real_trees.parquet and figures/*.png, and
-returns the content of reports/metrics/volumetric.json::
+returns the content of reports/metrics/volumetric.json, keyed by run name::
 
-    {"<model>": {"<loss>": {"f1@0.3": .., "iou@0.3": .., ..., "f1@calibrated": .., "threshold_calibrated": ..,
-                            "f1_unknown@0.3": .., ...}},
+    {"runs": {"<run name>": {"model": .., "loss": .., "image": .., "output": .., "steps": .., "batch_size": ..,
+                             "seconds": .., "f1@0.3": .., "iou@0.3": .., ..., "f1@calibrated": ..,
+                             "threshold_calibrated": .., "f1_unknown@0.3": .., ...}},
      "baselines": {"copy": {...}, "copy_dilated": {...}},
      "difficulty": {"skeleton_seen_share": .., "foliage_share_of_input": .., ...},
-     "real_trees": {same keys, "run": .., "n_samples": .., "baselines": {...}},
-     "runs": {"<run name>": {"model_key": .., "loss": .., "train_seconds": .., ...}}}
-
-M2D runs are keyed `<model>_<image>` (e.g. m2d_voxel_leafy, m2d_voxel_leafless) since the same
-model is trained on both inputs; M3D runs by their model name.
+     "real_trees": {same keys, "run": .., "n_samples": .., "baselines": {...}}}
 """
 
 from __future__ import annotations
@@ -41,10 +38,6 @@ log = logging.getLogger("reconbench.volumetric.evaluate")
 
 def _tkey(t: float) -> str:
     return f"{t:g}"
-
-
-def model_key(run) -> str:
-    return f"{run.model}_{run.image}" if run.model.startswith("m2d") else run.model
 
 
 def sweep_grid(cfg) -> np.ndarray:
@@ -151,13 +144,25 @@ def points_to_grid(points: np.ndarray, G: int) -> np.ndarray:
 
 # ----------------------------------------------------------------------------- real trees
 
-def read_xyz(path: Path) -> np.ndarray:
-    """(N, 3) float64 points of an ASCII `x y z` file; raises ValueError naming the file if unusable."""
-    try:
-        pts = np.loadtxt(path, usecols=(0, 1, 2), dtype=np.float64, ndmin=2)
-    except ValueError as e:
-        raise ValueError(f"{path}: not an 'x y z' point file ({e})") from e
-    pts = pts[np.all(np.isfinite(pts), 1)]
+def scan_scenes(scenes_root: Path, source: str) -> list[Path]:
+    """The canonical scenes the ingest source `source` (kind `pointcloud`) made of the real scans:
+    `<source>` (one file) or `<source>_<scan>` (a folder of scans), each with geometry/points.ply."""
+    root = Path(scenes_root)
+    found = [p for p in sorted(root.glob(f"{source}*")) if (p.name == source or p.name.startswith(f"{source}_"))
+             and (p / "geometry" / "points.ply").is_file()]
+    if not found:
+        raise FileNotFoundError(f"{root}: no point-cloud scenes of the ingest source {source!r}; add it to "
+                                f"ingest.sources (kind pointcloud) or set volumetric.eval.real_trees.enabled: false")
+    return found
+
+
+def read_scan(scene_dir: Path) -> np.ndarray:
+    """(N, 3) float64 points of a point-cloud scene; raises ValueError naming the file if unusable."""
+    import open3d as o3d
+
+    path = scene_dir / "geometry" / "points.ply"
+    pts = np.asarray(o3d.io.read_point_cloud(str(path)).points, np.float64)
+    pts = pts[np.all(np.isfinite(pts), 1)] if len(pts) else pts.reshape(0, 3)
     if len(pts) < 100:
         raise ValueError(f"{path}: only {len(pts)} finite points; a tree scan needs more")
     return pts
@@ -190,7 +195,8 @@ def splat_depth(points: np.ndarray, cam, radius_px: int) -> np.ndarray:
     return np.where(np.isfinite(depth), depth, np.nan).astype(np.float32)
 
 
-def real_tree_samples(cfg, folder: Path, views: tuple[int, ...] = (0, 6, 12, 18)) -> tuple[VoxelSplit, list[dict]]:
+def real_tree_samples(cfg, scenes: list[Path], views: tuple[int, ...] = (0, 6, 12, 18)
+                      ) -> tuple[VoxelSplit, list[dict]]:
     """Partial grids of the laser scans seen from ring views `views`, built like the synthetic D3D inputs.
 
     Each scan is normalised into the unit cube, rotated into the view-aligned frame, reduced to the
@@ -200,9 +206,7 @@ def real_tree_samples(cfg, folder: Path, views: tuple[int, ...] = (0, 6, 12, 18)
     """
     import open3d as o3d
 
-    files = sorted(folder.glob("*.xyz"))
-    if not files:
-        raise FileNotFoundError(f"{folder}: no .xyz scans; is ../shared/data present?")
+    files = list(scenes)
     d, r = cfg.data, cfg.render
     G, extent = d.grid, d.grid_extent
     pitch, origin = extent / G, D.grid_origin(extent)
@@ -211,7 +215,7 @@ def real_tree_samples(cfg, folder: Path, views: tuple[int, ...] = (0, 6, 12, 18)
     eye = ref.center
     codes, targets, rows = [], [], []
     for f in files:
-        pts = normalize_scan(read_xyz(f), cfg.trees.scale)
+        pts = normalize_scan(read_scan(f), cfg.trees.scale)
         for view in views:
             angle = T.view_angle(cams[view % len(cams)])
             pv = pts @ T.rot_z(-angle).T                              # view-aligned frame
@@ -226,7 +230,7 @@ def real_tree_samples(cfg, folder: Path, views: tuple[int, ...] = (0, 6, 12, 18)
             codes.append(code)
             targets.append(target)
             occ = code == D.OCCUPIED
-            rows.append({"scan": f.stem, "view": view, "n_points": len(pts), "n_visible": len(seen),
+            rows.append({"scan": f.name.removeprefix(f"{cfg.eval.real_trees.source}_"), "view": view, "n_points": len(pts), "n_visible": len(seen),
                          "n_target": int(target.sum()), "n_seen": int((occ & (target > 0)).sum())})
     code = np.stack(codes)
     n = len(code)
@@ -263,12 +267,12 @@ def evaluate_all(cfg, ctx, progress: bool = True) -> dict:
     for run_name, run in cfg.models.items():
         model = load_model(Path(ctx.models) / run_name, run)
         kind = run.spec.output_kind
-        key = model_key(run)
-        info = {"model_key": key, "model": run.model, "loss": run.loss, "image": run.image, "output": kind}
+        info = {"model": run.model, "loss": run.loss, "image": run.image, "output": kind,
+                "steps": run.train.steps, "batch_size": run.train.batch_size}
         train_json = Path(ctx.models) / run_name / "train.json"
         if train_json.is_file():
             tj = json.loads(train_json.read_text())
-            info.update({k: tj[k] for k in ("steps", "seconds", "samples_per_sec", "final_loss") if k in tj})
+            info.update({k: tj[k] for k in ("seconds", "samples_per_sec", "final_loss") if k in tj})
         pred = predict(run_name, model, test, cfg.eval.batch_size, run=run, progress=progress)
         if kind == "voxel":
             pv = predict(run_name, model, val, cfg.eval.batch_size, run=run, progress=progress)
@@ -286,8 +290,7 @@ def evaluate_all(cfg, ctx, progress: bool = True) -> dict:
             per_sample[f"{run_name}_chamfer"] = a[:, 0]
             per_sample[f"{run_name}_fscore"] = a[:, 1]
             per_sample[f"{run_name}_emd"] = a[:, 2]
-        metrics.setdefault(key, {})[run.loss] = m
-        metrics["runs"][run_name] = info
+        metrics["runs"][run_name] = {**info, **m}
         curves["runs"][run_name] = {**cv, **info}
     diff = dict(meta.get("difficulty", {}))
     occ = test.partial >= 0.75
@@ -299,27 +302,31 @@ def evaluate_all(cfg, ctx, progress: bool = True) -> dict:
     ctx.eval.mkdir(parents=True, exist_ok=True)
     rt = cfg.eval.real_trees
     if rt.enabled:
-        metrics["real_trees"] = evaluate_real_trees(cfg, ctx, metrics, progress)
+        try:
+            scans = scan_scenes(ctx.scenes, rt.source)
+        except FileNotFoundError as e:   # the source is optional (../shared may be absent): skip the row, say so
+            log.warning("sim-to-real row skipped: %s", e)
+        else:
+            metrics["real_trees"] = evaluate_real_trees(cfg, ctx, metrics, scans, progress)
     with atomic_path(ctx.eval / "per_sample.parquet") as tmp:
         per_sample.to_parquet(tmp, index=False)
     write_json(ctx.eval / "curves.json", curves)
-    from reconbench.families.volumetric import report
+    from reconbench.families.volumetric import figures
 
-    report.make_figures(metrics, curves, test, preds_for_figure, cfg, ctx.eval / "figures")
+    figures.make_figures(metrics, curves, test, preds_for_figure, cfg, ctx.eval / "figures")
     return metrics
 
 
-def evaluate_real_trees(cfg, ctx, metrics: dict, progress: bool = True) -> dict:
+def evaluate_real_trees(cfg, ctx, metrics: dict, scans: list[Path], progress: bool = True) -> dict:
     """The sim-to-real row: the synthetic-trained run `eval.real_trees.run` completing the laser scans."""
     from reconbench.families.base import load_model
     from reconbench.families.volumetric.train import predict
 
     rt = cfg.eval.real_trees
-    folder = Path(ctx.shared_data) / rt.folder
-    split, rows = real_tree_samples(cfg, folder)
+    split, rows = real_tree_samples(cfg, scans)
     run = cfg.models[rt.run]
     model = load_model(Path(ctx.models) / rt.run, run)
-    t_cal = metrics[model_key(run)][run.loss]["threshold_calibrated"]
+    t_cal = metrics["runs"][rt.run]["threshold_calibrated"]
     pred = predict(rt.run, model, split, cfg.eval.batch_size, run=run, progress=progress)
     thresholds, sweep = list(cfg.eval.thresholds), sweep_grid(cfg)
     m, _, ps = score_voxels(pred, split, thresholds, sweep, t_cal)

@@ -14,7 +14,7 @@ from torch import Tensor
 
 from reconbench.render import RasterConfig, rasterize
 
-from . import losses as L
+from .. import losses as L
 from .rays import camera_rays
 
 
