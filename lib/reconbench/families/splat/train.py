@@ -103,7 +103,8 @@ def splat_terms(net, b: dict[str, torch.Tensor], o, raster: RasterConfig) -> dic
          "depth": L.depth_confidence(maps["depth"], maps["conf"], b["ctx_depth"], ctx_valid),
          "ray": L.ray_loss(maps["origin"], maps["direction"], maps["depth"], ro, rd, b["ctx_depth"], ctx_valid),
          "sem": L.semantic(out["sem_logits"], b["tgt_cls"]),
-         "ins": L.instance_contrastive(out["f_ins"], b["tgt_inst"], generator=torch.Generator().manual_seed(0)),
+         "ins": L.instance_contrastive(out["f_ins"], b["tgt_inst"],
+                                       generator=torch.Generator().manual_seed(int(b.get("seed", 0)))),
          "reg": L.feature_regularisation(out["f_reg"], net.teacher_features(b["tgt_img"]), out["alpha"].detach() > 0.5)}
     if o.w_align > 0 and len(b["ctx_img"]) > 1:
         pts = maps["origin"] + maps["depth"] * maps["direction"]
@@ -168,7 +169,8 @@ def hooks(name: str, run: SplatRunConfig, model, data: TrainData, device) -> Run
         if bs != 1:
             raise ValueError(f"run {name!r}: splatnet trains one scene episode per step; set train.batch_size: 1")
         ctx_rows, tgt_rows = draw_episode(sp.train, rng, o.context, o.targets)
-        return episode(sp.train, ctx_rows, tgt_rows, device)
+        # the pixels L_ins samples: drawn from the step's generator, so a resumed run sees the same ones
+        return {**episode(sp.train, ctx_rows, tgt_rows, device), "seed": int(rng.integers(1 << 31))}
 
     validate = None
     if sp.val is not None and draw_episode(sp.val, np.random.default_rng(0), o.context, o.targets) is not None:
