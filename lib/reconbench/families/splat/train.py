@@ -199,7 +199,7 @@ def check(name: str, run: SplatRunConfig) -> None:
 
 
 TRAINING = FamilyTraining("splat", {k: v for k, v in MODELS.items()}, load_data, hooks,
-                          code=("reconbench.families.splat.losses", "reconbench.families.splat.rays",
-                                "reconbench.families.splat.dataset", "reconbench.render.raster",
+                          code=("reconbench.families.splat.losses", "reconbench.families.splat.nets.rays",
+                                "reconbench.families.splat.data", "reconbench.render.raster",
                                 "reconbench.render.projection", "reconbench.render.rasterize", __name__),
                           check=check)
