@@ -287,7 +287,7 @@ splat:
         checkpoint_every: 40, val_every: 120, log_every: 10, seed: 0, threads: 0}
       options: &splat_opts {mode: frozen, rank: 8, teacher: teacher, init_from: "", freeze_reg_head: false, window: 4,
         intra_layers: 2, n_local: 2, decoder_width: 32, sem_dim: 8, ins_dim: 8, reg_dim: 32, gaussian_stride: 2,
-        scale_max: 0.03, depth_min: 0.1, depth_max: 3.0, context: 2, targets: 2, tile_size: 8}
+        scale_max: 0.06, depth_min: 0.2, depth_max: 1.5, context: 2, targets: 2, tile_size: 8}
     frozen:
       model: splatnet
       train: *splat_train

@@ -29,21 +29,21 @@ def claims(metrics: dict) -> list[str]:
     if "lora" in by_mode and pso.get("psnr") is not None and by_mode["lora"][1]["views"].get("2", {}).get("psnr") is not None:
         r, m = by_mode["lora"]
         a, b = m["views"]["2"]["psnr"], pso["psnr"]
-        out.append(f"- Feed-forward ({esc(r)}) {'beats' if a > b else 'does not beat'} per-scene optimisation at 2 views: "
+        out.append(f"- Feed-forward ({esc(r)}) {'beats' if round(a - b, 2) > 0 else 'does not beat'} per-scene optimisation at 2 views: "
                    f"PSNR {a:.2f} vs {b:.2f} dB ({a - b:+.2f} dB; the seed: 25.67 vs 24.49 dB on ScanNet).")
     if "full" in by_mode and "lora" in by_mode:
         mf, ml = by_mode["full"][1], by_mode["lora"][1]
         before = mf["probe"]["before"]
         df, dl = mf["probe"]["after"] - before, ml["probe"]["after"] - before
         out.append(f"- Forgetting (2D probe mIoU; teacher {before:.3f}): full fine-tuning {mf['probe']['after']:.3f} "
-                   f"({df:+.3f}: {'lowers it' if df < 0 else 'does not lower it'}); LoRA {ml['probe']['after']:.3f} "
+                   f"({df:+.3f}: {'lowers it' if round(df, 3) < 0 else 'does not lower it'}); LoRA {ml['probe']['after']:.3f} "
                    f"({dl:+.3f}: {'within 1% or better' if dl >= -0.01 * before else 'more than 1% lower'}).")
     if "frozen" in by_mode and "lora" in by_mode:
         fz, lo = by_mode["frozen"][1]["views"].get("2", {}), by_mode["lora"][1]["views"].get("2", {})
         if fz.get("psnr") is not None and lo.get("psnr") is not None:
             out.append(f"- LoRA vs frozen backbone at 2 views: PSNR {lo['psnr']:.2f} vs {fz['psnr']:.2f} dB, AbsRel "
                        f"{fmt(lo.get('abs_rel'))} vs {fmt(fz.get('abs_rel'))}, mIoU {fmt(lo.get('miou'))} vs "
-                       f"{fmt(fz.get('miou'))} ({'LoRA improves' if lo['psnr'] > fz['psnr'] else 'LoRA does not improve'} PSNR).")
+                       f"{fmt(fz.get('miou'))} ({'LoRA improves' if round(lo['psnr'] - fz['psnr'], 2) > 0 else 'LoRA does not improve'} PSNR).")
     return out
 
 
