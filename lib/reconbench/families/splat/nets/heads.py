@@ -82,7 +82,7 @@ class Heads(nn.Module):
         """taps: four [B, P, C] token sets of a g x g grid; img [B, 3, H, W] -> per-pixel maps [B, *, H, W].
 
         depth in (depth_min, depth_max); conf > 1 (1 + softplus, the M of Eq. 10); rays: origin (3)
-        and direction (3) scaled to unit camera z (so origin + depth * direction is the point); opacity in (0, 1); scale > 0 relative to depth; quat unit; rgb in (0, 1).
+        and direction (3) scaled to unit camera z (so origin + depth * direction is the point); opacity in (0, 1); scale > 0 relative to depth; quat unit; rgb in (0, 1), its pixel's colour plus a residual.
         """
         B, P, C = taps[0].shape
         g = int(round(P**0.5))
@@ -105,7 +105,9 @@ class Heads(nn.Module):
         out["opacity"] = torch.sigmoid(out["opacity"])
         out["scale"] = torch.sigmoid(out["scale"]) * c.scale_max
         out["quat"] = F.normalize(out["quat"] + torch.tensor([1.0, 0, 0, 0], device=x.device)[:, None, None], dim=1)
-        out["rgb"] = torch.sigmoid(out["rgb"])
+        # colour = the Gaussian's own pixel colour plus a learned residual (in logit space): a skip from
+        # the image, so a Gaussian starts with the colour it was lifted from (as pixel-aligned methods do)
+        out["rgb"] = torch.sigmoid(torch.logit(img.clamp(0.01, 0.99)) + out["rgb"])
         out["f_reg"] = self.reg(x)
         return out
 
