@@ -191,6 +191,7 @@ volumetric:
     sweep: [0.05, 0.95, 0.025]
     fscore_tau: 0.02
     emd_points: 500
+    dcd_alpha: 40.0         # density-aware Chamfer metric (Wu et al. 2021), plain distances in grid-cube units
     n_figure_trees: 4
     batch_size: 16
     real_trees: {enabled: true, source: trees_real, run: m3d_s_wbce, hpr_factor: 100.0}

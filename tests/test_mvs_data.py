@@ -101,27 +101,6 @@ def test_depth_range_percentiles_and_margin():
     assert all(np.isnan(dataset.depth_range(np.array([np.nan, 1.0]), (0, 100), 0.1)))
 
 
-def test_triangulate_dlt_known_point():
-    K = np.array([[100.0, 0, 50], [0, 100, 40], [0, 0, 1]])
-    X = np.array([[0.2, -0.1, 3.0], [0.0, 0.3, 2.0]])
-    Ps = []
-    for c in (np.array([0.0, 0, 0]), np.array([0.5, 0, 0])):
-        R, t = look_at(c, np.array([0.1, 0.0, 3.0]), up=np.array([0.0, -1.0, 0.0]))
-        Ps.append(K @ np.hstack([R, t[:, None]]))
-    x = [(X @ P[:, :3].T + P[:, 3]) for P in Ps]
-    x = [p[:, :2] / p[:, 2:] for p in x]
-    assert np.allclose(dataset.triangulate_dlt(Ps[0], Ps[1], x[0], x[1]), X, atol=1e-9)
-
-
-def test_resize_depth_keeps_values_and_nan():
-    d = np.arange(16, dtype=np.float32).reshape(4, 4)
-    d[0, 0] = np.nan
-    r = dataset.resize_depth(d, 2, 2)
-    assert np.isnan(r[0, 0]) and set(r[np.isfinite(r)].tolist()) <= set(d[np.isfinite(d)].tolist())
-    K = dataset.scaled_intrinsics(np.array([[10.0, 0, 3.5], [0, 10, 3.5], [0, 0, 1]]), 0.5, 0.5)
-    assert np.allclose(K, [[5, 0, 1.5], [0, 5, 1.5], [0, 0, 1]])  # centre of an 8 px image -> of a 4 px one
-
-
 # ----------------------------------------------------------------------------- build + load
 
 def test_build_and_load_samples(scenes_root, tmp_path):

@@ -161,13 +161,6 @@ def tensors(s: dict) -> tuple[torch.Tensor, ...]:
 # ----------------------------------------------------------------------------- geometry
 
 
-def test_scale_intrinsics_pixel_centres():
-    K = torch.tensor([[100.0, 0, 63.5], [0, 100.0, 47.5], [0, 0, 1]])
-    k = M.scale_intrinsics(K, 0.25, 0.25)
-    # a 128x96 image whose principal point is the image centre -> 32x24, centre (15.5, 11.5)
-    assert torch.allclose(k, torch.tensor([[25.0, 0, 15.5], [0, 25.0, 11.5], [0, 0, 1]]))
-
-
 def test_homography_warp_known_shift():
     """Pure x-translation b with equal K: a reference pixel (u, v) at depth d lands at u + f b / d in
     the source. Warping a source 'image' whose channels are its own x and y coordinates must return

@@ -146,12 +146,6 @@ def test_fusion_drops_inconsistent_and_unconfident_pixels():
     assert len(fusion.fuse(nan_depth, conf, images, Ks, Es, nb).points) == 0
 
 
-def test_write_ply_roundtrip(tmp_path):
-    pts = np.random.default_rng(0).normal(size=(50, 3))
-    fusion.write_ply(tmp_path / "c.ply", pts, np.full((50, 3), 0.5))
-    assert np.allclose(fusion.read_ply_points(tmp_path / "c.ply"), pts, atol=1e-6)
-
-
 def test_render_points_nearest_point_wins():
     Kc = K()
     E = np.eye(4)

@@ -95,14 +95,44 @@ def test_bad_inputs_raise_clear_errors():
     assert pm.fscore(np.zeros((0, 3)), np.zeros((4, 3)), 0.1) == (0.0, 0.0, 0.0)
 
 
-def test_sample_mesh_surface_is_on_the_mesh_and_area_weighted():
-    # two squares side by side in z=0: a 1x1 one (2 triangles) and a 2x2 one (2 triangles)
-    v = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [2, 0, 0], [4, 0, 0], [4, 2, 0], [2, 2, 0]], float)
-    f = np.array([[0, 1, 2], [0, 2, 3], [4, 5, 6], [4, 6, 7]])
-    p = pm.sample_mesh_surface(v, f, 20000, seed=3)
-    assert np.allclose(p[:, 2], 0)
-    small = (p[:, 0] <= 1) & (p[:, 1] <= 1)
-    big = (p[:, 0] >= 2) & (p[:, 0] <= 4) & (p[:, 1] <= 2)
-    assert np.all(small | big)
-    assert small.mean() == pytest.approx(1 / 5, abs=0.01)  # areas 1 : 4
-    assert np.array_equal(p, pm.sample_mesh_surface(v, f, 20000, seed=3))
+def test_emd_is_the_optimal_matching():
+    # pred {(0,0,0), (1,0,0)}, gt {(1,0,0), (1,1,0)}: matchings cost (1 + 1) / 2 = 1 and (sqrt2 + 0) / 2
+    pred = np.array([[0.0, 0, 0], [1, 0, 0]])
+    gt = np.array([[1.0, 0, 0], [1, 1, 0]])
+    assert pm.emd(pred, gt) == pytest.approx(np.sqrt(2) / 2, abs=1e-12)
+    assert pm.emd(pred[::-1], gt) == pytest.approx(np.sqrt(2) / 2, abs=1e-12)
+    # a translation by (0, 0, 0.3) of a cloud of well-separated points: every point matched to its image
+    a = np.random.default_rng(1).random((40, 3)) * 10
+    assert pm.emd(a, a[::-1] + [0, 0, 0.3]) == pytest.approx(0.3, abs=1e-9)
+    with pytest.raises(ValueError, match="equal size"):
+        pm.emd(a, a[:5])
+
+
+def test_density_aware_chamfer_known_answers():
+    one, other = np.zeros((1, 3)), np.array([[0.0, 0.0, 0.1]])
+    assert pm.density_aware_chamfer(one, other, alpha=10.0) == pytest.approx(1 - np.exp(-1.0), rel=1e-12)
+    assert pm.density_aware_chamfer(one, other, alpha=10.0, squared=True) == pytest.approx(1 - np.exp(-0.1))
+    # three predicted points crowd onto gt[0] (distances 0, 0.1, 0.1: n = 3); on the gt side both gt points
+    # have pred[0] as nearest (distances 0 and 2: n = 2). No ties between neighbours.
+    pred = np.array([[0.0, 0, 0], [0, 0, 0.1], [0, 0, -0.1]])
+    gt = np.array([[0.0, 0, 0], [2.0, 0, 0]])
+    alpha = 0.5
+    pred_side = np.mean([1 - 1 / 3, 1 - np.exp(-0.1 * alpha) / 3, 1 - np.exp(-0.1 * alpha) / 3])
+    gt_side = np.mean([1 - 1 / 2, 1 - np.exp(-2 * alpha) / 2])
+    assert pm.density_aware_chamfer(pred, gt, alpha) == pytest.approx(0.5 * (pred_side + gt_side), rel=1e-12)
+    # the same budget spread out (one point per gt point) scores better
+    spread = np.array([[0.0, 0, 0], [2.0, 0, 0.1], [0, 0, 0.1]])
+    assert pm.density_aware_chamfer(spread, gt, alpha) < pm.density_aware_chamfer(pred, gt, alpha)
+    with pytest.raises(ValueError, match="alpha"):
+        pm.density_aware_chamfer(pred, gt, 0.0)
+
+
+def test_density_aware_chamfer_agrees_with_the_volumetric_loss():
+    import torch
+
+    from reconbench.families.volumetric.losses import dcd
+
+    rng = np.random.default_rng(2)
+    a, b = rng.random((64, 3)), rng.random((80, 3))
+    loss = dcd(torch.as_tensor(a)[None], torch.as_tensor(b)[None], alpha=40.0).item()
+    assert pm.density_aware_chamfer(a, b, alpha=40.0) == pytest.approx(loss, rel=1e-9)

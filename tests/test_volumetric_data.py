@@ -278,6 +278,7 @@ def test_evaluate_all_with_an_oracle(tiny, monkeypatch):
     assert m["m2d_points_leafless"]["chamfer"]["chamfer"] == pytest.approx(0.0)
     assert m["m2d_points_leafless"]["chamfer"]["fscore@0.02"] == pytest.approx(1.0)
     assert m["m2d_points_leafless"]["chamfer"]["emd"] == pytest.approx(0.0, abs=1e-9)
+    assert m["m2d_points_leafless"]["chamfer"]["dcd@40"] == pytest.approx(0.0, abs=1e-9)
     # copy baseline: the input's occupied voxels, scored independently here
     test = Dt.load_split(ctx.dataset, "test")
     from reconbench.metrics.voxels import f1

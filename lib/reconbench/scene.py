@@ -22,6 +22,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from reconbench.atomic import atomic_path
+from reconbench.geometry import scale_intrinsics
 
 CAMERA_COLUMNS = ("view", "image", "width", "height", "fx", "fy", "cx", "cy", "dist", "R", "t", "source")
 
@@ -80,9 +81,9 @@ class Camera:
     def scaled(self, s: float) -> "Camera":
         """The same camera for an image resized by factor `s` (pixel-centre convention)."""
         w, h = int(round(self.width * s)), int(round(self.height * s))
-        sx, sy = w / self.width, h / self.height
-        return Camera(self.view, w, h, self.fx * sx, self.fy * sy, (self.cx + 0.5) * sx - 0.5,
-                      (self.cy + 0.5) * sy - 0.5, self.R, self.t, self.image, self.dist, self.source)
+        K = scale_intrinsics(self.K, w / self.width, h / self.height)
+        return Camera(self.view, w, h, float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]),
+                      self.R, self.t, self.image, self.dist, self.source)
 
 
 def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray = np.array([0.0, 0.0, 1.0])) -> tuple[np.ndarray, np.ndarray]:
@@ -133,6 +134,41 @@ def read_cameras(path: str | Path) -> list[Camera]:
     return [Camera(view=r["view"], width=r["width"], height=r["height"], fx=r["fx"], fy=r["fy"], cx=r["cx"],
                    cy=r["cy"], R=np.array(r["R"]), t=np.array(r["t"]), image=r["image"],
                    dist=tuple(r["dist"] or ()), source=r["source"]) for r in rows]
+
+
+def write_ply(path: str | Path, points: np.ndarray, colors: np.ndarray | None = None) -> None:
+    """Binary little-endian PLY point cloud (float32 x y z, optional uint8 red green blue), atomically.
+
+    points (P, 3); colors (P, 3) either integers 0..255 (written as uint8) or floats in [0, 1] (scaled
+    by 255, rounded and clipped).
+    """
+    points = np.asarray(points, dtype="<f4").reshape(-1, 3)
+    header = ["ply", "format binary_little_endian 1.0", f"element vertex {len(points)}",
+              "property float x", "property float y", "property float z"]
+    dtype = [("x", "<f4"), ("y", "<f4"), ("z", "<f4")]
+    if colors is not None:
+        colors = np.asarray(colors).reshape(-1, 3)
+        if len(colors) != len(points):
+            raise ValueError(f"{path}: {len(points)} points but {len(colors)} colours")
+        if np.issubdtype(colors.dtype, np.floating):
+            colors = np.clip(np.round(colors * 255), 0, 255)
+        colors = colors.astype(np.uint8)
+        header += ["property uchar red", "property uchar green", "property uchar blue"]
+        dtype += [("red", "u1"), ("green", "u1"), ("blue", "u1")]
+    header.append("end_header")
+    rec = np.empty(len(points), dtype=dtype)
+    rec["x"], rec["y"], rec["z"] = points.T
+    if colors is not None:
+        rec["red"], rec["green"], rec["blue"] = colors.T
+    with atomic_path(path) as tmp:
+        Path(tmp).write_bytes(("\n".join(header) + "\n").encode("ascii") + rec.tobytes())
+
+
+def read_ply_points(path: str | Path) -> np.ndarray:
+    """(P, 3) float64 vertex positions of a PLY file (points or mesh), via open3d; (0, 3) when it has none."""
+    import open3d as o3d
+
+    return np.asarray(o3d.io.read_point_cloud(str(path)).points, dtype=np.float64).reshape(-1, 3)
 
 
 @dataclass

@@ -15,6 +15,8 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, ImageOps
 
+from reconbench.geometry import resize_nearest  # noqa: F401 (the readers import it from here)
+
 log = logging.getLogger("reconbench.ingest")
 
 IMAGE_EXTENSIONS = (".jpg", ".jpeg", ".png", ".ppm", ".pgm", ".bmp", ".tif", ".tiff", ".webp")
@@ -100,17 +102,6 @@ def resize_to(img: Image.Image, width: int, height: int) -> Image.Image:
     if img.size == (width, height):
         return img
     return img.resize((width, height), Image.Resampling.LANCZOS)
-
-
-def resize_nearest(arr: np.ndarray, width: int, height: int) -> np.ndarray:
-    """(H, W, ...) array -> (height, width, ...) by nearest-neighbour sampling at pixel centres.
-
-    For depth/disparity maps: values are never blended, so NaN unknowns and depth edges stay sharp.
-    """
-    h, w = arr.shape[:2]
-    cols = np.clip(np.rint((np.arange(width) + 0.5) * (w / width) - 0.5).astype(int), 0, w - 1)
-    rows = np.clip(np.rint((np.arange(height) + 0.5) * (h / height) - 0.5).astype(int), 0, h - 1)
-    return arr[np.ix_(rows, cols)]
 
 
 def save_png(path: Path, rgb: Image.Image | np.ndarray, compress_level: int = 3) -> None:

@@ -1,5 +1,7 @@
 """Metrics, one implementation each, with the formula in the docstring (DESIGN.md, Metrics).
 
-Submodules: `poses` (rotation / translation angles, relative-pose AUC, registration rate).
-Other engineers add their families' metrics as sibling modules.
+Submodules: `depth` (per-image depth errors), `points` (Chamfer, density-aware Chamfer, F-score,
+DTU accuracy / completeness, EMD), `voxels` (IoU / F1 over thresholds), `poses` (rotation /
+translation angles, relative-pose AUC, registration rate). A new metric goes into the module of its
+data kind, so every family scores with the same implementation.
 """

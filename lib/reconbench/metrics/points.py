@@ -1,4 +1,4 @@
-"""Point-cloud metrics: Chamfer, F-score, DTU-style accuracy / completeness, plus helpers.
+"""Point-cloud metrics: Chamfer, density-aware Chamfer, F-score, DTU-style accuracy / completeness, EMD.
 
 All functions take `(N, 3)` arrays in scene units (metres) and use scipy's cKDTree for nearest
 neighbours. Distances are Euclidean (not squared) unless a function says otherwise.
@@ -131,23 +131,54 @@ def accuracy_completeness(pred: np.ndarray, gt: np.ndarray, spacing: float | Non
     return acc, comp, 0.5 * (acc + comp)
 
 
-def sample_mesh_surface(vertices: np.ndarray, faces: np.ndarray, n: int, seed: int = 0) -> np.ndarray:
-    """`n` points drawn uniformly by area from a triangle mesh -> (n, 3).
+def density_aware_chamfer(pred: np.ndarray, gt: np.ndarray, alpha: float, squared: bool = False) -> float:
+    """Density-aware Chamfer distance (Wu et al. 2021, "Density-aware Chamfer Distance as a
+    Comprehensive Metric for Point Cloud Completion"), in [0, 1):
 
-    vertices (V, 3), faces (F, 3) integer indices. Deterministic for a given seed.
+        DCD = 1/2 [ mean_{x in S1} (1 - exp(-alpha d(x, y^)) / n_y^)
+                  + mean_{y in S2} (1 - exp(-alpha d(y, x^)) / n_x^) ]
+
+    S1 = pred, S2 = gt, y^ = the nearest neighbour of x in S2, n_y^ = how many points of S1 have y^
+    as their nearest neighbour (and symmetrically), so points crowding onto one neighbour score worse
+    than the plain Chamfer says. d is Euclidean, or squared Euclidean with `squared=True` (what the
+    authors' code feeds to exp); alpha > 0 is in 1 / units of d. Ties between equidistant
+    neighbours go to the one scipy's cKDTree returns.
+
+    >>> density_aware_chamfer(np.zeros((1, 3)), np.zeros((1, 3)), alpha=10.0)
+    0.0
+    >>> density_aware_chamfer(np.zeros((2, 3)), np.zeros((1, 3)), alpha=10.0)   # 2 points share 1 neighbour
+    0.25
     """
-    vertices = np.asarray(vertices, dtype=np.float64)
-    faces = np.asarray(faces, dtype=np.int64)
-    if faces.ndim != 2 or faces.shape[1] != 3 or len(faces) == 0:
-        raise ValueError(f"sample_mesh_surface: expected (F, 3) faces with F > 0, got shape {faces.shape}")
-    tri = vertices[faces]  # (F, 3, 3)
-    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-    if area.sum() <= 0:
-        raise ValueError("sample_mesh_surface: the mesh has zero surface area")
-    rng = np.random.default_rng(seed)
-    idx = rng.choice(len(faces), size=n, p=area / area.sum())
-    u, v = rng.random(n), rng.random(n)
-    flip = u + v > 1  # fold the unit square onto the triangle
-    u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
-    t = tri[idx]
-    return t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
+    if not alpha > 0:
+        raise ValueError(f"density_aware_chamfer: alpha must be > 0, got {alpha}")
+    pred = _check_points(pred, "pred")
+    gt = _check_points(gt, "gt")
+
+    def one_side(query: np.ndarray, ref: np.ndarray) -> float:
+        d, idx = cKDTree(ref).query(query, k=1)
+        n = np.bincount(idx, minlength=len(ref))[idx]                 # (Q,) >= 1
+        return float(np.mean(1.0 - np.exp(-alpha * (d**2 if squared else d)) / n))
+
+    return 0.5 * (one_side(pred, gt) + one_side(gt, pred))
+
+
+def emd(pred: np.ndarray, gt: np.ndarray) -> float:
+    """Exact Earth Mover's distance between two clouds of equal size n (uniform weights):
+
+        EMD = min over bijections phi: pred -> gt of (1/n) sum_x ||x - phi(x)||_2,
+
+    the mean Euclidean distance of the optimal one-to-one matching, solved exactly by POT's network
+    simplex (`ot.emd2`, no entropic blur).
+
+    >>> emd(np.zeros((2, 3)), np.array([[0., 0., 1.], [0., 0., 3.]]))
+    2.0
+    """
+    import ot
+
+    pred = _check_points(pred, "pred")
+    gt = _check_points(gt, "gt")
+    if len(pred) != len(gt):
+        raise ValueError(f"emd: clouds must have equal size, got {len(pred)} and {len(gt)}; subsample the larger")
+    M = ot.dist(pred, gt, metric="euclidean")
+    w = np.full(len(pred), 1.0 / len(pred))
+    return float(ot.emd2(w, w, M))

@@ -33,7 +33,7 @@ from reconbench.poses.config import PosesConfig
 from reconbench.geometry import apply_sim3
 from reconbench.poses.score import align_to_gt, score_cameras
 from reconbench.poses.sfm import SfmResult, run_sfm
-from reconbench.scene import Camera, Scene, list_scenes, write_cameras
+from reconbench.scene import Camera, Scene, list_scenes, write_cameras, write_ply
 
 log = logging.getLogger("reconbench.poses")
 
@@ -43,23 +43,6 @@ RESULT_VERSION = 2
 
 class PosesStageError(RuntimeError):
     """The stage as a whole failed (too few views registered over the scenes with ground truth)."""
-
-
-def write_ply(path: Path, points: np.ndarray, colors: np.ndarray) -> None:
-    """Binary little-endian PLY of (P, 3) float points with (P, 3) uint8 RGB colours."""
-    points = np.asarray(points, dtype="<f4").reshape(-1, 3)
-    colors = np.asarray(colors, dtype=np.uint8).reshape(-1, 3)
-    if len(points) != len(colors):
-        raise ValueError(f"{path}: {len(points)} points but {len(colors)} colours")
-    rec = np.empty(len(points), dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"),
-                                       ("red", "u1"), ("green", "u1"), ("blue", "u1")])
-    rec["x"], rec["y"], rec["z"] = points.T
-    rec["red"], rec["green"], rec["blue"] = colors.T
-    header = ("ply\nformat binary_little_endian 1.0\n"
-              f"element vertex {len(points)}\n"
-              "property float x\nproperty float y\nproperty float z\n"
-              "property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n")
-    path.write_bytes(header.encode("ascii") + rec.tobytes())
 
 
 def write_pairs(path: Path, pairs: np.ndarray) -> None:

@@ -24,7 +24,8 @@ from reconbench.atomic import atomic_dir, write_json
 from reconbench.families.mvs.config import DataConfig, MVSConfig
 from reconbench.families.mvs.data import DatasetError, MVSBatchArrays, write_manifest, write_split
 from reconbench.families.mvs.fusion import backproject, project, sample_nearest
-from reconbench.scene import Camera, Scene, SceneError, read_cameras
+from reconbench.geometry import resize_nearest, scale_intrinsics, triangulate_dlt
+from reconbench.scene import Camera, Scene, SceneError, read_cameras, read_ply_points, write_ply
 
 log = logging.getLogger("reconbench.mvs.dataset")
 
@@ -94,33 +95,12 @@ def depth_range(z: np.ndarray, percentiles: tuple[float, float], margin: float) 
 
 # ----------------------------------------------------------------------------- resizing
 
-def scaled_intrinsics(K: np.ndarray, sx: float, sy: float) -> np.ndarray:
-    """K (3, 3) for an image resized by (sx, sy), pixel-centre convention."""
-    K = np.array(K, np.float64)
-    K[0, 0] *= sx
-    K[1, 1] *= sy
-    K[0, 1] *= sx
-    K[0, 2] = (K[0, 2] + 0.5) * sx - 0.5
-    K[1, 2] = (K[1, 2] + 0.5) * sy - 0.5
-    return K
-
-
 def resize_image(img: np.ndarray, H: int, W: int) -> np.ndarray:
     """(h, w, 3) uint8 -> (3, H, W) float32 in [0, 1] (area-like antialiasing when shrinking)."""
     if img.shape[:2] != (H, W):
         img = np.asarray(Image.fromarray(img).resize((W, H), Image.Resampling.BOX if img.shape[0] > H else
                                                      Image.Resampling.BILINEAR))
     return img.astype(np.float32).transpose(2, 0, 1) / 255.0
-
-
-def resize_depth(depth: np.ndarray, H: int, W: int) -> np.ndarray:
-    """(h, w) depth -> (H, W) by nearest sample at the new pixel centres (no mixing across edges)."""
-    h, w = depth.shape
-    if (h, w) == (H, W):
-        return depth.astype(np.float32)
-    v = np.clip(np.round((np.arange(H) + 0.5) * h / H - 0.5), 0, h - 1).astype(int)
-    u = np.clip(np.round((np.arange(W) + 0.5) * w / W - 0.5), 0, w - 1).astype(int)
-    return depth[v[:, None], u[None]].astype(np.float32)
 
 
 def fit_size(w: int, h: int, long_side: int, multiple: int) -> tuple[int, int]:
@@ -168,10 +148,10 @@ def scene_samples(name: str, kind: str, images: list[np.ndarray], cams: list[Cam
     sparse points; size (W, H) stored resolution.
     """
     W, H = size
-    Ks = np.stack([scaled_intrinsics(c.K, W / c.width, H / c.height) for c in cams])
+    Ks = np.stack([scale_intrinsics(c.K, W / c.width, H / c.height) for c in cams])
     Es = np.stack([c.world_to_cam for c in cams])
     imgs = np.stack([resize_image(im, H, W) for im in images])
-    D = np.stack([resize_depth(d, H, W) for d in depths]) if depths is not None else None
+    D = np.stack([resize_nearest(d, W, H).astype(np.float32) for d in depths]) if depths is not None else None
     vis = visibility(points, Ks, Es, (H, W), D)
     vs = cfg.view_selection
     S = view_selection_scores(points, vis, np.stack([c.center for c in cams]), vs.theta0_deg, vs.sigma1_deg,
@@ -267,7 +247,7 @@ def triangulate_gt_points(images: list[np.ndarray], cams: list[Camera], max_poin
             if len(m) < 8:
                 continue
             a, b = feats[i][0][m[:, 0]], feats[j][0][m[:, 1]]
-            X = triangulate_dlt(P[i], P[j], a, b)
+            X = triangulate_dlt([P[i], P[j]], np.stack([a, b]))
             ok = np.ones(len(X), bool)
             for Pk, x in ((P[i], a), (P[j], b)):
                 proj = X @ Pk[:, :3].T + Pk[:, 3]
@@ -282,22 +262,6 @@ def triangulate_gt_points(images: list[np.ndarray], cams: list[Camera], max_poin
     if len(pts) > max_points:
         pts = pts[np.random.default_rng(seed).choice(len(pts), max_points, replace=False)]
     return pts
-
-
-def triangulate_dlt(P1: np.ndarray, P2: np.ndarray, x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
-    """Linear triangulation: projections P1, P2 (3, 4), pixels x1, x2 (N, 2) -> world points (N, 3)."""
-    A = np.stack([x1[:, 0:1] * P1[2] - P1[0], x1[:, 1:2] * P1[2] - P1[1],
-                  x2[:, 0:1] * P2[2] - P2[0], x2[:, 1:2] * P2[2] - P2[1]], axis=1)  # (N, 4, 4)
-    _, _, Vt = np.linalg.svd(A)
-    Xh = Vt[:, -1]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return Xh[:, :3] / Xh[:, 3:]
-
-
-def read_points_ply(path: Path) -> np.ndarray:
-    from reconbench.families.mvs.fusion import read_ply_points
-
-    return read_ply_points(path)
 
 
 # ----------------------------------------------------------------------------- stereo
@@ -323,10 +287,10 @@ def stereo_sample(scene: Scene, cfg: DataConfig) -> tuple[MVSBatchArrays, list[d
     W = cfg.stereo_width
     H = max(cfg.size_multiple, int(round(h * W / w / cfg.size_multiple)) * cfg.size_multiple)
     sx = W / w
-    Ks = [scaled_intrinsics(c.K, W / c.width, H / c.height) for c in cams]
+    Ks = [scale_intrinsics(c.K, W / c.width, H / c.height) for c in cams]
     baseline = float(np.linalg.norm(cams[1].center - cams[0].center))
     f = float(Ks[0][0, 0])
-    disp_s = resize_depth(np.where(disp > 0, disp, np.nan), H, W) * sx    # disparity in stored pixels
+    disp_s = resize_nearest(np.where(disp > 0, disp, np.nan), W, H).astype(np.float32) * sx    # disparity in stored pixels
     with np.errstate(divide="ignore", invalid="ignore"):
         depth = np.where(np.isfinite(disp_s) & (disp_s > 0), f * baseline / disp_s, np.nan).astype(np.float32)
     lo, hi = depth_range(depth, cfg.depth_percentiles, cfg.depth_margin)
@@ -445,11 +409,9 @@ def build(cfg: MVSConfig, ctx) -> dict:
 def _real_points(sc: Scene, cams: list[Camera], images: list[np.ndarray], dc: DataConfig, poses_root: Path,
                  out_dir: Path) -> np.ndarray:
     """Sparse points of a real scene in the frame of `cams` (see module doc); saved as points/<scene>.ply."""
-    from reconbench.families.mvs.fusion import write_ply
-
     sfm_ply = poses_root / sc.name / "sparse.ply"
     if dc.poses_source == "sfm" and sfm_ply.is_file():
-        pts = read_points_ply(sfm_ply)
+        pts = read_ply_points(sfm_ply)
     else:
         pts = triangulate_gt_points(images, cams, dc.max_triangulated)
     write_ply(out_dir / "points" / f"{sc.name}.ply", pts)

@@ -34,8 +34,10 @@ from reconbench.families.mvs import fusion
 from reconbench.families.mvs.config import FusionConfig, MVSConfig
 from reconbench.families.mvs.data import MVSBatchArrays, list_splits, load_samples, scene_views
 from reconbench.families.mvs.dataset import visibility
+from reconbench.geometry import sample_mesh_surface, scale_intrinsics
 from reconbench.metrics import depth as dm
 from reconbench.metrics import points as pm
+from reconbench.scene import read_ply_points, write_ply
 
 log = logging.getLogger("reconbench.mvs.evaluate")
 
@@ -50,7 +52,7 @@ def visible_mesh_points(mesh_path: Path, views: dict[str, np.ndarray], n: int, t
     mesh = o3d.io.read_triangle_mesh(str(mesh_path))
     if len(mesh.triangles) == 0:
         raise FileNotFoundError(f"{mesh_path}: missing or empty mesh; re-run ingest for this scene")
-    pts = pm.sample_mesh_surface(np.asarray(mesh.vertices), np.asarray(mesh.triangles), n, seed)
+    pts = sample_mesh_surface(np.asarray(mesh.vertices), np.asarray(mesh.triangles), n, seed)
     H, W = views["depth_gt"].shape[-2:]
     vis = visibility(pts, views["intrinsics"].astype(np.float64), views["extrinsics"].astype(np.float64), (H, W),
                      views["depth_gt"], tol=tol)
@@ -133,10 +135,7 @@ def render_camera(views: dict, scale: float) -> tuple[np.ndarray, np.ndarray, in
     """A middle view of the scene, its intrinsics scaled by `scale` -> (K, E, H, W)."""
     i = len(views["view"]) // 2
     H, W = views["images"].shape[-2:]
-    K = views["intrinsics"][i].astype(np.float64).copy()
-    K[:2] *= scale
-    K[0, 2] = (views["intrinsics"][i][0, 2] + 0.5) * scale - 0.5
-    K[1, 2] = (views["intrinsics"][i][1, 2] + 0.5) * scale - 0.5
+    K = scale_intrinsics(views["intrinsics"][i], scale, scale)
     return K, views["extrinsics"][i].astype(np.float64), int(H * scale), int(W * scale)
 
 
@@ -224,7 +223,7 @@ def evaluate_all(cfg: MVSConfig, ctx, progress: bool = True, bench: bool = True)
                                                        ec.gt_visibility_tol, seed=int(ctx.seed))
         elif info["kind"] == "real":
             p = Path(ctx.dataset) / "points" / f"{s}.ply"
-            gt_points[s] = fusion.read_ply_points(p) if p.is_file() else np.zeros((0, 3))
+            gt_points[s] = read_ply_points(p) if p.is_file() else np.zeros((0, 3))
     metrics: dict[str, dict] = {}
     per_view: list[dict] = []
     predictions: dict[str, dict[str, tuple[np.ndarray, np.ndarray]]] = {}
@@ -248,7 +247,7 @@ def evaluate_all(cfg: MVSConfig, ctx, progress: bool = True, bench: bool = True)
                 views = scene_views(arrays, scene)
                 idx = views["index"]
                 cloud = fuse_scene(views, depth[idx], conf[idx], fc)
-                fusion.write_ply(out_dir / "fused" / run_name / f"{scene}.ply", cloud.points, cloud.colors)
+                write_ply(out_dir / "fused" / run_name / f"{scene}.ply", cloud.points, cloud.colors)
                 save_png(fig_dir / f"fused_{run_name}_{scene}.png", render_cloud(cloud, views, ec.render_scale))
                 if kind == "synthetic":
                     s = score_cloud(cloud.points, gt_points[scene], ec.spacing, ec.outlier_cut, ec.fscore_tau)

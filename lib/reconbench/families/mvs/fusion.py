@@ -11,11 +11,8 @@ X and the consistent X_j (MVSNet / Gipuma style). The fused cloud is the union o
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
-
-from reconbench.atomic import atomic_path
 
 
 def pixel_grid(H: int, W: int) -> np.ndarray:
@@ -120,33 +117,3 @@ def fuse(depths: np.ndarray, confidences: np.ndarray, images: np.ndarray, K: np.
         src.append(np.full(int(keep.sum()), i))
         kept[i] = keep.mean()
     return FusedCloud(np.concatenate(pts), np.concatenate(cols).astype(np.float32), np.concatenate(src), kept)
-
-
-def write_ply(path: str | Path, points: np.ndarray, colors: np.ndarray | None = None) -> None:
-    """Binary PLY point cloud (float32 xyz, uint8 rgb), written atomically. points (P, 3), colors (P, 3) in [0, 1]."""
-    points = np.asarray(points, np.float32)
-    n = len(points)
-    header = ["ply", "format binary_little_endian 1.0", f"element vertex {n}",
-              "property float x", "property float y", "property float z"]
-    dtype = [("x", "<f4"), ("y", "<f4"), ("z", "<f4")]
-    if colors is not None:
-        header += ["property uchar red", "property uchar green", "property uchar blue"]
-        dtype += [("red", "u1"), ("green", "u1"), ("blue", "u1")]
-    header.append("end_header")
-    rec = np.empty(n, dtype=dtype)
-    rec["x"], rec["y"], rec["z"] = points[:, 0], points[:, 1], points[:, 2]
-    if colors is not None:
-        c = np.clip(np.round(np.asarray(colors) * 255), 0, 255).astype(np.uint8)
-        rec["red"], rec["green"], rec["blue"] = c[:, 0], c[:, 1], c[:, 2]
-    with atomic_path(path) as tmp:
-        with open(tmp, "wb") as fh:
-            fh.write(("\n".join(header) + "\n").encode("ascii"))
-            fh.write(rec.tobytes())
-
-
-def read_ply_points(path: str | Path) -> np.ndarray:
-    """(P, 3) float64 vertex positions of a PLY file (points or mesh), via open3d."""
-    import open3d as o3d
-
-    pc = o3d.io.read_point_cloud(str(path))
-    return np.asarray(pc.points, dtype=np.float64)

@@ -11,6 +11,8 @@ from typing import Callable
 import torch
 import torch.nn.functional as F
 
+from reconbench.geometry import nearest_indices
+
 Batch = dict[str, torch.Tensor]
 
 
@@ -30,8 +32,8 @@ def downsample_gt(depth_gt: torch.Tensor, h: int, w: int) -> torch.Tensor:
     """(B,H,W) -> (B,h,w) by taking the full-resolution pixel nearest each low-res pixel centre
     (no averaging across depth edges, NaN stays NaN)."""
     B, H, W = depth_gt.shape
-    ys = ((torch.arange(h, device=depth_gt.device) + 0.5) * H / h - 0.5).round().long().clamp(0, H - 1)
-    xs = ((torch.arange(w, device=depth_gt.device) + 0.5) * W / w - 0.5).round().long().clamp(0, W - 1)
+    ys = torch.as_tensor(nearest_indices(h, H), device=depth_gt.device)
+    xs = torch.as_tensor(nearest_indices(w, W), device=depth_gt.device)
     return depth_gt[:, ys][:, :, xs]
 
 

@@ -14,6 +14,7 @@ from tqdm.auto import tqdm
 
 from reconbench.families.mvs import modules as M
 from reconbench.families.mvs.registry import CasMVSNetOptions, MVSNetOptions, RMVSNetOptions
+from reconbench.geometry import scale_intrinsics
 
 log = logging.getLogger(__name__)
 
@@ -60,7 +61,7 @@ class MVSNet(_Padded):
         B, V, _, H, W = images.shape
         feats = self.features(images.flatten(0, 1)).unflatten(0, (B, V))            # (B,V,C,H/4,W/4)
         h, w = feats.shape[-2:]
-        K = M.scale_intrinsics(intrinsics, w / W, h / H)
+        K = scale_intrinsics(intrinsics, w / W, h / H)
         hyp = M.plane_hypotheses(depth_min, depth_max, self.opt.num_depth, h, w)    # (B,D,h,w)
         cost = M.variance_cost_volume(feats, K, extrinsics, hyp)                   # (B,C,D,h,w)
         logits = self.regularize(cost)                                             # (B,D,h,w)
@@ -96,7 +97,7 @@ class RMVSNet(_Padded):
         B, V, _, H, W = images.shape
         feats = self.features(images.flatten(0, 1)).unflatten(0, (B, V))
         h, w = feats.shape[-2:]
-        K = M.scale_intrinsics(intrinsics, w / W, h / H)
+        K = scale_intrinsics(intrinsics, w / W, h / H)
         hyp = M.plane_hypotheses(depth_min, depth_max, self.opt.num_depth, h, w)
         logits = self.regularize(
             (M.variance_cost_slice(feats, K, extrinsics, hyp[:, d]) for d in range(hyp.shape[1])))  # (B,D,h,w)
@@ -136,7 +137,7 @@ class CasMVSNet(_Padded):
         for s, (f, D, ratio) in enumerate(zip(feats, self.opt.hypotheses, self.opt.interval_ratios)):
             f = f.unflatten(0, (B, V))
             h, w = f.shape[-2:]
-            K = M.scale_intrinsics(intrinsics, w / W, h / H)
+            K = scale_intrinsics(intrinsics, w / W, h / H)
             if depth_prev is None:
                 hyp = M.plane_hypotheses(depth_min, depth_max, D, h, w)
             else:

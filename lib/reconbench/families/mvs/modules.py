@@ -91,17 +91,6 @@ def check_sample(images: np.ndarray, K: np.ndarray, E: np.ndarray, depth_min: fl
 
 # ----------------------------------------------------------------------------- geometry
 
-def scale_intrinsics(K: torch.Tensor, sx: float, sy: float) -> torch.Tensor:
-    """K (...,3,3) for an image resized by (sx, sy), pixel-centre convention."""
-    K = K.clone()
-    K[..., 0, 0] *= sx
-    K[..., 1, 1] *= sy
-    K[..., 0, 1] *= sx
-    K[..., 0, 2] = (K[..., 0, 2] + 0.5) * sx - 0.5
-    K[..., 1, 2] = (K[..., 1, 2] + 0.5) * sy - 0.5
-    return K
-
-
 def plane_hypotheses(depth_min: torch.Tensor, depth_max: torch.Tensor, D: int, h: int, w: int) -> torch.Tensor:
     """(B,D,h,w) fronto-parallel planes uniform in depth from depth_min (B,) to depth_max (B,)."""
     steps = torch.linspace(0, 1, D, dtype=depth_min.dtype, device=depth_min.device)

@@ -116,8 +116,8 @@ def check(name: str, run: ModelRunConfig) -> None:
         raise ValueError(f"run {name!r}: model {run.model!r} is not learned; nothing to train")
 
 
-TRAINING = FamilyTraining("mvs", MODELS, load_data, hooks, code=("reconbench.families.mvs.losses", __name__),
-                          check=check)
+TRAINING = FamilyTraining("mvs", MODELS, load_data, hooks,
+                          code=("reconbench.families.mvs.losses", "reconbench.geometry", __name__), check=check)
 
 
 def train_run(name: str, run: ModelRunConfig, train_arrays: Any, val_arrays: Any | None, out_dir: str | Path,

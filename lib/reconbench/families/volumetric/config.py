@@ -160,6 +160,8 @@ class EvalConfig:
     sweep:         [start, stop, step] of the fine threshold sweep for curves and calibration
     fscore_tau:    F-score distance for point / mesh outputs, in grid-cube units ([0, 1]^3)
     emd_points:    points per cloud for the (exact, POT) EMD metric
+    dcd_alpha:     alpha of the density-aware Chamfer metric, on plain distances in grid-cube units
+                   (the point losses' default, ~ 1 / typical point spacing)
     n_figure_trees: test samples drawn in the qualitative figure
     batch_size:    inference batch size
     """
@@ -168,9 +170,14 @@ class EvalConfig:
     sweep: list[float] = field(default_factory=lambda: [0.05, 0.95, 0.025])
     fscore_tau: float = 0.02
     emd_points: int = 500
+    dcd_alpha: float = 40.0
     n_figure_trees: int = 4
     batch_size: int = 16
     real_trees: RealTreesConfig = field(default_factory=RealTreesConfig)
+
+    def __post_init__(self) -> None:
+        if not self.dcd_alpha > 0:
+            raise ValueError(f"volumetric.eval.dcd_alpha must be > 0, got {self.dcd_alpha}")
 
 
 def _run(model: str, loss: str, steps: int, image: str = "leafy", lr: float = 2e-3) -> ModelRunConfig:

@@ -36,6 +36,7 @@ from scipy import ndimage
 from tqdm.auto import tqdm
 
 from reconbench.atomic import atomic_dir
+from reconbench.geometry import sample_mesh_surface
 from reconbench.scene import Camera, list_scenes
 from reconbench.synthetic import trees as T
 
@@ -89,20 +90,6 @@ def sample_surface_dense(vertices: np.ndarray, faces: np.ndarray, spacing: float
         w = np.stack([1 - a - b, a, b], 1)                                # (L, 3) barycentric
         out.append(np.einsum("lk,fkd->fld", w, t).reshape(-1, 3))
     return np.concatenate(out) if out else np.zeros((0, 3))
-
-
-def sample_surface_random(vertices: np.ndarray, faces: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
-    """`n` points (n, 3) drawn uniformly by area from the mesh surface."""
-    tri = np.asarray(vertices, np.float64)[faces]
-    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-    if not area.sum() > 0:
-        raise DatasetError("mesh has zero surface area; cannot sample points")
-    f = rng.choice(len(tri), n, p=area / area.sum())
-    u, v = rng.random(n), rng.random(n)
-    flip = u + v > 1
-    u, v = np.where(flip, 1 - u, u), np.where(flip, 1 - v, v)
-    t = tri[f]
-    return t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
 
 
 def backproject(depth: np.ndarray, cam: Camera) -> tuple[np.ndarray, np.ndarray]:
@@ -251,7 +238,10 @@ class TreeSampler:
         surf = self.bark_surface if d.target == "skeleton" else np.concatenate([self.bark_surface, self.leaf_surface])
         target = (voxelize_points(surf @ to_view.T, self.origin, self.pitch, self.G) > 0).astype(np.uint8)
         rng = np.random.default_rng([self.seed, self.index, view])
-        pts = sample_surface_random(self.tree.bark_vertices, self.tree.bark_faces, d.n_points, rng) @ to_view.T
+        try:
+            pts = sample_mesh_surface(self.tree.bark_vertices, self.tree.bark_faces, d.n_points, rng) @ to_view.T
+        except ValueError as e:
+            raise DatasetError(f"{self.tree.name} bark mesh: {e}") from e
         pts = ((pts - self.origin) / self.extent).astype(np.float32)
         images = {}
         light_view = np.asarray(self.cfg.render.light, float)  # light fixed to the camera rig, as in a studio

@@ -3,8 +3,8 @@
 For every run in `cfg.models` the test split is scored; voxel outputs at the seed's thresholds
 (0.3, 0.4, 0.5, 0.55), on a fine sweep (curves) and at a threshold calibrated on the validation
 split (the seed's adaptive-threshold future work), over all voxels and over the voxels unknown in
-the partial input alone (true completion). Point and mesh outputs get Chamfer, F-score@tau and EMD
-against the leafless tree's surface points, and voxel scores of their voxelised points.
+the partial input alone (true completion). Point and mesh outputs get Chamfer, density-aware Chamfer,
+F-score@tau and EMD against the leafless tree's surface points, and voxel scores of their voxelised points.
 
 Writes under ctx.eval: per_sample.parquet, curves.json, real_trees.parquet and figures/*.png, and
 returns the content of reports/metrics/volumetric.json::
@@ -108,40 +108,26 @@ def baselines(split: VoxelSplit) -> dict[str, np.ndarray]:
 
 # ----------------------------------------------------------------------------- point scoring
 
-def emd_points(pred: np.ndarray, gt: np.ndarray) -> float:
-    """Exact Earth Mover's distance between equal-size clouds (n, 3): the mean Euclidean distance of the
-    optimal one-to-one matching (POT's network simplex, uniform weights).
-
-    >>> emd_points(np.zeros((2, 3)), np.array([[0., 0., 1.], [0., 0., 3.]]))
-    2.0
-    """
-    import ot
-
-    if len(pred) != len(gt):
-        raise ValueError(f"emd_points: clouds must have equal size, got {len(pred)} and {len(gt)}")
-    M = ot.dist(pred.astype(np.float64), gt.astype(np.float64), metric="euclidean")
-    w = np.full(len(pred), 1.0 / len(pred))
-    return float(ot.emd2(w, w, M))
-
-
-def score_points(pred: np.ndarray, split: VoxelSplit, tau: float, emd_n: int, seed: int) -> tuple[dict, np.ndarray]:
+def score_points(pred: np.ndarray, split: VoxelSplit, tau: float, emd_n: int, dcd_alpha: float, seed: int
+                 ) -> tuple[dict, np.ndarray]:
     """Point outputs (N, P', 3) in [0, 1]^3 against split.points: Chamfer (Euclidean, sum of both
-    directions), F-score@tau, EMD on `emd_n` points per cloud; per-sample (N, 3) [chamfer, fscore, emd]."""
-    from reconbench.metrics.points import chamfer, fscore
+    directions), density-aware Chamfer at `dcd_alpha`, F-score@tau, exact EMD on `emd_n` points per
+    cloud; per-sample (N, 4) [chamfer, fscore, emd, dcd] (metrics.points has the formulas)."""
+    from reconbench.metrics.points import chamfer, density_aware_chamfer, emd, fscore
 
     rng = np.random.default_rng(seed)
     rows = []
     for p, g in zip(pred, split.points):
         p = p[np.all(np.isfinite(p), 1)]
         if len(p) == 0:
-            rows.append((np.nan, 0.0, np.nan))
+            rows.append((np.nan, 0.0, np.nan, np.nan))
             continue
         n = min(emd_n, len(p), len(g))
-        e = emd_points(p[rng.choice(len(p), n, replace=False)], g[rng.choice(len(g), n, replace=False)])
-        rows.append((chamfer(p, g), fscore(p, g, tau)[2], e))
+        e = emd(p[rng.choice(len(p), n, replace=False)], g[rng.choice(len(g), n, replace=False)])
+        rows.append((chamfer(p, g), fscore(p, g, tau)[2], e, density_aware_chamfer(p, g, dcd_alpha)))
     a = np.array(rows, np.float64)
     return {"chamfer": float(np.nanmean(a[:, 0])), f"fscore@{tau:g}": float(a[:, 1].mean()),
-            "emd": float(np.nanmean(a[:, 2]))}, a
+            "emd": float(np.nanmean(a[:, 2])), f"dcd@{dcd_alpha:g}": float(np.nanmean(a[:, 3]))}, a
 
 
 def points_to_grid(points: np.ndarray, G: int) -> np.ndarray:
@@ -291,12 +277,13 @@ def evaluate_all(cfg, ctx, progress: bool = True) -> dict:
             per_sample[f"{run_name}_f1@calibrated"] = ps[:, -1]
             preds_for_figure[run_name] = pred
         else:
-            m_pts, a = score_points(pred, test, cfg.eval.fscore_tau, cfg.eval.emd_points, ctx.seed)
+            m_pts, a = score_points(pred, test, cfg.eval.fscore_tau, cfg.eval.emd_points, cfg.eval.dcd_alpha, ctx.seed)
             m, cv, ps = score_binary(points_to_grid(pred, G), test, thresholds, sweep)
             m.update(m_pts)
             per_sample[f"{run_name}_chamfer"] = a[:, 0]
             per_sample[f"{run_name}_fscore"] = a[:, 1]
             per_sample[f"{run_name}_emd"] = a[:, 2]
+            per_sample[f"{run_name}_dcd"] = a[:, 3]
         metrics.setdefault(key, {})[run.loss] = m
         metrics["runs"][run_name] = info
         curves["runs"][run_name] = {**cv, **info}

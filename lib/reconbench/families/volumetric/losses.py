@@ -15,6 +15,7 @@ import torch
 import torch.nn.functional as F
 
 from reconbench.families.volumetric.registry import POINT_LOSSES, VOXEL_LOSSES, LossOptions  # noqa: F401 (re-exported)
+from reconbench.geometry import fold_to_triangle, triangle_points
 
 
 def occupancy_pos_weight(targets: np.ndarray, power: float = 0.5) -> float:
@@ -129,15 +130,13 @@ def mesh_edge_length(verts: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
 def sample_mesh_surface(verts: torch.Tensor, faces: torch.Tensor, n: int, generator: torch.Generator | None = None
                         ) -> torch.Tensor:
     """n points per mesh on the triangles of (B, V, 3) vertices, faces (F, 3), area-weighted, differentiable
-    in the vertices -> (B, n, 3)."""
+    in the vertices -> (B, n, 3): the torch variant of `reconbench.geometry.sample_mesh_surface`."""
     tri = verts[:, faces]                                        # (B, F, 3, 3)
     area = torch.linalg.cross(tri[:, :, 1] - tri[:, :, 0], tri[:, :, 2] - tri[:, :, 0]).norm(dim=-1)
     idx = torch.multinomial(area.detach() + 1e-12, n, replacement=True, generator=generator)  # (B, n)
-    u, v = torch.rand(2, verts.shape[0], n, 1, generator=generator, device=verts.device)
-    flip = (u + v) > 1
-    u, v = torch.where(flip, 1 - u, u), torch.where(flip, 1 - v, v)
+    u, v = fold_to_triangle(*torch.rand(2, verts.shape[0], n, 1, generator=generator, device=verts.device))
     t = torch.gather(tri, 1, idx[..., None, None].expand(-1, -1, 3, 3))  # (B, n, 3, 3)
-    return t[:, :, 0] + u * (t[:, :, 1] - t[:, :, 0]) + v * (t[:, :, 2] - t[:, :, 0])
+    return triangle_points(t, u, v)
 
 
 

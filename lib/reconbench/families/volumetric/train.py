@@ -178,7 +178,7 @@ def hooks(name: str, run: ModelRunConfig, model: torch.nn.Module, data: TrainDat
 
 
 TRAINING = FamilyTraining("volumetric", MODELS, load_data, hooks,
-                          code=("reconbench.families.volumetric.losses", __name__))
+                          code=("reconbench.families.volumetric.losses", "reconbench.geometry", __name__))
 
 
 def train_run(name: str, run: ModelRunConfig, train_split: Any, val_split: Any | None, out_dir: Path,
