@@ -194,8 +194,9 @@ def fold_to_triangle(u, v):
 def triangle_points(tri, u, v):
     """Points t0 + u (t1 - t0) + v (t2 - t0) of triangles tri (..., 3, 3) [corner, xyz] at barycentric
     (u, v) (..., 1) -> (..., 3). Linear in the corners: a torch input stays differentiable."""
-    t0 = tri[..., 0, :]
-    return t0 + u * (tri[..., 1, :] - t0) + v * (tri[..., 2, :] - t0)
+    # t0 indexed three times, not bound once: the autograd graph (and so the gradient's summation
+    # order, to the last bit) stays that of the volumetric mesh loss it was written for
+    return tri[..., 0, :] + u * (tri[..., 1, :] - tri[..., 0, :]) + v * (tri[..., 2, :] - tri[..., 0, :])
 
 
 def sample_mesh_surface(vertices: np.ndarray, faces: np.ndarray, n: int,
