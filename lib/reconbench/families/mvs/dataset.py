@@ -290,7 +290,7 @@ def stereo_sample(scene: Scene, cfg: DataConfig) -> tuple[MVSBatchArrays, list[d
     Ks = [scale_intrinsics(c.K, W / c.width, H / c.height) for c in cams]
     baseline = float(np.linalg.norm(cams[1].center - cams[0].center))
     f = float(Ks[0][0, 0])
-    disp_s = resize_nearest(np.where(disp > 0, disp, np.nan), W, H).astype(np.float32) * sx    # disparity in stored pixels
+    disp_s = resize_nearest(np.where(disp > 0, disp, np.nan), W, H).astype(np.float32) * sx  # in stored pixels
     with np.errstate(divide="ignore", invalid="ignore"):
         depth = np.where(np.isfinite(disp_s) & (disp_s > 0), f * baseline / disp_s, np.nan).astype(np.float32)
     lo, hi = depth_range(depth, cfg.depth_percentiles, cfg.depth_margin)
