@@ -34,6 +34,7 @@ from reconbench.atomic import atomic_path, write_json
 from reconbench.families.volumetric import dataset as D
 from reconbench.families.volumetric.data import VoxelSplit, load_split, read_meta
 from reconbench.metrics import voxels as V
+from reconbench.scene import read_ply_points
 from reconbench.synthetic import trees as T
 
 log = logging.getLogger("reconbench.volumetric.evaluate")
@@ -151,11 +152,9 @@ def scan_scenes(scenes_root: Path, source: str) -> list[Path]:
 
 def read_scan(scene_dir: Path) -> np.ndarray:
     """(N, 3) float64 points of a point-cloud scene; raises ValueError naming the file if unusable."""
-    import open3d as o3d
-
     path = scene_dir / "geometry" / "points.ply"
-    pts = np.asarray(o3d.io.read_point_cloud(str(path)).points, np.float64)
-    pts = pts[np.all(np.isfinite(pts), 1)] if len(pts) else pts.reshape(0, 3)
+    pts = read_ply_points(path)
+    pts = pts[np.all(np.isfinite(pts), 1)]
     if len(pts) < 100:
         raise ValueError(f"{path}: only {len(pts)} finite points; a tree scan needs more")
     return pts
