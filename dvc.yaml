@@ -40,6 +40,7 @@ stages:
       - lib/reconbench/ingest
       - lib/reconbench/synthetic
       - lib/reconbench/scene.py
+      - lib/reconbench/geometry.py
     params:
       - profile
       - seed
@@ -150,6 +151,7 @@ stages:
         - ${item.model_extra}
         - ${item.train_extra}
         - lib/reconbench/training/loop.py
+        - lib/reconbench/geometry.py
         - data/datasets/${key}
       params:
         - profile
@@ -228,6 +230,7 @@ stages:
       - lib/reconbench/tracking.py
       - lib/reconbench/depcheck.py
       - lib/reconbench/scene.py
+      - lib/reconbench/geometry.py
       - lib/reconbench/report
       - lib/reconbench/poses/report.py
       - lib/reconbench/families/__init__.py

@@ -371,7 +371,9 @@ def train_run(training: FamilyTraining, name: str, run: RunConfig, data: TrainDa
     device = resolve_device(run.device)
     model = build_model(run, data.dims).to(device)
     hooks = training.hooks(name, run, model, data, device)
-    code = model_modules(model) | set(training.code) | {type(run).__module__}
+    # the registry module is not part of it: its option defaults are in the config already, and adding a
+    # model there must not retrain the others
+    code = model_modules(model) | set(training.code)
     fp = fingerprint(run, data.dims, data.manifest_hash, code, hooks.fingerprint)
     run_json = out_dir / "run.json"
     previous = json.loads(run_json.read_text()) if run_json.is_file() else None
