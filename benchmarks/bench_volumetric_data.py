@@ -138,7 +138,7 @@ def main() -> None:
     peak = conv3d_peak(args.threads)
     widths = [int(w) for w in args.widths.split(",")] if args.widths else None
     m = bench_m3d(cfg, args.steps, args.threads, widths)
-    print(f"M3D-S widths {widths or cfg.models['m3d_s_wbce'].options.get('widths', 'model default')}")
+    print(f"M3D-S widths {widths or cfg.models['m3d_s_wbce'].options.widths}")
     print(f"M3D-S training: {m['train_samples_per_s']:.1f} samples/s (batch {m['batch_size']}), "
           f"{m['forward_gflop_per_sample']:.2f} GFLOP forward per sample, {m['train_gflops']:.1f} GFLOP/s achieved")
     print(f"  = {100 * m['train_gflops'] / peak:.1f}% of the conv3d peak measured now ({peak:.0f} GFLOP/s), "

@@ -65,7 +65,10 @@ def _worker(job: dict, queue: mp.Queue) -> None:
     torch.set_num_threads(job["threads"])
     torch.manual_seed(0)
     dims = Dims(grid=job["grid"], image_channels=job["channels"], image_size=job["size"], n_points=job["points"])
-    model = build_model(ModelRunConfig(model=job["model"], loss=job.get("loss") or ("wbce" if job["model"].startswith("m3d") or job["model"] == "m2d_voxel" else "chamfer"), options=job.get("options", {})), dims)
+    from reconbench.families.volumetric.registry import MODELS
+
+    loss = MODELS[job["model"]].losses[0]          # any valid loss: the benchmark times the network
+    model = build_model(ModelRunConfig(model=job["model"], loss=loss, options=job.get("options", {})), dims)
     base_rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     bs = job["batch"]
     x = _inputs(model, bs, job["grid"], job["channels"], job["size"])

@@ -137,7 +137,9 @@ def _subprocess(model_name: str, options: dict | None, H: int, W: int, V: int, r
 
 def measure_run(run, H: int, W: int, V: int, runs: int = 3, threads: int = 1) -> dict[str, Any]:
     """`measure_in_subprocess` for a ModelRunConfig (the evaluate stage's sec_per_view, peak_mem_mb)."""
-    return measure_in_subprocess(run.model, dict(run.options), H, W, V, runs=runs, threads=threads)
+    import dataclasses
+
+    return measure_in_subprocess(run.model, dataclasses.asdict(run.options), H, W, V, runs=runs, threads=threads)
 
 
 def main(argv: list[str] | None = None) -> None:
