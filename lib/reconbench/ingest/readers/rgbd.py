@@ -1,18 +1,28 @@
 """`rgbd` source: single RGB-D frames, one scene per frame (e.g. ../shared/data/rgbd_real).
 
-A frame is a pair `<P>_color.<ext>` + `<P>_depth.<ext>`. Depth encodings:
+A frame is a pair `<P>_color.<ext>` + `<P>_depth.<ext>`. Depth encodings (`DEPTH_FORMATS`):
 
+- `tum` (TUM RGB-D benchmark, uint16 PNG): metres = value / 5000; 0 = invalid.
 - `nyu` (NYU Depth v2 raw Kinect, a .pgm that is little-endian despite its header):
   metres = 351.3 / (1092.5 - raw); raw 2047 = invalid.
 - `sun` (SUN RGB-D .png uint16): rotate the 16 bits right by 3, then metres = value / 1000; 0 = invalid.
+- `mm` (uint16 millimetres: ScanNet, Redwood, 7-Scenes, RealSense/Azure Kinect exports): metres = value / 1000.
+- `float` (float32 metres: .npy, 32-bit float TIFF, .pfm): taken as is; 0, negative or non-finite = invalid.
 
-By default .pgm means `nyu` and .png means `sun`; option `formats: {<P>: nyu|sun}` overrides.
+The format of a frame is, in this order: option `formats: {<P>: fmt}`, option `depth_format` (all
+frames), else detected from the dataset's conventions (`detect_depth_format`): a `.pgm` is NYU raw,
+`.npy`/float TIFF/`.pfm` float metres; a uint16 PNG is TUM when its name or folder says so (`tum`,
+`freiburg`, TUM's `depth.txt`/`rgb.txt`/`associations.txt` beside it), SUN when its name says so
+(`sun`) or every valid value has the SUN rotation's three zero low bits, else millimetres.
+Every decoded frame is sanity-checked (`check_depth`: share of valid pixels, median inside the
+format's plausible range) and a warning names the file and the option to set.
 No intrinsics ship; the standard Kinect values fx = fy = 525, cx = 319.5, cy = 239.5 are used,
 with an identity pose (each frame is its own world).
 """
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -20,22 +30,74 @@ import numpy as np
 from PIL import Image
 
 from reconbench.ingest.common import (IMAGE_EXTENSIONS, IngestError, fit_scale, image_rel, license_note, load_rgb,
-                                      new_scene_dir, parse_options, resize_nearest, resize_to, save_depth, save_png,
-                                      scene_name)
+                                      log, new_scene_dir, parse_options, resize_nearest, resize_to, save_depth,
+                                      save_png, scene_name)
 from reconbench.scene import Camera, SceneInfo, write_cameras, write_scene_info
 
 PROVENANCE = "NYU Depth v2 (Silberman et al. 2012) and SUN RGB-D (Song et al. 2015) frames, via Open3D test data"
 NYU_INVALID = 2047
+DEPTH_FORMATS = ("tum", "nyu", "sun", "mm", "float")
+# Plausible median depth in metres per format (the sensors' working ranges, indoor and outdoor); a
+# median outside it almost always means a wrong encoding (SUN's rule on a TUM frame reads ~8x too far).
+PLAUSIBLE_MEDIAN_M = {"tum": (0.3, 8.0), "nyu": (0.3, 10.0), "sun": (0.3, 10.0), "mm": (0.1, 20.0),
+                      "float": (0.05, 200.0)}
+MIN_VALID_SHARE = 0.2
+FLOAT_EXTENSIONS = (".npy", ".pfm", ".tif", ".tiff")
+TUM_MARKERS = ("depth.txt", "rgb.txt", "associations.txt", "groundtruth.txt")
 
 
 @dataclass
 class RGBDOptions:
-    formats: dict[str, str] = field(default_factory=dict)   # frame prefix -> "nyu" | "sun"
+    formats: dict[str, str] = field(default_factory=dict)   # frame prefix -> one of DEPTH_FORMATS
+    depth_format: str = ""                                   # one format for every frame ("" = detect)
     fx: float = 525.0
     fy: float = 525.0
     cx: float = 319.5
     cy: float = 239.5
     provenance: str = ""
+
+    def __post_init__(self) -> None:
+        for key, fmt in [("depth_format", self.depth_format)] + [(f"formats.{p}", f) for p, f in self.formats.items()]:
+            if fmt and str(fmt).lower() not in DEPTH_FORMATS:
+                raise IngestError(f"rgbd option {key}: unknown depth format {fmt!r}; use one of {list(DEPTH_FORMATS)}")
+        self.formats = {p: str(f).lower() for p, f in self.formats.items()}
+        self.depth_format = self.depth_format.lower()
+
+
+def decode_tum_depth(raw: np.ndarray) -> np.ndarray:
+    """TUM RGB-D depth PNG values (H, W) uint16 -> (H, W) float32 metres (value / 5000), NaN invalid (0).
+
+    >>> decode_tum_depth(np.array([[12000, 0]], dtype=np.uint16)).tolist()
+    [[2.4000000953674316, nan]]
+    """
+    return _scaled(raw, 5000.0)
+
+
+def decode_mm_depth(raw: np.ndarray) -> np.ndarray:
+    """uint16 millimetres (H, W) -> (H, W) float32 metres, NaN invalid (0).
+
+    >>> decode_mm_depth(np.array([[2400, 0]], dtype=np.uint16)).tolist()
+    [[2.4000000953674316, nan]]
+    """
+    return _scaled(raw, 1000.0)
+
+
+def _scaled(raw: np.ndarray, units_per_m: float) -> np.ndarray:
+    raw = np.asarray(raw)
+    depth = raw.astype(np.float32) / np.float32(units_per_m)
+    depth[raw == 0] = np.nan
+    return depth
+
+
+def decode_float_depth(raw: np.ndarray) -> np.ndarray:
+    """Float metres (H, W) -> (H, W) float32, NaN where not finite or <= 0 (sensors write 0 for no return).
+
+    >>> decode_float_depth(np.array([[2.5, 0.0, -1.0]])).tolist()
+    [[2.5, nan, nan]]
+    """
+    depth = np.asarray(raw, dtype=np.float32).copy()
+    depth[~np.isfinite(depth) | (depth <= 0)] = np.nan
+    return depth
 
 
 def decode_nyu_depth(raw: np.ndarray) -> np.ndarray:
@@ -101,17 +163,109 @@ def read_pgm_little_endian(path: Path) -> np.ndarray:
     return np.frombuffer(data, dtype="<u2", count=w * h, offset=pos).reshape(h, w)
 
 
-def _decode_file(path: Path, fmt: str) -> np.ndarray:
-    if fmt == "nyu":
-        return decode_nyu_depth(read_pgm_little_endian(path))
-    if fmt == "sun":
+def read_pfm(path: Path) -> np.ndarray:
+    """(H, W) float32 from a greyscale PFM (`Pf`; the scale's sign gives the byte order, rows bottom-up)."""
+    data = path.read_bytes()
+    parts = data.split(maxsplit=4)
+    if len(parts) < 5 or parts[0] != b"Pf":
+        raise IngestError(f"{path}: not a greyscale PFM (expected magic 'Pf'); convert it or use .npy")
+    w, h, scale = int(parts[1]), int(parts[2]), float(parts[3])
+    header_len = len(data) - len(parts[4])
+    pixels = data[header_len:]
+    if len(pixels) < w * h * 4:
+        raise IngestError(f"{path}: truncated, {len(pixels)} bytes of pixel data for {w}x{h} float")
+    arr = np.frombuffer(pixels, dtype="<f4" if scale < 0 else ">f4", count=w * h).reshape(h, w)
+    return arr[::-1].astype(np.float32)
+
+
+def read_raw_depth(path: Path) -> np.ndarray:
+    """The stored depth samples of a file, undecoded: (H, W) uint16 for .pgm/.png, float for float files."""
+    suffix = path.suffix.lower()
+    if suffix == ".pgm":
+        return read_pgm_little_endian(path)
+    if suffix == ".npy":
+        try:
+            arr = np.load(path, allow_pickle=False)
+        except (OSError, ValueError) as e:
+            raise IngestError(f"{path}: cannot read depth array ({e})") from e
+    elif suffix == ".pfm":
+        arr = read_pfm(path)
+    else:
         try:
             with Image.open(path) as im:
-                raw = np.asarray(im).astype(np.uint16)
+                arr = np.asarray(im)
         except OSError as e:
-            raise IngestError(f"{path}: cannot read depth PNG ({e})") from e
-        return decode_sun_depth(raw)
-    raise IngestError(f"{path}: unknown depth format {fmt!r}; use 'nyu' or 'sun'")
+            raise IngestError(f"{path}: cannot read depth image ({e})") from e
+    arr = np.squeeze(arr)
+    if arr.ndim != 2:
+        raise IngestError(f"{path}: depth must be one channel, got shape {arr.shape}; save a single-channel "
+                          f"16-bit PNG or a float32 (H, W) array")
+    return arr
+
+
+def detect_depth_format(path: Path, raw: np.ndarray) -> tuple[str, str]:
+    """(format, why) of a depth file from the dataset's conventions and the stored values.
+
+    `raw`: (H, W) samples as stored (`read_raw_depth`). Float samples are metres; a .pgm is NYU raw
+    Kinect; a 16-bit PNG is TUM (name or folder says TUM/freiburg, or TUM's index files lie beside
+    it), SUN (name says SUN, or all valid samples are multiples of 8: SUN stores d rotated left by 3
+    bits, so depths below 8.19 m leave the low 3 bits zero; chance 8^-n for other data), else mm.
+    """
+    if np.issubdtype(raw.dtype, np.floating):
+        return "float", "floating-point samples"
+    if path.suffix.lower() == ".pgm":
+        return "nyu", ".pgm (NYU Depth v2 raw Kinect)"
+    def words(name: str) -> set[str]:
+        return {w for w in re.split(r"[^a-z0-9]+", name.lower()) if w}
+
+    for where, ws in (("file", words(path.stem)), ("folder", words(path.parent.name))):
+        if "tum" in ws or any("freiburg" in w for w in ws):
+            return "tum", f"TUM in the {where} name"
+        if ws & {"sun", "sunrgbd"}:
+            return "sun", f"SUN in the {where} name"
+    for d in (path.parent, path.parent.parent):
+        marker = next((m for m in TUM_MARKERS if (d / m).is_file()), None)
+        if marker:
+            return "tum", f"TUM's {marker} in {d}"
+    valid = raw[raw != 0]
+    if valid.size >= 100 and not np.any(valid & 7):
+        return "sun", "every sample has SUN's rotated zero low bits"
+    return "mm", "16-bit samples without a TUM or SUN convention (millimetres)"
+
+
+def decode_depth(raw: np.ndarray, fmt: str) -> np.ndarray:
+    """Stored samples (H, W) -> float32 metres (H, W), NaN invalid, by format `fmt` of DEPTH_FORMATS."""
+    if fmt == "float":
+        return decode_float_depth(raw)
+    if np.issubdtype(raw.dtype, np.floating):
+        raise IngestError(f"depth format {fmt!r} needs integer samples, the file holds floats; use 'float'")
+    return {"tum": decode_tum_depth, "nyu": decode_nyu_depth, "sun": decode_sun_depth,
+            "mm": decode_mm_depth}[fmt](raw)
+
+
+def check_depth(depth: np.ndarray, fmt: str) -> str | None:
+    """None if the decoded frame looks right for `fmt`, else what is wrong (valid share, median range)."""
+    valid = np.isfinite(depth)
+    share = float(valid.mean()) if depth.size else 0.0
+    if share < MIN_VALID_SHARE:
+        return f"only {share:.0%} of pixels have a valid depth (expected at least {MIN_VALID_SHARE:.0%})"
+    med = float(np.median(depth[valid]))
+    lo, hi = PLAUSIBLE_MEDIAN_M[fmt]
+    if not lo <= med <= hi:
+        return f"median depth {med:.3g} m is outside {lo:g}-{hi:g} m, plausible for '{fmt}'"
+    return None
+
+
+def plausible_formats(raw: np.ndarray) -> list[str]:
+    """The formats under which `raw` decodes to a frame that passes `check_depth` (for the warning)."""
+    out = []
+    for fmt in DEPTH_FORMATS:
+        try:
+            if check_depth(decode_depth(raw, fmt), fmt) is None:
+                out.append(fmt)
+        except (IngestError, ValueError):
+            continue
+    return out
 
 
 def find_frames(folder: Path) -> list[tuple[str, Path, Path]]:
@@ -126,20 +280,48 @@ def find_frames(folder: Path) -> list[tuple[str, Path, Path]]:
     return frames
 
 
+def frame_format(prefix: str, depth_path: Path, raw: np.ndarray, opts: RGBDOptions) -> tuple[str, str]:
+    """(format, why) of one frame: option formats[prefix], then option depth_format, then detection."""
+    if prefix in opts.formats:
+        return opts.formats[prefix], f"option formats.{prefix}"
+    if opts.depth_format:
+        return opts.depth_format, "option depth_format"
+    return detect_depth_format(depth_path, raw)
+
+
+def decode_frame(src_name: str, prefix: str, depth_path: Path, opts: RGBDOptions) -> tuple[np.ndarray, str, str]:
+    """(depth (H, W) float32 metres, format, why) of one frame, with the sanity check's warning logged."""
+    raw = read_raw_depth(depth_path)
+    fmt, why = frame_format(prefix, depth_path, raw, opts)
+    try:
+        depth = decode_depth(raw, fmt)
+    except IngestError as e:
+        raise IngestError(f"{depth_path}: {e}; set option formats: {{{prefix}: <format>}} of source "
+                          f"{src_name!r}") from e
+    problem = check_depth(depth, fmt)
+    if problem:
+        alt = [f for f in plausible_formats(raw) if f != fmt]
+        hint = f"it looks like {' or '.join(repr(a) for a in alt)}" if alt else "no format decodes it plausibly"
+        log.warning("rgbd source %r: %s decoded as %r (%s): %s; %s; if wrong, set option formats: {%s: %s} "
+                    "(one of %s)", src_name, depth_path, fmt, why, problem, hint, prefix,
+                    alt[0] if alt else "<format>", "|".join(DEPTH_FORMATS))
+    return depth, fmt, why
+
+
 def read_rgbd(src, scenes_root: Path, ctx) -> list[str]:
     opts = parse_options(RGBDOptions, src)
     root = ctx.resolve(src.path)
     frames = find_frames(root)
     if not frames:
         raise IngestError(f"{root}: no RGB-D frames (expected <P>_color.<ext> + <P>_depth.<ext> pairs)")
+    unknown = sorted(set(opts.formats) - {p for p, _, _ in frames})
+    if unknown:
+        raise IngestError(f"rgbd source {src.name!r}: option formats names frame(s) {unknown} not in {root}; "
+                          f"frames are {[p for p, _, _ in frames]}")
     names = []
     for prefix, color_path, depth_path in frames:
-        fmt = opts.formats.get(prefix) or {".pgm": "nyu", ".png": "sun"}.get(depth_path.suffix.lower())
-        if fmt is None:
-            raise IngestError(f"{depth_path}: cannot tell the depth encoding from the extension; set option "
-                              f"formats: {{{prefix}: nyu|sun}}")
         rgb = load_rgb(color_path, exif_transpose=False)
-        depth = _decode_file(depth_path, fmt)
+        depth, fmt, why = decode_frame(src.name, prefix, depth_path, opts)
         if depth.shape != (rgb.height, rgb.width):
             raise IngestError(f"{depth_path}: depth is {depth.shape[1]}x{depth.shape[0]}, colour "
                               f"{color_path.name} is {rgb.width}x{rgb.height}")
@@ -159,9 +341,10 @@ def read_rgbd(src, scenes_root: Path, ctx) -> list[str]:
             name=name, kind="rgbd", up="-y",
             provenance=opts.provenance or PROVENANCE,
             license=license_note(root), has_gt_cameras=True,
-            extra={"source_path": src.path, "run_sfm": False, "depth_format": fmt,
+            extra={"source_path": src.path, "run_sfm": False, "depth_format": fmt, "depth_format_from": why,
                    "files": [color_path.name, depth_path.name], "intrinsics": "nominal Kinect (fx=fy=525 at 640x480)",
                    "valid_depth_fraction": float(valid.mean()),
+                   "depth_median_m": float(np.median(depth[valid])) if valid.any() else None,
                    "depth_range_m": [float(np.nanmin(depth)), float(np.nanmax(depth))] if valid.any() else None}))
         names.append(name)
     return names
