@@ -7,6 +7,7 @@ Pixel conventions differ: COLMAP puts the centre of the top-left pixel at (0.5, 
 from __future__ import annotations
 
 import contextlib
+import sqlite3
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -112,6 +113,54 @@ def mapping_options(cfg: PosesConfig, fixed_intrinsics: bool) -> pycolmap.Increm
         o.mapper.abs_pose_refine_focal_length = False
         o.mapper.abs_pose_refine_extra_params = False
     return o
+
+
+def canonical_ids(db_path: Path, image_names: list[str]) -> None:
+    """Renumber the database's images, frames, cameras and rigs in `image_names` order (ids 1..n).
+
+    COLMAP's extractor threads write images in the order they finish, so with several threads the
+    ids (hence the order of matching, RANSAC streams and mapping) change from run to run although
+    every image's features are identical; renumbering makes the rest of SfM see one order.
+    Tables and columns are those of COLMAP 4's database schema.
+    """
+    order = {n: k + 1 for k, n in enumerate(image_names)}
+    con = sqlite3.connect(db_path)
+    try:
+        with con:
+            rows = con.execute("SELECT image_id, name, camera_id FROM images").fetchall()
+            img = {old: order[name] for old, name, _ in rows}
+            cam: dict[int, int] = {}
+            for _, name, cid in sorted(rows, key=lambda r: order[r[1]]):
+                cam.setdefault(cid, len(cam) + 1)
+            fd = con.execute("SELECT frame_id, data_id FROM frame_data WHERE sensor_type = 0").fetchall()
+            frame = {f: img[d] for f, d in fd}
+            rig_of = dict(con.execute("SELECT frame_id, rig_id FROM frames").fetchall())
+            rig: dict[int, int] = {}
+            for f in sorted(rig_of, key=lambda f: frame.get(f, 1 << 30)):
+                rig.setdefault(rig_of[f], len(rig) + 1)
+            off = 1 << 24  # two passes through ids no table holds, so no update collides
+            for table, col, m in (("images", "image_id", img), ("keypoints", "image_id", img),
+                                  ("descriptors", "image_id", img), ("images", "camera_id", cam),
+                                  ("cameras", "camera_id", cam), ("frames", "frame_id", frame),
+                                  ("frame_data", "frame_id", frame), ("frames", "rig_id", rig),
+                                  ("rigs", "rig_id", rig), ("rig_sensors", "rig_id", rig)):
+                for old, new in m.items():
+                    con.execute(f"UPDATE {table} SET {col} = ? WHERE {col} = ?", (new + off, old))
+                con.execute(f"UPDATE {table} SET {col} = {col} - ? WHERE {col} >= ?", (off, off))
+            for old, new in img.items():
+                con.execute("UPDATE frame_data SET data_id = ? WHERE data_id = ? AND sensor_type = 0", (new + off, old))
+            con.execute("UPDATE frame_data SET data_id = data_id - ? WHERE data_id >= ? AND sensor_type = 0", (off, off))
+            for old, new in cam.items():
+                for q in ("UPDATE frame_data SET sensor_id = ? WHERE sensor_id = ? AND sensor_type = 0",
+                          "UPDATE rigs SET ref_sensor_id = ? WHERE ref_sensor_id = ? AND ref_sensor_type = 0",
+                          "UPDATE rig_sensors SET sensor_id = ? WHERE sensor_id = ? AND sensor_type = 0"):
+                    con.execute(q, (new + off, old))
+            for q in ("UPDATE frame_data SET sensor_id = sensor_id - ? WHERE sensor_id >= ? AND sensor_type = 0",
+                      "UPDATE rigs SET ref_sensor_id = ref_sensor_id - ? WHERE ref_sensor_id >= ? AND ref_sensor_type = 0",
+                      "UPDATE rig_sensors SET sensor_id = sensor_id - ? WHERE sensor_id >= ? AND sensor_type = 0"):
+                con.execute(q, (off, off))
+    finally:
+        con.close()
 
 
 def _set_priors(db_path: Path, image_names: list[str], priors: dict[int, Camera], model: str) -> int:
@@ -224,6 +273,7 @@ def _run_sfm(image_dir: Path, image_names: list[str], work_dir: Path, cfg: Poses
     t0 = time.perf_counter()
     pycolmap.extract_features(db, image_dir, image_names=image_names, camera_mode=mode, reader_options=reader,
                               extraction_options=extraction_options(cfg), device=pycolmap.Device.cpu)
+    canonical_ids(db, image_names)
     t1 = time.perf_counter()
     if use_prior:
         n = _set_priors(db, image_names, priors, model)
