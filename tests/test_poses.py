@@ -122,15 +122,16 @@ def test_unregistrable_scenes_fail_with_reason_and_do_not_stop_others(tmp_path):
     json.dumps(m)  # the metrics are plain JSON
 
 
-def test_check_registration_counts_scenes_with_ground_truth():
+def test_check_registration_judges_each_scene_with_ground_truth():
     cfg = PosesConfig(min_registered_ratio=0.5)
     ok = {"num_registered": 8, "num_images": 8, "auc@5": 0.9, "status": "ok"}
-    bad = {"num_registered": 1, "num_images": 16, "auc@5": 0.0, "status": "failed", "reason": "only 1/16 registered"}
+    bad = {"num_registered": 6, "num_images": 16, "auc@5": 0.0, "status": "failed", "reason": "only 6/16 registered"}
     nogt = {"num_registered": 0, "num_images": 50, "status": "failed", "reason": "x"}
     assert check_registration({"scenes": {"a": ok, "c": nogt}}, cfg) == 1.0
-    half = dict(bad, num_registered=7)
-    assert check_registration({"scenes": {"a": ok, "b": half}}, cfg) == pytest.approx(15 / 24)
-    with pytest.raises(PosesStageError, match="only 38%.*'b': 'only 1/16 registered'"):
+    half = dict(ok, num_registered=8, num_images=16)
+    assert check_registration({"scenes": {"a": ok, "b": half}}, cfg) == pytest.approx(16 / 24)
+    # pooled, 8 + 6 of 8 + 16 views would pass (58%); judged per scene, b fails and is named with its count
+    with pytest.raises(PosesStageError, match=r"FAILED 1 of 2 .*b: registered 6/16 \(only 6/16 registered\)"):
         check_registration({"scenes": {"a": ok, "b": bad}}, cfg)
     assert check_registration({"scenes": {"c": nogt}}, cfg) is None
 

@@ -7,6 +7,6 @@
 """
 
 from reconbench.poses.config import PosesConfig, SiftConfig
-from reconbench.poses.stage import PosesStageError, check_registration, run_poses
+from reconbench.poses.stage import PosesStageError, check_registration, failed_scenes, run_poses
 
-__all__ = ["PosesConfig", "SiftConfig", "PosesStageError", "check_registration", "run_poses"]
+__all__ = ["PosesConfig", "SiftConfig", "PosesStageError", "check_registration", "failed_scenes", "run_poses"]

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 MATCHERS = ("auto", "exhaustive", "sequential")
-CAMERA_MODELS = ("SIMPLE_PINHOLE", "PINHOLE", "SIMPLE_RADIAL", "RADIAL", "OPENCV")
+CAMERA_MODELS = ("SIMPLE_PINHOLE", "PINHOLE", "SIMPLE_RADIAL", "RADIAL", "OPENCV", "FULL_OPENCV")
 CAMERA_MODES = ("auto", "single", "per_image")
 INTRINSICS_PRIORS = ("none", "focal", "fixed")
 
@@ -45,8 +45,13 @@ class PosesConfig:
     calibrated, undistorted captures; an EXIF focal is only ever a refined starting value). On
     fountain-P11 / Herz-Jesus-P8 at 1600 px "fixed" lifts AUC@5 from 0.93 / 0.94 to 0.99 / 0.99
     (benchmarks/bench_poses.py). Scenes without known intrinsics always run as "none".
-    min_registered_ratio: registered / total views, summed over scenes with ground-truth cameras,
-    below which the stage fails (`check_registration`); a scene below it is marked "failed".
+    A user calibration of an `images` source (scene.json extra["calibration"]) counts as exact.
+    final_ba: self-calibrated models (intrinsics not held fixed) get a final global bundle adjustment of
+    the shared intrinsics, the principal point included (`sfm.refine_intrinsics`).
+    uncalibrated: scenes with ground-truth cameras are run a second time without seeing GT K (EXIF focal
+    priors only); its scores are the metrics' "uncalibrated" entry.
+    min_registered_ratio: registered / total views per scene with ground-truth cameras, below which the
+    scene is "failed" and the stage fails (`check_registration`).
     """
 
     matcher: str = "auto"
@@ -62,6 +67,10 @@ class PosesConfig:
     abs_pose_min_num_inliers: int = 15  # registering a further image (COLMAP default 30)
     ba_refine_principal_point: bool = False
     ba_global_max_refinements: int = 5
+    final_ba: bool = True                      # self-calibrated models: a last global BA of the shared intrinsics
+    final_ba_refine_principal_point: bool = True
+    final_ba_max_pp_shift: float = 0.05        # undo a final BA moving the principal point further (x image size)
+    uncalibrated: bool = True                  # scenes with GT cameras: also score a run that does not see GT K
     num_threads: int = -1               # -1 = all cores
     seed: int = 0
     colmap_log_level: int = 1           # COLMAP's own log on stderr: 0 info, 1 warnings, 2 errors only

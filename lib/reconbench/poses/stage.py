@@ -38,7 +38,7 @@ from reconbench.scene import Camera, Scene, list_scenes, write_cameras
 log = logging.getLogger("reconbench.poses")
 
 # Bump when a change here alters results, so cached scene results are recomputed.
-RESULT_VERSION = 3
+RESULT_VERSION = 4
 
 
 class PosesStageError(RuntimeError):
@@ -104,16 +104,28 @@ def skip_reason(scene: Scene, cfg: PosesConfig) -> str | None:
 def known_intrinsics(scene: Scene, gt: list[Camera]) -> tuple[dict[int, Camera], bool]:
     """Known intrinsics per view and whether they are exact.
 
-    Ground-truth cameras are exact. Otherwise focal lengths from scene.json `extra` are approximate
-    priors (principal point at the image centre): per view `extra["views"][k]["focal_px_prior"]`
-    (the images reader's EXIF focal), else one `extra["focal_px"]` for all views.
+    Ground-truth cameras are exact, and so is a user calibration of an `images` source (scene.json
+    extra["calibration"]: fx fy cx cy dist width height, at the ingested image size). Otherwise
+    focal lengths from scene.json `extra` are approximate priors (principal point at the image
+    centre): per view `extra["views"][k]["focal_px_prior"]` (the images reader's EXIF focal), else
+    one `extra["focal_px"]` for all views.
     """
     if gt:
         return {c.view: c for c in gt}, True
     from PIL import Image
 
-    records = scene.info.extra.get("views") or []
+    calib = scene.info.extra.get("calibration")
     out = {}
+    if isinstance(calib, dict):
+        for k, p in enumerate(scene.image_paths()):
+            w, h = Image.open(p).size
+            if (w, h) != (calib["width"], calib["height"]):
+                raise ValueError(f"{scene.root}/scene.json: calibration is for {calib['width']}x{calib['height']} "
+                                 f"images but {p.name} is {w}x{h}; calibrate at one image size or re-run ingest")
+            out[k] = Camera(k, w, h, calib["fx"], calib["fy"], calib["cx"], calib["cy"], np.eye(3), np.zeros(3),
+                            dist=tuple(calib.get("dist") or ()))
+        return out, True
+    records = scene.info.extra.get("views") or []
     for k, p in enumerate(scene.image_paths()):
         rec = records[k] if k < len(records) and isinstance(records[k], dict) else {}
         focal = rec.get("focal_px_prior") or scene.info.extra.get("focal_px")
@@ -121,6 +133,13 @@ def known_intrinsics(scene: Scene, gt: list[Camera]) -> tuple[dict[int, Camera],
             w, h = Image.open(p).size
             out[k] = Camera(k, w, h, float(focal), float(focal), (w - 1) / 2, (h - 1) / 2, np.eye(3), np.zeros(3))
     return out, False
+
+
+def uncalibrated_priors(scene: Scene) -> dict[int, Camera]:
+    """Intrinsics a user without a calibration would have: EXIF / scene.json focal priors only."""
+    if isinstance(scene.info.extra.get("calibration"), dict):
+        return {}
+    return known_intrinsics(scene, [])[0]
 
 
 def scene_metrics(scene: Scene, res: SfmResult, gt: list[Camera], cfg: PosesConfig) -> tuple[dict, np.ndarray | None]:
@@ -174,15 +193,10 @@ def process_scene(scene: Scene, cfg: PosesConfig, out_dir: Path) -> dict:
             gt = [c for c in scene.cameras() if c.source == "gt"]
             priors, exact = known_intrinsics(scene, gt) if cfg.intrinsics_prior != "none" else ({}, False)
             names = [p.name for p in scene.image_paths()]
-            try:
-                with tempfile.TemporaryDirectory(prefix=f"poses-{scene.name}-") as work:
-                    res = run_sfm(scene.root / "images", names, work, cfg, priors, exact,
-                                  log=lambda s: (lines.append(s), log.info("%s: %s", scene.name, s)))
-            except Exception as e:  # pycolmap raises RuntimeError on unreadable images and the like
-                log.exception("%s: SfM crashed", scene.name)
-                res = SfmResult(num_images=len(names), reason=f"SfM raised {type(e).__name__}: {e}")
-                crashed = True
+            res, crashed = _sfm(scene, names, cfg, priors, exact, lines)
             metrics, pairs = scene_metrics(scene, res, gt, cfg)
+            if gt and cfg.uncalibrated:
+                metrics["uncalibrated"] = uncalibrated_metrics(scene, names, gt, cfg, priors, exact, metrics, lines)
             if res.cameras:
                 write_cameras(tmp / "cameras.parquet", [res.cameras[k] for k in sorted(res.cameras)])
                 write_ply(tmp / "sparse.ply", res.points, res.colors)
@@ -200,8 +214,45 @@ def process_scene(scene: Scene, cfg: PosesConfig, out_dir: Path) -> dict:
 
 
 def _clean(m: dict) -> dict:
-    """JSON-safe copy: NaN / inf become None (as in atomic.write_json)."""
-    return {k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in m.items()}
+    """JSON-safe copy: NaN / inf become None (as in atomic.write_json), nested dicts too."""
+    return {k: _clean(v) if isinstance(v, dict) else (None if isinstance(v, float) and not np.isfinite(v) else v)
+            for k, v in m.items()}
+
+
+UNCALIBRATED_KEYS = ("auc@5", "auc@10", "auc@20", "center_err_median_m", "registered_ratio")
+
+
+def _sfm(scene: Scene, names: list[str], cfg: PosesConfig, priors: dict[int, Camera], exact: bool,
+         lines: list[str]) -> tuple[SfmResult, bool]:
+    """run_sfm in a scratch folder; a crash becomes a result with a reason (and crashed=True)."""
+    try:
+        with tempfile.TemporaryDirectory(prefix=f"poses-{scene.name}-") as work:
+            return run_sfm(scene.root / "images", names, work, cfg, priors, exact,
+                           log=lambda s: (lines.append(s), log.info("%s: %s", scene.name, s))), False
+    except Exception as e:  # pycolmap raises RuntimeError on unreadable images and the like
+        log.exception("%s: SfM crashed", scene.name)
+        return SfmResult(num_images=len(names), reason=f"SfM raised {type(e).__name__}: {e}"), True
+
+
+def uncalibrated_metrics(scene: Scene, names: list[str], gt: list[Camera], cfg: PosesConfig,
+                         priors: dict[int, Camera], exact: bool, metrics: dict, lines: list[str]) -> dict:
+    """Scores of a run that does not see ground-truth K: {auc@5, auc@10, auc@20, center_err_median_m,
+    registered_ratio, sec_per_image}. The main run's when it saw no exact intrinsics, else a second run
+    with EXIF focal priors only (self-calibration with the final BA of `sfm.refine_intrinsics`)."""
+    if not (priors and exact and cfg.intrinsics_prior != "none"):
+        return {k: metrics.get(k) for k in UNCALIBRATED_KEYS + ("sec_per_image",)}
+    u_priors = uncalibrated_priors(scene)
+    u_cfg = dataclasses.replace(cfg, intrinsics_prior="focal" if u_priors else "none")
+    lines.append(f"--- uncalibrated run (intrinsics_prior {u_cfg.intrinsics_prior}, ground-truth K not used)")
+    res, _ = _sfm(scene, names, u_cfg, u_priors, False, lines)
+    by_view = {c.view: c for c in gt}
+    m, _ = score_cameras([by_view[k] for k in range(len(names))], [res.cameras.get(k) for k in range(len(names))])
+    out = {k: m[k] for k in UNCALIBRATED_KEYS}
+    out["sec_per_image"] = res.seconds.get("total", float("nan")) / len(names)
+    if res.reason:
+        out["reason"] = res.reason
+    lines.append(f"uncalibrated {json.dumps(_clean(out), sort_keys=True)}")
+    return out
 
 
 def run_poses(cfg: PosesConfig, scenes_root: str | Path, out_root: str | Path, only: list[str] | None = None) -> dict:
@@ -239,18 +290,31 @@ def run_poses(cfg: PosesConfig, scenes_root: str | Path, out_root: str | Path, o
     return out
 
 
-def check_registration(metrics: dict, cfg: PosesConfig) -> float | None:
-    """Registered share over the scenes with ground-truth cameras that were run (not skipped).
+def failed_scenes(metrics: dict, cfg: PosesConfig, gt_only: bool = True) -> dict[str, str]:
+    """{scene: "registered k/n (reason)"} for every scene run (not skipped) whose registered share is below
+    cfg.min_registered_ratio; only scenes with ground-truth cameras when `gt_only`."""
+    bad = {}
+    for name, m in metrics["scenes"].items():
+        if m.get("status") == "skipped" or (gt_only and "auc@5" not in m):
+            continue
+        n, k = m.get("num_images") or 0, m.get("num_registered") or 0
+        if n == 0 or k / n < cfg.min_registered_ratio or m.get("status") == "failed":
+            bad[name] = f"registered {k}/{n}" + (f" ({m['reason']})" if m.get("reason") else "")
+    return bad
 
-    ratio = sum(num_registered) / sum(num_images); raises PosesStageError naming the failing scenes
-    if it is below cfg.min_registered_ratio. Returns the ratio, or None without such scenes.
+
+def check_registration(metrics: dict, cfg: PosesConfig) -> float | None:
+    """Judge each scene with ground-truth cameras that was run (not skipped): every one must register at
+    least cfg.min_registered_ratio of its views, else PosesStageError naming each failing scene with its
+    count (a good scene never hides a failed one). Returns the pooled registered share, or None
+    without such scenes.
     """
     gt = {n: m for n, m in metrics["scenes"].items() if m.get("status") != "skipped" and "auc@5" in m}
     if not gt:
         return None
-    ratio = sum(m["num_registered"] for m in gt.values()) / sum(m["num_images"] for m in gt.values())
-    if ratio < cfg.min_registered_ratio:
-        bad = {n: m.get("reason", "") for n, m in gt.items() if m["status"] != "ok"}
-        raise PosesStageError(f"only {ratio:.0%} of views with ground truth registered (poses.min_registered_ratio="
-                              f"{cfg.min_registered_ratio}); failing scenes: {bad}")
-    return ratio
+    bad = failed_scenes(metrics, cfg)
+    if bad:
+        raise PosesStageError(f"FAILED {len(bad)} of {len(gt)} scene(s) with ground truth below "
+                              f"poses.min_registered_ratio={cfg.min_registered_ratio}: "
+                              + "; ".join(f"{n}: {r}" for n, r in sorted(bad.items())))
+    return sum(m["num_registered"] for m in gt.values()) / sum(m["num_images"] for m in gt.values())
