@@ -3,13 +3,21 @@
 EXIF orientation is applied, large images are downscaled to `max_image_size` on the long side,
 and the EXIF focal length (35 mm equivalent where present) is kept in scene.json `extra` as a
 prior for SfM.
+
+A user calibration (option `calibration: FILE`, an OpenCV calibration YAML or a COLMAP
+cameras.txt, or options `K` + `dist`) is scaled to the ingested image size and stored as
+scene.json extra["calibration"]; the poses stage holds it fixed, as it does ground-truth K.
+Options `K: [fx, fy, cx, cy]` (or the 3x3 matrix) and `dist: [k1, k2, p1, p2, k3]` are in OpenCV
+pixels (top-left pixel centre at 0, 0) at `calibration_size: [w, h]` (default: the photos' size).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+import yaml
 from PIL import Image
 from tqdm import tqdm
 
@@ -27,6 +35,109 @@ _FOCAL_35MM = 0xA405
 class ImagesOptions:
     skip_bad: bool = False      # skip unreadable images (each logged with its reason) instead of failing
     provenance: str = ""        # free text for scene.json (where the photos come from)
+    calibration: str = ""       # OpenCV calibration YAML or COLMAP cameras.txt (relative to the repo root)
+    K: list[float] = field(default_factory=list)         # [fx, fy, cx, cy] or the 3x3 matrix, row-major
+    dist: list[float] = field(default_factory=list)      # OpenCV k1 k2 p1 p2 [k3 [k4 k5 k6]]
+    calibration_size: list[int] = field(default_factory=list)  # [width, height] the calibration is for
+
+    def __post_init__(self) -> None:
+        if self.calibration and self.K:
+            raise ValueError("give either `calibration` (a file) or `K` (+ `dist`), not both")
+        if self.K and len(self.K) not in (4, 9):
+            raise ValueError(f"K must be [fx, fy, cx, cy] or 9 numbers (3x3, row-major), got {len(self.K)} numbers")
+        if self.dist and (not self.K or len(self.dist) not in (4, 5, 8)):
+            raise ValueError("dist needs K and 4, 5 or 8 OpenCV coefficients (k1 k2 p1 p2 [k3 [k4 k5 k6]])")
+        if self.calibration_size and len(self.calibration_size) != 2:
+            raise ValueError("calibration_size must be [width, height]")
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """Pinhole intrinsics + OpenCV distortion in OpenCV pixels, for images of `size` (w, h) or any (None)."""
+
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    dist: tuple[float, ...] = ()
+    size: tuple[int, int] | None = None
+
+    def at(self, width: int, height: int, original: tuple[int, int]) -> dict:
+        """The calibration for photos of size `original` (when `size` is None) resized to (width, height),
+        as scene.json stores it."""
+        w0, h0 = self.size or original
+        sx, sy = width / w0, height / h0
+        d = tuple(float(v) for v in self.dist)
+        return {"fx": self.fx * sx, "fy": self.fy * sy, "cx": (self.cx + 0.5) * sx - 0.5,
+                "cy": (self.cy + 0.5) * sy - 0.5, "dist": list(d) if any(d) else [], "width": width, "height": height}
+
+
+def _opencv_matrix(loader, node):
+    m = loader.construct_mapping(node, deep=True)
+    return np.asarray(m["data"], dtype=float).reshape(int(m["rows"]), int(m["cols"]))
+
+
+class _OpenCVLoader(yaml.SafeLoader):
+    pass
+
+
+_OpenCVLoader.add_constructor("tag:yaml.org,2002:opencv-matrix", _opencv_matrix)
+_OpenCVLoader.add_constructor("!opencv-matrix", _opencv_matrix)
+
+
+def read_opencv_yaml(path: Path) -> Calibration:
+    """An OpenCV calibration file (cv::FileStorage YAML: camera_matrix, distortion_coefficients,
+    image_width, image_height; also K/D and cameraMatrix/distCoeffs spellings)."""
+    text = path.read_text(errors="replace")
+    if text.startswith("%YAML"):  # OpenCV's "%YAML:1.0" directive is not valid YAML 1.1
+        text = text.split("\n", 1)[1]
+    try:
+        data = yaml.load(text, Loader=_OpenCVLoader)  # noqa: S506 - a SafeLoader subclass
+    except yaml.YAMLError as e:
+        raise IngestError(f"{path}: not a readable OpenCV calibration YAML ({e})") from e
+    data = data if isinstance(data, dict) else {}
+    K = next((data[k] for k in ("camera_matrix", "K", "cameraMatrix", "intrinsics") if k in data), None)
+    if K is None:
+        raise IngestError(f"{path}: no camera_matrix (or K / cameraMatrix) in the calibration file")
+    K = np.asarray(K, dtype=float).reshape(3, 3)
+    D = next((data[k] for k in ("distortion_coefficients", "D", "distCoeffs", "dist_coeffs") if k in data), [])
+    size = (int(data["image_width"]), int(data["image_height"])) if "image_width" in data and "image_height" in data \
+        else None
+    return Calibration(K[0, 0], K[1, 1], K[0, 2], K[1, 2], tuple(np.asarray(D, float).ravel().tolist()), size)
+
+
+def read_colmap_cameras_txt(path: Path) -> Calibration:
+    """The one camera of a COLMAP cameras.txt (`CAMERA_ID MODEL WIDTH HEIGHT PARAMS...`)."""
+    from reconbench.ingest.readers.colmap import colmap_intrinsics
+
+    rows = [ln.split() for ln in path.read_text(errors="replace").splitlines() if ln.strip() and not ln.startswith("#")]
+    if len(rows) != 1:
+        raise IngestError(f"{path}: expected exactly one camera in the COLMAP cameras.txt, found {len(rows)}; "
+                          f"keep the one these photos were taken with")
+    _, model, w, h, *params = rows[0]
+    fx, fy, cx, cy, dist = colmap_intrinsics(model, np.asarray(params, dtype=float))
+    return Calibration(fx, fy, cx, cy, tuple(dist), (int(w), int(h)))
+
+
+def user_calibration(opts: ImagesOptions, ctx) -> Calibration | None:
+    """The calibration an `images` source was given (file or K/dist options), or None."""
+    if opts.calibration:
+        path = ctx.resolve(opts.calibration)
+        if not path.is_file():
+            raise IngestError(f"calibration file {path} does not exist; fix option `calibration`")
+        text = path.read_text(errors="replace")
+        calib = read_colmap_cameras_txt(path) if path.suffix == ".txt" and "%YAML" not in text else read_opencv_yaml(path)
+    elif opts.K:
+        k = [float(v) for v in opts.K]
+        fx, fy, cx, cy = (k[0], k[4], k[2], k[5]) if len(k) == 9 else k
+        calib = Calibration(fx, fy, cx, cy, tuple(float(v) for v in opts.dist))
+    else:
+        return None
+    if opts.calibration_size:
+        calib = Calibration(calib.fx, calib.fy, calib.cx, calib.cy, calib.dist, tuple(opts.calibration_size))
+    if not (calib.fx > 0 and calib.fy > 0):
+        raise IngestError(f"calibration {opts.calibration or opts.K}: focal lengths must be positive")
+    return calib
 
 
 def exif_focal(path: Path) -> dict:
@@ -65,6 +176,7 @@ def read_images(src, scenes_root: Path, ctx) -> list[str]:
     files = list_images(folder)
     if len(files) < MIN_IMAGES:
         raise IngestError(f"{folder}: found {len(files)} image(s), need at least {MIN_IMAGES} for an `images` source")
+    calib = user_calibration(opts, ctx)
     scene_dir = new_scene_dir(scenes_root, src.name)
     records, skipped = [], []
     for path in tqdm(files, desc=f"ingest {src.name}", unit="img", leave=False):
@@ -84,6 +196,11 @@ def read_images(src, scenes_root: Path, ctx) -> list[str]:
                "size": [w, h], **exif_focal(path)}
         if "focal_35mm" in rec:
             rec["focal_px_prior"] = focal_px_from_35mm(rec["focal_35mm"], w, h)
+        if calib is not None:
+            if calib.size is not None and (img.width, img.height) != calib.size:
+                raise IngestError(f"{path}: photo is {img.width}x{img.height} but the calibration is for "
+                                  f"{calib.size[0]}x{calib.size[1]}; calibrate at this size or set calibration_size")
+            rec["calibration"] = calib.at(w, h, (img.width, img.height))
         records.append(rec)
     if len(records) < MIN_IMAGES:
         raise IngestError(f"{folder}: only {len(records)} readable image(s) after skipping {len(skipped)}; "
@@ -92,5 +209,15 @@ def read_images(src, scenes_root: Path, ctx) -> list[str]:
         name=src.name, kind="images", up="unknown",
         provenance=opts.provenance or f"photo folder {src.path}",
         license=license_note(folder), has_gt_cameras=False,
-        extra={"source_path": src.path, "views": records, "skipped": skipped, "run_sfm": True}))
+        extra={"source_path": src.path, "views": records, "skipped": skipped, "run_sfm": True,
+               **(calibration_extra(records, opts) if calib is not None else {})}))
     return [src.name]
+
+
+def calibration_extra(records: list[dict], opts: ImagesOptions) -> dict:
+    """scene.json extra["calibration"]: the one calibration of every ingested photo (they share a size)."""
+    calibs = [r.pop("calibration") for r in records]
+    if any(c != calibs[0] for c in calibs):
+        sizes = sorted({(c["width"], c["height"]) for c in calibs})
+        raise IngestError(f"photos of one calibrated source must share one size; found {sizes}")
+    return {"calibration": dict(calibs[0], source=opts.calibration or "options K/dist")}
