@@ -115,14 +115,22 @@ def cmd_ingest(args: argparse.Namespace) -> int:
     if args.no_run:
         return 0
     rc = subprocess.call([str(Path(sys.executable).with_name("dvc")), "repro", "poses"], cwd=root, env=_env(root))
-    if rc != 0:
-        return rc
-    metrics = json.loads((root / "reports" / "metrics" / "poses.json").read_text())["scenes"]
+    metrics_file = root / "reports" / "metrics" / "poses.json"
+    if not metrics_file.is_file():  # the poses stage did not get as far as scoring
+        return rc or 1
+    metrics = json.loads(metrics_file.read_text())["scenes"]
+    failed = []
     for scene, m in metrics.items():
         if scene == name or scene.startswith(name):
             print(f"[reconbench] {scene}: " + ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
                                                          for k, v in m.items()))
-    return 0
+            if m.get("status") == "failed":
+                failed.append(f"{scene} registered {m.get('num_registered', 0)}/{m.get('num_images', '?')}"
+                              + (f" ({m['reason']})" if m.get("reason") else ""))
+    if failed:  # the new scene is judged on its own, with or without ground truth
+        print(f"[reconbench] FAILED: {'; '.join(failed)}", file=sys.stderr)
+        return 1
+    return rc
 
 
 def cmd_ui(args: argparse.Namespace) -> int:
