@@ -8,8 +8,11 @@ Both get the same canonical scenes (images downscaled to 1600 px, Strecha camera
     .venv/bin/python benchmarks/bench_poses.py --set intrinsics_prior=none --skip-plain
 
 Prints per scene: registered, AUC@5/10/20, camera-centre error median / max in mm, seconds per
-image, and the stage's overhead (wall time of run_poses minus the pycolmap calls inside it).
-Timings are wall-clock on a shared machine: compare runs made back to back.
+image, the stage's overhead (wall time of run_poses minus the pycolmap calls inside it), its
+uncalibrated run (ground-truth K not seen), and the stage's time as a ratio of bare pycolmap's in
+the same run: `calibrated` = the stage's own SfM, `uncalibrated` = its second run, `stage` = the
+whole run_poses wall time (both runs). Timings are wall-clock on a shared machine: compare runs
+made back to back (`--scenes fountain-P11` runs one scene).
 """
 
 from __future__ import annotations
@@ -61,15 +64,20 @@ def synthetic_ring(dst: Path) -> Path:
     return dst
 
 
-def plain_pycolmap(scene: Scene) -> tuple[dict, float]:
-    """Default pycolmap (extract_features, match_exhaustive, incremental_mapping), scored like the stage."""
+def plain_pycolmap(scene: Scene, num_threads: int = -1) -> tuple[dict, float]:
+    """Default pycolmap (extract_features, match_exhaustive, incremental_mapping), scored like the stage;
+    only the thread count is set (the same as the stage's, for a fair time ratio)."""
     names = [p.name for p in scene.image_paths()]
     with tempfile.TemporaryDirectory() as work, glog_level(1):
         work = Path(work)
         t0 = time.perf_counter()
-        pycolmap.extract_features(work / "db.db", scene.root / "images", device=pycolmap.Device.cpu)
-        pycolmap.match_exhaustive(work / "db.db", device=pycolmap.Device.cpu)
-        models = pycolmap.incremental_mapping(work / "db.db", scene.root / "images", work)
+        ex, ma, mp = pycolmap.FeatureExtractionOptions(), pycolmap.FeatureMatchingOptions(), \
+            pycolmap.IncrementalPipelineOptions()
+        ex.num_threads = ma.num_threads = mp.num_threads = num_threads
+        pycolmap.extract_features(work / "db.db", scene.root / "images", extraction_options=ex,
+                                  device=pycolmap.Device.cpu)
+        pycolmap.match_exhaustive(work / "db.db", matching_options=ma, device=pycolmap.Device.cpu)
+        models = pycolmap.incremental_mapping(work / "db.db", scene.root / "images", work, mp)
         seconds = time.perf_counter() - t0
     est = [None] * len(names)
     if models:
@@ -117,18 +125,24 @@ def main() -> None:
     ap.add_argument("--profile", default="default", help="params.yaml profile whose `poses` section is ours")
     ap.add_argument("--set", nargs="*", default=[], help="config overrides, e.g. intrinsics_prior=none sift.max_num_features=4096")
     ap.add_argument("--json", type=Path, help="also write the results as JSON to this file")
+    ap.add_argument("--scenes", nargs="*", default=None, help="only these scenes (e.g. fountain-P11)")
+    ap.add_argument("--threads", type=int, default=None, help="num_threads for both (default: the config's)")
     args = ap.parse_args()
 
     raw = resolve(load_raw(REPO_ROOT / "params.yaml"), args.profile)["poses"]
     cfg = from_dict(PosesConfig, deep_merge(raw, parse_set(args.set)), "poses")
     print(f"pycolmap {pycolmap.__version__}; ours: {json.dumps(parse_set(args.set) or args.profile)}", flush=True)
     results = {}
+    if args.threads is not None:
+        cfg.num_threads = args.threads
     for scene_dir in prepare(args.cache, args.extra, args.max_size):
+        if args.scenes and scene_dir.name not in args.scenes:
+            continue
         scene = Scene.open(scene_dir)
         print(f"{scene.name}: {len(scene.image_paths())} images", flush=True)
         res = {}
         if not args.skip_plain:
-            res["plain"], _ = plain_pycolmap(scene)
+            res["plain"], plain_s = plain_pycolmap(scene, cfg.num_threads)
             print(row("plain pycolmap", res["plain"]), flush=True)
         with tempfile.TemporaryDirectory() as out:
             t0 = time.perf_counter()
@@ -138,6 +152,18 @@ def main() -> None:
         print(row("poses stage", m, wall - m.get("sfm_s", 0.0)), flush=True)
         if m.get("reason"):
             print(f"    reason: {m['reason']}", flush=True)
+        u = m.get("uncalibrated")
+        if u and u is not m:
+            print(row("  uncalibrated run", dict(u, num_registered=round(u["registered_ratio"] * m["num_images"]),
+                                                  num_images=m["num_images"])), flush=True)
+        if not args.skip_plain:
+            n = m["num_images"]
+            ratios = {"calibrated": m["sfm_s"] / plain_s, "stage": wall / plain_s}
+            if u and u.get("sec_per_image"):
+                ratios["uncalibrated"] = u["sec_per_image"] * n / plain_s
+            res["time_ratio"] = ratios
+            print("  time / bare pycolmap's: " + ", ".join(f"{k} {v:.2f}x" for k, v in ratios.items())
+                  + f"  (bare {plain_s:.1f} s)", flush=True)
         results[scene.name] = res
     if args.json:
         args.json.write_text(json.dumps(results, indent=2, default=str))

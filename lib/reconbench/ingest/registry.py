@@ -21,10 +21,12 @@ READERS: dict[str, str] = {
     "synthetic_ring": "reconbench.synthetic.ring_scene:ingest",
     "synthetic_trees": "reconbench.synthetic.trees:ingest",
     "synthetic_tabletop": "reconbench.synthetic.tabletop:ingest",
+    "synthetic_dark_ring": "reconbench.synthetic.dark_ring:ingest",
 }
 
 # Procedural kinds generate their scene from options alone; every other kind reads `path`.
-PROCEDURAL_KINDS: frozenset[str] = frozenset({"synthetic_ring", "synthetic_trees", "synthetic_tabletop"})
+PROCEDURAL_KINDS: frozenset[str] = frozenset({"synthetic_ring", "synthetic_trees", "synthetic_tabletop",
+                                              "synthetic_dark_ring"})
 
 
 def get_reader(kind: str) -> Callable:

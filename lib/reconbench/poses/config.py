@@ -50,6 +50,9 @@ class PosesConfig:
     the shared intrinsics, the principal point included (`sfm.refine_intrinsics`).
     uncalibrated: scenes with ground-truth cameras are run a second time without seeing GT K (EXIF focal
     priors only); its scores are the metrics' "uncalibrated" entry.
+    rescue: a scene that leaves views unregistered is run again with `rescue_peak_threshold` (4.4x lower DoG
+    threshold: dark, low-contrast images get features; guided matching under the verified geometry);
+    the pass registering more views is kept (the first on a tie).
     min_registered_ratio: registered / total views per scene with ground-truth cameras, below which the
     scene is "failed" and the stage fails (`check_registration`).
     """
@@ -71,6 +74,9 @@ class PosesConfig:
     final_ba_refine_principal_point: bool = True
     final_ba_max_pp_shift: float = 0.05        # undo a final BA moving the principal point further (x image size)
     uncalibrated: bool = True                  # scenes with GT cameras: also score a run that does not see GT K
+    rescue: bool = True                        # scenes leaving views unregistered get a second, low-texture pass
+    rescue_peak_threshold: float = 0.0015      # the rescue pass's sift.peak_threshold
+    rescue_guided_matching: bool = True        # and its sift.guided_matching (other sift options as configured)
     num_threads: int = -1               # -1 = all cores
     seed: int = 0
     colmap_log_level: int = 1           # COLMAP's own log on stderr: 0 info, 1 warnings, 2 errors only

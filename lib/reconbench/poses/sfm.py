@@ -9,7 +9,7 @@ from __future__ import annotations
 import contextlib
 import sqlite3
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
@@ -288,7 +288,26 @@ def run_sfm(image_dir: str | Path, image_names: list[str], work_dir: str | Path,
         views failed (or why there is no model at all).
     """
     with glog_level(cfg.colmap_log_level):
-        return _run_sfm(Path(image_dir), image_names, Path(work_dir), cfg, priors or {}, priors_exact, log)
+        res = _run_sfm(Path(image_dir), image_names, Path(work_dir), cfg, priors or {}, priors_exact, log)
+        if not (cfg.rescue and len(res.cameras) < len(image_names)):
+            return res
+        sift = replace(cfg.sift, peak_threshold=cfg.rescue_peak_threshold, guided_matching=cfg.rescue_guided_matching)
+        msg = (f"rescue pass: {len(res.cameras)}/{len(image_names)} registered; again with peak_threshold "
+               f"{sift.peak_threshold}, guided matching {sift.guided_matching}")
+        res.log.append(msg)
+        if log:
+            log(msg)
+        rescue_dir = Path(work_dir) / "rescue"
+        rescue_dir.mkdir(exist_ok=True)
+        again = _run_sfm(Path(image_dir), image_names, rescue_dir, replace(cfg, sift=sift, rescue=False),
+                         priors or {}, priors_exact, log)
+        keep = again if len(again.cameras) > len(res.cameras) else res
+        keep.seconds = {k: res.seconds.get(k, 0.0) + again.seconds.get(k, 0.0) for k in res.seconds}
+        keep.log = res.log + again.log + [f"kept the {'rescue' if keep is again else 'first'} pass "
+                                          f"({len(keep.cameras)}/{len(image_names)} registered)"]
+        if log:
+            log(keep.log[-1])
+        return keep
 
 
 def _run_sfm(image_dir: Path, image_names: list[str], work_dir: Path, cfg: PosesConfig, priors: dict[int, Camera],
