@@ -7,6 +7,7 @@ Pixel conventions differ: COLMAP puts the centre of the top-left pixel at (0.5, 
 from __future__ import annotations
 
 import contextlib
+import shutil
 import sqlite3
 import time
 from dataclasses import dataclass, field, replace
@@ -271,7 +272,7 @@ def glog_level(level: int):
 
 def run_sfm(image_dir: str | Path, image_names: list[str], work_dir: str | Path, cfg: PosesConfig,
             priors: dict[int, Camera] | None = None, priors_exact: bool = True,
-            log: Callable[[str], None] | None = None) -> SfmResult:
+            log: Callable[[str], None] | None = None, reuse_db: str | Path | None = None) -> SfmResult:
     """Incremental SfM of `image_dir/<image_names[k]>`; view k is image_names[k].
 
     Args:
@@ -283,12 +284,14 @@ def run_sfm(image_dir: str | Path, image_names: list[str], work_dir: str | Path,
         priors_exact: the priors are calibrated (ground truth); only exact priors are held fixed
             under intrinsics_prior "fixed", approximate ones (EXIF focal) are always refined.
         log: called with each progress line (also stored in the result).
+        reuse_db: the database.db of an earlier run on the same images with the same `sift` options
+            (its features and raw matches are reused; cameras and verified geometries are redone).
     Returns:
         SfmResult of the reconstruction with the most registered images; `reason` says why
         views failed (or why there is no model at all).
     """
     with glog_level(cfg.colmap_log_level):
-        res = _run_sfm(Path(image_dir), image_names, Path(work_dir), cfg, priors or {}, priors_exact, log)
+        res = _run_sfm(Path(image_dir), image_names, Path(work_dir), cfg, priors or {}, priors_exact, log, reuse_db)
         if not (cfg.rescue and len(res.cameras) < len(image_names)):
             return res
         sift = replace(cfg.sift, peak_threshold=cfg.rescue_peak_threshold, guided_matching=cfg.rescue_guided_matching)
@@ -310,8 +313,37 @@ def run_sfm(image_dir: str | Path, image_names: list[str], work_dir: str | Path,
         return keep
 
 
+def reusable(db_path: Path, image_names: list[str], mode: "pycolmap.CameraMode") -> bool:
+    """Whether `db_path` holds features of exactly these images, with cameras shaped as `mode` wants."""
+    if not Path(db_path).is_file():
+        return False
+    db = pycolmap.Database.open(str(db_path))
+    try:
+        names = sorted(im.name for im in db.read_all_images())
+        n_cams = db.num_cameras()
+        n_kp = sum(db.exists_keypoints(im.image_id) for im in db.read_all_images())
+    finally:
+        db.close()
+    want = 1 if mode == pycolmap.CameraMode.SINGLE else len(image_names)
+    return names == sorted(image_names) and n_kp == len(image_names) and n_cams == want
+
+
+def reset_for_reuse(db_path: Path, model: str) -> None:
+    """Cameras back to COLMAP's default guess of `model` (focal 1.2 x the long side, centred principal
+    point, no prior) and verified geometries dropped, so matching only re-verifies the raw matches."""
+    db = pycolmap.Database.open(str(db_path))
+    try:
+        for cam in db.read_all_cameras():
+            fresh = pycolmap.Camera.create_from_model_name(cam.camera_id, model, 1.2 * max(cam.width, cam.height),
+                                                           cam.width, cam.height)
+            db.update_camera(fresh)
+        db.clear_two_view_geometries()
+    finally:
+        db.close()
+
+
 def _run_sfm(image_dir: Path, image_names: list[str], work_dir: Path, cfg: PosesConfig, priors: dict[int, Camera],
-             priors_exact: bool, log: Callable[[str], None] | None) -> SfmResult:
+             priors_exact: bool, log: Callable[[str], None] | None, reuse_db: str | Path | None = None) -> SfmResult:
     res = SfmResult(num_images=len(image_names))
 
     def say(msg: str) -> None:
@@ -336,9 +368,14 @@ def _run_sfm(image_dir: Path, image_names: list[str], work_dir: Path, cfg: Poses
             mode = pycolmap.CameraMode.PER_IMAGE
             say(f"camera_mode single -> per_image: {len(sizes)} image sizes, {len(distinct)} known intrinsics")
     t0 = time.perf_counter()
-    pycolmap.extract_features(db, image_dir, image_names=image_names, camera_mode=mode, reader_options=reader,
-                              extraction_options=extraction_options(cfg), device=pycolmap.Device.cpu)
-    canonical_ids(db, image_names)
+    if reuse_db is not None and reusable(Path(reuse_db), image_names, mode):
+        shutil.copy(reuse_db, db)
+        reset_for_reuse(db, model)
+        say(f"features and raw matches reused from {Path(reuse_db).parent.name}/; cameras reset to {model}")
+    else:
+        pycolmap.extract_features(db, image_dir, image_names=image_names, camera_mode=mode, reader_options=reader,
+                                  extraction_options=extraction_options(cfg), device=pycolmap.Device.cpu)
+        canonical_ids(db, image_names)
     t1 = time.perf_counter()
     if use_prior:
         n = _set_priors(db, image_names, priors, model)

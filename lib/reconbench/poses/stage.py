@@ -193,10 +193,12 @@ def process_scene(scene: Scene, cfg: PosesConfig, out_dir: Path) -> dict:
             gt = [c for c in scene.cameras() if c.source == "gt"]
             priors, exact = known_intrinsics(scene, gt) if cfg.intrinsics_prior != "none" else ({}, False)
             names = [p.name for p in scene.image_paths()]
-            res, crashed = _sfm(scene, names, cfg, priors, exact, lines)
-            metrics, pairs = scene_metrics(scene, res, gt, cfg)
-            if gt and cfg.uncalibrated:
-                metrics["uncalibrated"] = uncalibrated_metrics(scene, names, gt, cfg, priors, exact, metrics, lines)
+            with tempfile.TemporaryDirectory(prefix=f"poses-{scene.name}-") as work:
+                res, crashed = _sfm(scene, names, cfg, priors, exact, lines, Path(work) / "main")
+                metrics, pairs = scene_metrics(scene, res, gt, cfg)
+                if gt and cfg.uncalibrated:
+                    metrics["uncalibrated"] = uncalibrated_metrics(scene, names, gt, cfg, priors, exact, metrics,
+                                                                   lines, Path(work))
             if res.cameras:
                 write_cameras(tmp / "cameras.parquet", [res.cameras[k] for k in sorted(res.cameras)])
                 write_ply(tmp / "sparse.ply", res.points, res.colors)
@@ -223,28 +225,29 @@ UNCALIBRATED_KEYS = ("auc@5", "auc@10", "auc@20", "center_err_median_m", "regist
 
 
 def _sfm(scene: Scene, names: list[str], cfg: PosesConfig, priors: dict[int, Camera], exact: bool,
-         lines: list[str]) -> tuple[SfmResult, bool]:
-    """run_sfm in a scratch folder; a crash becomes a result with a reason (and crashed=True)."""
+         lines: list[str], work: Path, reuse_db: Path | None = None) -> tuple[SfmResult, bool]:
+    """run_sfm in the new scratch folder `work`; a crash becomes a result with a reason (and crashed=True)."""
     try:
-        with tempfile.TemporaryDirectory(prefix=f"poses-{scene.name}-") as work:
-            return run_sfm(scene.root / "images", names, work, cfg, priors, exact,
-                           log=lambda s: (lines.append(s), log.info("%s: %s", scene.name, s))), False
+        work.mkdir(parents=True)
+        return run_sfm(scene.root / "images", names, work, cfg, priors, exact,
+                       log=lambda s: (lines.append(s), log.info("%s: %s", scene.name, s)), reuse_db=reuse_db), False
     except Exception as e:  # pycolmap raises RuntimeError on unreadable images and the like
         log.exception("%s: SfM crashed", scene.name)
         return SfmResult(num_images=len(names), reason=f"SfM raised {type(e).__name__}: {e}"), True
 
 
 def uncalibrated_metrics(scene: Scene, names: list[str], gt: list[Camera], cfg: PosesConfig,
-                         priors: dict[int, Camera], exact: bool, metrics: dict, lines: list[str]) -> dict:
+                         priors: dict[int, Camera], exact: bool, metrics: dict, lines: list[str], work: Path) -> dict:
     """Scores of a run that does not see ground-truth K: {auc@5, auc@10, auc@20, center_err_median_m,
     registered_ratio, sec_per_image}. The main run's when it saw no exact intrinsics, else a second run
-    with EXIF focal priors only (self-calibration with the final BA of `sfm.refine_intrinsics`)."""
+    with EXIF focal priors only (self-calibration with the final BA of `sfm.refine_intrinsics`), reusing the
+    main run's features and raw matches (`work/main/database.db`)."""
     if not (priors and exact and cfg.intrinsics_prior != "none"):
         return {k: metrics.get(k) for k in UNCALIBRATED_KEYS + ("sec_per_image",)}
     u_priors = uncalibrated_priors(scene)
     u_cfg = dataclasses.replace(cfg, intrinsics_prior="focal" if u_priors else "none")
     lines.append(f"--- uncalibrated run (intrinsics_prior {u_cfg.intrinsics_prior}, ground-truth K not used)")
-    res, _ = _sfm(scene, names, u_cfg, u_priors, False, lines)
+    res, _ = _sfm(scene, names, u_cfg, u_priors, False, lines, work / "uncalibrated", work / "main" / "database.db")
     by_view = {c.view: c for c in gt}
     m, _ = score_cameras([by_view[k] for k in range(len(names))], [res.cameras.get(k) for k in range(len(names))])
     out = {k: m[k] for k in UNCALIBRATED_KEYS}
