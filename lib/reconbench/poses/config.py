@@ -18,6 +18,13 @@ class SiftConfig:
     max_num_features: int = 8192
     first_octave: int = -1              # -1 upsamples once, finding small-scale features
     peak_threshold: float = 0.0066667   # DoG contrast threshold (COLMAP's 0.02 / octave_resolution)
+    # Scenes whose images are larger than large_image_size (long side, as extracted) use these two
+    # instead: upsampling 1600 px images quadruples the pixels for features the full size already
+    # has; a lower threshold recovers their number. On fountain-P11 at 1600 px: 3x less SfM time,
+    # AUC@5 0.982 vs 0.981 (benchmarks/bench_poses.py).
+    large_image_size: int = 1000
+    large_first_octave: int = 0
+    large_peak_threshold: float = 0.004
     estimate_affine_shape: bool = False
     domain_size_pooling: bool = False
     max_ratio: float = 0.8              # Lowe ratio test

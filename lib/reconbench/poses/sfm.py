@@ -84,14 +84,17 @@ def to_camera(view: int, image_name: str, cam: "pycolmap.Camera", cam_from_world
                   dist=tuple(float(d) for d in dist), source="sfm")
 
 
-def extraction_options(cfg: PosesConfig) -> pycolmap.FeatureExtractionOptions:
+def extraction_options(cfg: PosesConfig, long_side: int = 0) -> pycolmap.FeatureExtractionOptions:
+    """SIFT extraction options for images whose long side is `long_side` px (0 = small): images above
+    sift.large_image_size (after the max_image_size downscale) get the large-image octave and threshold."""
     o = pycolmap.FeatureExtractionOptions()
     o.num_threads = cfg.num_threads
     o.max_image_size = cfg.sift.max_image_size
+    large = min(long_side, cfg.sift.max_image_size) > cfg.sift.large_image_size
     s = o.sift
     s.max_num_features = cfg.sift.max_num_features
-    s.first_octave = cfg.sift.first_octave
-    s.peak_threshold = cfg.sift.peak_threshold
+    s.first_octave = cfg.sift.large_first_octave if large else cfg.sift.first_octave
+    s.peak_threshold = cfg.sift.large_peak_threshold if large else cfg.sift.peak_threshold
     s.estimate_affine_shape = cfg.sift.estimate_affine_shape
     s.domain_size_pooling = cfg.sift.domain_size_pooling
     return o
@@ -294,7 +297,8 @@ def run_sfm(image_dir: str | Path, image_names: list[str], work_dir: str | Path,
         res = _run_sfm(Path(image_dir), image_names, Path(work_dir), cfg, priors or {}, priors_exact, log, reuse_db)
         if not (cfg.rescue and len(res.cameras) < len(image_names)):
             return res
-        sift = replace(cfg.sift, peak_threshold=cfg.rescue_peak_threshold, guided_matching=cfg.rescue_guided_matching)
+        sift = replace(cfg.sift, peak_threshold=cfg.rescue_peak_threshold, guided_matching=cfg.rescue_guided_matching,
+                       large_peak_threshold=min(cfg.sift.large_peak_threshold, cfg.rescue_peak_threshold))
         msg = (f"rescue pass: {len(res.cameras)}/{len(image_names)} registered; again with peak_threshold "
                f"{sift.peak_threshold}, guided matching {sift.guided_matching}")
         res.log.append(msg)
@@ -360,9 +364,9 @@ def _run_sfm(image_dir: Path, image_names: list[str], work_dir: Path, cfg: Poses
     reader.camera_model = model
     mode = {"auto": pycolmap.CameraMode.AUTO, "single": pycolmap.CameraMode.SINGLE,
             "per_image": pycolmap.CameraMode.PER_IMAGE}[cfg.camera_mode]
+    sizes = {Image.open(image_dir / n).size for n in image_names}
     if cfg.camera_mode == "single":
         # one shared camera needs one image size and one set of known intrinsics; else one camera each
-        sizes = {Image.open(image_dir / n).size for n in image_names}
         distinct = {tuple(np.round(_intrinsics_params(model, c), 3)) for c in priors.values()} if use_prior else set()
         if len(sizes) > 1 or len(distinct) > 1:
             mode = pycolmap.CameraMode.PER_IMAGE
@@ -373,9 +377,11 @@ def _run_sfm(image_dir: Path, image_names: list[str], work_dir: Path, cfg: Poses
         reset_for_reuse(db, model)
         say(f"features and raw matches reused from {Path(reuse_db).parent.name}/; cameras reset to {model}")
     else:
+        ex = extraction_options(cfg, max(max(sz) for sz in sizes))
         pycolmap.extract_features(db, image_dir, image_names=image_names, camera_mode=mode, reader_options=reader,
-                                  extraction_options=extraction_options(cfg), device=pycolmap.Device.cpu)
+                                  extraction_options=ex, device=pycolmap.Device.cpu)
         canonical_ids(db, image_names)
+        say(f"SIFT first_octave {ex.sift.first_octave}, peak_threshold {ex.sift.peak_threshold:g}")
     t1 = time.perf_counter()
     if use_prior:
         n = _set_priors(db, image_names, priors, model)

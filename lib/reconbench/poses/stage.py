@@ -38,7 +38,7 @@ from reconbench.scene import Camera, Scene, list_scenes, write_cameras
 log = logging.getLogger("reconbench.poses")
 
 # Bump when a change here alters results, so cached scene results are recomputed.
-RESULT_VERSION = 4
+RESULT_VERSION = 5
 
 
 class PosesStageError(RuntimeError):
