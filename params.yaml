@@ -56,8 +56,11 @@ poses:
   sequential_overlap: 10
   camera_model: SIMPLE_RADIAL
   camera_mode: single
-  intrinsics_prior: fixed       # ground-truth (calibrated) K held fixed; EXIF focal is a refined prior; "none" = plain SfM
-  min_registered_ratio: 0.5     # the stage fails if registered/total views over GT scenes falls below this
+  intrinsics_prior: fixed       # ground-truth or user-calibrated K held fixed; EXIF focal is a refined prior; "none" = plain SfM
+  final_ba: true                # self-calibrated models: a last global BA of the shared intrinsics, principal point included
+  uncalibrated: true            # GT scenes are also scored by a run that does not see GT K (poses.json "uncalibrated")
+  rescue: true                  # a scene leaving views unregistered is rerun with a lower SIFT threshold + guided matching
+  min_registered_ratio: 0.5     # the stage fails if any GT scene registers a smaller share of its views
   min_images: 3
   abs_pose_min_num_inliers: 15  # COLMAP's 30 leaves 3 templeSparseRing views unregistered
   num_threads: -1
