@@ -77,6 +77,9 @@ def test_synthetic_ring_registers_and_scores(ring_run):
     assert f"element vertex {m['num_points']}" in header and "property uchar red" in header
     assert "kept model: 6/6 registered" in (out / "log.txt").read_text()
     assert check_registration(metrics, PosesConfig(intrinsics_prior="none")) == 1.0
+    # this run saw no ground-truth K, so it is its own uncalibrated run
+    assert m["uncalibrated"] == {k: m[k] for k in ("auc@5", "auc@10", "auc@20", "center_err_median_m",
+                                                   "registered_ratio", "sec_per_image")}
 
 
 def test_cache_reuses_unchanged_scenes_and_recomputes_changed(ring_run, tmp_path):
@@ -159,6 +162,8 @@ def test_report_section_writes_figures(ring_run, tmp_path):
     root, metrics = ring_run
     md = section(metrics, root / "out", tmp_path / "figs")
     assert "| ring6 | ok | 6/6 |" in md
+    u = metrics["scenes"]["ring6"]["uncalibrated"]
+    assert f"| {u['auc@5']:.3f} / {u['center_err_median_m'] * 1000:.1f} |" in md
     assert "(published)" in md and "published, RealEstate10K/ACID, other data" in md
     assert "figures/poses/cameras_ring6.png" in md and "figures/poses/pair_errors.png" in md
     for f in ("cameras_ring6.png", "pair_errors.png"):

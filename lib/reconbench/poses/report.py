@@ -29,16 +29,22 @@ def _fmt(v, scale: float = 1.0, digits: int = 3) -> str:
 
 def metrics_table(metrics: dict) -> list[str]:
     rows = ["| scene | status | registered | AUC@5 | AUC@10 | AUC@20 | centre err median (mm) | max (mm) | "
-            "median / extent | reproj (px) | s / image | note |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+            "median / extent | reproj (px) | s / image | uncalibrated AUC@5 / centre err (mm) | note |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, m in sorted(metrics.get("scenes", {}).items()):
         reg = f"{m['num_registered']}/{m['num_images']}" if "num_registered" in m else "n/a"
         rows.append(f"| {name} | {m.get('status', '?')} | {reg} | {_fmt(m.get('auc@5'))} | {_fmt(m.get('auc@10'))} | "
                     f"{_fmt(m.get('auc@20'))} | {_fmt(m.get('center_err_median_m'), 1000, 1)} | "
                     f"{_fmt(m.get('center_err_max_m'), 1000, 1)} | {_fmt(m.get('center_err_rel'), 1, 5)} | "
                     f"{_fmt(m.get('reproj_err_px'), 1, 2)} | {_fmt(m.get('sec_per_image'), 1, 1)} | "
-                    f"{m.get('reason', '').replace('|', '/')} |")
+                    f"{_uncalibrated(m.get('uncalibrated'))} | {m.get('reason', '').replace('|', '/')} |")
     return rows
+
+
+def _uncalibrated(u: dict | None) -> str:
+    if not u:
+        return "n/a"
+    return f"{_fmt(u.get('auc@5'))} / {_fmt(u.get('center_err_median_m'), 1000, 1)}"
 
 
 def published_rows(path: Path = PUBLISHED) -> list[str]:
@@ -124,7 +130,8 @@ def section(metrics: dict, poses_root: Path, fig_dir: Path) -> str:
            "the translation-direction angle; pairs with an unregistered view count as failures); camera-centre "
            "error after a Sim(3) Umeyama alignment of the registered centres onto ground truth (extent = largest "
            "distance between two ground-truth centres); mean reprojection error of the sparse model; wall seconds "
-           "of feature extraction, matching and mapping per image.", "",
+           "of feature extraction, matching and mapping per image. \"uncalibrated\": the same scene run without "
+           "ground-truth K (self-calibration with a final bundle adjustment of the shared intrinsics).", "",
            *metrics_table(metrics), "",
            "Reference (two-view relative pose from the seed documents, measured on other data, not a target):", "",
            *published_rows(), ""]
