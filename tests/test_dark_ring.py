@@ -36,3 +36,17 @@ def test_dark_ring_registers_with_accurate_poses(dark_ring):
     assert m["num_registered"] >= 15 and m["status"] == "ok"
     assert m["auc@20"] >= 0.9 and m["auc@5"] >= 0.8
     assert m["center_err_median_m"] < 0.005  # object 0.1 m across, ring radius 0.35 m
+
+
+def test_dark_ring_is_an_ingest_kind(tmp_path):
+    from reconbench.config import from_dict
+    from reconbench.ingest import IngestConfig, run_ingest
+    from reconbench.scene import Scene
+
+    cfg = from_dict(IngestConfig, {"sources": [{"name": "dr", "kind": "synthetic_dark_ring",
+                                                "options": {"n_views": 3, "width": 64, "height": 48}}]}, "ingest")
+    assert run_ingest(cfg, tmp_path / "scenes", seed=0, repo_root=tmp_path) == ["dr"]
+    scene = Scene.open(tmp_path / "scenes" / "dr")
+    assert len(scene.image_paths()) == 3 and len(scene.cameras()) == 3 and scene.info.has_gt_cameras
+    depth = scene.load_depth(0)  # the object at about the ring radius, NaN on the background
+    assert np.isnan(depth).any() and 0.25 < np.nanmedian(depth) < 0.35
