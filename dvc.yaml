@@ -37,6 +37,7 @@ stages:
       - lib/reconbench/pipeline.py
       - lib/reconbench/tracking.py
       - lib/reconbench/depcheck.py
+      - lib/reconbench/families/__init__.py      # the params check lists the registered families
       - lib/reconbench/ingest
       - lib/reconbench/synthetic
       - lib/reconbench/scene.py
@@ -63,10 +64,11 @@ stages:
       - lib/reconbench/tracking.py
       - lib/reconbench/depcheck.py
       - lib/reconbench/scene.py
+      - lib/reconbench/geometry.py
+      - lib/reconbench/families/__init__.py
       - lib/reconbench/poses
       - lib/reconbench/metrics/__init__.py
       - lib/reconbench/metrics/poses.py
-      - lib/reconbench/geometry.py
       - data/scenes
     params:
       - profile
@@ -152,6 +154,10 @@ stages:
         - ${item.train_extra}
         - lib/reconbench/training/loop.py
         - lib/reconbench/geometry.py
+        - ${item.data_extra}
+        - lib/reconbench/synthetic/__init__.py      # the family configs embed their generators' configs
+        - lib/reconbench/synthetic/ring_scene.py
+        - lib/reconbench/synthetic/tabletop.py
         - data/datasets/${key}
       params:
         - profile

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -543,12 +543,81 @@ def read_tree_geometry(scene_dir: Path) -> Tree:
     return Tree(info.name, info.extra["species"], info.extra["flushes"], sk, v[:nbv], bark_f, v[nbv:], leaf_f)
 
 
+# ----------------------------------------------------------------------------- generator and camera-ring configs
+
+SPECIES = ("olive", "maple", "walnut", "pine", "linden")
+
+
+@dataclass
+class TreeGenConfig:
+    """Procedural trees (reconbench.synthetic.trees), in place of the seed's Blender/Grove plugin.
+
+    n_trees:       trees generated (split by tree into train/val/test by the dataset stage)
+    species:       presets used, cycled over trees so every species is equally represented
+    flushes:       [min, max] growth flushes per tree (seed: 3-7), drawn uniformly per tree
+    prune_height:  lateral branches starting below this share of the tree height are removed (seed: 0.4)
+    scale:         the tree's largest extent (height or crown diameter) in the unit cube (seed: 0.6)
+    bark_sides:    sides of each tapered-cylinder segment of the bark mesh
+    leaf_density:  multiplier on the species' leaves per outer-twig node (1 = the preset's foliage)
+    max_segments:  cap on skeleton segments per tree (keeps meshes and voxelisation bounded)
+    seed_offset:   added to the global seed, so a second tree set can be drawn without changing `seed`
+    """
+
+    n_trees: int = 150
+    species: list[str] = field(default_factory=lambda: list(SPECIES))
+    flushes: list[int] = field(default_factory=lambda: [3, 7])
+    prune_height: float = 0.4
+    scale: float = 0.6
+    bark_sides: int = 6
+    leaf_density: float = 1.0
+    max_segments: int = 2500
+    seed_offset: int = 0
+
+    def __post_init__(self) -> None:
+        bad = sorted(set(self.species) - set(SPECIES))
+        if bad or not self.species:
+            raise ValueError(f"species {bad or self.species} unknown/empty; valid species: {list(SPECIES)}")
+        if len(self.flushes) != 2 or not 1 <= self.flushes[0] <= self.flushes[1]:
+            raise ValueError(f"flushes must be [min, max] with 1 <= min <= max, got {self.flushes}")
+        if not 0 < self.scale <= 1:
+            raise ValueError(f"scale must be in (0, 1] so the tree fits the unit cube, got {self.scale}")
+        if not 0 <= self.prune_height < 1:
+            raise ValueError(f"prune_height must be in [0, 1), got {self.prune_height}")
+        if self.n_trees < 1 or self.bark_sides < 3:
+            raise ValueError(f"n_trees must be >= 1 and bark_sides >= 3 (got {self.n_trees}, {self.bark_sides})")
+
+
+@dataclass
+class RenderConfig:
+    """Camera ring around the tree (seed: 24 views, 15 degrees apart, 1.5 m, 90 degree FOV).
+
+    image_size: square render size in pixels for the scene images written by ingest and for the
+                depth image the D3D input is carved from (high enough that every voxel is hit by
+                several rays; the D2D network input is resized to `data.image_size`)
+    light:      direction the light comes from (world, z up) for the Lambert shading of the RGB images
+    """
+
+    n_views: int = 24
+    view_step_deg: float = 15.0
+    distance: float = 1.5
+    fov_deg: float = 90.0
+    image_size: int = 128
+    light: list[float] = field(default_factory=lambda: [0.4, -0.6, 0.7])
+
+    def __post_init__(self) -> None:
+        if self.n_views < 1 or self.image_size < 8:
+            raise ValueError(f"n_views must be >= 1 and image_size >= 8 (got {self.n_views}, {self.image_size})")
+        if not 10 <= self.fov_deg < 170 or self.distance <= 0.9:
+            raise ValueError(f"fov_deg must be in [10, 170) and distance > 0.9 (outside the unit cube), "
+                             f"got {self.fov_deg}, {self.distance}")
+
+
+
 # ----------------------------------------------------------------------------- ingest
 
 def ingest(src, scenes_root: Path, ctx) -> list[str]:
     """Ingest kind `synthetic_trees`: one canonical scene per tree (see the module docstring)."""
     from reconbench.config import from_dict
-    from reconbench.families.volumetric.config import RenderConfig, TreeGenConfig
 
     opts = src.options or {}
     unknown = sorted(set(opts) - {"trees", "render"})
