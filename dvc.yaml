@@ -1,5 +1,6 @@
-# The pipeline graph: the only place stages are wired. Every stage is `python stages/<name>.py`
-# (the venv's python: run through `reconbench run`, `make repro`, or with .venv/bin on PATH).
+# The pipeline graph: the only place stages are wired. Every stage is `scripts/python stages/<name>.py`
+# (scripts/python finds the venv's python: activated venv, the repo's .venv, or PATH; so plain
+# `dvc repro` in an activated venv and `.venv/bin/dvc repro` both work).
 # Each stage depends on its own params section in the active profile AND in every profile, so a
 # change to any profile's section re-runs only that stage (DVC cannot follow the `profile:` switch).
 # Deps are the files each stage imports or reads, no more (tests/test_stage_deps.py and the end-to-end test
@@ -16,7 +17,7 @@ vars:
         data_extra: lib/reconbench/synthetic/trees.py
         model_extra: lib/reconbench/families/volumetric/models.py
         train_extra: lib/reconbench/metrics
-        eval_extra: lib/reconbench/families/volumetric/report.py        # evaluate draws the figures
+        eval_extra: lib/reconbench/families/volumetric/figures.py       # evaluate draws the figures
         eval_extra2: lib/reconbench/synthetic/trees.py
       mvs:
         data_extra: lib/reconbench/families/mvs/fusion.py
@@ -27,7 +28,7 @@ vars:
 
 stages:
   ingest:
-    cmd: python stages/ingest.py
+    cmd: scripts/python stages/ingest.py
     deps:
       - stages/ingest.py
       - lib/reconbench/__init__.py
@@ -51,7 +52,7 @@ stages:
           persist: true
 
   poses:
-    cmd: python stages/poses.py
+    cmd: scripts/python stages/poses.py
     deps:
       - stages/poses.py
       - lib/reconbench/__init__.py
@@ -83,7 +84,7 @@ stages:
   dataset:
     foreach: ${family_code}
     do:
-      cmd: python stages/family.py dataset ${key}
+      cmd: scripts/python stages/family.py dataset ${key}
       deps:
         - lib/reconbench/__init__.py
         - lib/reconbench/atomic.py
@@ -124,7 +125,7 @@ stages:
   train:
     foreach: ${family_code}
     do:
-      cmd: python stages/family.py train ${key}
+      cmd: scripts/python stages/family.py train ${key}
       deps:
         - lib/reconbench/__init__.py
         - lib/reconbench/atomic.py
@@ -164,7 +165,7 @@ stages:
   evaluate:
     foreach: ${family_code}
     do:
-      cmd: python stages/family.py evaluate ${key}
+      cmd: scripts/python stages/family.py evaluate ${key}
       deps:
         - lib/reconbench/__init__.py
         - lib/reconbench/atomic.py
@@ -217,7 +218,7 @@ stages:
             persist: true
 
   report:
-    cmd: python stages/report.py
+    cmd: scripts/python stages/report.py
     deps:
       - stages/report.py
       - lib/reconbench/__init__.py
