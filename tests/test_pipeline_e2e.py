@@ -47,8 +47,9 @@ def test_repro_writes_report_and_metrics(repro):
     assert "<table>" in html and "data:image/png;base64," in html and "http" not in html.split("<body>")[0]
     poses = json.loads((root / "reports" / "metrics" / "poses.json").read_text())
     assert poses["scenes"], poses
-    scene, m = next(iter(poses["scenes"].items()))
-    assert 0.0 <= m["registered_ratio"] <= 1.0 and "auc@5" in m
+    # the tiny ring (24 rendered views, 15 degrees apart) registers completely with the tiny SIFT settings
+    ring = poses["scenes"]["ring"]
+    assert ring["status"] == "ok" and ring["registered_ratio"] == 1.0 and ring["num_registered"] == 24, ring
 
 
 def _numeric_leaves(d, prefix=""):
