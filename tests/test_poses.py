@@ -1,5 +1,6 @@
 """The poses stage: real SfM runs on tiny scenes, failure reasons, skipping, caching, config, report."""
 
+import dataclasses
 import json
 import shutil
 from pathlib import Path
@@ -111,7 +112,9 @@ def test_unregistrable_scenes_fail_with_reason_and_do_not_stop_others(tmp_path):
     assert m["a_blank"]["status"] == "failed" and "no SIFT features" in m["a_blank"]["reason"]
     assert m["b_noise"]["status"] == "failed" and "verified matches" in m["b_noise"]["reason"]
     assert m["a_blank"]["registered_ratio"] == 0.0
-    assert m["c_two"] == {"status": "skipped", "reason": m["c_two"]["reason"], "num_images": 2, "overhead_s": pytest.approx(0, abs=5)}
+    assert set(m["c_two"]) == {"status", "reason", "num_images", "overhead_s"}
+    assert m["c_two"]["status"] == "skipped" and m["c_two"]["num_images"] == 2
+    assert isinstance(m["c_two"]["overhead_s"], float) and m["c_two"]["overhead_s"] >= 0   # a measured figure, not a bound
     assert "at least 3" in m["c_two"]["reason"]
     assert "d_off" not in m  # run_sfm: false scenes are left out of the metrics
     assert m["e_ring"]["status"] == "ok"
@@ -150,8 +153,17 @@ def test_repo_params_profiles_are_valid():
     from reconbench.config import REPO_ROOT, load_raw, resolve
 
     raw = load_raw(REPO_ROOT / "params.yaml")
-    for profile in ("default", "tiny", "large"):
-        from_dict(PosesConfig, resolve(raw, profile)["poses"], f"poses[{profile}]")
+    cfgs = {p: from_dict(PosesConfig, resolve(raw, p)["poses"], f"poses[{p}]") for p in ("default", "tiny", "large")}
+    base = dataclasses.asdict(cfgs["default"])
+    for profile, cfg in cfgs.items():
+        # every value a profile sets reaches its typed config; everything else keeps the base value
+        override = raw["profiles"][profile].get("poses") or {}
+        for key, value in dataclasses.asdict(cfg).items():
+            want = override.get(key, base[key])
+            if isinstance(value, dict):
+                want = {**base[key], **(override.get(key) or {})}
+            assert value == want, (profile, key, value, want)
+    assert cfgs["tiny"].sift.max_num_features < cfgs["default"].sift.max_num_features   # tiny is smaller
 
 
 def test_report_section_writes_figures(ring_run, tmp_path):

@@ -62,22 +62,28 @@ def test_resume_after_crash_matches_uninterrupted_run(tmp_path):
     assert torch.allclose(model2.weight, ref.weight, atol=1e-6)
 
 
-def test_rerun_of_a_finished_run_reports_the_whole_training(tmp_path):
-    import time
+def test_rerun_of_a_finished_run_reports_the_whole_training(tmp_path, monkeypatch):
+    from types import SimpleNamespace
+
+    from reconbench.training import loop
 
     _, sample, loss_fn = _problem()
     cfg = TrainConfig(steps=30, batch_size=8, lr=0.01, checkpoint_every=10, val_every=1000, log_every=5)
+    # a fake clock that advances 0.01 s per batch drawn: the loop's timing becomes exact, no wall time involved
+    clock = SimpleNamespace(now=0.0)
+    monkeypatch.setattr(loop, "time", SimpleNamespace(perf_counter=lambda: clock.now))
 
-    def slow_sample(rng, n):
-        time.sleep(0.01)     # >= 0.3 s of training in all
+    def timed_sample(rng, n):
+        clock.now += 0.01
         return sample(rng, n)
 
-    first = train("lin", torch.nn.Linear(2, 1, bias=False), loss_fn, slow_sample, cfg, tmp_path, progress=False)
-    again = train("lin", torch.nn.Linear(2, 1, bias=False), loss_fn, slow_sample, cfg, tmp_path, progress=False)
-    assert again.resumed_from == 30 and first.seconds >= 0.3
-    assert first.seconds <= again.seconds < first.seconds + 0.2      # not this call's ~0 s
+    first = train("lin", torch.nn.Linear(2, 1, bias=False), loss_fn, timed_sample, cfg, tmp_path, progress=False)
+    assert first.resumed_from == 0 and first.seconds == pytest.approx(0.3)
+    again = train("lin", torch.nn.Linear(2, 1, bias=False), loss_fn, timed_sample, cfg, tmp_path, progress=False)
+    assert clock.now == pytest.approx(0.3)                     # the rerun drew no batch ...
+    assert again.resumed_from == 30 and again.seconds == first.seconds   # ... and reports the first call's time
     assert again.final_loss == first.final_loss and np.isfinite(again.final_loss)
-    assert again.samples_per_sec == pytest.approx(30 * 8 / again.seconds)
+    assert again.samples_per_sec == pytest.approx(30 * 8 / 0.3)
 
 
 def test_nan_loss_stops_with_message(tmp_path):
