@@ -33,6 +33,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from reconbench.families.base import jsonable
+
 
 def rss_peak_mb() -> float:
     """This process's resident-set high-water mark in MiB.
@@ -137,7 +139,7 @@ def _subprocess(model_name: str, options: dict | None, H: int, W: int, V: int, r
 
 def measure_run(run, H: int, W: int, V: int, runs: int = 3, threads: int = 1) -> dict[str, Any]:
     """`measure_in_subprocess` for a ModelRunConfig (the evaluate stage's sec_per_view, peak_mem_mb)."""
-    return measure_in_subprocess(run.model, dict(run.options), H, W, V, runs=runs, threads=threads)
+    return measure_in_subprocess(run.model, jsonable(run.options), H, W, V, runs=runs, threads=threads)
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -278,10 +278,10 @@ def evaluate_all(cfg: MVSConfig, ctx, progress: bool = True, bench: bool = True)
             res.update(sec_per_view=b["sec_per_view"], peak_mem_mb=b["peak_mem_mb"],
                        forward_mem_mb=b["forward_mem_mb"], bench={k: b[k] for k in ("height", "width", "views",
                                                                                      "threads", "parameters")})
-            if run.model == "mvsnet" and run.options.get("feature_scale", 4) != 1:
+            if run.model == "mvsnet" and run.options.feature_scale != 1:
                 # "equal final resolution" (the seed's CasMVSNet claim): the same MVSNet with its cost
                 # volume at full resolution, as CasMVSNet's last stage; weights do not change time or memory
-                full = dataclasses.replace(run, options={**run.options, "feature_scale": 1})
+                full = dataclasses.replace(run, options=dataclasses.replace(run.options, feature_scale=1))
                 f = measure_run(full, ec.bench_height, ec.bench_width, cfg.data.n_src + 1, runs=ec.bench_runs,
                                 threads=ec.bench_threads)
                 res["full_res_bench"] = {k: f[k] for k in ("sec_per_view", "peak_mem_mb", "forward_mem_mb")}
