@@ -63,7 +63,7 @@ class Trained:
     prediction: np.ndarray     # its prediction on the tiny data, right after training
 
 
-_TRAINED: dict[tuple[str, str], Trained] = {}
+_TRAINED: dict[tuple[Path, str, str], Trained] = {}
 
 
 @pytest.fixture(scope="module")
@@ -73,7 +73,7 @@ def runs_root(tmp_path_factory) -> Path:
 
 def trained(family: str, name: str, root: Path) -> Trained:
     """Train the tiny run of one model once per test session (the reload tests reuse it)."""
-    key = (family, name)
+    key = (root, family, name)
     if key not in _TRAINED:
         fx, spec = fixture_of(family), family_module(family, "registry").MODELS[name]
         run, data = fx.run(spec), tiny_data(family)
