@@ -1,17 +1,31 @@
 """Crash-safe output writing: write to a temporary sibling, then rename into place.
 
 A crash mid-write leaves the previous output untouched (or nothing), never a half file.
+
+Temp paths carry their writer: `.<name>.tmp.<pid>-<start>.<random>` (files keep their suffix) and, while a
+directory is being swapped, `.<name>.old.<pid>-<start>`, where `<pid>-<start>` is the writing process's id and
+start time (`procs.process_tag`). `sweep_stale(paths)` removes those whose writer is gone (a `kill -9`, OOM,
+power loss); the stage wiring calls it on a stage's outputs before the stage runs. A `.old.` left where its
+target is missing is the last good output (the crash fell between the two renames) and is moved back.
 """
 
 from __future__ import annotations
 
 import contextlib
 import json
+import logging
 import os
+import re
 import shutil
 import tempfile
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Iterable, Iterator
+
+from reconbench.procs import is_alive, process_tag
+
+log = logging.getLogger("reconbench.atomic")
+# .<base>.(tmp|old).<pid>-<start>[.<random><suffix>]; <random> (from tempfile) has no dots
+TEMP_NAME = re.compile(r"^\.(?P<base>.+)\.(?P<kind>tmp|old)\.(?P<pid>\d+)-(?P<start>\d+)(?:\.[^.]*(?:\..*)?)?$")
 
 
 @contextlib.contextmanager
@@ -23,7 +37,8 @@ def atomic_path(target: str | os.PathLike, suffix: str = "") -> Iterator[Path]:
     """
     target = Path(target)
     target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=suffix or target.suffix, dir=target.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.tmp.{process_tag()}.", suffix=suffix or target.suffix,
+                               dir=target.parent)
     os.close(fd)
     tmp_path = Path(tmp)
     try:
@@ -43,7 +58,7 @@ def atomic_dir(target: str | os.PathLike) -> Iterator[Path]:
     """
     target = Path(target)
     target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp.", dir=target.parent))
+    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp.{process_tag()}.", dir=target.parent))
     try:
         yield tmp
     except BaseException:
@@ -51,13 +66,74 @@ def atomic_dir(target: str | os.PathLike) -> Iterator[Path]:
         raise
     old = None
     if target.exists():
-        old = target.parent / f".{target.name}.old.{os.getpid()}"
+        old = target.parent / f".{target.name}.old.{process_tag()}"
         if old.exists():
             shutil.rmtree(old)
         os.replace(target, old)
     os.replace(tmp, target)
     if old is not None:
         shutil.rmtree(old, ignore_errors=True)
+
+
+@contextlib.contextmanager
+def scratch_dir(near: str | os.PathLike) -> Iterator[Path]:
+    """Yield an empty working directory beside `near` (same temp naming, so a crash leaves nothing that
+    `sweep_stale([near])` will not remove); it is deleted when the block ends."""
+    near = Path(near)
+    near.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{near.name}.tmp.{process_tag()}.", dir=near.parent))
+    try:
+        yield tmp
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def stale_writer(name: str) -> tuple[str, str] | None:
+    """(base name, "tmp"|"old") if `name` is a temp name whose writing process is gone, else None."""
+    m = TEMP_NAME.match(name)
+    if not m or is_alive(int(m["pid"]), int(m["start"]) or None):
+        return None
+    return m["base"], m["kind"]
+
+
+def _remove(p: Path) -> None:
+    if p.is_dir() and not p.is_symlink():
+        shutil.rmtree(p, ignore_errors=True)
+    else:
+        p.unlink(missing_ok=True)
+
+
+def _sweep_folder(folder: Path, only_base: str | None, removed: list[Path]) -> None:
+    try:
+        entries = sorted(folder.iterdir())
+    except (FileNotFoundError, NotADirectoryError):
+        return
+    for p in entries:
+        stale = stale_writer(p.name)
+        if stale is None or (only_base is not None and stale[0] != only_base):
+            continue
+        target = folder / stale[0]
+        if stale[1] == "old" and not target.exists():
+            os.replace(p, target)
+            log.warning("restored %s from %s (a crash fell between swapping it)", target, p.name)
+            continue
+        _remove(p)
+        removed.append(p)
+
+
+def sweep_stale(paths: Iterable[str | os.PathLike]) -> list[Path]:
+    """Remove temp siblings of each output in `paths`, and temp entries anywhere inside an output folder,
+    whose writer is gone. Temps of live writers (a concurrent run) are kept. Returns what was removed."""
+    removed: list[Path] = []
+    for out in map(Path, paths):
+        _sweep_folder(out.parent, out.name, removed)
+        if out.is_dir() and not out.is_symlink():
+            for folder, dirs, _files in os.walk(out):
+                _sweep_folder(Path(folder), None, removed)
+                dirs[:] = [d for d in dirs if (Path(folder) / d).exists() and not TEMP_NAME.match(d)]
+    for p in removed:
+        log.info("removed %s (left by a process that is gone)", p)
+    return removed
 
 
 def write_json(path: str | os.PathLike, obj: Any) -> None:

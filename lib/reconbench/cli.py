@@ -13,7 +13,6 @@ import argparse
 import json
 import os
 import re
-import subprocess
 import sys
 import time
 import uuid
@@ -57,7 +56,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         rc = 0
     else:
         cmd = [str(Path(sys.executable).with_name("dvc")), "repro"] + (["--force"] if args.force else [])
-        rc = subprocess.call(cmd, cwd=root, env=env)
+        from reconbench.procs import run_group
+
+        rc = run_group(cmd, cwd=root, env=env)  # own process group; SIGTERM/SIGINT reach dvc and its stage
     dt = time.perf_counter() - t0
     print(f"[reconbench] pipeline {'finished' if rc == 0 else 'FAILED'} in {dt / 60:.1f} min "
           f"(pipeline_id {env['RECONBENCH_PIPELINE_ID']})")
@@ -114,7 +115,9 @@ def cmd_ingest(args: argparse.Namespace) -> int:
     print(f"[reconbench] added source {name!r} (kind {kind}) -> params.yaml ingest.sources")
     if args.no_run:
         return 0
-    rc = subprocess.call([str(Path(sys.executable).with_name("dvc")), "repro", "poses"], cwd=root, env=_env(root))
+    from reconbench.procs import run_group
+
+    rc = run_group([str(Path(sys.executable).with_name("dvc")), "repro", "poses"], cwd=root, env=_env(root))
     if rc != 0:
         return rc
     metrics = json.loads((root / "reports" / "metrics" / "poses.json").read_text())["scenes"]

@@ -10,7 +10,6 @@ schedule (`flow.cron` in params.yaml).
 from __future__ import annotations
 
 import os
-import subprocess
 import sys
 import uuid
 from dataclasses import dataclass
@@ -51,15 +50,17 @@ def run_dvc_stage(stage: str, root: Path, pipeline_id: str, echo=print) -> None:
     """`dvc repro -s <stage>` with its output streamed line by line; raises on a non-zero exit."""
     env = dict(os.environ, RECONBENCH_PIPELINE_ID=pipeline_id)
     env["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{env.get('PATH', '')}"
-    proc = subprocess.Popen([dvc_bin(), "repro", "-s", stage], cwd=root, env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True, bufsize=1)
-    assert proc.stdout is not None
-    for line in proc.stdout:
-        line = line.rstrip()
-        if line:
-            echo(f"[{stage}] {line}")
-    if proc.wait() != 0:
-        raise RuntimeError(f"DVC stage {stage!r} failed with exit code {proc.returncode}; see its log above")
+    from reconbench.procs import run_group
+
+    def emit(line: str) -> None:
+        if line.strip():
+            echo(f"[{stage}] {line.rstrip()}")
+
+    # own process group: SIGTERM/SIGINT of the flow reach dvc and its stage, and this returns only once they
+    # have stopped (then raises procs.Interrupted, which Prefect does not retry)
+    rc = run_group([dvc_bin(), "repro", "-s", stage], cwd=root, env=env, on_line=emit)
+    if rc != 0:
+        raise RuntimeError(f"DVC stage {stage!r} failed with exit code {rc}; see its log above")
 
 
 def _make_flow():

@@ -4,6 +4,10 @@ A stage script does: `with stage("poses") as s: cfg = s.section(PosesConfig, "po
 `stage` loads params.yaml once (profile applied), configures logging, opens the MLflow run, and turns the
 project's own input errors (ConfigError, SceneError, ...) into a one-line message and exit code 2 instead
 of a traceback, after marking the MLflow run FAILED.
+
+Before the body runs, a crashed earlier run is cleaned up: temp files/folders that a dead process left
+beside or inside this stage's outputs (dvc.yaml `outs` and `metrics`) are removed (`atomic.sweep_stale`), and
+its MLflow runs left RUNNING are ended as KILLED (`tracking.end_orphaned_runs`).
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ from pathlib import Path
 from typing import Any, Iterator, TypeVar
 
 from reconbench import config
+from reconbench.atomic import sweep_stale
 from reconbench.tracking import Tracker, stage_run
 
 T = TypeVar("T")
@@ -55,6 +60,27 @@ def is_user_error(e: BaseException) -> bool:
     return isinstance(e, (ValueError, TrainingError)) and type(e).__module__.startswith("reconbench")
 
 
+def stage_outs(root: Path, name: str) -> list[Path]:
+    """The outputs (dvc.yaml `outs`, `metrics`, `plots`) of stage `name` ("train@mvs" expands the `foreach`
+    stage `train` for item "mvs"); [] if dvc.yaml does not define it."""
+    import yaml
+
+    path = root / "dvc.yaml"
+    if not path.is_file():
+        return []
+    base, _, item = name.partition("@")
+    spec = (yaml.safe_load(path.read_text()) or {}).get("stages", {}).get(base)
+    if not isinstance(spec, dict):
+        return []
+    spec = spec.get("do", spec) if item else spec
+    outs = []
+    for key in ("outs", "metrics", "plots"):
+        for entry in spec.get(key) or []:
+            for out in ([entry] if isinstance(entry, str) else list(entry)):
+                outs.append(root / str(out).replace("${item}", item))
+    return outs
+
+
 @contextlib.contextmanager
 def stage(name: str, root: Path | None = None) -> Iterator[StageEnv]:
     root = Path(root or os.environ.get("RECONBENCH_ROOT") or Path.cwd()).resolve()
@@ -66,6 +92,7 @@ def stage(name: str, root: Path | None = None) -> Iterator[StageEnv]:
         print(f"[{name}] error: {e}", file=sys.stderr)
         sys.exit(2)
     env = StageEnv(name, root, params)
+    sweep_stale(stage_outs(root, name))
     # A stage killed by SIGTERM (Prefect cancel, `kill`, CI timeout) unwinds like an exception, so its
     # MLflow run is marked FAILED and temporary outputs are cleaned up instead of left half-written.
     signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(128 + signum))

@@ -9,6 +9,12 @@ Find them with `mlflow.search_runs(filter_string="tags.pipeline_id = '<id>'")`.
 
 The store defaults to SQLite in the repo root (`sqlite:///mlflow.db`), overridable by `MLFLOW_TRACKING_URI`.
 A stage that raises marks its run FAILED and re-raises.
+
+A stage killed outright (`kill -9`, OOM) cannot end its run, so each run also carries `pid`, `pid_start` and
+`host` tags, and when a stage starts, `end_orphaned_runs` ends the runs of that stage still RUNNING whose
+process is gone (same host; PID not alive, or alive with another start time, i.e. reused) as KILLED, tagged
+`killed_reason`; their RUNNING child runs (`mlflow.parentRunId`) go with them. Runs from another host, or
+without these tags, are left alone: their process cannot be checked from here.
 """
 
 from __future__ import annotations
@@ -17,6 +23,7 @@ import contextlib
 import hashlib
 import logging
 import os
+import socket
 import subprocess
 import time
 import uuid
@@ -24,6 +31,7 @@ from pathlib import Path
 from typing import Any, Iterator
 
 from reconbench.config import REPO_ROOT, flatten, params_hash
+from reconbench.procs import is_alive, start_time
 
 EXPERIMENT = "reconbench"
 log = logging.getLogger("reconbench.tracking")
@@ -104,6 +112,53 @@ def _key(k: str) -> str:
     return "".join(c if c.isalnum() or c in "_-. /" else "_" for c in k)
 
 
+def process_tags() -> dict[str, str]:
+    """Tags that identify this stage process: `pid`, `pid_start` (its start time, s) and `host`."""
+    pid = os.getpid()
+    return {"pid": str(pid), "pid_start": str(start_time(pid) or 0), "host": socket.gethostname()}
+
+
+def orphan_reason(tags: dict[str, str], host: str) -> str | None:
+    """Why a RUNNING run with these tags has no process any more, or None if it may still be running
+    (or cannot be checked from `host`)."""
+    try:
+        pid, start = int(tags["pid"]), int(tags.get("pid_start") or 0)
+    except (KeyError, ValueError):
+        return None
+    if tags.get("host") != host:
+        return None
+    if is_alive(pid):
+        if not start or is_alive(pid, start):
+            return None
+        return f"PID {pid} on {host} now belongs to another process (start time differs from {start})"
+    return f"process {pid} on {host} is gone"
+
+
+def end_orphaned_runs(client: Any, experiment_id: str, stage: str, host: str | None = None) -> list[str]:
+    """End as KILLED the RUNNING runs of `stage` whose process is gone, and their RUNNING child runs.
+
+    client: an `mlflow.tracking.MlflowClient`. Returns the ended run ids."""
+    from mlflow.entities import ViewType
+
+    host = host or socket.gethostname()
+    ended: list[str] = []
+    running = client.search_runs([experiment_id], f"tags.stage = '{stage}' and attributes.status = 'RUNNING'",
+                                 run_view_type=ViewType.ACTIVE_ONLY, max_results=1000)
+    for run in running:
+        reason = orphan_reason(run.data.tags, host)
+        if reason is None:
+            continue
+        children = client.search_runs([experiment_id], f"tags.`mlflow.parentRunId` = '{run.info.run_id}' "
+                                      "and attributes.status = 'RUNNING'", max_results=1000)
+        for r in [*children, run]:
+            client.set_tag(r.info.run_id, "killed_reason", f"{reason}; ended by the next `{stage}` run (pid "
+                                                           f"{os.getpid()})")
+            client.set_terminated(r.info.run_id, status="KILLED")
+            ended.append(r.info.run_id)
+        log.warning("MLflow run %s (%s) was left RUNNING: %s; marked KILLED", run.info.run_id, stage, reason)
+    return ended
+
+
 @contextlib.contextmanager
 def stage_run(stage: str, params: dict[str, Any], profile: str = "default", root: Path = REPO_ROOT,
               hashed: dict[str, Any] | None = None) -> Iterator[Tracker]:
@@ -128,7 +183,8 @@ def stage_run(stage: str, params: dict[str, Any], profile: str = "default", root
             mlflow.create_experiment(EXPERIMENT, artifact_location=artifacts)
         except Exception:  # another stage created it concurrently
             pass
-    mlflow.set_experiment(EXPERIMENT)
+    experiment = mlflow.set_experiment(EXPERIMENT)
+    end_orphaned_runs(mlflow.tracking.MlflowClient(), experiment.experiment_id, stage)
     tags = {
         "stage": stage,
         "git_commit": git_commit(root),
@@ -136,6 +192,7 @@ def stage_run(stage: str, params: dict[str, Any], profile: str = "default", root
         "params_hash": params_hash(params if hashed is None else hashed),
         "profile": profile,
         "pipeline_id": pipeline_id(),
+        **process_tags(),
     }
     run = mlflow.start_run(run_name=f"{stage}-{time.strftime('%Y%m%d-%H%M%S')}", tags=tags)
     tracker = Tracker(mlflow)

@@ -18,7 +18,6 @@ import dataclasses
 import hashlib
 import json
 import logging
-import tempfile
 import time
 from pathlib import Path
 
@@ -28,7 +27,7 @@ import pyarrow.parquet as pq
 import pycolmap
 from tqdm import tqdm
 
-from reconbench.atomic import atomic_dir
+from reconbench.atomic import atomic_dir, scratch_dir
 from reconbench.poses.config import PosesConfig
 from reconbench.geometry import apply_sim3
 from reconbench.poses.score import align_to_gt, score_cameras
@@ -175,7 +174,8 @@ def process_scene(scene: Scene, cfg: PosesConfig, out_dir: Path) -> dict:
             priors, exact = known_intrinsics(scene, gt) if cfg.intrinsics_prior != "none" else ({}, False)
             names = [p.name for p in scene.image_paths()]
             try:
-                with tempfile.TemporaryDirectory(prefix=f"poses-{scene.name}-") as work:
+                # beside the output, PID-named: a stage killed mid-SfM leaves nothing the next run keeps
+                with scratch_dir(out_dir) as work:
                     res = run_sfm(scene.root / "images", names, work, cfg, priors, exact,
                                   log=lambda s: (lines.append(s), log.info("%s: %s", scene.name, s)))
             except Exception as e:  # pycolmap raises RuntimeError on unreadable images and the like
