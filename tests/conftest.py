@@ -57,3 +57,26 @@ def repo_env(root: Path) -> dict[str, str]:
     env.setdefault("PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS", "180")
     env["PYTHONPATH"] = str(root / "lib")  # the copy's own code, not the editable install's
     return env
+
+
+def restrict_families(root: Path, families: list[str]) -> None:
+    """Run only `families` in the copy at `root` (params.yaml `families:` line)."""
+    import re
+
+    p = root / "params.yaml"
+    p.write_text(re.sub(r"(?m)^families:.*$", f"families: [{', '.join(families)}]", p.read_text(), count=1))
+
+
+TINY_TARGET = "evaluate@volumetric"  # ingest -> poses -> dataset/train/evaluate of one family: ~1 min on 2 cores
+
+
+@pytest.fixture(scope="session")
+def tiny_volumetric_run(tmp_path_factory) -> Path:
+    """One uninterrupted `dvc repro evaluate@volumetric` of the tiny profile (families: [volumetric]) per
+    session, for tests that compare a disturbed run against it. Returns the copy's root (read it only)."""
+    root = copy_repo(tmp_path_factory.mktemp("tiny_volumetric"))
+    restrict_families(root, ["volumetric"])
+    proc = subprocess.run(["dvc", "repro", TINY_TARGET], cwd=root, env=repo_env(root), capture_output=True,
+                          text=True)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    return root

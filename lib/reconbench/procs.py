@@ -27,9 +27,10 @@ from typing import Callable, Sequence
 log = logging.getLogger("reconbench.procs")
 
 FORWARDED = (signal.SIGTERM, signal.SIGINT)
-_active: set[int] = set()          # process groups of the children now running
+_active: dict[int, float] = {}     # process groups of the children now running -> their grace period (s)
+_timers: dict[int, threading.Timer] = {}  # SIGKILL escalation per group, armed by the first forwarded signal
 _received: list[int] = []          # signals forwarded since the current runs began
-_lock = threading.Lock()
+_lock = threading.RLock()  # re-entrant: the signal handler runs on the main thread, maybe inside a `with _lock`
 _installed = False
 
 
@@ -73,11 +74,16 @@ def is_alive(pid: int, start: int | None = None) -> bool:
 def _forward(signum: int, frame) -> None:  # noqa: ARG001 (signal handler signature)
     with _lock:
         _received.append(signum)
-        groups = list(_active)
+        groups = dict(_active)
+        for pgid, grace in groups.items():
+            if pgid not in _timers:
+                _timers[pgid] = threading.Timer(grace, _killpg, (pgid, signal.SIGKILL))
+                _timers[pgid].daemon = True
+                _timers[pgid].start()
     name = signal.Signals(signum).name
-    for pgid in groups:
-        print(f"[reconbench] {name}: forwarded to process group {pgid}; waiting for it to stop",
-              file=sys.stderr, flush=True)
+    for pgid, grace in groups.items():
+        print(f"[reconbench] {name}: forwarded to process group {pgid}; waiting for it to stop "
+              f"(SIGKILL after {grace:.0f} s)", file=sys.stderr, flush=True)
         _killpg(pgid, signum)
 
 
@@ -125,7 +131,8 @@ def run_group(cmd: Sequence[str], cwd: str | os.PathLike | None = None, env: dic
 
     on_line: if given, stdout+stderr are merged and passed to it line by line (without the newline);
     otherwise the child inherits this process's stdout/stderr. Raises `Interrupted` after the group has
-    stopped if SIGTERM/SIGINT was forwarded to it.
+    stopped if SIGTERM/SIGINT was forwarded to it; what is left of the group `grace_s` after that signal (or
+    after the direct child exited) gets SIGKILL.
     """
     main = threading.current_thread() is threading.main_thread()
     previous = {}
@@ -140,7 +147,7 @@ def run_group(cmd: Sequence[str], cwd: str | os.PathLike | None = None, env: dic
                             stderr=subprocess.STDOUT if on_line else None, text=True, bufsize=1)
     pgid = proc.pid
     with _lock:
-        _active.add(pgid)
+        _active[pgid] = grace_s
     try:
         if on_line:
             assert proc.stdout is not None
@@ -166,7 +173,10 @@ def run_group(cmd: Sequence[str], cwd: str | os.PathLike | None = None, env: dic
         raise
     finally:
         with _lock:
-            _active.discard(pgid)
+            _active.pop(pgid, None)
+            timer = _timers.pop(pgid, None)
+        if timer is not None:
+            timer.cancel()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     if got:

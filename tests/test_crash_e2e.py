@@ -1,0 +1,131 @@
+"""kill -9 a real tiny pipeline once in `ingest` and once in training, rerun it, and get the uninterrupted
+run's metrics, no temp leftovers and no MLflow run left RUNNING (issue 9 item 7)."""
+
+import json
+import os
+import re
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import psutil
+import pytest
+
+from conftest import TINY_TARGET, copy_repo, repo_env, restrict_families
+
+pytestmark = pytest.mark.slow
+
+TEMP = re.compile(r"\.(tmp|old)\.")  # any temp name, PID-tagged or not
+
+
+def start_repro(root: Path) -> subprocess.Popen:
+    return subprocess.Popen(["dvc", "repro", TINY_TARGET], cwd=root, env=repo_env(root), process_group=0,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def stage_process(repro: subprocess.Popen, script_args: str) -> psutil.Process | None:
+    """The running stage (a descendant of `repro` whose command line contains `script_args`)."""
+    try:
+        for p in psutil.Process(repro.pid).children(recursive=True):
+            if script_args in " ".join(p.cmdline()):
+                return p
+    except psutil.NoSuchProcess:
+        pass
+    return None
+
+
+def kill_when(repro: subprocess.Popen, script_args: str, ready, whole_group: bool, timeout: float = 300) -> str:
+    """SIGKILL the stage `script_args` (or dvc's whole process group) once `ready()`; return dvc's output."""
+    deadline = time.monotonic() + timeout
+    while True:
+        assert repro.poll() is None, f"dvc ended before the kill:\n{repro.stdout.read()[-3000:]}"
+        assert time.monotonic() < deadline, "the stage never reached the point to kill it"
+        proc = stage_process(repro, script_args)
+        if proc is not None and ready():
+            break
+        time.sleep(0.05)
+    if whole_group:
+        os.killpg(repro.pid, signal.SIGKILL)
+    else:
+        proc.kill()
+    out = repro.communicate(timeout=120)[0]
+    assert repro.returncode != 0
+    return out
+
+
+def temp_leftovers(root: Path) -> list[str]:
+    return [str(p.relative_to(root)) for d in ("data", "reports") for p in (root / d).rglob("*") if TEMP.search(p.name)]
+
+
+def runs(root: Path):
+    import mlflow
+
+    mlflow.set_tracking_uri(f"sqlite:///{root / 'mlflow.db'}")
+    return mlflow.search_runs(experiment_names=["reconbench"])
+
+
+def metrics(root: Path) -> dict:
+    return {f: json.loads((root / "reports" / "metrics" / f).read_text()) for f in ("poses.json", "volumetric.json")}
+
+
+def without_timings(m):
+    """Metrics with wall-clock fields (seconds, throughput) dropped: they differ between any two runs."""
+    if isinstance(m, dict):
+        return {k: without_timings(v) for k, v in m.items()
+                if not re.search(r"(_s|seconds|_sec|per_second|throughput|_time)$", k)}
+    if isinstance(m, list):
+        return [without_timings(v) for v in m]
+    return m
+
+
+def flat(m, prefix=""):
+    if isinstance(m, dict):
+        return {k2: v2 for k, v in m.items() for k2, v2 in flat(v, f"{prefix}/{k}").items()}
+    return {prefix: m}
+
+
+def test_sigkill_in_ingest_and_in_training_then_rerun(tiny_volumetric_run, tmp_path):
+    t0 = time.perf_counter()
+    root = copy_repo(tmp_path)
+    restrict_families(root, ["volumetric"])
+    try:
+        # 1. kill -9 dvc and the ingest stage while it writes scenes (a half-written data/.scenes.tmp.*)
+        repro = start_repro(root)
+        half_written = lambda: any(p.is_file() for p in (root / "data").glob(".scenes.tmp.*/*/images/*"))  # noqa: E731
+        kill_when(repro, "stages/ingest.py", half_written, whole_group=True)
+        assert [p.name for p in (root / "data").glob(".scenes.tmp.*")], "the kill left no temp folder to clean"
+        assert "RUNNING" in set(runs(root)["status"])
+
+        # 2. rerun; kill -9 the training stage once a model has checkpointed (some done, one mid-way)
+        repro = start_repro(root)
+        models = root / "data" / "models" / "volumetric"
+        checkpointed = lambda: any(models.rglob("last.pt"))  # noqa: E731
+        out = kill_when(repro, "stages/family.py train volumetric", checkpointed, whole_group=False)
+        assert "Running stage 'train@volumetric'" in out
+        assert not (root / "data" / ".scenes.tmp").exists() and not list((root / "data").glob(".scenes.tmp.*"))
+
+        # 3. rerun to the end
+        proc = subprocess.run(["dvc", "repro", TINY_TARGET], cwd=root, env=repo_env(root), capture_output=True,
+                              text=True)
+        assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    finally:
+        for p in psutil.process_iter():
+            try:
+                if os.getpgid(p.pid) == repro.pid:
+                    p.kill()
+            except (ProcessLookupError, psutil.Error):
+                pass
+    print(f"kill/rerun test (after the shared uninterrupted run): {time.perf_counter() - t0:.1f} s")
+
+    got, want = without_timings(metrics(root)), without_timings(metrics(tiny_volumetric_run))
+    assert got["volumetric.json"] == want["volumetric.json"]  # bit-identical: training resumed exactly
+    # SfM is not bit-reproducible yet (issue 9 item 12: ~1e-6 relative between two uninterrupted runs)
+    assert flat(got["poses.json"]) == pytest.approx(flat(want["poses.json"]), rel=1e-4, abs=1e-6)
+    assert temp_leftovers(root) == []
+    r = runs(root)
+    assert "RUNNING" not in set(r["status"]), r[["tags.stage", "status"]]
+    killed = r[r["status"] == "KILLED"]
+    assert {"ingest", "train@volumetric"} <= set(killed["tags.stage"])
+    assert killed["tags.killed_reason"].str.contains("is gone").all()
+    assert set(r[r["status"] == "FINISHED"]["tags.stage"]) >= {"ingest", "poses", "train@volumetric", TINY_TARGET}
