@@ -113,3 +113,31 @@ def test_pid_reuse_counts_as_gone(tmp_path):
     assert stale_writer(f".x.tmp.{os.getpid()}-{me}.abc") is None
     assert stale_writer(f".x.tmp.{os.getpid()}-{me - 3600}.abc") == ("x", "tmp")
     assert stale_writer(".x.tmp.nopid") is None and stale_writer("x") is None
+
+
+def test_stage_start_sweeps_only_its_own_outputs(tmp_path, monkeypatch):
+    """`pipeline.stage("train@mvs")` removes dead writers' temps of its dvc.yaml outs (foreach expanded),
+    not those of another stage's outputs."""
+    from reconbench.pipeline import stage, stage_outs
+
+    (tmp_path / "params.yaml").write_text("profile: default\nprofiles: {default: {}}\n")
+    (tmp_path / "dvc.yaml").write_text(
+        "stages:\n  train:\n    foreach: [mvs, volumetric]\n    do:\n      cmd: x\n"
+        "      outs:\n        - data/models/${item}:\n            persist: true\n"
+        "      metrics:\n        - reports/m/${item}.json\n"
+        "  ingest:\n    cmd: y\n    outs: [data/scenes]\n")
+    assert stage_outs(tmp_path, "train@mvs") == [tmp_path / "data/models/mvs", tmp_path / "reports/m/mvs.json"]
+    assert stage_outs(tmp_path, "ingest") == [tmp_path / "data/scenes"] and stage_outs(tmp_path, "nope") == []
+    pid, start = _dead_writer(tmp_path)
+    data = tmp_path / "data"
+    (data / "models" / "mvs" / "run1").mkdir(parents=True)
+    stale = [data / "models" / f".mvs.tmp.{pid}-{start}.ab", data / "models" / "mvs" / "run1" /
+             f".last.pt.tmp.{pid}-{start}.cd.pt", tmp_path / "reports" / "m" / f".mvs.json.tmp.{pid}-{start}.ef.json"]
+    others = [data / f".scenes.tmp.{pid}-{start}.gh", data / "models" / f".volumetric.tmp.{pid}-{start}.ij"]
+    for p in stale + others:
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_text("half")
+    monkeypatch.setenv("RECONBENCH_TRACKING", "0")
+    with stage("train@mvs", root=tmp_path):
+        assert [p for p in stale if p.exists()] == []
+    assert all(p.exists() for p in others)
