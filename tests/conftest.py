@@ -59,12 +59,16 @@ def repo_env(root: Path) -> dict[str, str]:
     return env
 
 
-def restrict_families(root: Path, families: list[str]) -> None:
-    """Run only `families` in the copy at `root` (params.yaml `families:` line)."""
-    import re
+def shrink_tiny(root: Path, families: list[str]) -> None:
+    """In the copy at `root`: run only `families`, and SfM on one thread, which makes the tiny poses
+    bit-identical between runs (with all threads, two runs differ by ~1e-4 relative: issue 9 item 12)."""
+    import yaml
 
     p = root / "params.yaml"
-    p.write_text(re.sub(r"(?m)^families:.*$", f"families: [{', '.join(families)}]", p.read_text(), count=1))
+    raw = yaml.safe_load(p.read_text())
+    raw["families"] = list(families)
+    raw["profiles"]["tiny"]["poses"]["num_threads"] = 1
+    p.write_text(yaml.safe_dump(raw, sort_keys=False))
 
 
 TINY_TARGET = "evaluate@volumetric"  # ingest -> poses -> dataset/train/evaluate of one family: ~1 min on 2 cores
@@ -72,10 +76,10 @@ TINY_TARGET = "evaluate@volumetric"  # ingest -> poses -> dataset/train/evaluate
 
 @pytest.fixture(scope="session")
 def tiny_volumetric_run(tmp_path_factory) -> Path:
-    """One uninterrupted `dvc repro evaluate@volumetric` of the tiny profile (families: [volumetric]) per
+    """One uninterrupted `dvc repro evaluate@volumetric` of the tiny profile (`shrink_tiny`) per
     session, for tests that compare a disturbed run against it. Returns the copy's root (read it only)."""
     root = copy_repo(tmp_path_factory.mktemp("tiny_volumetric"))
-    restrict_families(root, ["volumetric"])
+    shrink_tiny(root, ["volumetric"])
     proc = subprocess.run(["dvc", "repro", TINY_TARGET], cwd=root, env=repo_env(root), capture_output=True,
                           text=True)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]

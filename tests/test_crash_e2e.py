@@ -12,7 +12,7 @@ from pathlib import Path
 import psutil
 import pytest
 
-from conftest import TINY_TARGET, copy_repo, repo_env, restrict_families
+from conftest import TINY_TARGET, copy_repo, repo_env, shrink_tiny
 
 pytestmark = pytest.mark.slow
 
@@ -73,22 +73,16 @@ def without_timings(m):
     """Metrics with wall-clock fields (seconds, throughput) dropped: they differ between any two runs."""
     if isinstance(m, dict):
         return {k: without_timings(v) for k, v in m.items()
-                if not re.search(r"(_s|seconds|_sec|per_second|throughput|_time)$", k)}
+                if not re.search(r"^sec_|(_s|seconds|_sec|per_second|throughput|_time)$", k)}
     if isinstance(m, list):
         return [without_timings(v) for v in m]
     return m
 
 
-def flat(m, prefix=""):
-    if isinstance(m, dict):
-        return {k2: v2 for k, v in m.items() for k2, v2 in flat(v, f"{prefix}/{k}").items()}
-    return {prefix: m}
-
-
 def test_sigkill_in_ingest_and_in_training_then_rerun(tiny_volumetric_run, tmp_path):
     t0 = time.perf_counter()
     root = copy_repo(tmp_path)
-    restrict_families(root, ["volumetric"])
+    shrink_tiny(root, ["volumetric"])
     try:
         # 1. kill -9 dvc and the ingest stage while it writes scenes (a half-written data/.scenes.tmp.*)
         repro = start_repro(root)
@@ -118,10 +112,8 @@ def test_sigkill_in_ingest_and_in_training_then_rerun(tiny_volumetric_run, tmp_p
                 pass
     print(f"kill/rerun test (after the shared uninterrupted run): {time.perf_counter() - t0:.1f} s")
 
-    got, want = without_timings(metrics(root)), without_timings(metrics(tiny_volumetric_run))
-    assert got["volumetric.json"] == want["volumetric.json"]  # bit-identical: training resumed exactly
-    # SfM is not bit-reproducible yet (issue 9 item 12: ~1e-6 relative between two uninterrupted runs)
-    assert flat(got["poses.json"]) == pytest.approx(flat(want["poses.json"]), rel=1e-4, abs=1e-6)
+    # bit-identical apart from wall-clock fields: training resumed exactly, SfM runs on one thread
+    assert without_timings(metrics(root)) == without_timings(metrics(tiny_volumetric_run))
     assert temp_leftovers(root) == []
     r = runs(root)
     assert "RUNNING" not in set(r["status"]), r[["tags.stage", "status"]]
