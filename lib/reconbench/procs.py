@@ -71,20 +71,24 @@ def is_alive(pid: int, start: int | None = None) -> bool:
     return start is None or abs(now - int(start)) <= 1
 
 
+def _send(pgid: int, grace: float, signum: int) -> None:
+    """Forward `signum` to group `pgid`; the first one arms a SIGKILL of the group `grace` seconds later."""
+    with _lock:
+        if pgid not in _timers:
+            _timers[pgid] = threading.Timer(grace, _killpg, (pgid, signal.SIGKILL))
+            _timers[pgid].daemon = True
+            _timers[pgid].start()
+    print(f"[reconbench] {signal.Signals(signum).name}: forwarded to process group {pgid}; waiting for it to "
+          f"stop (SIGKILL after {grace:.0f} s)", file=sys.stderr, flush=True)
+    _killpg(pgid, signum)
+
+
 def _forward(signum: int, frame) -> None:  # noqa: ARG001 (signal handler signature)
     with _lock:
         _received.append(signum)
         groups = dict(_active)
-        for pgid, grace in groups.items():
-            if pgid not in _timers:
-                _timers[pgid] = threading.Timer(grace, _killpg, (pgid, signal.SIGKILL))
-                _timers[pgid].daemon = True
-                _timers[pgid].start()
-    name = signal.Signals(signum).name
     for pgid, grace in groups.items():
-        print(f"[reconbench] {name}: forwarded to process group {pgid}; waiting for it to stop "
-              f"(SIGKILL after {grace:.0f} s)", file=sys.stderr, flush=True)
-        _killpg(pgid, signum)
+        _send(pgid, grace, signum)
 
 
 def install_forwarding() -> None:
@@ -148,20 +152,23 @@ def run_group(cmd: Sequence[str], cwd: str | os.PathLike | None = None, env: dic
     pgid = proc.pid
     with _lock:
         _active[pgid] = grace_s
+        early = _received[n_before:]
+    if early:  # a signal came while the child was being started
+        _send(pgid, grace_s, early[0])
     try:
         if on_line:
             assert proc.stdout is not None
             for line in proc.stdout:
                 on_line(line.rstrip("\n"))
         rc = proc.wait()
-        with _lock:
-            got = _received[n_before:]
         # the direct child may exit first (dvc on SIGTERM) while the stage it started still runs
         if not _wait_group(pgid, time.monotonic() + grace_s):
             left = group_members(pgid)
             log.warning("process group %d still has %s after %.0f s; sending SIGKILL", pgid, left, grace_s)
             _killpg(pgid, signal.SIGKILL)
             _wait_group(pgid, time.monotonic() + 10.0)
+        with _lock:
+            got = _received[n_before:]
     except BaseException:
         # this process is going away (an exception in on_line, a second KeyboardInterrupt): take the group along
         _killpg(pgid, signal.SIGTERM)
