@@ -63,6 +63,7 @@ def assert_stopped(root: Path, stage_pid: int) -> None:
     assert not (root / "a.txt").exists() and not (root / "b.txt").exists()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_cli_run_stops_dvc_and_its_stage(toy, sig):
     proc = subprocess.Popen([sys.executable, "-m", "reconbench.cli", "--root", str(toy), "run"], cwd=toy,
@@ -74,6 +75,7 @@ def test_cli_run_stops_dvc_and_its_stage(toy, sig):
     assert_stopped(toy, stage_pid)
 
 
+@pytest.mark.slow
 def test_prefect_flow_stops_its_stage_and_does_not_retry(toy, tmp_path):
     script = ("import sys\nfrom reconbench.flows import get_flow\n"
               "get_flow()(root=sys.argv[1])\n")
