@@ -18,7 +18,7 @@ vars:
         model_extra: lib/reconbench/families/volumetric/models.py
         train_extra: lib/reconbench/metrics
         eval_extra: lib/reconbench/families/volumetric/figures.py       # evaluate draws the figures
-        eval_extra2: lib/reconbench/synthetic/trees.py
+        eval_extra2: lib/reconbench/report/tables.py        # the figures' published reference points
       mvs:
         data_extra: lib/reconbench/families/mvs/fusion.py
         model_extra: lib/reconbench/families/mvs/modules.py
@@ -37,6 +37,7 @@ stages:
       - lib/reconbench/pipeline.py
       - lib/reconbench/tracking.py
       - lib/reconbench/depcheck.py
+      - lib/reconbench/procs.py
       - lib/reconbench/families/__init__.py      # the params check lists the registered families
       - lib/reconbench/ingest
       - lib/reconbench/synthetic
@@ -63,6 +64,7 @@ stages:
       - lib/reconbench/pipeline.py
       - lib/reconbench/tracking.py
       - lib/reconbench/depcheck.py
+      - lib/reconbench/procs.py
       - lib/reconbench/scene.py
       - lib/reconbench/geometry.py
       - lib/reconbench/families/__init__.py
@@ -95,6 +97,7 @@ stages:
         - lib/reconbench/pipeline.py
         - lib/reconbench/tracking.py
         - lib/reconbench/depcheck.py
+        - lib/reconbench/procs.py
         - lib/reconbench/scene.py
         - stages/family.py
         - lib/reconbench/families/__init__.py
@@ -136,6 +139,7 @@ stages:
         - lib/reconbench/pipeline.py
         - lib/reconbench/tracking.py
         - lib/reconbench/depcheck.py
+        - lib/reconbench/procs.py
         - lib/reconbench/scene.py
         - stages/family.py
         - lib/reconbench/families/__init__.py
@@ -181,6 +185,7 @@ stages:
         - lib/reconbench/pipeline.py
         - lib/reconbench/tracking.py
         - lib/reconbench/depcheck.py
+        - lib/reconbench/procs.py
         - lib/reconbench/scene.py
         - stages/family.py
         - lib/reconbench/families/__init__.py
@@ -206,6 +211,7 @@ stages:
         - lib/reconbench/synthetic/tabletop.py
         - lib/reconbench/geometry.py
         - lib/reconbench/metrics
+        - lib/reconbench/report/__init__.py
         - lib/reconbench/training/loop.py
         - data/datasets/${key}
         - data/models/${key}
@@ -235,6 +241,7 @@ stages:
       - lib/reconbench/pipeline.py
       - lib/reconbench/tracking.py
       - lib/reconbench/depcheck.py
+      - lib/reconbench/procs.py
       - lib/reconbench/scene.py
       - lib/reconbench/geometry.py
       - lib/reconbench/report

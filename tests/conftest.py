@@ -57,3 +57,30 @@ def repo_env(root: Path) -> dict[str, str]:
     env.setdefault("PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS", "180")
     env["PYTHONPATH"] = str(root / "lib")  # the copy's own code, not the editable install's
     return env
+
+
+def shrink_tiny(root: Path, families: list[str]) -> None:
+    """In the copy at `root`: run only `families`, and SfM on one thread, which makes the tiny poses
+    bit-identical between runs (with all threads, two runs differ by ~1e-4 relative: issue 9 item 12)."""
+    import yaml
+
+    p = root / "params.yaml"
+    raw = yaml.safe_load(p.read_text())
+    raw["families"] = list(families)
+    raw["profiles"]["tiny"]["poses"]["num_threads"] = 1
+    p.write_text(yaml.safe_dump(raw, sort_keys=False))
+
+
+TINY_TARGET = "evaluate@volumetric"  # ingest -> poses -> dataset/train/evaluate of one family: ~1 min on 2 cores
+
+
+@pytest.fixture(scope="session")
+def tiny_volumetric_run(tmp_path_factory) -> Path:
+    """One uninterrupted `dvc repro evaluate@volumetric` of the tiny profile (`shrink_tiny`) per
+    session, for tests that compare a disturbed run against it. Returns the copy's root (read it only)."""
+    root = copy_repo(tmp_path_factory.mktemp("tiny_volumetric"))
+    shrink_tiny(root, ["volumetric"])
+    proc = subprocess.run(["dvc", "repro", TINY_TARGET], cwd=root, env=repo_env(root), capture_output=True,
+                          text=True)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    return root

@@ -252,7 +252,9 @@ def test_ingest_prints_failed_and_exits_nonzero_for_a_failed_new_scene(tmp_path,
         (tmp_path / "reports" / "metrics" / "poses.json").write_text(json.dumps({"scenes": scenes}))
         return 0
 
-    monkeypatch.setattr(cli.subprocess, "call", fake_repro)
+    import reconbench.procs
+
+    monkeypatch.setattr(reconbench.procs, "run_group", fake_repro)
     monkeypatch.setattr(cli, "check_source", lambda entry, root: ["ring16"])   # the reader check is tested above
     rc = cli.main(["--root", str(tmp_path), "ingest", str(tmp_path / "ring16"), "--kind", "images"])
     err = capsys.readouterr().err

@@ -5,7 +5,7 @@ import json
 from html.parser import HTMLParser
 from pathlib import Path
 
-from reconbench.report import build_report
+from reconbench.report.build import build_report
 from reconbench.report.tables import esc, md_table
 from reconbench.scene import SceneInfo, write_scene_info
 

@@ -67,17 +67,33 @@ def expand_stages(dvc_yaml: dict) -> dict[str, dict]:
             continue
         ref = re.fullmatch(r"\$\{(\w+)\}", str(st["foreach"]))
         items = vars_[ref.group(1)] if ref else st["foreach"]
+        if isinstance(items, list):
+            items = {k: k for k in items}
         for key, item in items.items():
             def fill(s: str) -> str:
                 s = s.replace("${key}", key)
+                s = s.replace("${item}", key) if not isinstance(item, dict) else s
                 return re.sub(r"\$\{item\.(\w+)\}", lambda m: str(item[m.group(1)]), s)
+
+            def paths(entries) -> list[str]:
+                return [fill(e if isinstance(e, str) else next(iter(e))) for e in entries or []]
+
             body = st["do"]
             out[f"{name}@{key}"] = {
                 "cmd": fill(body["cmd"]),
                 "deps": [fill(d) for d in body.get("deps", [])],
                 "params": [fill(p) for p in body.get("params", [])],
+                **{k: paths(body.get(k)) for k in ("outs", "metrics", "plots")},
             }
     return out
+
+
+def stage_outputs(dvc_yaml: dict, stage: str) -> list[str]:
+    """The `outs`, `metrics` and `plots` paths of one (expanded) stage; [] for an unknown stage."""
+    st = expand_stages(dvc_yaml).get(stage)
+    if st is None:
+        return []
+    return [p if isinstance(p, str) else next(iter(p)) for k in ("outs", "metrics", "plots") for p in st.get(k) or []]
 
 
 def undeclared(files: set[Path] | list[str], deps: list[str], root: Path) -> list[str]:

@@ -18,7 +18,6 @@ import dataclasses
 import hashlib
 import json
 import logging
-import tempfile
 import time
 from pathlib import Path
 
@@ -28,7 +27,7 @@ import pyarrow.parquet as pq
 import pycolmap
 from tqdm import tqdm
 
-from reconbench.atomic import atomic_dir
+from reconbench.atomic import atomic_dir, scratch_dir
 from reconbench.poses.config import PosesConfig
 from reconbench.geometry import apply_sim3
 from reconbench.poses.score import align_to_gt, score_cameras
@@ -176,7 +175,8 @@ def process_scene(scene: Scene, cfg: PosesConfig, out_dir: Path) -> dict:
             gt = [c for c in scene.cameras() if c.source == "gt"]
             priors, exact = known_intrinsics(scene, gt) if cfg.intrinsics_prior != "none" else ({}, False)
             names = [p.name for p in scene.image_paths()]
-            with tempfile.TemporaryDirectory(prefix=f"poses-{scene.name}-") as work:
+            # beside the output, PID-named: a stage killed mid-SfM leaves nothing the next run keeps
+            with scratch_dir(out_dir) as work:
                 res, crashed = _sfm(scene, names, cfg, priors, exact, lines, Path(work) / "main")
                 metrics, pairs = scene_metrics(scene, res, gt, cfg)
                 if gt and cfg.uncalibrated:
