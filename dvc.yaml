@@ -18,7 +18,7 @@ vars:
         model_extra: lib/reconbench/families/volumetric/models.py
         train_extra: lib/reconbench/metrics
         eval_extra: lib/reconbench/families/volumetric/figures.py       # evaluate draws the figures
-        eval_extra2: lib/reconbench/synthetic/trees.py
+        eval_extra2: lib/reconbench/report/tables.py        # the figures' published reference points
         train_extra2: lib/reconbench/metrics
       mvs:
         data_extra: lib/reconbench/families/mvs/fusion.py
@@ -46,9 +46,12 @@ stages:
       - lib/reconbench/pipeline.py
       - lib/reconbench/tracking.py
       - lib/reconbench/depcheck.py
+      - lib/reconbench/procs.py
+      - lib/reconbench/families/__init__.py      # the params check lists the registered families
       - lib/reconbench/ingest
       - lib/reconbench/synthetic
       - lib/reconbench/scene.py
+      - lib/reconbench/geometry.py
     params:
       - profile
       - seed
@@ -70,11 +73,13 @@ stages:
       - lib/reconbench/pipeline.py
       - lib/reconbench/tracking.py
       - lib/reconbench/depcheck.py
+      - lib/reconbench/procs.py
       - lib/reconbench/scene.py
+      - lib/reconbench/geometry.py
+      - lib/reconbench/families/__init__.py
       - lib/reconbench/poses
       - lib/reconbench/metrics/__init__.py
       - lib/reconbench/metrics/poses.py
-      - lib/reconbench/geometry.py
       - data/scenes
     params:
       - profile
@@ -101,6 +106,7 @@ stages:
         - lib/reconbench/pipeline.py
         - lib/reconbench/tracking.py
         - lib/reconbench/depcheck.py
+        - lib/reconbench/procs.py
         - lib/reconbench/scene.py
         - stages/family.py
         - lib/reconbench/families/__init__.py
@@ -142,6 +148,7 @@ stages:
         - lib/reconbench/pipeline.py
         - lib/reconbench/tracking.py
         - lib/reconbench/depcheck.py
+        - lib/reconbench/procs.py
         - lib/reconbench/scene.py
         - stages/family.py
         - lib/reconbench/families/__init__.py
@@ -160,6 +167,11 @@ stages:
         - ${item.train_extra}
         - ${item.train_extra2}
         - lib/reconbench/training/loop.py
+        - lib/reconbench/geometry.py
+        - ${item.data_extra}
+        - lib/reconbench/synthetic/__init__.py      # the family configs embed their generators' configs
+        - lib/reconbench/synthetic/ring_scene.py
+        - lib/reconbench/synthetic/tabletop.py
         - data/datasets/${key}
       params:
         - profile
@@ -183,6 +195,7 @@ stages:
         - lib/reconbench/pipeline.py
         - lib/reconbench/tracking.py
         - lib/reconbench/depcheck.py
+        - lib/reconbench/procs.py
         - lib/reconbench/scene.py
         - stages/family.py
         - lib/reconbench/families/__init__.py
@@ -208,6 +221,7 @@ stages:
         - lib/reconbench/synthetic/tabletop.py
         - lib/reconbench/geometry.py
         - lib/reconbench/metrics
+        - lib/reconbench/report/__init__.py
         - lib/reconbench/training/loop.py
         - data/datasets/${key}
         - data/models/${key}
@@ -237,7 +251,9 @@ stages:
       - lib/reconbench/pipeline.py
       - lib/reconbench/tracking.py
       - lib/reconbench/depcheck.py
+      - lib/reconbench/procs.py
       - lib/reconbench/scene.py
+      - lib/reconbench/geometry.py
       - lib/reconbench/report
       - lib/reconbench/poses/report.py
       - lib/reconbench/families/__init__.py

@@ -1,5 +1,6 @@
 """The poses stage: real SfM runs on tiny scenes, failure reasons, skipping, caching, config, report."""
 
+import dataclasses
 import json
 import shutil
 from pathlib import Path
@@ -77,6 +78,9 @@ def test_synthetic_ring_registers_and_scores(ring_run):
     assert f"element vertex {m['num_points']}" in header and "property uchar red" in header
     assert "kept model: 6/6 registered" in (out / "log.txt").read_text()
     assert check_registration(metrics, PosesConfig(intrinsics_prior="none")) == 1.0
+    # this run saw no ground-truth K, so it is its own uncalibrated run
+    assert m["uncalibrated"] == {k: m[k] for k in ("auc@5", "auc@10", "auc@20", "center_err_median_m",
+                                                   "registered_ratio", "sec_per_image")}
 
 
 def test_cache_reuses_unchanged_scenes_and_recomputes_changed(ring_run, tmp_path):
@@ -111,7 +115,9 @@ def test_unregistrable_scenes_fail_with_reason_and_do_not_stop_others(tmp_path):
     assert m["a_blank"]["status"] == "failed" and "no SIFT features" in m["a_blank"]["reason"]
     assert m["b_noise"]["status"] == "failed" and "verified matches" in m["b_noise"]["reason"]
     assert m["a_blank"]["registered_ratio"] == 0.0
-    assert m["c_two"] == {"status": "skipped", "reason": m["c_two"]["reason"], "num_images": 2, "overhead_s": pytest.approx(0, abs=5)}
+    assert set(m["c_two"]) == {"status", "reason", "num_images", "overhead_s"}
+    assert m["c_two"]["status"] == "skipped" and m["c_two"]["num_images"] == 2
+    assert isinstance(m["c_two"]["overhead_s"], float) and m["c_two"]["overhead_s"] >= 0   # a measured figure, not a bound
     assert "at least 3" in m["c_two"]["reason"]
     assert "d_off" not in m  # run_sfm: false scenes are left out of the metrics
     assert m["e_ring"]["status"] == "ok"
@@ -122,15 +128,16 @@ def test_unregistrable_scenes_fail_with_reason_and_do_not_stop_others(tmp_path):
     json.dumps(m)  # the metrics are plain JSON
 
 
-def test_check_registration_counts_scenes_with_ground_truth():
+def test_check_registration_judges_each_scene_with_ground_truth():
     cfg = PosesConfig(min_registered_ratio=0.5)
     ok = {"num_registered": 8, "num_images": 8, "auc@5": 0.9, "status": "ok"}
-    bad = {"num_registered": 1, "num_images": 16, "auc@5": 0.0, "status": "failed", "reason": "only 1/16 registered"}
+    bad = {"num_registered": 6, "num_images": 16, "auc@5": 0.0, "status": "failed", "reason": "only 6/16 registered"}
     nogt = {"num_registered": 0, "num_images": 50, "status": "failed", "reason": "x"}
     assert check_registration({"scenes": {"a": ok, "c": nogt}}, cfg) == 1.0
-    half = dict(bad, num_registered=7)
-    assert check_registration({"scenes": {"a": ok, "b": half}}, cfg) == pytest.approx(15 / 24)
-    with pytest.raises(PosesStageError, match="only 38%.*'b': 'only 1/16 registered'"):
+    half = dict(ok, num_registered=8, num_images=16)
+    assert check_registration({"scenes": {"a": ok, "b": half}}, cfg) == pytest.approx(16 / 24)
+    # pooled, 8 + 6 of 8 + 16 views would pass (58%); judged per scene, b fails and is named with its count
+    with pytest.raises(PosesStageError, match=r"FAILED 1 of 2 .*b: registered 6/16 \(only 6/16 registered\)"):
         check_registration({"scenes": {"a": ok, "b": bad}}, cfg)
     assert check_registration({"scenes": {"c": nogt}}, cfg) is None
 
@@ -150,14 +157,25 @@ def test_repo_params_profiles_are_valid():
     from reconbench.config import REPO_ROOT, load_raw, resolve
 
     raw = load_raw(REPO_ROOT / "params.yaml")
-    for profile in ("default", "tiny", "large"):
-        from_dict(PosesConfig, resolve(raw, profile)["poses"], f"poses[{profile}]")
+    cfgs = {p: from_dict(PosesConfig, resolve(raw, p)["poses"], f"poses[{p}]") for p in ("default", "tiny", "large")}
+    base = dataclasses.asdict(cfgs["default"])
+    for profile, cfg in cfgs.items():
+        # every value a profile sets reaches its typed config; everything else keeps the base value
+        override = raw["profiles"][profile].get("poses") or {}
+        for key, value in dataclasses.asdict(cfg).items():
+            want = override.get(key, base[key])
+            if isinstance(value, dict):
+                want = {**base[key], **(override.get(key) or {})}
+            assert value == want, (profile, key, value, want)
+    assert cfgs["tiny"].sift.max_num_features < cfgs["default"].sift.max_num_features   # tiny is smaller
 
 
 def test_report_section_writes_figures(ring_run, tmp_path):
     root, metrics = ring_run
     md = section(metrics, root / "out", tmp_path / "figs")
     assert "| ring6 | ok | 6/6 |" in md
+    u = metrics["scenes"]["ring6"]["uncalibrated"]
+    assert f"| {u['auc@5']:.3f} / {u['center_err_median_m'] * 1000:.1f} |" in md
     assert "(published)" in md and "published, RealEstate10K/ACID, other data" in md
     assert "figures/poses/cameras_ring6.png" in md and "figures/poses/pair_errors.png" in md
     for f in ("cameras_ring6.png", "pair_errors.png"):

@@ -283,6 +283,7 @@ def test_evaluate_all_with_an_oracle(tiny, monkeypatch):
     assert pts["chamfer"] == pytest.approx(0.0)
     assert pts["fscore@0.02"] == pytest.approx(1.0)
     assert pts["emd"] == pytest.approx(0.0, abs=1e-9)
+    assert pts["dcd@40"] == pytest.approx(0.0, abs=1e-9)
     # copy baseline: the input's occupied voxels, scored independently here
     test = Dt.load_split(ctx.dataset, "test")
     from reconbench.metrics.voxels import f1

@@ -11,74 +11,8 @@ from dataclasses import dataclass, field
 
 from reconbench.families.base import check_run_names
 from reconbench.families.volumetric.registry import ModelRunConfig
+from reconbench.synthetic.trees import SPECIES, RenderConfig, TreeGenConfig  # noqa: F401 (the generator's own configs)
 from reconbench.training import TrainConfig
-
-SPECIES = ("olive", "maple", "walnut", "pine", "linden")
-
-
-@dataclass
-class TreeGenConfig:
-    """Procedural trees (reconbench.synthetic.trees), in place of the seed's Blender/Grove plugin.
-
-    n_trees:       trees generated (split by tree into train/val/test by the dataset stage)
-    species:       presets used, cycled over trees so every species is equally represented
-    flushes:       [min, max] growth flushes per tree (seed: 3-7), drawn uniformly per tree
-    prune_height:  lateral branches starting below this share of the tree height are removed (seed: 0.4)
-    scale:         the tree's largest extent (height or crown diameter) in the unit cube (seed: 0.6)
-    bark_sides:    sides of each tapered-cylinder segment of the bark mesh
-    leaf_density:  multiplier on the species' leaves per outer-twig node (1 = the preset's foliage)
-    max_segments:  cap on skeleton segments per tree (keeps meshes and voxelisation bounded)
-    seed_offset:   added to the global seed, so a second tree set can be drawn without changing `seed`
-    """
-
-    n_trees: int = 150
-    species: list[str] = field(default_factory=lambda: list(SPECIES))
-    flushes: list[int] = field(default_factory=lambda: [3, 7])
-    prune_height: float = 0.4
-    scale: float = 0.6
-    bark_sides: int = 6
-    leaf_density: float = 1.0
-    max_segments: int = 2500
-    seed_offset: int = 0
-
-    def __post_init__(self) -> None:
-        bad = sorted(set(self.species) - set(SPECIES))
-        if bad or not self.species:
-            raise ValueError(f"species {bad or self.species} unknown/empty; valid species: {list(SPECIES)}")
-        if len(self.flushes) != 2 or not 1 <= self.flushes[0] <= self.flushes[1]:
-            raise ValueError(f"flushes must be [min, max] with 1 <= min <= max, got {self.flushes}")
-        if not 0 < self.scale <= 1:
-            raise ValueError(f"scale must be in (0, 1] so the tree fits the unit cube, got {self.scale}")
-        if not 0 <= self.prune_height < 1:
-            raise ValueError(f"prune_height must be in [0, 1), got {self.prune_height}")
-        if self.n_trees < 1 or self.bark_sides < 3:
-            raise ValueError(f"n_trees must be >= 1 and bark_sides >= 3 (got {self.n_trees}, {self.bark_sides})")
-
-
-@dataclass
-class RenderConfig:
-    """Camera ring around the tree (seed: 24 views, 15 degrees apart, 1.5 m, 90 degree FOV).
-
-    image_size: square render size in pixels for the scene images written by ingest and for the
-                depth image the D3D input is carved from (high enough that every voxel is hit by
-                several rays; the D2D network input is resized to `data.image_size`)
-    light:      direction the light comes from (world, z up) for the Lambert shading of the RGB images
-    """
-
-    n_views: int = 24
-    view_step_deg: float = 15.0
-    distance: float = 1.5
-    fov_deg: float = 90.0
-    image_size: int = 128
-    light: list[float] = field(default_factory=lambda: [0.4, -0.6, 0.7])
-
-    def __post_init__(self) -> None:
-        if self.n_views < 1 or self.image_size < 8:
-            raise ValueError(f"n_views must be >= 1 and image_size >= 8 (got {self.n_views}, {self.image_size})")
-        if not 10 <= self.fov_deg < 170 or self.distance <= 0.9:
-            raise ValueError(f"fov_deg must be in [10, 170) and distance > 0.9 (outside the unit cube), "
-                             f"got {self.fov_deg}, {self.distance}")
-
 
 @dataclass
 class DataConfig:
@@ -161,6 +95,8 @@ class EvalConfig:
     sweep:         [start, stop, step] of the fine threshold sweep for curves and calibration
     fscore_tau:    F-score distance for point / mesh outputs, in grid-cube units ([0, 1]^3)
     emd_points:    points per cloud for the (exact, POT) EMD metric
+    dcd_alpha:     alpha of the density-aware Chamfer metric, on plain distances in grid-cube units
+                   (the point losses' default, ~ 1 / typical point spacing)
     n_figure_trees: test samples drawn in the qualitative figure
     batch_size:    inference batch size
     """
@@ -169,9 +105,14 @@ class EvalConfig:
     sweep: list[float] = field(default_factory=lambda: [0.05, 0.95, 0.025])
     fscore_tau: float = 0.02
     emd_points: int = 500
+    dcd_alpha: float = 40.0
     n_figure_trees: int = 4
     batch_size: int = 16
     real_trees: RealTreesConfig = field(default_factory=RealTreesConfig)
+
+    def __post_init__(self) -> None:
+        if not self.dcd_alpha > 0:
+            raise ValueError(f"volumetric.eval.dcd_alpha must be > 0, got {self.dcd_alpha}")
 
 
 def _run(model: str, loss: str, steps: int, image: str = "leafy", lr: float = 2e-3) -> ModelRunConfig:

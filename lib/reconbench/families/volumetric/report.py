@@ -177,10 +177,11 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
         tau = next((k for k in pts[0][1] if k.startswith("fscore@")), "fscore")
         steps = bold_if_unequal({n: m.get("steps") for n, m in pts})
         L += ["### M2D point and mesh decoders (leafless input)", ""]
+        dcd = next((k for k in pts[0][1] if k.startswith("dcd@")), "dcd")
         L += md_table(["run", "steps", "loss", "Chamfer (L2, sum of both directions, grid-cube units)", tau, "EMD",
-                       "voxelised F1"],
-                      [[n, steps[n], m.get("loss"), m.get("chamfer"), m.get(tau), m.get("emd"), m.get("f1@0.5")]
-                       for n, m in pts])
+                       f"density-aware Chamfer ({dcd})", "voxelised F1"],
+                      [[n, steps[n], m.get("loss"), m.get("chamfer"), m.get(tau), m.get("emd"), m.get(dcd),
+                        m.get("f1@0.5")] for n, m in pts])
         L.append("")
     # real trees
     rt = metrics.get("real_trees")

@@ -1,0 +1,224 @@
+"""Tiny per-family fixtures for the every-model harness (tests/test_every_model.py).
+
+A family registers ONE `FamilyFixture` in `FIXTURES` below, keyed by its name in
+`reconbench.families.FAMILIES`; every model of its `registry.MODELS` is then trained, reloaded and
+compared by the harness without editing the test. A fixture gives:
+
+- `data()`               tiny TrainData built by the family's own `training_data` (one batch: the
+                         harness trains with batch_size = the number of samples)
+- `run(spec)`            a tiny RunConfig of a registered model (tiny options; family fields such as
+                         the volumetric loss chosen from the spec's kinds, so a new model of a known
+                         kind needs no entry here)
+- `predict(model, run, data)` the family's prediction on `data.train` as one float array
+- `loss_ratio(spec)`     the factor the loss must fall by in `steps` (final < ratio * first)
+
+Keep everything tiny: the whole harness must stay under ~90 s on a shared 2-core CPU.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import numpy as np
+
+from reconbench.config import from_dict
+from reconbench.families.base import ModelSpec, RunConfig, TrainData
+
+
+@dataclass(frozen=True)
+class FamilyFixture:
+    data: Callable[[], TrainData]
+    run: Callable[[ModelSpec], RunConfig]
+    predict: Callable[[Any, RunConfig, TrainData], np.ndarray]
+    loss_ratio: Callable[[ModelSpec], float]
+
+
+def _train(steps: int, batch_size: int, lr: float) -> dict:
+    # constant lr: the cosine schedule's tail would only slow the overfit; log every step so the
+    # first logged loss is the loss of the initial weights
+    return {"steps": steps, "batch_size": batch_size, "lr": lr, "lr_schedule": "constant", "log_every": 1,
+            "checkpoint_every": steps, "val_every": steps, "seed": 0}
+
+
+# ----------------------------------------------------------------------------- mvs
+
+MVS_SAMPLES = 2
+MVS_OPTIONS = {
+    "plane_sweep": {"num_depth": 8, "window": 3},
+    "mvsnet": {"num_depth": 8, "feat_base": 4, "feat_out": 8, "reg_base": 4, "refine_channels": 8},
+    "rmvsnet": {"num_depth": 8, "feat_base": 4, "feat_out": 8, "gru_channels": [4, 2], "refine_channels": 8},
+    "casmvsnet": {"num_depth": 8, "hypotheses": [4, 4], "interval_ratios": [2.0, 1.0], "stage_weights": [0.5, 1.0],
+                  "feat_base": 4, "reg_base": 4},
+}
+# Ratios: the loss must fall to below `ratio` x its first value. Measured at seeds 0-3 (last 3 steps'
+# mean / first step): MVSNet 0.20-0.25, CasMVSNet 0.18-0.27 in 30 steps (an L1 depth loss that starts at
+# ~1/4 of the depth range, the soft-argmin of a near-uniform volume being the range's middle), so 0.5.
+# R-MVSNet 0.40-0.51 in 50 steps: cross-entropy against two-hot targets cannot fall below their entropy
+# (up to ln 2, against ln 8 at the start), so it gets 50 steps and 0.7.
+MVS_RATIO = {"mvsnet": 0.5, "casmvsnet": 0.5, "rmvsnet": 0.7}
+MVS_STEPS = {"rmvsnet": 50}
+
+
+def _mvs_data() -> TrainData:
+    from reconbench.families.mvs.train import training_data
+    from test_mvs_models import toy_samples
+
+    return training_data(toy_samples(MVS_SAMPLES, V=3, H=24, W=32, seed=21), None)
+
+
+def _mvs_run(spec: ModelSpec) -> RunConfig:
+    from reconbench.families.mvs.registry import ModelRunConfig
+
+    if spec.name not in MVS_OPTIONS:
+        raise KeyError(f"tests/family_fixtures.py: add tiny options for mvs model {spec.name!r} to MVS_OPTIONS")
+    return from_dict(ModelRunConfig, {"model": spec.name, "options": MVS_OPTIONS[spec.name], "device": "cpu",
+                                      "train": _train(MVS_STEPS.get(spec.name, 30), MVS_SAMPLES, 1e-2)}, f"tiny mvs run {spec.name}")
+
+
+def _mvs_predict(model: Any, run: RunConfig, data: TrainData) -> np.ndarray:
+    from reconbench.families.mvs.models import predict
+
+    depth, conf = predict(model, data.train, batch_size=MVS_SAMPLES)
+    return np.stack([depth, conf])                       # (2, N, H, W)
+
+
+# ----------------------------------------------------------------------------- volumetric
+
+VOL_SAMPLES = 2
+VOL_OPTIONS = {"M3DOptions": {"widths": [16, 16], "convs_per_level": 1},    # >= 16 channels: fast CPU conv3d
+               "M2DOptions": {"base_width": 8, "latent": 16, "hidden": [32], "n_vertices_subdiv": 1}}
+# The first loss of each output kind (bce for voxels, chamfer for points and meshes), 30 steps. Measured
+# at seeds 0-3 (last 3 steps' mean / first step): M3D-S 0.06-0.07, M3D-NS 0.20-0.28, M3D-D 0.07-0.10,
+# M2D voxel 0.05-0.29, points 0.05-0.10, mesh 0.06-0.12 (on the sphere targets below; on uniform noise
+# points the mesh only reached 0.55-0.81): 0.5 for every kind.
+VOL_RATIO = {"voxel": 0.5, "points": 0.5, "mesh": 0.5}
+
+
+def _vol_data() -> TrainData:
+    from reconbench.families.volumetric.train import training_data
+    from test_volumetric_models import toy_split
+
+    split = toy_split(VOL_SAMPLES, g=8, s=32, p=48, seed=21)
+    split.points[:] = sphere_points(VOL_SAMPLES, 48, seed=21)
+    return training_data(split, None)
+
+
+def sphere_points(n: int, p: int, seed: int) -> np.ndarray:
+    """(n, p, 3) points on small spheres (radius 0.1-0.15) off the grid cube's centre: a shape the
+    mesh template (radius 0.3 at the centre) can fit, unlike uniform noise, so its Chamfer can fall."""
+    rng = np.random.default_rng(seed)
+    d = rng.normal(size=(n, p, 3))
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    centre = 0.5 + rng.uniform(-0.15, 0.15, (n, 1, 3))
+    return (centre + rng.uniform(0.1, 0.15, (n, 1, 1)) * d).astype(np.float32)
+
+
+def _vol_run(spec: ModelSpec) -> RunConfig:
+    from reconbench.families.volumetric.registry import ModelRunConfig
+
+    cls = spec.options.__name__ if spec.options else None
+    if cls not in VOL_OPTIONS:
+        raise KeyError(f"tests/family_fixtures.py: add tiny options for {cls} (model {spec.name!r}) to VOL_OPTIONS")
+    return from_dict(ModelRunConfig, {"model": spec.name, "loss": spec.losses[0], "options": VOL_OPTIONS[cls],
+                                      "device": "cpu", "train": _train(30, VOL_SAMPLES, 1e-2)},
+                     f"tiny volumetric run {spec.name}")
+
+
+def _vol_predict(model: Any, run: RunConfig, data: TrainData) -> np.ndarray:
+    from reconbench.families.volumetric.train import predict
+
+    return predict(run.model, model, data.train, batch_size=VOL_SAMPLES, run=run, progress=False)
+
+
+
+# ----------------------------------------------------------------------------- splat
+
+SPLAT_SIZE = 32
+SPLAT_TEACHER = {"dim": 16, "depth": 4, "heads": 2, "decoder_width": 8}
+SPLAT_NET = {"teacher": "teacher", "decoder_width": 8, "sem_dim": 4, "ins_dim": 4, "reg_dim": 4, "rank": 2,
+             "window": 2, "intra_layers": 1, "gaussian_stride": 2, "scale_max": 0.06, "depth_min": 0.2,
+             "depth_max": 1.5, "context": 2, "targets": 2, "tile_size": 8}
+# Ratios (last 3 steps' mean / first step, measured at seeds 0-1): teacher2d 0.52-0.55 in 30 steps
+# (cross-entropy + depth on 4 views), so 0.7; splatnet 0.62-0.67 (its episodes rotate which of the 4 views
+# are context and which are rendered), so 0.8.
+SPLAT_RATIO = {"teacher2d": 0.7, "splatnet": 0.8}
+
+
+def _splat_data() -> TrainData:
+    """One tiny tabletop scene (4 views, 32x32) and a teacher run folder with untrained weights (the
+    splatnet runs load their teacher from it, as in the pipeline where the teacher run trains first)."""
+    import tempfile
+    import types
+    from pathlib import Path
+
+    import torch
+
+    from reconbench.families.base import file_digest
+    from reconbench.families.splat.data import Views
+    from reconbench.families.splat.dataset import scene_views
+    from reconbench.families.splat.models import SplatDims, Teacher2D
+    from reconbench.families.splat.nets.backbone import ViTConfig
+    from reconbench.families.splat.train import Splits
+    from reconbench.scene import Scene
+    from reconbench.synthetic.tabletop import ingest
+
+    root = Path(tempfile.mkdtemp(prefix="splat_fixture_"))
+    src = types.SimpleNamespace(name="tt", options={"n_scenes": 1, "views": 4, "width": 48, "height": 40,
+                                                    "supersample": 1})
+    (name,) = ingest(src, root / "scenes", types.SimpleNamespace(seed=0))
+    sc = Scene.open(root / "scenes" / name)
+    arrays = scene_views(sc, sc.cameras(), SPLAT_SIZE)
+    arrays["scene"] = np.zeros(len(arrays["view"]), np.int32)
+    views = Views(**arrays, names=[name])
+    dims = SplatDims(SPLAT_SIZE, 5, SPLAT_TEACHER["dim"], SPLAT_TEACHER["depth"], SPLAT_TEACHER["heads"])
+    torch.manual_seed(0)
+    teacher = Teacher2D(ViTConfig(image_size=SPLAT_SIZE, patch=8, dim=16, depth=4, heads=2), 5, 8)
+    (root / "models" / "teacher").mkdir(parents=True)
+    torch.save(teacher.state_dict(), root / "models" / "teacher" / "model.pt")
+    return TrainData(Splits(views, None, root / "models"), None, dims,
+                     file_digest(*sorted((root / "scenes" / name / "images").glob("*.png"))))
+
+
+def _splat_run(spec: ModelSpec) -> RunConfig:
+    from reconbench.families.splat.registry import SplatRunConfig
+
+    opts = {"teacher2d": SPLAT_TEACHER, "splatnet": SPLAT_NET, "per_scene": {"steps": 2}}.get(spec.name)
+    if opts is None:
+        raise KeyError(f"tests/family_fixtures.py: add tiny options for splat model {spec.name!r}")
+    bs = 4 if spec.name == "teacher2d" else 1
+    return from_dict(SplatRunConfig, {"model": spec.name, "options": opts, "device": "cpu",
+                                      "train": _train(30, bs, 3e-3)}, f"tiny splat run {spec.name}")
+
+
+def _splat_predict(model: Any, run: RunConfig, data: TrainData) -> np.ndarray:
+    import torch
+
+    from reconbench.families.splat.data import episode_views
+    from reconbench.families.splat.train import episode, image_batch
+    from reconbench.render import RasterConfig
+
+    v = data.train.train
+    with torch.no_grad():
+        if run.model == "teacher2d":
+            return model(image_batch(v, np.arange(len(v.view)), "cpu")["img"])["logits"].numpy()
+        c, t = episode_views(v.viewmats, 2, 2, anchor=0)
+        b = episode(v, c, t)
+        if run.model == "per_scene":
+            from reconbench.families.splat.nets.per_scene import render
+
+            with torch.enable_grad():
+                g = model.fit(b["ctx_img"], b["ctx_depth"], b["ctx_cls"], b["ctx_vm"], b["ctx_K"], 5)
+            return render(g, b["tgt_vm"], b["tgt_K"], SPLAT_SIZE, 8)["rgb"].numpy()
+        model.eval()
+        _, g = model(b["ctx_img"], b["ctx_vm"], b["ctx_K"])
+        return model.render(g, b["tgt_vm"], b["tgt_K"], SPLAT_SIZE, SPLAT_SIZE, RasterConfig(tile_size=8))["rgb"].numpy()
+
+
+# ----------------------------------------------------------------------------- the registry of fixtures
+
+FIXTURES: dict[str, FamilyFixture] = {
+    "mvs": FamilyFixture(_mvs_data, _mvs_run, _mvs_predict, lambda spec: MVS_RATIO.get(spec.name, 0.5)),
+    "volumetric": FamilyFixture(_vol_data, _vol_run, _vol_predict, lambda spec: VOL_RATIO[spec.output_kind]),
+    "splat": FamilyFixture(_splat_data, _splat_run, _splat_predict, lambda spec: SPLAT_RATIO.get(spec.name, 0.8)),
+}
