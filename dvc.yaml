@@ -255,11 +255,15 @@ stages:
       - lib/reconbench/scene.py
       - lib/reconbench/geometry.py
       - lib/reconbench/report
-      - lib/reconbench/poses/report.py
-      - lib/reconbench/families/__init__.py
-      - lib/reconbench/families/volumetric/report.py
-      - lib/reconbench/families/mvs/report.py
-      - lib/reconbench/families/splat/report.py
+      # the sections read their families' configs (the MVS budget curves check their settings hash through
+      # families/mvs/curve.py, which imports the family) and poses' code: a report is cheap, so it takes
+      # whole folders rather than a list that every family edit would have to keep in step
+      - lib/reconbench/families
+      - lib/reconbench/poses
+      - lib/reconbench/metrics
+      - lib/reconbench/synthetic
+      - lib/reconbench/training
+      - lib/reconbench/render
       - ../shared/reference/published.yaml       # the seeds' published numbers (labelled reference rows)
       - benchmarks/results/mvs_steps            # the measured training-budget curves (benchmarks/bench_mvs_steps.py)
       - data/scenes                             # the Scenes table

@@ -41,7 +41,7 @@ def test_families_in_dvc_yaml_match_params():
 def test_report_of_one_family_is_not_a_dep_of_its_training():
     for fam in {n.split("@")[1] for n in STAGES if "@" in n}:
         report = f"lib/reconbench/families/{fam}/report.py"
-        assert report in STAGES["report"]["deps"]
+        assert undeclared([report], STAGES["report"]["deps"], REPO) == []
         for step in ("dataset", "train"):
             assert undeclared([report], STAGES[f"{step}@{fam}"]["deps"], REPO) == [report], \
                 f"{step}@{fam} depends on {report}: a report edit would rebuild or retrain"
