@@ -1,0 +1,145 @@
+"""Sanity-study data of the mono-depth family: handwritten digits and 15-digit addition.
+
+Digits: scikit-learn's bundled 8x8 handwritten digits (UCI "optdigits" test part, 1797 real
+images, 0..16 grey levels, shipped inside the package: no download). It is not MNIST (28x28,
+70k images), which cannot be fetched here. The seed shifts its 28x28 digits by 0-4 pixels; the
+shift is scaled to the image size: round(4 * 8 / 28) = 1 pixel.
+
+Addition (the seed's 3.2.6, after Kalchbrenner et al. 2015): two random 15-digit numbers in,
+their 16-digit sum out. One sequence, least significant digit first (so each sum digit depends
+on the digits and the carry already read):
+
+    a_0 .. a_14  '+'  b_0 .. b_14  '='  _ x 16        (inputs, 48 tokens)
+    ignored ..........................  s_0 .. s_15    (targets at the 16 output steps)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+# ----------------------------------------------------------------------------- digits
+
+
+@dataclass
+class DigitsSplit:
+    x_train: np.ndarray   # (N, 1, 8, 8) float32 in [0, 1]
+    y_train: np.ndarray   # (N,) int64
+    x_test: np.ndarray
+    y_test: np.ndarray
+
+
+def load_digits_split(test_fraction: float = 0.2, seed: int = 0) -> DigitsSplit:
+    """The bundled digits, split stratified by class with a fixed seed."""
+    from sklearn.datasets import load_digits
+    from sklearn.model_selection import train_test_split
+
+    if not 0.0 < test_fraction < 1.0:
+        raise ValueError(f"digits test_fraction must be in (0, 1), got {test_fraction}")
+    d = load_digits()
+    x = (d.images / 16.0).astype(np.float32)[:, None]
+    y = d.target.astype(np.int64)
+    xtr, xte, ytr, yte = train_test_split(x, y, test_size=test_fraction, random_state=seed, stratify=y)
+    return DigitsSplit(xtr, ytr, xte, yte)
+
+
+def seed_shift(size: int) -> int:
+    """The seed's 0-4 px shift on 28 px digits, scaled to `size` px."""
+    return int(round(4 * size / 28))
+
+
+def shift_images(x: np.ndarray, rng: np.random.Generator, max_shift: int) -> np.ndarray:
+    """Shift each image by integers (dy, dx) in [-max_shift, max_shift], zero fill.
+
+    x (N, C, H, W) -> (N, C, H, W).
+    """
+    if max_shift == 0:
+        return x.copy()
+    N, C, H, W = x.shape
+    s = max_shift
+    padded = np.pad(x, ((0, 0), (0, 0), (s, s), (s, s)))
+    dy, dx = rng.integers(-s, s + 1, size=(2, N))
+    out = np.empty_like(x)
+    for i in range(N):
+        out[i] = padded[i, :, s - dy[i]: s - dy[i] + H, s - dx[i]: s - dx[i] + W]
+    return out
+
+
+def digits_batch(split: DigitsSplit, rng: np.random.Generator, batch_size: int, max_shift: int):
+    """A random augmented training batch -> (images (B,1,8,8) float32 tensor, labels (B,) long)."""
+    idx = rng.integers(0, len(split.y_train), batch_size)
+    return (torch.from_numpy(shift_images(split.x_train[idx], rng, max_shift)), torch.from_numpy(split.y_train[idx]))
+
+
+# ----------------------------------------------------------------------------- 15-digit addition
+
+PLUS, EQUALS, BLANK = 10, 11, 12
+VOCAB = 13
+IGNORE = -100
+
+
+def addition_sequences(a: np.ndarray, b: np.ndarray, digits: int = 15) -> tuple[np.ndarray, np.ndarray]:
+    """Numbers -> (tokens (N, 3*digits+3), targets (N, 3*digits+3)); targets are IGNORE off the output steps.
+
+    a, b (N,) int64 with at most `digits` digits each. Digits are least significant first.
+    """
+    a, b = np.asarray(a, dtype=object), np.asarray(b, dtype=object)
+    N = len(a)
+    T = 2 * digits + 2 + digits + 1
+    tokens = np.full((N, T), BLANK, dtype=np.int64)
+    targets = np.full((N, T), IGNORE, dtype=np.int64)
+    for i in range(N):
+        da, db = _digits(int(a[i]), digits), _digits(int(b[i]), digits)
+        ds = _digits(int(a[i]) + int(b[i]), digits + 1)
+        tokens[i, :digits] = da
+        tokens[i, digits] = PLUS
+        tokens[i, digits + 1: 2 * digits + 1] = db
+        tokens[i, 2 * digits + 1] = EQUALS
+        targets[i, 2 * digits + 2:] = ds
+    return tokens, targets
+
+
+def _digits(n: int, k: int) -> list[int]:
+    """n -> its k decimal digits, least significant first."""
+    if n < 0 or n >= 10**k:
+        raise ValueError(f"{n} does not fit in {k} digits")
+    return [(n // 10**j) % 10 for j in range(k)]
+
+
+def random_numbers(rng: np.random.Generator, n: int, digits: int = 15) -> np.ndarray:
+    """n uniform integers in [0, 10^digits) (as Python ints in an object array: 10^15 fits int64, sums too)."""
+    return np.array([int("".join(map(str, rng.integers(0, 10, digits)))) for _ in range(n)], dtype=object)
+
+
+@dataclass
+class AdditionData:
+    """The held-out sums (fixed by `seed`) and a training sampler that never draws one of them."""
+
+    digits: int = 15
+    n_test: int = 100
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        rng = np.random.default_rng([self.seed, 15015])
+        self.test_a, self.test_b = random_numbers(rng, self.n_test, self.digits), random_numbers(rng, self.n_test,
+                                                                                                 self.digits)
+        self._held = {(int(x), int(y)) for x, y in zip(self.test_a, self.test_b)}
+        self.test_tokens, self.test_targets = addition_sequences(self.test_a, self.test_b, self.digits)
+
+    def batch(self, rng: np.random.Generator, batch_size: int) -> tuple[torch.Tensor, torch.Tensor]:
+        a, b = random_numbers(rng, batch_size, self.digits), random_numbers(rng, batch_size, self.digits)
+        for i in range(batch_size):
+            while (int(a[i]), int(b[i])) in self._held:  # (practically never: 10^30 pairs)
+                a[i] = random_numbers(rng, 1, self.digits)[0]
+        tok, tgt = addition_sequences(a, b, self.digits)
+        return torch.from_numpy(tok), torch.from_numpy(tgt)
+
+
+def digit_accuracy(logits: torch.Tensor, targets: torch.Tensor) -> float:
+    """Share of output digits predicted right; logits (N, T, V), targets (N, T) with IGNORE elsewhere."""
+    mask = targets != IGNORE
+    if not mask.any():
+        raise ValueError("digit_accuracy: no output steps in the targets")
+    return float((logits.argmax(-1)[mask] == targets[mask]).float().mean())

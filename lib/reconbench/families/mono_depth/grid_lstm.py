@@ -1,0 +1,324 @@
+"""Grid LSTM (Kalchbrenner, Danihelka & Graves 2015) over 1-D sequences or 2-D patch grids.
+
+A grid of S spatial dimensions plus the **depth** dimension (the input axis) is an N-LSTM with
+N = S + 1: a 2-D image grid is a 3-LSTM, a sequence a 2-LSTM. The block at one grid cell gets
+(h_k, m_k) from its predecessor along every spatial dimension k and (h_d, m_d) from the layer
+below, and computes, with H = [h_1, ..., h_S, h_d]:
+
+    (h'_k, m'_k) = LSTM(H, m_k, W_k)              k = 1..S   (sent on to the next cell along k)
+    (h'_d, m'_d) = LSTM(H, m_d, W_d)              (sent up to the next layer)
+    priority:      LSTM([h'_1..h'_S, h_d], m_d, W_d)   (the depth LSTM sees the new spatial h')
+
+    LSTM(H, m, W):  g_u, g_f, g_o = sigmoid(W_u H), sigmoid(W_f H), sigmoid(W_o H); g_c = tanh(W_c H)
+                    m' = g_f * m + g_u * g_c
+                    h' = g_o * tanh(m')      ("paper", Kalchbrenner et al.)
+                    h' = tanh(g_o * m')      ("seed", as the thesis draft writes it)
+
+States at the grid border are zero. Each layer scans from one corner of the grid (the input is
+flipped, scanned from the top-left and flipped back). `multidir="sequential"` stacks the layers,
+layer l scanning from corner l mod `directions` (the paper's and the seed's MNIST model);
+`"parallel"` runs `directions` scans side by side on the same input, concatenates their depth
+outputs and (between groups) projects the concatenation back to `hidden` with a linear layer.
+
+Two kernels compute the same function:
+
+- `"cell"`: the reference, one block call per grid cell in raster order (H*W sequential steps);
+- `"wavefront"`: every cell of one anti-diagonal i + j = t in one batched op (H + W - 1 steps).
+  It uses that only the spatial LSTMs are recurrent: the depth LSTM's output goes up, never
+  sideways, so it is evaluated for all cells at once after the scan, and the h_d part of the
+  spatial gates is precomputed for all cells before it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import torch
+from torch import nn
+import torch.nn.functional as F
+
+KERNELS = ("wavefront", "cell")
+MULTIDIR = ("sequential", "parallel")
+CELL_OUTPUTS = ("paper", "seed")
+
+
+@dataclass
+class GridLSTMConfig:
+    """Options of one Grid LSTM encoder (shared by the digit, depth and addition models)."""
+
+    hidden: int = 32                 # cells per block (the seed: 100)
+    layers: int = 4                  # layers along depth (parallel mode: groups of `directions` scans)
+    directions: int = 4              # corners scanned: 1, 2 or 4 on 2-D grids, 1 or 2 on sequences
+    multidir: str = "sequential"     # "sequential" | "parallel"
+    priority: bool = False           # depth LSTM sees the new spatial h' (priority dimension)
+    tie_depth: bool = False          # one block's weights shared by every layer
+    cell_output: str = "paper"       # "paper": h' = g_o*tanh(m');  "seed": h' = tanh(g_o*m')
+    kernel: str = "wavefront"        # "wavefront" | "cell" (reference)
+    forget_bias: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.hidden < 1 or self.layers < 1:
+            raise ValueError(f"hidden and layers must be >= 1, got {self.hidden}, {self.layers}")
+        if self.directions not in (1, 2, 4):
+            raise ValueError(f"directions must be 1, 2 or 4, got {self.directions}")
+        if self.multidir not in MULTIDIR:
+            raise ValueError(f"multidir must be one of {list(MULTIDIR)}, got {self.multidir!r}")
+        if self.cell_output not in CELL_OUTPUTS:
+            raise ValueError(f"cell_output must be one of {list(CELL_OUTPUTS)}, got {self.cell_output!r}")
+        if self.kernel not in KERNELS:
+            raise ValueError(f"kernel must be one of {list(KERNELS)}, got {self.kernel!r}")
+
+
+# ----------------------------------------------------------------------------- the cell and the block
+
+def lstm_update(z: torch.Tensor, m: torch.Tensor, cell_output: str = "paper") -> tuple[torch.Tensor, torch.Tensor]:
+    """One LSTM update from gate pre-activations.
+
+    z (..., 4, C) pre-activations of [u, f, o, c]; m (..., C) memory -> (h' (..., C), m' (..., C)).
+    """
+    sig = torch.sigmoid(z[..., :3, :])
+    g_u, g_f, g_o = sig.unbind(-2)
+    m2 = g_f * m + g_u * torch.tanh(z[..., 3, :])
+    h2 = g_o * torch.tanh(m2) if cell_output == "paper" else torch.tanh(g_o * m2)
+    return h2, m2
+
+
+class GridBlock(nn.Module):
+    """Weights of one N-LSTM block (N = S + 1): S spatial LSTMs and the depth LSTM, each over H (N*C)."""
+
+    def __init__(self, spatial: int, hidden: int, priority: bool, cell_output: str, forget_bias: float = 1.0):
+        super().__init__()
+        self.S, self.C, self.priority, self.cell_output = spatial, hidden, priority, cell_output
+        n_in = (spatial + 1) * hidden
+        bound = 1.0 / math.sqrt(n_in)
+        self.w_sp = nn.Parameter(torch.empty(spatial, 4 * hidden, n_in).uniform_(-bound, bound))
+        self.b_sp = nn.Parameter(torch.zeros(spatial, 4, hidden))
+        self.w_d = nn.Parameter(torch.empty(4 * hidden, n_in).uniform_(-bound, bound))
+        self.b_d = nn.Parameter(torch.zeros(4, hidden))
+        with torch.no_grad():
+            self.b_sp[:, 1] = forget_bias
+            self.b_d[1] = forget_bias
+
+    def step(self, h_sp: torch.Tensor, m_sp: torch.Tensor, h_d: torch.Tensor, m_d: torch.Tensor):
+        """The block at one cell (the definition, used by the reference kernel).
+
+        h_sp, m_sp (B, S, C) states from the predecessors along each spatial dim; h_d, m_d (B, C)
+        from the layer below -> (h_sp' (B, S, C), m_sp' (B, S, C), h_d' (B, C), m_d' (B, C)).
+        """
+        B, S, C = h_sp.shape
+        H = torch.cat([h_sp.reshape(B, S * C), h_d], dim=-1)                          # (B, N*C)
+        z = torch.einsum("bi,koi->bko", H, self.w_sp).reshape(B, S, 4, C) + self.b_sp
+        h2, m2 = lstm_update(z, m_sp, self.cell_output)
+        Hd = torch.cat([h2.reshape(B, S * C), h_d], dim=-1) if self.priority else H
+        zd = (Hd @ self.w_d.T).reshape(B, 4, C) + self.b_d
+        hd2, md2 = lstm_update(zd, m_d, self.cell_output)
+        return h2, m2, hd2, md2
+
+
+# ----------------------------------------------------------------------------- kernels
+
+def scan_cells(block: GridBlock, h_d: torch.Tensor, m_d: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Reference kernel: the block at every cell in raster order (prod(grid) sequential steps).
+
+    h_d, m_d (B, *grid, C) depth inputs, scanned from index 0 along each spatial dim
+    -> depth outputs (h_d' (B, *grid, C), m_d' (B, *grid, C)).
+    """
+    B, *grid, C = h_d.shape
+    S = len(grid)
+    zero = h_d.new_zeros(B, C)
+    out_h: dict[tuple, torch.Tensor] = {}
+    out_m: dict[tuple, torch.Tensor] = {}
+    sp_h: dict[tuple, torch.Tensor] = {}
+    sp_m: dict[tuple, torch.Tensor] = {}
+    for idx in _raster(tuple(grid)):
+        hs, ms = [], []
+        for k in range(S):
+            prev = idx[:k] + (idx[k] - 1,) + idx[k + 1:]
+            hs.append(sp_h[prev][:, k] if idx[k] > 0 else zero)
+            ms.append(sp_m[prev][:, k] if idx[k] > 0 else zero)
+        h2, m2, hd2, md2 = block.step(torch.stack(hs, 1), torch.stack(ms, 1), h_d[(slice(None), *idx)],
+                                      m_d[(slice(None), *idx)])
+        sp_h[idx], sp_m[idx], out_h[idx], out_m[idx] = h2, m2, hd2, md2
+    order = _raster(tuple(grid))
+    h_out = torch.stack([out_h[i] for i in order], 1).reshape(B, *grid, C)
+    m_out = torch.stack([out_m[i] for i in order], 1).reshape(B, *grid, C)
+    return h_out, m_out
+
+
+def _raster(grid: tuple[int, ...]) -> list[tuple[int, ...]]:
+    import itertools
+
+    return list(itertools.product(*(range(n) for n in grid)))
+
+
+@lru_cache(maxsize=64)
+def wavefront_plan(grid: tuple[int, ...]) -> tuple[list[torch.Tensor], list[torch.Tensor], torch.Tensor]:
+    """Index plan of the wavefront kernel for a grid shape.
+
+    -> (cells[t]: flat indices (n_t,) of the cells with index sum t, in raster order;
+        pred[t]: (n_t, S) position of each cell's predecessor along dim k inside cells[t-1], or
+                 n_{t-1} (a zero row) at the border;
+        inverse: (prod(grid),) position of every flat cell in the concatenation of cells[0..T-1]).
+    """
+    S = len(grid)
+    strides = [int(math.prod(grid[k + 1:])) for k in range(S)]
+    by_t: dict[int, list[tuple[int, ...]]] = {}
+    for idx in _raster(grid):
+        by_t.setdefault(sum(idx), []).append(idx)
+    cells, preds, pos_prev = [], [], {}
+    for t in range(sum(grid) - S + 1):
+        members = by_t[t]
+        pos = {idx: i for i, idx in enumerate(members)}
+        p = torch.full((len(members), S), len(pos_prev), dtype=torch.long)
+        for i, idx in enumerate(members):
+            for k in range(S):
+                if idx[k] > 0:
+                    p[i, k] = pos_prev[idx[:k] + (idx[k] - 1,) + idx[k + 1:]]
+        cells.append(torch.tensor([sum(a * s for a, s in zip(idx, strides)) for idx in members], dtype=torch.long))
+        preds.append(p)
+        pos_prev = pos
+    order = torch.cat(cells)
+    inverse = torch.empty_like(order)
+    inverse[order] = torch.arange(len(order))
+    return cells, preds, inverse
+
+
+def scan_wavefront(block: GridBlock, h_d: torch.Tensor, m_d: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Wavefront kernel: all cells with the same index sum in one batched op (sum(grid) - S + 1 steps).
+
+    Same contract as `scan_cells`: h_d, m_d (B, *grid, C) -> (h_d', m_d') (B, *grid, C).
+    """
+    B, *grid, C = h_d.shape
+    S = len(grid)
+    G = int(math.prod(grid))
+    cells, preds, inverse = wavefront_plan(tuple(grid))
+    hd_flat, md_flat = h_d.reshape(B, G, C), m_d.reshape(B, G, C)
+    # (S, 4C, N*C) -> one matrix per input part: rows k-major over (S, 4, C)
+    w_sp_h = block.w_sp[:, :, : S * C].reshape(S * 4 * C, S * C)
+    w_sp_d = block.w_sp[:, :, S * C:].reshape(S * 4 * C, C)
+    # the h_d share of the spatial gates, for every cell at once, in wavefront order, split per step
+    order = torch.cat(cells)
+    z_in = (hd_flat[:, order] @ w_sp_d.T).reshape(B, G, S, 4, C) + block.b_sp
+    z_in = torch.split(z_in, [len(c) for c in cells], dim=1)
+    ks = torch.arange(S)
+    h_prev = m_prev = h_d.new_zeros(B, 0, S, C)
+    pad = h_d.new_zeros(B, 1, S, C)
+    seen_h = []  # per step: the spatial h each cell received (priority: produced)
+    for t, pred in enumerate(preds):
+        h_in = torch.cat([h_prev, pad], 1)[:, pred, ks]                           # (B, n_t, S, C)
+        m_in = torch.cat([m_prev, pad], 1)[:, pred, ks]
+        n = pred.shape[0]
+        z = z_in[t] + (h_in.reshape(B, n, S * C) @ w_sp_h.T).reshape(B, n, S, 4, C)
+        h_prev, m_prev = lstm_update(z, m_in, block.cell_output)
+        seen_h.append(h_prev if block.priority else h_in)
+    sp = torch.cat(seen_h, 1)[:, inverse]                                          # (B, G, S, C) raster order
+    Hd = torch.cat([sp.reshape(B, G, S * C), hd_flat], -1)
+    zd = (Hd @ block.w_d.T).reshape(B, G, 4, C) + block.b_d
+    hd2, md2 = lstm_update(zd, md_flat, block.cell_output)
+    return hd2.reshape(B, *grid, C), md2.reshape(B, *grid, C)
+
+
+SCANS = {"cell": scan_cells, "wavefront": scan_wavefront}
+
+
+def corner_flips(spatial: int, directions: int) -> list[tuple[int, ...]]:
+    """Tensor dims (of a (B, *grid, C) tensor) to flip for each scan corner, in the order used.
+
+    2-D: top-left, bottom-right, top-right, bottom-left (2 directions = opposite corners);
+    1-D: forward, backward.
+    """
+    if spatial == 1:
+        corners = [(), (1,)]
+    elif spatial == 2:
+        corners = [(), (1, 2), (2,), (1,)]
+    else:
+        raise ValueError(f"Grid LSTM layers scan 1-D or 2-D grids, got {spatial} spatial dims")
+    if directions > len(corners):
+        raise ValueError(f"{directions} directions asked for, a {spatial}-D grid has {len(corners)} corners")
+    return corners[:directions]
+
+
+def directed_scan(block: GridBlock, h_d: torch.Tensor, m_d: torch.Tensor, flip: tuple[int, ...], kernel: str):
+    """Scan from the corner that `flip` moves to index 0: (B, *grid, C) -> (B, *grid, C) twice."""
+    if flip:
+        h_d, m_d = h_d.flip(flip), m_d.flip(flip)
+    h, m = SCANS[kernel](block, h_d, m_d)
+    return (h.flip(flip), m.flip(flip)) if flip else (h, m)
+
+
+class GridLSTM(nn.Module):
+    """Multi-directional Grid LSTM encoder over a 1-D or 2-D grid of input vectors.
+
+    forward(x (B, *grid, in_features)) -> (B, *grid, out_features): the last layer's depth
+    outputs, h and m concatenated (sequential: 2*hidden; parallel: 2*hidden*directions).
+    """
+
+    def __init__(self, in_features: int, cfg: GridLSTMConfig, spatial: int = 2):
+        super().__init__()
+        self.cfg, self.spatial = cfg, spatial
+        self.flips = corner_flips(spatial, cfg.directions)
+        C = cfg.hidden
+        self.inp = nn.Linear(in_features, C)  # the input enters as the depth h of the first layer (m = 0)
+        per_layer = cfg.directions if cfg.multidir == "parallel" else 1
+        n_blocks = per_layer if cfg.tie_depth else per_layer * cfg.layers
+
+        def block() -> GridBlock:
+            return GridBlock(spatial, C, cfg.priority, cfg.cell_output, cfg.forget_bias)
+
+        self.blocks = nn.ModuleList(block() for _ in range(n_blocks))
+        if cfg.multidir == "parallel" and cfg.layers > 1:
+            n_merge = 1 if cfg.tie_depth else cfg.layers - 1
+            self.merge = nn.ModuleList(nn.Linear(2 * C * cfg.directions, 2 * C) for _ in range(n_merge))
+        self.out_features = 2 * C * (cfg.directions if cfg.multidir == "parallel" else 1)
+
+    def _block(self, layer: int, direction: int) -> GridBlock:
+        per_layer = self.cfg.directions if self.cfg.multidir == "parallel" else 1
+        return self.blocks[direction if self.cfg.tie_depth else layer * per_layer + direction]
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if x.dim() != self.spatial + 2:
+            raise ValueError(f"GridLSTM expects (B, {'*grid' if self.spatial > 1 else 'T'}, F) with {self.spatial} "
+                             f"grid dims, got shape {tuple(x.shape)}")
+        cfg = self.cfg
+        h = self.inp(x)
+        m = torch.zeros_like(h)
+        for layer in range(cfg.layers):
+            if cfg.multidir == "sequential":
+                h, m = directed_scan(self._block(layer, 0), h, m, self.flips[layer % len(self.flips)], cfg.kernel)
+                continue
+            outs = [directed_scan(self._block(layer, d), h, m, flip, cfg.kernel) for d, flip in enumerate(self.flips)]
+            cat = torch.cat([torch.cat([o[0] for o in outs], -1), torch.cat([o[1] for o in outs], -1)], -1)
+            if layer == cfg.layers - 1:
+                return cat
+            merged = self.merge[0 if cfg.tie_depth else layer](cat)
+            h, m = merged.chunk(2, -1)
+        return torch.cat([h, m], -1)
+
+
+# ----------------------------------------------------------------------------- patches
+
+def patchify(images: torch.Tensor, p: int) -> torch.Tensor:
+    """Non-overlapping p x p patches, flattened: (B, Ch, H, W) -> (B, H/p, W/p, Ch*p*p).
+
+    Raises ValueError when a side is not divisible by p or p exceeds a side.
+    """
+    if images.dim() != 4:
+        raise ValueError(f"patchify expects (B, Ch, H, W), got shape {tuple(images.shape)}")
+    B, Ch, H, W = images.shape
+    check_patch(H, W, p)
+    x = F.unfold(images, kernel_size=p, stride=p)                # (B, Ch*p*p, (H/p)*(W/p))
+    return x.transpose(1, 2).reshape(B, H // p, W // p, Ch * p * p)
+
+
+def check_patch(height: int, width: int, p: int) -> None:
+    """A clear error for a patch size that does not tile an image of height x width."""
+    if p < 1:
+        raise ValueError(f"patch size must be >= 1, got {p}")
+    if p > min(height, width):
+        raise ValueError(f"patch size {p} is larger than the image ({width}x{height}); use a patch <= "
+                         f"{min(height, width)}")
+    if height % p or width % p:
+        raise ValueError(f"image size {width}x{height} is not divisible by the patch size {p}; resize the "
+                         f"images (options width/height) to multiples of {p}")
