@@ -101,7 +101,7 @@ def test_four_directions_see_everything():
 
 def test_wavefront_plan_steps():
     """An H x W grid takes H + W - 1 steps, each cell once, predecessors on the previous anti-diagonal."""
-    cells, preds, inverse = wavefront_plan((3, 5))
+    cells, preds, inverse, runs = wavefront_plan((3, 5))
     assert len(cells) == 3 + 5 - 1
     assert sorted(torch.cat(cells).tolist()) == list(range(15))
     assert torch.equal(torch.cat(cells)[inverse], torch.arange(15))

@@ -153,21 +153,26 @@ def _raster(grid: tuple[int, ...]) -> list[tuple[int, ...]]:
     return list(itertools.product(*(range(n) for n in grid)))
 
 
-@lru_cache(maxsize=64)
-def wavefront_plan(grid: tuple[int, ...]) -> tuple[list[torch.Tensor], list[torch.Tensor], torch.Tensor]:
-    """Index plan of the wavefront kernel for a grid shape.
+@lru_cache(maxsize=256)
+def wavefront_plan(grid: tuple[int, ...], flip: tuple[int, ...] = ()
+                   ) -> tuple[list[torch.Tensor], list[torch.Tensor], torch.Tensor, list]:
+    """Index plan of the wavefront kernel for a grid shape, scanned from the corner that flipping the
+    grid dims `flip` (0-based) moves to index 0 (so the scan needs no flipped copy of the data).
 
-    -> (cells[t]: flat indices (n_t,) of the cells with index sum t, in raster order;
+    -> (cells[t]: flat indices (n_t,) of the cells with (flipped) index sum t, in raster order;
         pred[t]: (n_t, S) position of each cell's predecessor along dim k inside cells[t-1], or
                  n_{t-1} (a zero row) at the border;
-        inverse: (prod(grid),) position of every flat cell in the concatenation of cells[0..T-1]).
+        inverse: (prod(grid),) position of every flat cell in the concatenation of cells[0..T-1];
+        runs[t][k]: (start, stop, pad_before, pad_after): pred[t][:, k] as a slice of step t-1
+                 padded with zero rows, which it is on 1-D and 2-D grids in raster order; slicing is
+                 much cheaper than a gather, above all in the backward pass).
     """
     S = len(grid)
     strides = [int(math.prod(grid[k + 1:])) for k in range(S)]
     by_t: dict[int, list[tuple[int, ...]]] = {}
     for idx in _raster(grid):
         by_t.setdefault(sum(idx), []).append(idx)
-    cells, preds, pos_prev = [], [], {}
+    cells, preds, runs, pos_prev = [], [], [], {}
     for t in range(sum(grid) - S + 1):
         members = by_t[t]
         pos = {idx: i for i, idx in enumerate(members)}
@@ -176,24 +181,49 @@ def wavefront_plan(grid: tuple[int, ...]) -> tuple[list[torch.Tensor], list[torc
             for k in range(S):
                 if idx[k] > 0:
                     p[i, k] = pos_prev[idx[:k] + (idx[k] - 1,) + idx[k + 1:]]
-        cells.append(torch.tensor([sum(a * s for a, s in zip(idx, strides)) for idx in members], dtype=torch.long))
+        unflipped = [tuple(grid[k] - 1 - a if k in flip else a for k, a in enumerate(idx)) for idx in members]
+        cells.append(torch.tensor([sum(a * s for a, s in zip(idx, strides)) for idx in unflipped], dtype=torch.long))
         preds.append(p)
+        runs.append([_as_run(p[:, k].tolist(), len(pos_prev)) for k in range(S)])
         pos_prev = pos
     order = torch.cat(cells)
     inverse = torch.empty_like(order)
     inverse[order] = torch.arange(len(order))
-    return cells, preds, inverse
+    return cells, preds, inverse, runs
 
 
-def scan_wavefront(block: GridBlock, h_d: torch.Tensor, m_d: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+def _as_run(pos: list[int], border: int) -> tuple[int, int, int, int]:
+    """[border]*a + [s, s+1, ..., e-1] + [border]*b -> (s, e, a, b); anything else is a bug."""
+    inner = [i for i, v in enumerate(pos) if v != border]
+    if not inner:
+        return 0, 0, len(pos), 0
+    lo, hi = inner[0], inner[-1] + 1
+    s = pos[lo]
+    if pos[lo:hi] != list(range(s, s + hi - lo)):
+        raise AssertionError(f"wavefront predecessors are not contiguous: {pos}")
+    return s, s + hi - lo, lo, len(pos) - hi
+
+
+def _shifted(prev: torch.Tensor, run: list[tuple[int, int, int, int]], n: int) -> torch.Tensor:
+    """States of each cell's predecessors: prev (B, n_prev, S, C) -> (B, n, S, C), zero at the border."""
+    B, _, S, C = prev.shape
+    parts = []
+    for k, (a, b, lo, hi) in enumerate(run):
+        parts.append(F.pad(prev[:, a:b, k], (0, 0, lo, hi)) if b > a else prev.new_zeros(B, n, C))
+    return torch.stack(parts, 2)
+
+
+def scan_wavefront(block: GridBlock, h_d: torch.Tensor, m_d: torch.Tensor, flip: tuple[int, ...] = ()
+                   ) -> tuple[torch.Tensor, torch.Tensor]:
     """Wavefront kernel: all cells with the same index sum in one batched op (sum(grid) - S + 1 steps).
 
-    Same contract as `scan_cells`: h_d, m_d (B, *grid, C) -> (h_d', m_d') (B, *grid, C).
+    Same contract as `scan_cells`: h_d, m_d (B, *grid, C) -> (h_d', m_d') (B, *grid, C), scanned
+    from the corner given by `flip` (grid dims, 0-based).
     """
     B, *grid, C = h_d.shape
     S = len(grid)
     G = int(math.prod(grid))
-    cells, preds, inverse = wavefront_plan(tuple(grid))
+    cells, preds, inverse, runs = wavefront_plan(tuple(grid), tuple(flip))
     hd_flat, md_flat = h_d.reshape(B, G, C), m_d.reshape(B, G, C)
     # (S, 4C, N*C) -> one matrix per input part: rows k-major over (S, 4, C)
     w_sp_h = block.w_sp[:, :, : S * C].reshape(S * 4 * C, S * C)
@@ -202,14 +232,11 @@ def scan_wavefront(block: GridBlock, h_d: torch.Tensor, m_d: torch.Tensor) -> tu
     order = torch.cat(cells)
     z_in = (hd_flat[:, order] @ w_sp_d.T).reshape(B, G, S, 4, C) + block.b_sp
     z_in = torch.split(z_in, [len(c) for c in cells], dim=1)
-    ks = torch.arange(S)
     h_prev = m_prev = h_d.new_zeros(B, 0, S, C)
-    pad = h_d.new_zeros(B, 1, S, C)
     seen_h = []  # per step: the spatial h each cell received (priority: produced)
-    for t, pred in enumerate(preds):
-        h_in = torch.cat([h_prev, pad], 1)[:, pred, ks]                           # (B, n_t, S, C)
-        m_in = torch.cat([m_prev, pad], 1)[:, pred, ks]
-        n = pred.shape[0]
+    for t, run in enumerate(runs):
+        n = len(cells[t])
+        h_in, m_in = _shifted(h_prev, run, n), _shifted(m_prev, run, n)             # (B, n, S, C)
         z = z_in[t] + (h_in.reshape(B, n, S * C) @ w_sp_h.T).reshape(B, n, S, 4, C)
         h_prev, m_prev = lstm_update(z, m_in, block.cell_output)
         seen_h.append(h_prev if block.priority else h_in)
@@ -218,9 +245,6 @@ def scan_wavefront(block: GridBlock, h_d: torch.Tensor, m_d: torch.Tensor) -> tu
     zd = (Hd @ block.w_d.T).reshape(B, G, 4, C) + block.b_d
     hd2, md2 = lstm_update(zd, md_flat, block.cell_output)
     return hd2.reshape(B, *grid, C), md2.reshape(B, *grid, C)
-
-
-SCANS = {"cell": scan_cells, "wavefront": scan_wavefront}
 
 
 def corner_flips(spatial: int, directions: int) -> list[tuple[int, ...]]:
@@ -241,10 +265,12 @@ def corner_flips(spatial: int, directions: int) -> list[tuple[int, ...]]:
 
 
 def directed_scan(block: GridBlock, h_d: torch.Tensor, m_d: torch.Tensor, flip: tuple[int, ...], kernel: str):
-    """Scan from the corner that `flip` moves to index 0: (B, *grid, C) -> (B, *grid, C) twice."""
+    """Scan from the corner that `flip` (tensor dims) moves to index 0: (B, *grid, C) -> (B, *grid, C) twice."""
+    if kernel == "wavefront":  # the plan scans from that corner in place
+        return scan_wavefront(block, h_d, m_d, tuple(d - 1 for d in flip))
     if flip:
         h_d, m_d = h_d.flip(flip), m_d.flip(flip)
-    h, m = SCANS[kernel](block, h_d, m_d)
+    h, m = scan_cells(block, h_d, m_d)
     return (h.flip(flip), m.flip(flip)) if flip else (h, m)
 
 

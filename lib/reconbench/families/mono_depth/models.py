@@ -133,7 +133,7 @@ class EigenOptions:
     predicts depth at 1/4 resolution; a fine net refines it from local image features."""
 
     coarse_channels: tuple[int, int, int] = (16, 32, 32)
-    coarse_fc: int = 256         # the global FC layer (the paper: 4096)
+    coarse_fc: int = 48          # the global FC layer (the paper: 4096); 48: ~the Grid LSTM's parameters at 64x48
     fine_channels: int = 32      # the paper: 63 (+1 coarse channel)
     init_depth: float = 2.0
 
@@ -205,3 +205,40 @@ class StackedLSTMAddition(nn.Module):
 
     def forward(self, tokens: torch.Tensor) -> torch.Tensor:
         return self.out(self.lstm(self.embed(tokens))[0])
+
+
+# ----------------------------------------------------------------------------- build by name
+
+DEPTH_OPTIONS = {"grid_lstm": GridDepthOptions, "eigen": EigenOptions}
+DIGIT_OPTIONS = {"grid_lstm": GridDigitsOptions, "lenet": LeNetOptions}
+ADDITION_MODELS = {"grid_lstm": GridLSTMAddition, "stacked_lstm": StackedLSTMAddition}
+
+
+def build_depth(model: str, options: dict | None, height: int, width: int) -> nn.Module:
+    """A depth model by name with its options (a dict of its options dataclass) for height x width inputs."""
+    from reconbench.config import from_dict
+
+    if model not in DEPTH_OPTIONS:
+        raise ValueError(f"unknown depth model {model!r}; valid: {sorted(DEPTH_OPTIONS)}")
+    opts = from_dict(DEPTH_OPTIONS[model], dict(options or {}), f"options of depth model {model!r}")
+    if model == "grid_lstm":
+        check_patch(height, width, opts.patch)
+        return GridLSTMDepth(opts)
+    return EigenDepth(opts, height, width)
+
+
+def build_digits(model: str, options: dict | None, size: int = 8) -> nn.Module:
+    from reconbench.config import from_dict
+
+    if model not in DIGIT_OPTIONS:
+        raise ValueError(f"unknown digits model {model!r}; valid: {sorted(DIGIT_OPTIONS)}")
+    opts = from_dict(DIGIT_OPTIONS[model], dict(options or {}), f"options of digits model {model!r}")
+    return GridLSTMDigits(opts, size) if model == "grid_lstm" else LeNet(opts, size)
+
+
+def build_addition(model: str, options: dict | None, vocab: int) -> nn.Module:
+    from reconbench.config import from_dict
+
+    if model not in ADDITION_MODELS:
+        raise ValueError(f"unknown addition model {model!r}; valid: {sorted(ADDITION_MODELS)}")
+    return ADDITION_MODELS[model](from_dict(AdditionOptions, dict(options or {}), f"options of {model!r}"), vocab)

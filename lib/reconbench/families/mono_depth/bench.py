@@ -1,0 +1,116 @@
+"""Time and peak memory of one mono-depth model at one input size, in a fresh process.
+
+`measure(...)` times `runs` passes (after one warm-up) in this process and reports the median and
+the best (least disturbed by other jobs on a shared machine) milliseconds per sample, and the
+process's peak resident memory. `measure_in_subprocess(...)` times in one fresh Python process with
+the normal allocator, and takes the memory from a second one (so the peak is this model's alone)
+with glibc's mmap threshold fixed at 64 KiB, so that freed tensors go back to the OS and the
+high-water mark follows the live tensors (that setting slows large allocations, so it is not timed).
+
+    python -m reconbench.families.mono_depth.bench --model grid_lstm --options '{}' --height 48 --width 64
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import statistics
+import subprocess
+import sys
+import time
+from typing import Any
+
+import torch
+
+
+def rss_peak_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def measure(model: str, options: dict | None, height: int, width: int, batch: int = 16, train: bool = False,
+            runs: int = 3, threads: int = 1) -> dict[str, Any]:
+    """ms per sample (median and best of `runs`) and peak RSS of forward (train: + backward) passes."""
+    from reconbench.families.mono_depth.models import build_depth, n_params
+
+    if runs < 1 or batch < 1:
+        raise ValueError(f"runs and batch must be >= 1, got {runs}, {batch}")
+    if threads > 0:
+        torch.set_num_threads(threads)
+    torch.manual_seed(0)
+    net = build_depth(model, options, height, width)
+    x = torch.rand(batch, 3, height, width, generator=torch.Generator().manual_seed(0))
+    net.train(train)
+    before = rss_peak_mb()
+    times = []
+    for i in range(runs + 1):
+        t0 = time.perf_counter()
+        if train:
+            out = net(x)
+            out.mean().backward()
+        else:
+            with torch.no_grad():
+                out = net(x)
+        dt = time.perf_counter() - t0
+        if not torch.isfinite(out).all():
+            raise RuntimeError(f"{model}: non-finite output on the benchmark input")
+        del out
+        if i:
+            times.append(dt)
+    ms = [1000.0 * t / batch for t in times]
+    return {"model": model, "options": options or {}, "height": height, "width": width, "batch": batch,
+            "train": train, "threads": torch.get_num_threads(), "ms_per_sample": statistics.median(ms),
+            "ms_per_sample_best": min(ms), "peak_mem_mb": rss_peak_mb(), "pass_mem_mb": rss_peak_mb() - before,
+            "parameters": n_params(net)}
+
+
+def measure_in_subprocess(model: str, options: dict | None, height: int, width: int, batch: int = 16,
+                          train: bool = False, runs: int = 3, threads: int = 1, timeout: float = 900.0,
+                          timing: bool = True) -> dict[str, Any]:
+    """`measure` in fresh Python processes (see the module docstring); the same result dict.
+    timing=False: only the memory process (its times are then not meaningful and are dropped)."""
+    memory = _subprocess(model, options, height, width, batch, train, 1, threads, timeout,
+                         {"MALLOC_MMAP_THRESHOLD_": "65536"})
+    if not timing:
+        return {k: v for k, v in memory.items() if not k.startswith("ms_")}
+    timed = _subprocess(model, options, height, width, batch, train, runs, threads, timeout, {})
+    return {**timed, "peak_mem_mb": memory["peak_mem_mb"], "pass_mem_mb": memory["pass_mem_mb"],
+            "peak_mem_mb_default_malloc": timed["peak_mem_mb"]}
+
+
+def _subprocess(model: str, options: dict | None, height: int, width: int, batch: int, train: bool, runs: int,
+                threads: int, timeout: float, extra_env: dict[str, str]) -> dict[str, Any]:
+    cmd = [sys.executable, "-m", "reconbench.families.mono_depth.bench", "--model", model, "--options",
+           json.dumps(options or {}), "--height", str(height), "--width", str(width), "--batch", str(batch),
+           "--runs", str(runs), "--threads", str(threads)] + (["--train"] if train else [])
+    env = {**os.environ, **extra_env}
+    if threads > 0:
+        env["OMP_NUM_THREADS"] = str(threads)
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
+    if proc.returncode != 0:
+        raise RuntimeError(f"benchmark of {model} at {width}x{height} failed (exit {proc.returncode}):\n"
+                           f"{proc.stderr[-3000:]}")
+    lines = [line for line in proc.stdout.splitlines() if line.startswith("{")]
+    if not lines:
+        raise RuntimeError(f"benchmark of {model} printed no result:\n{proc.stdout[-2000:]}")
+    return json.loads(lines[-1])
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description="time and peak memory of one mono-depth model (one JSON line)")
+    ap.add_argument("--model", required=True)
+    ap.add_argument("--options", default="{}", help="the model's options as JSON")
+    ap.add_argument("--height", type=int, required=True)
+    ap.add_argument("--width", type=int, required=True)
+    ap.add_argument("--batch", type=int, default=16)
+    ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--train", action="store_true", help="forward + backward (training memory)")
+    a = ap.parse_args(argv)
+    print(json.dumps(measure(a.model, json.loads(a.options), a.height, a.width, a.batch, a.train, a.runs,
+                             a.threads)))
+
+
+if __name__ == "__main__":
+    main()
