@@ -25,7 +25,7 @@ from pathlib import Path
 from reconbench.atomic import atomic_path
 from reconbench.families.mono_depth.bench import measure_in_subprocess
 
-GRID = {"grid": {"hidden": 32, "layers": 4, "directions": 4}, "patch": 4, "refine_channels": 16}
+GRID = {"grid": {"hidden": 32, "layers": 4, "directions": 4}, "patch": 4, "refine_channels": 8}
 
 
 def variants() -> dict[str, tuple[str, dict]]:

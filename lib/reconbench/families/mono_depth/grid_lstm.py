@@ -85,6 +85,36 @@ def lstm_update(z: torch.Tensor, m: torch.Tensor, cell_output: str = "paper") ->
     return h2, m2
 
 
+class FusedLSTMUpdate(torch.autograd.Function):
+    """`lstm_update` as one autograd node with a hand-written backward (the wavefront kernel's hot
+    path: fewer full-size temporaries than autograd's graph of slices, unbinds and products)."""
+
+    @staticmethod
+    def forward(ctx, z: torch.Tensor, m: torch.Tensor, seed_output: bool):
+        sig = torch.sigmoid(z[..., :3, :])
+        g_c = torch.tanh(z[..., 3, :])
+        g_u, g_f, g_o = sig.unbind(-2)
+        m2 = torch.addcmul(g_f * m, g_u, g_c)
+        t = torch.tanh(g_o * m2) if seed_output else torch.tanh(m2)
+        h2 = t if seed_output else g_o * t
+        ctx.seed_output = seed_output
+        ctx.save_for_backward(sig, g_c, m, m2, t)
+        return h2, m2
+
+    @staticmethod
+    def backward(ctx, dh: torch.Tensor, dm2: torch.Tensor):
+        sig, g_c, m, m2, t = ctx.saved_tensors
+        g_u, g_f, g_o = sig.unbind(-2)
+        dt = dh * (1 - t * t)
+        if ctx.seed_output:   # h' = tanh(g_o m')
+            d_go, dm2 = dt * m2, dm2 + dt * g_o
+        else:                 # h' = g_o tanh(m')
+            d_go, dm2 = dh * t, dm2 + dt * g_o
+        d_sig = torch.stack([dm2 * g_c, dm2 * m, d_go], -2) * sig * (1 - sig)
+        dz = torch.cat([d_sig, (dm2 * g_u * (1 - g_c * g_c)).unsqueeze(-2)], -2)
+        return dz, dm2 * g_f, None
+
+
 class GridBlock(nn.Module):
     """Weights of one N-LSTM block (N = S + 1): S spatial LSTMs and the depth LSTM, each over H (N*C)."""
 
@@ -205,11 +235,11 @@ def _as_run(pos: list[int], border: int) -> tuple[int, int, int, int]:
 
 
 def _shifted(prev: torch.Tensor, run: list[tuple[int, int, int, int]], n: int) -> torch.Tensor:
-    """States of each cell's predecessors: prev (B, n_prev, S, C) -> (B, n, S, C), zero at the border."""
-    B, _, S, C = prev.shape
+    """States of each cell's predecessors: prev (n_prev, B, S, C) -> (n, B, S, C), zero at the border."""
+    _, B, S, C = prev.shape
     parts = []
     for k, (a, b, lo, hi) in enumerate(run):
-        parts.append(F.pad(prev[:, a:b, k], (0, 0, lo, hi)) if b > a else prev.new_zeros(B, n, C))
+        parts.append(F.pad(prev[a:b, :, k], (0, 0, 0, 0, lo, hi)) if b > a else prev.new_zeros(n, B, C))
     return torch.stack(parts, 2)
 
 
@@ -218,33 +248,35 @@ def scan_wavefront(block: GridBlock, h_d: torch.Tensor, m_d: torch.Tensor, flip:
     """Wavefront kernel: all cells with the same index sum in one batched op (sum(grid) - S + 1 steps).
 
     Same contract as `scan_cells`: h_d, m_d (B, *grid, C) -> (h_d', m_d') (B, *grid, C), scanned
-    from the corner given by `flip` (grid dims, 0-based).
+    from the corner given by `flip` (grid dims, 0-based). Internally cell-major, (cells, B, ...), so
+    that each step's slices are contiguous and its gates one fused addmm.
     """
     B, *grid, C = h_d.shape
     S = len(grid)
     G = int(math.prod(grid))
     cells, preds, inverse, runs = wavefront_plan(tuple(grid), tuple(flip))
-    hd_flat, md_flat = h_d.reshape(B, G, C), m_d.reshape(B, G, C)
+    hd_cm = h_d.reshape(B, G, C).transpose(0, 1)                                  # (G, B, C) views
+    md_cm = m_d.reshape(B, G, C).transpose(0, 1)
     # (S, 4C, N*C) -> one matrix per input part: rows k-major over (S, 4, C)
     w_sp_h = block.w_sp[:, :, : S * C].reshape(S * 4 * C, S * C)
     w_sp_d = block.w_sp[:, :, S * C:].reshape(S * 4 * C, C)
     # the h_d share of the spatial gates, for every cell at once, in wavefront order, split per step
     order = torch.cat(cells)
-    z_in = (hd_flat[:, order] @ w_sp_d.T).reshape(B, G, S, 4, C) + block.b_sp
-    z_in = torch.split(z_in, [len(c) for c in cells], dim=1)
-    h_prev = m_prev = h_d.new_zeros(B, 0, S, C)
+    z_in = torch.addmm(block.b_sp.reshape(-1), hd_cm[order].reshape(G * B, C), w_sp_d.T).reshape(G, B, S * 4 * C)
+    z_in = torch.split(z_in, [len(c) for c in cells], dim=0)
+    h_prev = m_prev = h_d.new_zeros(0, B, S, C)
     seen_h = []  # per step: the spatial h each cell received (priority: produced)
     for t, run in enumerate(runs):
         n = len(cells[t])
-        h_in, m_in = _shifted(h_prev, run, n), _shifted(m_prev, run, n)             # (B, n, S, C)
-        z = z_in[t] + (h_in.reshape(B, n, S * C) @ w_sp_h.T).reshape(B, n, S, 4, C)
-        h_prev, m_prev = lstm_update(z, m_in, block.cell_output)
+        h_in, m_in = _shifted(h_prev, run, n), _shifted(m_prev, run, n)             # (n, B, S, C)
+        z = torch.addmm(z_in[t].reshape(n * B, S * 4 * C), h_in.reshape(n * B, S * C), w_sp_h.T)
+        h_prev, m_prev = FusedLSTMUpdate.apply(z.reshape(n, B, S, 4, C), m_in, block.cell_output == "seed")
         seen_h.append(h_prev if block.priority else h_in)
-    sp = torch.cat(seen_h, 1)[:, inverse]                                          # (B, G, S, C) raster order
-    Hd = torch.cat([sp.reshape(B, G, S * C), hd_flat], -1)
-    zd = (Hd @ block.w_d.T).reshape(B, G, 4, C) + block.b_d
-    hd2, md2 = lstm_update(zd, md_flat, block.cell_output)
-    return hd2.reshape(B, *grid, C), md2.reshape(B, *grid, C)
+    sp = torch.cat(seen_h, 0)[inverse]                                             # (G, B, S, C) raster order
+    Hd = torch.cat([sp.reshape(G, B, S * C), hd_cm], -1).reshape(G * B, (S + 1) * C)
+    zd = torch.addmm(block.b_d.reshape(-1), Hd, block.w_d.T).reshape(G, B, 4, C)
+    hd2, md2 = FusedLSTMUpdate.apply(zd, md_cm, block.cell_output == "seed")              # (G, B, C)
+    return hd2.transpose(0, 1).reshape(B, *grid, C), md2.transpose(0, 1).reshape(B, *grid, C)
 
 
 def corner_flips(spatial: int, directions: int) -> list[tuple[int, ...]]:

@@ -84,7 +84,7 @@ class LeNet(nn.Module):
 class GridDepthOptions:
     grid: GridLSTMConfig = field(default_factory=GridLSTMConfig)
     patch: int = 4               # p x p patches; one depth value per pixel of the patch is decoded
-    refine_channels: int = 16    # the refinement conv over [coarse log-depth, RGB]
+    refine_channels: int = 8     # the refinement conv over [coarse log-depth, RGB] (full resolution: keep it small)
     init_depth: float = 2.0      # metres: the output starts near this depth (set to the training median)
 
     def __post_init__(self) -> None:
