@@ -52,8 +52,8 @@ def test_losses_ignore_invalid_pixels_and_empty_images():
 
 def test_depth_models_shapes_parameters_and_init():
     x = torch.rand(2, 3, 48, 64)
-    grid = build_depth("grid_lstm", {"init_depth": 3.0}, 48, 64)
-    cnn = build_depth("eigen", {"init_depth": 3.0}, 48, 64)
+    grid = build_depth("grid_lstm", {}, 48, 64, init_depth=3.0)
+    cnn = build_depth("eigen", {}, 48, 64, init_depth=3.0)
     for m in (grid, cnn):
         y = m(x)
         assert y.shape == (2, 1, 48, 64) and torch.isfinite(y).all()

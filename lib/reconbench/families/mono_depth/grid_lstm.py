@@ -32,44 +32,13 @@ Two kernels compute the same function:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from functools import lru_cache
 
 import torch
 from torch import nn
 import torch.nn.functional as F
 
-KERNELS = ("wavefront", "cell")
-MULTIDIR = ("sequential", "parallel")
-CELL_OUTPUTS = ("paper", "seed")
-
-
-@dataclass
-class GridLSTMConfig:
-    """Options of one Grid LSTM encoder (shared by the digit, depth and addition models)."""
-
-    hidden: int = 32                 # cells per block (the seed: 100)
-    layers: int = 4                  # layers along depth (parallel mode: groups of `directions` scans)
-    directions: int = 4              # corners scanned: 1, 2 or 4 on 2-D grids, 1 or 2 on sequences
-    multidir: str = "sequential"     # "sequential" | "parallel"
-    priority: bool = False           # depth LSTM sees the new spatial h' (priority dimension)
-    tie_depth: bool = False          # one block's weights shared by every layer
-    cell_output: str = "paper"       # "paper": h' = g_o*tanh(m');  "seed": h' = tanh(g_o*m')
-    kernel: str = "wavefront"        # "wavefront" | "cell" (reference)
-    forget_bias: float = 1.0
-
-    def __post_init__(self) -> None:
-        if self.hidden < 1 or self.layers < 1:
-            raise ValueError(f"hidden and layers must be >= 1, got {self.hidden}, {self.layers}")
-        if self.directions not in (1, 2, 4):
-            raise ValueError(f"directions must be 1, 2 or 4, got {self.directions}")
-        if self.multidir not in MULTIDIR:
-            raise ValueError(f"multidir must be one of {list(MULTIDIR)}, got {self.multidir!r}")
-        if self.cell_output not in CELL_OUTPUTS:
-            raise ValueError(f"cell_output must be one of {list(CELL_OUTPUTS)}, got {self.cell_output!r}")
-        if self.kernel not in KERNELS:
-            raise ValueError(f"kernel must be one of {list(KERNELS)}, got {self.kernel!r}")
-
+from reconbench.families.mono_depth.registry import CELL_OUTPUTS, KERNELS, MULTIDIR, GridLSTMConfig  # noqa: F401
 
 # ----------------------------------------------------------------------------- the cell and the block
 

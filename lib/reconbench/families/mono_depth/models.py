@@ -10,13 +10,13 @@ Contracts (every model of a task has the same forward):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-
 import torch
 from torch import nn
 import torch.nn.functional as F
 
-from reconbench.families.mono_depth.grid_lstm import GridLSTM, GridLSTMConfig, check_patch, patchify
+from reconbench.families.mono_depth.grid_lstm import GridLSTM, check_patch, patchify
+from reconbench.families.mono_depth.registry import (MODELS, AdditionOptions, EigenOptions, GridDepthOptions,
+                                                     GridDigitsOptions, GridLSTMConfig, LeNetOptions, MonoDims)
 
 
 def n_params(model: nn.Module) -> int:
@@ -24,18 +24,6 @@ def n_params(model: nn.Module) -> int:
 
 
 # ----------------------------------------------------------------------------- digits
-
-@dataclass
-class GridDigitsOptions:
-    grid: GridLSTMConfig = field(default_factory=GridLSTMConfig)
-    patch: int = 2               # p x p input patches (the seed: 2 or 4)
-    width: int = 512             # the ReLU layer before the softmax (the seed: 4096)
-    dropout: float = 0.0
-
-    def __post_init__(self) -> None:
-        if self.patch < 1 or self.width < 1:
-            raise ValueError(f"patch and width must be >= 1, got {self.patch}, {self.width}")
-
 
 class GridLSTMDigits(nn.Module):
     """3-LSTM over p x p patches; all cells' last-layer (h, m) concatenated -> ReLU(width) -> 10 logits."""
@@ -51,13 +39,6 @@ class GridLSTMDigits(nn.Module):
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         return self.head(self.encoder(patchify(images, self.opts.patch)))
-
-
-@dataclass
-class LeNetOptions:
-    channels: tuple[int, int] = (16, 32)
-    width: int = 128
-    dropout: float = 0.0
 
 
 class LeNet(nn.Module):
@@ -80,19 +61,6 @@ class LeNet(nn.Module):
 
 # ----------------------------------------------------------------------------- depth
 
-@dataclass
-class GridDepthOptions:
-    grid: GridLSTMConfig = field(default_factory=GridLSTMConfig)
-    patch: int = 4               # p x p patches; one depth value per pixel of the patch is decoded
-    refine_channels: int = 8     # the refinement conv over [coarse log-depth, RGB] (full resolution: keep it small)
-    init_depth: float = 2.0      # metres: the output starts near this depth (set to the training median)
-
-    def __post_init__(self) -> None:
-        if self.patch < 1 or self.refine_channels < 1 or not self.init_depth > 0:
-            raise ValueError("patch and refine_channels must be >= 1 and init_depth > 0, got "
-                             f"{self.patch}, {self.refine_channels}, {self.init_depth}")
-
-
 class Refine(nn.Module):
     """Residual refinement: log-depth (B,1,H,W) + rgb (B,3,H,W) -> log-depth (B,1,H,W)."""
 
@@ -111,13 +79,13 @@ class Refine(nn.Module):
 class GridLSTMDepth(nn.Module):
     """3-LSTM over p x p RGB patches -> p*p log-depths per cell -> pixel shuffle -> refinement conv."""
 
-    def __init__(self, opts: GridDepthOptions):
+    def __init__(self, opts: GridDepthOptions, init_depth: float = 2.0):
         super().__init__()
         self.opts = opts
         p = opts.patch
         self.encoder = GridLSTM(3 * p * p, opts.grid, spatial=2)
         self.decode = nn.Linear(self.encoder.out_features, p * p)
-        nn.init.constant_(self.decode.bias, math.log(opts.init_depth))
+        nn.init.constant_(self.decode.bias, math.log(init_depth))
         self.refine = Refine(opts.refine_channels)
 
     def forward(self, rgb: torch.Tensor) -> torch.Tensor:
@@ -127,21 +95,10 @@ class GridLSTMDepth(nn.Module):
         return self.refine(F.pixel_shuffle(logd, p), rgb)              # (B, 1, H, W)
 
 
-@dataclass
-class EigenOptions:
-    """Eigen, Puhrsch & Fergus 2014, scaled down: a coarse global net (convs + FC over the whole image)
-    predicts depth at 1/4 resolution; a fine net refines it from local image features."""
-
-    coarse_channels: tuple[int, int, int] = (16, 32, 32)
-    coarse_fc: int = 48          # the global FC layer (the paper: 4096); 48: ~the Grid LSTM's parameters at 64x48
-    fine_channels: int = 32      # the paper: 63 (+1 coarse channel)
-    init_depth: float = 2.0
-
-
 class EigenDepth(nn.Module):
     """Coarse (global) + fine (local) depth network; output upsampled bilinearly to the input size."""
 
-    def __init__(self, opts: EigenOptions, height: int, width: int):
+    def __init__(self, opts: EigenOptions, height: int, width: int, init_depth: float = 2.0):
         super().__init__()
         if height % 8 or width % 8:
             raise ValueError(f"EigenDepth needs image sides divisible by 8, got {width}x{height}")
@@ -155,7 +112,7 @@ class EigenDepth(nn.Module):
             nn.Flatten(), nn.Linear(c * (height // 8) * (width // 8), opts.coarse_fc), nn.ReLU(), nn.Dropout(0.0),
             nn.Linear(opts.coarse_fc, self.h4 * self.w4))
         nn.init.zeros_(self.coarse[-1].weight)
-        nn.init.constant_(self.coarse[-1].bias, math.log(opts.init_depth))
+        nn.init.constant_(self.coarse[-1].bias, math.log(init_depth))
         f = opts.fine_channels
         self.fine1 = nn.Sequential(nn.Conv2d(3, f, 9, stride=2, padding=4), nn.ReLU(), nn.MaxPool2d(2))  # 1/4
         self.fine2 = nn.Sequential(nn.Conv2d(f + 1, f, 5, padding=2), nn.ReLU(), nn.Conv2d(f, 1, 5, padding=2))
@@ -170,14 +127,6 @@ class EigenDepth(nn.Module):
 
 
 # ----------------------------------------------------------------------------- 15-digit addition
-
-@dataclass
-class AdditionOptions:
-    hidden: int = 64
-    layers: int = 2              # the stacked LSTM: 2 layers (the seed); the Grid LSTM: its depth
-    tie_depth: bool = True       # Grid LSTM only (the paper's tied 2-LSTM)
-    cell_output: str = "paper"
-
 
 class GridLSTMAddition(nn.Module):
     """2-LSTM (time x depth): tokens embedded into the depth h of the first layer, logits from the top."""
@@ -207,38 +156,54 @@ class StackedLSTMAddition(nn.Module):
         return self.out(self.lstm(self.embed(tokens))[0])
 
 
-# ----------------------------------------------------------------------------- build by name
+# ----------------------------------------------------------------------------- builders (registry.MODELS)
 
-DEPTH_OPTIONS = {"grid_lstm": GridDepthOptions, "eigen": EigenOptions}
-DIGIT_OPTIONS = {"grid_lstm": GridDigitsOptions, "lenet": LeNetOptions}
-ADDITION_MODELS = {"grid_lstm": GridLSTMAddition, "stacked_lstm": StackedLSTMAddition}
+def build_grid_digits(opts: GridDigitsOptions, dims: MonoDims | None) -> nn.Module:
+    return GridLSTMDigits(opts, (dims or MonoDims()).digit_size)
 
 
-def build_depth(model: str, options: dict | None, height: int, width: int) -> nn.Module:
-    """A depth model by name with its options (a dict of its options dataclass) for height x width inputs."""
-    from reconbench.config import from_dict
+def build_lenet(opts: LeNetOptions, dims: MonoDims | None) -> nn.Module:
+    return LeNet(opts, (dims or MonoDims()).digit_size)
 
-    if model not in DEPTH_OPTIONS:
-        raise ValueError(f"unknown depth model {model!r}; valid: {sorted(DEPTH_OPTIONS)}")
-    opts = from_dict(DEPTH_OPTIONS[model], dict(options or {}), f"options of depth model {model!r}")
-    if model == "grid_lstm":
-        check_patch(height, width, opts.patch)
-        return GridLSTMDepth(opts)
-    return EigenDepth(opts, height, width)
+
+def build_grid_addition(opts: AdditionOptions, dims: MonoDims | None) -> nn.Module:
+    return GridLSTMAddition(opts, (dims or MonoDims()).vocab)
+
+
+def build_stacked_lstm(opts: AdditionOptions, dims: MonoDims | None) -> nn.Module:
+    return StackedLSTMAddition(opts, (dims or MonoDims()).vocab)
+
+
+def build_grid_depth(opts: GridDepthOptions, dims: MonoDims | None) -> nn.Module:
+    dims = dims or MonoDims()
+    check_patch(dims.height, dims.width, opts.patch)
+    return GridLSTMDepth(opts, dims.init_depth)
+
+
+def build_eigen(opts: EigenOptions, dims: MonoDims | None) -> nn.Module:
+    dims = dims or MonoDims()
+    return EigenDepth(opts, dims.height, dims.width, dims.init_depth)
+
+
+DEPTH_MODELS = {"grid_lstm": "grid_lstm_depth", "eigen": "eigen"}
+DIGIT_MODELS = {"grid_lstm": "grid_lstm_digits", "lenet": "lenet"}
+ADDITION_MODELS = {"grid_lstm": "grid_lstm_addition", "stacked_lstm": "stacked_lstm"}
+
+
+def _create(table: dict[str, str], kind: str, model: str, options: dict | None, dims: MonoDims) -> nn.Module:
+    if model not in table:
+        raise ValueError(f"unknown {kind} model {model!r}; valid: {sorted(table)}")
+    return MODELS[table[model]].create(options, dims)
+
+
+def build_depth(model: str, options: dict | None, height: int, width: int, init_depth: float = 2.0) -> nn.Module:
+    """A depth model by short name ("grid_lstm" | "eigen") and options dict, for height x width inputs."""
+    return _create(DEPTH_MODELS, "depth", model, options, MonoDims(height, width, init_depth))
 
 
 def build_digits(model: str, options: dict | None, size: int = 8) -> nn.Module:
-    from reconbench.config import from_dict
-
-    if model not in DIGIT_OPTIONS:
-        raise ValueError(f"unknown digits model {model!r}; valid: {sorted(DIGIT_OPTIONS)}")
-    opts = from_dict(DIGIT_OPTIONS[model], dict(options or {}), f"options of digits model {model!r}")
-    return GridLSTMDigits(opts, size) if model == "grid_lstm" else LeNet(opts, size)
+    return _create(DIGIT_MODELS, "digits", model, options, MonoDims(digit_size=size))
 
 
-def build_addition(model: str, options: dict | None, vocab: int) -> nn.Module:
-    from reconbench.config import from_dict
-
-    if model not in ADDITION_MODELS:
-        raise ValueError(f"unknown addition model {model!r}; valid: {sorted(ADDITION_MODELS)}")
-    return ADDITION_MODELS[model](from_dict(AdditionOptions, dict(options or {}), f"options of {model!r}"), vocab)
+def build_addition(model: str, options: dict | None, vocab: int = 13) -> nn.Module:
+    return _create(ADDITION_MODELS, "addition", model, options, MonoDims(vocab=vocab))
