@@ -24,6 +24,12 @@ vars:
         train_extra: lib/reconbench/families/mvs/modules.py
         eval_extra: lib/reconbench/families/mvs/plane_sweep.py
         eval_extra2: lib/reconbench/families/mvs/bench.py
+      mono_depth:
+        data_extra: lib/reconbench/synthetic/room.py
+        model_extra: lib/reconbench/families/mono_depth/grid_lstm.py
+        train_extra: lib/reconbench/metrics
+        eval_extra: lib/reconbench/families/mono_depth/bench.py
+        eval_extra2: lib/reconbench/families/mono_depth/sanity.py
 
 stages:
   ingest:
@@ -232,6 +238,7 @@ stages:
       - lib/reconbench/families/__init__.py
       - lib/reconbench/families/volumetric/report.py
       - lib/reconbench/families/mvs/report.py
+      - lib/reconbench/families/mono_depth/report.py
       - ../shared/reference/published.yaml       # the seeds' published numbers (labelled reference rows)
       - benchmarks/results/mvs_steps            # the measured training-budget curves (benchmarks/bench_mvs_steps.py)
       - data/scenes                             # the Scenes table
@@ -241,12 +248,16 @@ stages:
       - reports/metrics/volumetric.json
       - data/eval/mvs
       - reports/metrics/mvs.json
+      - data/eval/mono_depth
+      - reports/metrics/mono_depth.json
+      - benchmarks/results/mono_depth.json      # the cost benchmark (benchmarks/bench_mono_depth.py)
     params:
       - profile
       - seed
       - families
       - mvs
       - volumetric
+      - mono_depth
     outs:
       - reports/index.html
       - reports/report.md

@@ -6,7 +6,7 @@
 profile: default
 seed: 0                   # feeds every generator: the same params give the same bytes
 # model families run by dataset@/train@/evaluate@ (registry: lib/reconbench/families/__init__.py)
-families: [volumetric, mvs]
+families: [volumetric, mvs, mono_depth]
 
 ingest:
   max_image_size: 1600    # long side in px; larger images (Strecha 3072x2048) are downscaled, K scaled to match
@@ -269,6 +269,60 @@ mvs:
     bench_threads: 1
     render_scale: 2.0
 
+mono_depth:
+  # procedural indoor rooms, rendered by dataset@mono_depth (RoomConfig, lib/reconbench/synthetic/room.py)
+  rooms: {n_scenes: 8, views: 6, width: 128, height: 96, fov_deg: 58.0, room_size: [3.0, 7.0], room_height: [2.4, 3.1],
+    furniture: [3, 8], lights: [1, 3], supersample: 2, seed: 0}
+  data: {height: 48, width: 64, room_test: 2, room_val: 1, tabletop_kind: synthetic_tabletop, tabletop_test: 2,
+    tabletop_val: 1, train_kinds: [synthetic_ring], real_kind: rgbd, min_valid_share: 0.05, max_depth: 10.0}
+  digits: {test_fraction: 0.2, seed: 0, max_shift: -1}     # -1: the seed's 0-4 px on 28 px, scaled (1 px)
+  addition: {digits: 15, n_test: 100, seed: 0}
+  # digits: the seed's 3-LSTM (4 sequential corner layers) and its ablations; depth: Grid LSTM vs Eigen CNN
+  models:
+    grid_lstm_digits:
+      model: grid_lstm_digits
+      train: {steps: 800, batch_size: 64, lr: 0.002, lr_schedule: cosine, checkpoint_every: 400, val_every: 800, log_every: 10, seed: 0, threads: 0}
+      options: {grid: {hidden: 32, layers: 4, directions: 4, multidir: sequential, priority: false, cell_output: paper}, patch: 2, width: 512}
+    grid_lstm_digits_priority:
+      model: grid_lstm_digits
+      train: {steps: 800, batch_size: 64, lr: 0.002, lr_schedule: cosine, checkpoint_every: 400, val_every: 800, log_every: 10, seed: 0, threads: 0}
+      options: {grid: {hidden: 32, layers: 4, directions: 4, multidir: sequential, priority: true, cell_output: paper}, patch: 2, width: 512}
+    grid_lstm_digits_parallel:      # 4 corner scans side by side in one layer (the same 4 scans as sequential)
+      model: grid_lstm_digits
+      train: {steps: 800, batch_size: 64, lr: 0.002, lr_schedule: cosine, checkpoint_every: 400, val_every: 800, log_every: 10, seed: 0, threads: 0}
+      options: {grid: {hidden: 32, layers: 1, directions: 4, multidir: parallel, priority: false, cell_output: paper}, patch: 2, width: 512}
+    grid_lstm_digits_dir1:
+      model: grid_lstm_digits
+      train: {steps: 800, batch_size: 64, lr: 0.002, lr_schedule: cosine, checkpoint_every: 400, val_every: 800, log_every: 10, seed: 0, threads: 0}
+      options: {grid: {hidden: 32, layers: 4, directions: 1, multidir: sequential, priority: false, cell_output: paper}, patch: 2, width: 512}
+    grid_lstm_digits_dir2:
+      model: grid_lstm_digits
+      train: {steps: 800, batch_size: 64, lr: 0.002, lr_schedule: cosine, checkpoint_every: 400, val_every: 800, log_every: 10, seed: 0, threads: 0}
+      options: {grid: {hidden: 32, layers: 4, directions: 2, multidir: sequential, priority: false, cell_output: paper}, patch: 2, width: 512}
+    lenet:
+      model: lenet
+      train: {steps: 800, batch_size: 64, lr: 0.002, lr_schedule: cosine, checkpoint_every: 400, val_every: 800, log_every: 10, seed: 0, threads: 0}
+      options: {channels: [16, 32], width: 128}
+    grid_lstm_addition:
+      model: grid_lstm_addition
+      train: {steps: 600, batch_size: 32, lr: 0.002, lr_schedule: cosine, checkpoint_every: 300, val_every: 600, log_every: 10, seed: 0, threads: 0}
+      options: {hidden: 64, layers: 2, tie_depth: true, cell_output: paper}
+    stacked_lstm:
+      model: stacked_lstm
+      train: {steps: 600, batch_size: 32, lr: 0.002, lr_schedule: cosine, checkpoint_every: 300, val_every: 600, log_every: 10, seed: 0, threads: 0}
+      options: {hidden: 64, layers: 2}
+    grid_lstm_depth:
+      model: grid_lstm_depth
+      loss: si_log
+      train: {steps: 400, batch_size: 8, lr: 0.001, lr_schedule: cosine, checkpoint_every: 200, val_every: 200, log_every: 10, seed: 0, threads: 0}
+      options: {grid: {hidden: 32, layers: 4, directions: 4, multidir: sequential, priority: false, cell_output: paper}, patch: 4, refine_channels: 8}
+    eigen:
+      model: eigen
+      loss: si_log
+      train: {steps: 400, batch_size: 8, lr: 0.001, lr_schedule: cosine, checkpoint_every: 200, val_every: 200, log_every: 10, seed: 0, threads: 0}
+      options: {coarse_channels: [16, 32, 32], coarse_fc: 48, fine_channels: 32}
+  eval: {min_depth: 0.05, max_depth: 10.0, bench_batch: 16, bench_runs: 3, bench_threads: 1, figure_views: 3}
+
 flow:
   retries: 1              # a failed DVC stage is retried this many times by the Prefect flow
   retry_delay_s: 10
@@ -281,6 +335,7 @@ profiles:
     poses: {}
     volumetric: {}
     mvs: {}
+    mono_depth: {}
   tiny:
     ingest:
       max_image_size: 640
@@ -390,6 +445,21 @@ profiles:
             interval_ratios: [2.0, 1.0, 0.5]
             feat_base: 4
             reg_base: 4
+    mono_depth:
+      rooms: {n_scenes: 3, views: 2, width: 32, height: 24, supersample: 1}
+      data: {height: 24, width: 32, room_test: 1, room_val: 1, tabletop_test: 1, tabletop_val: 1}
+      eval: {bench_batch: 2, bench_runs: 1, figure_views: 1}
+      models:
+        grid_lstm_digits: {train: {steps: 3, batch_size: 4, checkpoint_every: 2, val_every: 3, log_every: 1}, options: {grid: {hidden: 4, layers: 2, directions: 2}, width: 16}}
+        grid_lstm_digits_priority: {train: {steps: 3, batch_size: 4, checkpoint_every: 2, val_every: 3, log_every: 1}, options: {grid: {hidden: 4, layers: 2, directions: 2, priority: true}, width: 16}}
+        grid_lstm_digits_parallel: {train: {steps: 3, batch_size: 4, checkpoint_every: 2, val_every: 3, log_every: 1}, options: {grid: {hidden: 4, layers: 1, directions: 2}, width: 16}}
+        grid_lstm_digits_dir1: {train: {steps: 3, batch_size: 4, checkpoint_every: 2, val_every: 3, log_every: 1}, options: {grid: {hidden: 4, layers: 2, directions: 1}, width: 16}}
+        grid_lstm_digits_dir2: {train: {steps: 3, batch_size: 4, checkpoint_every: 2, val_every: 3, log_every: 1}, options: {grid: {hidden: 4, layers: 2, directions: 2}, width: 16}}
+        lenet: {train: {steps: 3, batch_size: 4, checkpoint_every: 2, val_every: 3, log_every: 1}, options: {channels: [4, 4], width: 8}}
+        grid_lstm_addition: {train: {steps: 3, batch_size: 4, checkpoint_every: 2, val_every: 3, log_every: 1}, options: {hidden: 8}}
+        stacked_lstm: {train: {steps: 3, batch_size: 4, checkpoint_every: 2, val_every: 3, log_every: 1}, options: {hidden: 8}}
+        grid_lstm_depth: {train: {steps: 3, batch_size: 4, checkpoint_every: 2, val_every: 3, log_every: 1}, options: {grid: {hidden: 4, layers: 2, directions: 2}, refine_channels: 2}}
+        eigen: {train: {steps: 3, batch_size: 4, checkpoint_every: 2, val_every: 3, log_every: 1}, options: {coarse_channels: [4, 4, 4], coarse_fc: 8, fine_channels: 4}}
   large:
     ingest:
       max_image_size: 3072      # Strecha at full resolution
@@ -517,3 +587,18 @@ profiles:
             interval_ratios: [4.0, 2.0, 1.0]
             feat_base: 8
             reg_base: 8
+    mono_depth:
+      rooms: {n_scenes: 60, views: 20, width: 256, height: 192}
+      data: {height: 96, width: 128, room_test: 6, room_val: 4}
+      eval: {bench_batch: 64, bench_threads: 0}
+      models:
+        grid_lstm_digits: {device: auto, train: {steps: 20000, batch_size: 128, checkpoint_every: 1000, val_every: 1000, log_every: 50}, options: {grid: {hidden: 100, layers: 4, directions: 4}, patch: 2, width: 4096}}
+        grid_lstm_digits_priority: {device: auto, train: {steps: 20000, batch_size: 128, checkpoint_every: 1000, val_every: 1000, log_every: 50}, options: {grid: {hidden: 100, priority: true}, patch: 2, width: 4096}}
+        grid_lstm_digits_parallel: {device: auto, train: {steps: 20000, batch_size: 128, checkpoint_every: 1000, val_every: 1000, log_every: 50}, options: {grid: {hidden: 100, layers: 1}, patch: 2, width: 4096}}
+        grid_lstm_digits_dir1: {device: auto, train: {steps: 20000, batch_size: 128, checkpoint_every: 1000, val_every: 1000, log_every: 50}, options: {grid: {hidden: 100, directions: 1}, patch: 2, width: 4096}}
+        grid_lstm_digits_dir2: {device: auto, train: {steps: 20000, batch_size: 128, checkpoint_every: 1000, val_every: 1000, log_every: 50}, options: {grid: {hidden: 100, directions: 2}, patch: 2, width: 4096}}
+        lenet: {device: auto, train: {steps: 20000, batch_size: 128, checkpoint_every: 1000, val_every: 1000, log_every: 50}}
+        grid_lstm_addition: {device: auto, train: {steps: 100000, batch_size: 15, checkpoint_every: 1000, val_every: 1000, log_every: 50}, options: {hidden: 128, layers: 4}}
+        stacked_lstm: {device: auto, train: {steps: 100000, batch_size: 15, checkpoint_every: 1000, val_every: 1000, log_every: 50}, options: {hidden: 128, layers: 2}}
+        grid_lstm_depth: {device: auto, train: {steps: 20000, batch_size: 32, checkpoint_every: 1000, val_every: 1000, log_every: 50}, options: {grid: {hidden: 64}, patch: 4, refine_channels: 16}}
+        eigen: {device: auto, train: {steps: 20000, batch_size: 32, checkpoint_every: 1000, val_every: 1000, log_every: 50}, options: {coarse_channels: [32, 64, 64], coarse_fc: 512, fine_channels: 63}}

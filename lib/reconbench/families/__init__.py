@@ -28,6 +28,9 @@ FAMILIES: dict[str, FamilySpec] = {
                              "VolumetricConfig"),
     "mvs": FamilySpec("mvs", "002_8023ac341bbcd73c.txt",
                       "multi-view stereo: plane sweep, MVSNet, R-MVSNet, CasMVSNet, depth fusion", "MVSConfig"),
+    "mono_depth": FamilySpec("mono_depth", "001_52fa96dc27ad280f.txt",
+                             "monocular depth: multi-directional Grid LSTM (wavefront kernel) vs CNNs; digits and "
+                             "15-digit addition sanity studies", "MonoDepthConfig"),
 }
 
 

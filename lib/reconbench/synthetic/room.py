@@ -256,12 +256,17 @@ def make_room(cfg: RoomConfig, index: int) -> dict:
 
 def write_room(cfg: RoomConfig, index: int, scene_dir: Path, name: str, compress: int = 3) -> None:
     """Render room `index` into the (new, empty) canonical scene folder `scene_dir`."""
-    from reconbench.ingest.common import save_depth, save_png
+    from PIL import Image
+
+    from reconbench.atomic import atomic_path
 
     sc = make_room(cfg, index)
     for cam in sc["cameras"]:
-        save_png(scene_dir / cam.image, sc["renderer"].color(cam, cfg.supersample), compress)
-        save_depth(scene_dir, cam.view, sc["renderer"].depth(cam))
+        with atomic_path(scene_dir / cam.image) as tmp:
+            Image.fromarray(sc["renderer"].color(cam, cfg.supersample), "RGB").save(tmp, format="PNG",
+                                                                                    compress_level=compress)
+        with atomic_path(scene_dir / "depth" / f"{cam.view:04d}.npy") as tmp:
+            np.save(tmp, sc["renderer"].depth(cam))
     write_cameras(scene_dir / "cameras.parquet", sc["cameras"])
     write_mesh_ply(scene_dir / "geometry" / "mesh.ply", sc["vertices"], sc["faces"])
     write_scene_info(scene_dir, SceneInfo(

@@ -143,3 +143,79 @@ def digit_accuracy(logits: torch.Tensor, targets: torch.Tensor) -> float:
     if not mask.any():
         raise ValueError("digit_accuracy: no output steps in the targets")
     return float((logits.argmax(-1)[mask] == targets[mask]).float().mean())
+
+
+# ----------------------------------------------------------------------------- depth samples
+
+SPLITS = ("train", "val", "test", "tabletop", "real")
+
+
+@dataclass
+class DepthArrays:
+    """One split of depth samples: rgb (N, H, W, 3) uint8, depth (N, H, W) float32 metres (NaN unknown),
+    scene (N,) and view (N,) naming each frame."""
+
+    rgb: np.ndarray
+    depth: np.ndarray
+    scene: np.ndarray
+    view: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.depth)
+
+    def names(self) -> list[str]:
+        return [f"{s}/{int(v):04d}" for s, v in zip(self.scene, self.view)]
+
+
+def clean_depth(depth: np.ndarray, max_depth: float) -> np.ndarray:
+    """NaN for every unknown pixel: non-finite, <= 0 or > max_depth. (H, W) -> (H, W) float32."""
+    d = np.asarray(depth, dtype=np.float32).copy()
+    with np.errstate(invalid="ignore"):
+        d[~np.isfinite(d) | (d <= 0) | (d > max_depth)] = np.nan
+    return d
+
+
+def resize_sample(rgb: np.ndarray, depth: np.ndarray, height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """A frame at (height, width): rgb by area averaging, depth by the nearest source pixel (no mixing
+    across depth edges, NaN stays NaN). The frame is centre-cropped to the target aspect first.
+
+    rgb (h, w, 3) uint8, depth (h, w) -> ((height, width, 3) uint8, (height, width) float32).
+    """
+    from PIL import Image
+
+    h, w = depth.shape
+    if rgb.shape[:2] != (h, w):
+        raise ValueError(f"rgb {rgb.shape[:2]} and depth {depth.shape} sizes differ")
+    target = width / height
+    if w / h > target + 1e-9:      # too wide: crop the sides
+        cw = int(round(h * target))
+        x0, y0, cw, ch = (w - cw) // 2, 0, cw, h
+    else:
+        ch = int(round(w / target))
+        x0, y0, cw, ch = 0, (h - ch) // 2, w, ch
+    rgb, depth = rgb[y0:y0 + ch, x0:x0 + cw], depth[y0:y0 + ch, x0:x0 + cw]
+    out_rgb = np.asarray(Image.fromarray(np.ascontiguousarray(rgb), "RGB").resize((width, height), Image.BOX))
+    ys = np.minimum(((np.arange(height) + 0.5) * ch / height).astype(int), ch - 1)
+    xs = np.minimum(((np.arange(width) + 0.5) * cw / width).astype(int), cw - 1)
+    return out_rgb, depth[ys][:, xs].astype(np.float32)
+
+
+def save_split(folder, split: str, arrays: DepthArrays) -> None:
+    """`<folder>/<split>.npz` (rgb, depth, scene, view)."""
+    from pathlib import Path
+
+    from reconbench.atomic import atomic_path
+
+    with atomic_path(Path(folder) / f"{split}.npz") as tmp:
+        np.savez(tmp, rgb=arrays.rgb, depth=arrays.depth, scene=arrays.scene.astype(str), view=arrays.view)
+
+
+def load_split(folder, split: str) -> DepthArrays:
+    """A split written by dataset@mono_depth; a clear error when the stage has not run."""
+    from pathlib import Path
+
+    p = Path(folder) / f"{split}.npz"
+    if not p.is_file():
+        raise FileNotFoundError(f"{p}: missing; run `dvc repro dataset@mono_depth` first")
+    with np.load(p) as z:
+        return DepthArrays(z["rgb"], z["depth"], z["scene"], z["view"])

@@ -38,7 +38,8 @@ import torch
 from torch import nn
 import torch.nn.functional as F
 
-from reconbench.families.mono_depth.registry import CELL_OUTPUTS, KERNELS, MULTIDIR, GridLSTMConfig  # noqa: F401
+from reconbench.families.mono_depth.registry import (CELL_OUTPUTS, KERNELS, MULTIDIR, GridLSTMConfig,  # noqa: F401
+                                                     check_patch)
 
 # ----------------------------------------------------------------------------- the cell and the block
 
@@ -337,15 +338,3 @@ def patchify(images: torch.Tensor, p: int) -> torch.Tensor:
     check_patch(H, W, p)
     x = F.unfold(images, kernel_size=p, stride=p)                # (B, Ch*p*p, (H/p)*(W/p))
     return x.transpose(1, 2).reshape(B, H // p, W // p, Ch * p * p)
-
-
-def check_patch(height: int, width: int, p: int) -> None:
-    """A clear error for a patch size that does not tile an image of height x width."""
-    if p < 1:
-        raise ValueError(f"patch size must be >= 1, got {p}")
-    if p > min(height, width):
-        raise ValueError(f"patch size {p} is larger than the image ({width}x{height}); use a patch <= "
-                         f"{min(height, width)}")
-    if height % p or width % p:
-        raise ValueError(f"image size {width}x{height} is not divisible by the patch size {p}; resize the "
-                         f"images (options width/height) to multiples of {p}")

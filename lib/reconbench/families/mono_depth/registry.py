@@ -105,6 +105,18 @@ class AdditionOptions:
     cell_output: str = "paper"
 
 
+def check_patch(height: int, width: int, p: int) -> None:
+    """A clear error for a patch size that does not tile an image of height x width."""
+    if p < 1:
+        raise ValueError(f"patch size must be >= 1, got {p}")
+    if p > min(height, width):
+        raise ValueError(f"patch size {p} is larger than the image ({width}x{height}); use a patch <= "
+                         f"{min(height, width)}")
+    if height % p or width % p:
+        raise ValueError(f"image size {width}x{height} is not divisible by the patch size {p}; resize the "
+                         f"images (options width/height) to multiples of {p}")
+
+
 LOSSES = ("si_log", "l1")
 
 

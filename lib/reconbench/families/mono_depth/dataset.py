@@ -1,0 +1,121 @@
+"""dataset@mono_depth: RGB-D samples of every procedural and real scene at one CPU-sized resolution.
+
+Renders the procedural rooms (`mono_depth.rooms`) as canonical scenes under `<dataset>/rooms/`, then
+takes every view of the rooms, of the ingested tabletops (the MVS family's scenes) and of the other
+procedural scenes in `data.train_kinds`, plus the ingested real RGB-D frames (kind `rgbd`), resizes
+each to `data.height x data.width` and writes
+
+    <dataset>/{train,val,test,tabletop,real}.npz    rgb uint8, depth float32 (NaN unknown), scene, view
+    <dataset>/manifest.parquet                       one row per frame: split, scene, kind, view, valid_share
+
+Splits are by scene (no scene in two splits): rooms -> train / val / test; tabletops -> train / val /
+`tabletop` (the MVS test scenes); train_kinds -> train; real frames -> `real` (never trained on).
+A frame without enough valid depth (or with NaN / inf only) is skipped with a log line naming it.
+The whole folder is replaced atomically at the end: a failed run keeps the previous dataset.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from reconbench.atomic import atomic_dir, atomic_path
+from reconbench.families.mono_depth.config import MonoDepthConfig
+from reconbench.families.mono_depth.data import SPLITS, DepthArrays, clean_depth, resize_sample, save_split
+from reconbench.scene import Scene, list_scenes
+from reconbench.synthetic.room import write_room
+
+log = logging.getLogger("reconbench.families.mono_depth")
+
+
+def split_by_scene(names: list[str], n_test: int, n_val: int) -> dict[str, str]:
+    """Sorted scene names -> {name: "train" | "val" | "test"}: the last n_test test, n_val before them val.
+
+    >>> split_by_scene(["a", "b", "c", "d"], 1, 1)
+    {'a': 'train', 'b': 'train', 'c': 'val', 'd': 'test'}
+    """
+    names = sorted(names)
+    n = len(names)
+    out = {}
+    for i, s in enumerate(names):
+        out[s] = "test" if i >= n - n_test else "val" if i >= n - n_test - n_val else "train"
+    return out
+
+
+def scene_frames(scene: Scene, height: int, width: int, max_depth: float, min_valid: float
+                 ) -> list[tuple[int, np.ndarray, np.ndarray, float]]:
+    """Every usable view of a scene -> [(view, rgb (H,W,3), depth (H,W), valid share)]; skips are logged."""
+    out = []
+    for i, _ in enumerate(scene.image_paths()):
+        depth = scene.load_depth(i)
+        if depth is None:
+            log.warning("skipping %s view %d: no depth/%04d.npy", scene.name, i, i)
+            continue
+        depth = clean_depth(depth, max_depth)
+        valid = float(np.isfinite(depth).mean())
+        if valid < min_valid:
+            log.warning("skipping %s view %d: only %.1f%% of its depth is valid (finite, > 0, <= %g m; "
+                        "min_valid_share %.2f)", scene.name, i, 100 * valid, max_depth, min_valid)
+            continue
+        rgb, d = resize_sample(scene.load_image(i), depth, height, width)
+        share = float(np.isfinite(d).mean())
+        if share < min_valid:
+            log.warning("skipping %s view %d: no valid depth left at %dx%d", scene.name, i, width, height)
+            continue
+        out.append((i, rgb, d, share))
+    return out
+
+
+def build(cfg: MonoDepthConfig, ctx) -> dict[str, int]:
+    """Write the dataset folder (see the module docstring) -> frames per split."""
+    dc = cfg.data
+    with atomic_dir(ctx.dataset) as tmp:
+        rooms_root = tmp / "rooms"
+        rooms_root.mkdir()
+        rcfg = cfg.rooms
+        import dataclasses
+
+        rcfg = dataclasses.replace(rcfg, seed=int(rcfg.seed) + 1000 * int(ctx.seed))
+        for s in range(rcfg.n_scenes):
+            d = rooms_root / f"room_{s:02d}"
+            d.mkdir()
+            write_room(rcfg, s, d, f"room_{s:02d}")
+        rooms = list_scenes(rooms_root)
+        ingested = list_scenes(ctx.scenes)
+        tabletops = [s for s in ingested if s.info.kind == dc.tabletop_kind]
+        split_of: dict[str, tuple[str, Scene]] = {}
+        for s, sp in split_by_scene([r.name for r in rooms], dc.room_test, dc.room_val).items():
+            split_of[s] = (sp, next(r for r in rooms if r.name == s))
+        for s, sp in split_by_scene([t.name for t in tabletops], dc.tabletop_test, dc.tabletop_val).items():
+            split_of[s] = ("tabletop" if sp == "test" else sp, next(t for t in tabletops if t.name == s))
+        for sc in ingested:
+            if sc.info.kind in dc.train_kinds:
+                split_of[sc.name] = ("train", sc)
+            elif sc.info.kind == dc.real_kind:
+                split_of[sc.name] = ("real", sc)
+        if not any(sp == "real" for sp, _ in split_of.values()):
+            log.warning("no ingested scene of kind %r: the real-frame test set is empty", dc.real_kind)
+        rows, per_split = [], {k: [] for k in SPLITS}
+        for name in sorted(split_of):
+            sp, sc = split_of[name]
+            for view, rgb, d, share in scene_frames(sc, dc.height, dc.width, dc.max_depth, dc.min_valid_share):
+                per_split[sp].append((name, view, rgb, d))
+                rows.append({"split": sp, "scene": name, "kind": sc.info.kind, "view": view, "valid_share": share})
+        if not per_split["train"]:
+            raise ValueError("mono_depth: no training frames (no rooms, tabletops or train_kinds scenes with depth); "
+                             "check mono_depth.rooms.n_scenes and the ingest sources")
+        counts = {}
+        for sp, frames in per_split.items():
+            H, W = dc.height, dc.width
+            arrays = DepthArrays(np.stack([f[2] for f in frames]) if frames else np.zeros((0, H, W, 3), np.uint8),
+                                 np.stack([f[3] for f in frames]) if frames else np.zeros((0, H, W), np.float32),
+                                 np.array([f[0] for f in frames], dtype=str), np.array([f[1] for f in frames], np.int64))
+            save_split(tmp, sp, arrays)
+            counts[sp] = len(frames)
+        with atomic_path(tmp / "manifest.parquet") as p:
+            pd.DataFrame(rows, columns=["split", "scene", "kind", "view", "valid_share"]).to_parquet(p, index=False)
+    log.info("mono_depth dataset: %s", ", ".join(f"{k} {v}" for k, v in counts.items()))
+    return counts

@@ -1,0 +1,127 @@
+"""evaluate@mono_depth -> reports/metrics/mono_depth.json (the issue's shape) and per-frame Parquet.
+
+    {"<depth run>": {abs_rel, sq_rel, rmse, rmse_log, log10, delta1, delta2, delta3,   (room test frames)
+                     "median_scaled": {same keys},
+                     "real": {"<frame>": {same keys, "median_scaled": {...}}},
+                     "tabletop": {same keys, "median_scaled": {...}},
+                     ms_per_sample, peak_mem_mb, steps, model, loss, parameters},
+     "digits":   {"<run>": {acc, ms_per_sample, steps, model, options}},
+     "addition": {"<run>": {digit_acc, steps, model}},
+     "baselines": {"constant_median": {...the depth run's keys}}}
+
+Metrics are `reconbench.metrics.depth` per image, then the mean over images; "median_scaled" scores
+pred * median(gt) / median(pred) per image. The baseline predicts the training split's median depth
+everywhere (median-scaled, that is each image's own median depth).
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from reconbench.atomic import atomic_path
+from reconbench.families.mono_depth.config import MonoDepthConfig
+from reconbench.families.mono_depth.data import (AdditionData, DepthArrays, digit_accuracy, load_digits_split,
+                                                 load_split)
+from reconbench.families.mono_depth.train import median_scale, predict_depth
+from reconbench.metrics import depth as dm
+
+log = logging.getLogger("reconbench.families.mono_depth")
+KEYS = ("abs_rel", "sq_rel", "rmse", "rmse_log", "log10", "delta1", "delta2", "delta3")
+
+
+def frame_metrics(pred: np.ndarray, gt: np.ndarray, min_depth: float, max_depth: float) -> dict[str, float]:
+    """The issue's metrics of one frame, raw and after median scaling: {key: v, "median_scaled": {key: v}}."""
+    raw = dm.depth_metrics(pred, gt, (), min_depth, max_depth)
+    ms = dm.depth_metrics(median_scale(pred, gt), gt, (), min_depth, max_depth)
+    return {**{k: raw[k] for k in KEYS}, "median_scaled": {k: ms[k] for k in KEYS}}
+
+
+def mean_metrics(rows: list[dict]) -> dict[str, Any]:
+    """Mean over frames (NaN frames skipped), raw and median-scaled."""
+    return {**dm.mean_over_images([{k: r[k] for k in KEYS} for r in rows]),
+            "median_scaled": dm.mean_over_images([r["median_scaled"] for r in rows])}
+
+
+def score_split(pred: np.ndarray, arrays: DepthArrays, ec) -> list[dict]:
+    """Per-frame metric rows of predictions (N, H, W) against a split; frames without valid depth are
+    logged and dropped (never a NaN in the means)."""
+    rows = []
+    for p, g, name in zip(pred, arrays.depth, arrays.names()):
+        r = frame_metrics(p, g, ec.min_depth, ec.max_depth)
+        if not np.isfinite(r["abs_rel"]):
+            log.warning("%s: no valid ground-truth depth in (%g, %g] m; not scored", name, ec.min_depth, ec.max_depth)
+            continue
+        rows.append({"frame": name, **r})
+    return rows
+
+
+def evaluate_depth(pred_of, splits: dict[str, DepthArrays], ec) -> tuple[dict[str, Any], list[dict]]:
+    """pred_of(split name, arrays) -> (N,H,W) metres; -> (metrics of one run, per-frame rows)."""
+    out: dict[str, Any] = {}
+    flat = []
+    for sp in ("test", "tabletop", "real"):
+        arr = splits[sp]
+        rows = score_split(pred_of(sp, arr), arr, ec) if len(arr) else []
+        flat += [{"split": sp, **{k: v for k, v in r.items() if k != "median_scaled"},
+                  **{f"ms_{k}": v for k, v in r["median_scaled"].items()}} for r in rows]
+        if sp == "test":
+            out.update(mean_metrics(rows) if rows else {})
+        elif sp == "tabletop":
+            out["tabletop"] = mean_metrics(rows) if rows else {}
+        else:
+            out["real"] = {r["frame"].split("/")[0]: {k: v for k, v in r.items() if k != "frame"} for r in rows}
+    return out, flat
+
+
+def evaluate_all(cfg: MonoDepthConfig, ctx) -> dict[str, Any]:
+    from reconbench.families.base import model_for_eval
+    from reconbench.families.mono_depth.bench import measure_in_subprocess
+    from reconbench.families.mono_depth.sanity import digits_accuracy, ms_per_sample
+
+    ec = cfg.eval
+    splits = {sp: load_split(ctx.dataset, sp) for sp in ("train", "test", "tabletop", "real")}
+    finite = splits["train"].depth[np.isfinite(splits["train"].depth)]
+    train_median = float(np.median(finite))
+    metrics: dict[str, Any] = {"digits": {}, "addition": {}, "baselines": {}}
+    per_frame = []
+    base, rows = evaluate_depth(lambda sp, a: np.full(a.depth.shape, train_median, np.float32), splits, ec)
+    metrics["baselines"]["constant_median"] = {**base, "depth_m": train_median}
+    per_frame += [{"run": "constant_median", **r} for r in rows]
+    digits = load_digits_split(cfg.digits.test_fraction, cfg.digits.seed)
+    addition = AdditionData(cfg.addition.digits, cfg.addition.n_test, cfg.addition.seed)
+    import torch
+
+    for name, run in cfg.models.items():
+        model = model_for_eval(run, Path(ctx.models) / name).cpu()
+        common = {"model": run.model, "steps": run.train.steps,
+                  "parameters": int(sum(p.numel() for p in model.parameters()))}
+        if run.task == "digits":
+            metrics["digits"][name] = {**common, "acc": digits_accuracy(model, digits.x_test, digits.y_test),
+                                       "ms_per_sample": ms_per_sample(model, torch.from_numpy(digits.x_test[:128]))}
+        elif run.task == "tokens":
+            with torch.no_grad():
+                logits = model(torch.from_numpy(addition.test_tokens))
+            metrics["addition"][name] = {**common, "digit_acc": digit_accuracy(
+                logits, torch.from_numpy(addition.test_targets))}
+        else:
+            res, rows = evaluate_depth(lambda sp, a: predict_depth(model, a.rgb), splits, ec)
+            short = "grid_lstm" if run.model == "grid_lstm_depth" else "eigen"
+            from reconbench.families.base import jsonable
+
+            b = measure_in_subprocess(short, jsonable(run.options), cfg.data.height, cfg.data.width,
+                                      ec.bench_batch, False, ec.bench_runs, ec.bench_threads)
+            metrics[name] = {**common, "loss": run.loss, **res, "ms_per_sample": b["ms_per_sample_best"],
+                             "peak_mem_mb": b["peak_mem_mb"],
+                             "bench": {k: b[k] for k in ("height", "width", "batch", "threads")}}
+            per_frame += [{"run": name, **r} for r in rows]
+    eval_dir = Path(ctx.eval)
+    eval_dir.mkdir(parents=True, exist_ok=True)
+    (eval_dir / "figures").mkdir(exist_ok=True)
+    with atomic_path(eval_dir / "per_frame.parquet") as p:
+        pd.DataFrame(per_frame).to_parquet(p, index=False)
+    return metrics

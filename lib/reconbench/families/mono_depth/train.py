@@ -1,0 +1,138 @@
+"""train@mono_depth: the family's hooks for the shared loop (families.base.train_all).
+
+Each learned run `<name>` of `cfg.models` trains into `ctx.models/<name>/` (run.json, last.pt, model.pt,
+train.json). A run's task is its model's `input_kind`:
+
+- digits: cross-entropy (NLL of the softmax) on shifted training digits (the seed's augmentation);
+- tokens: cross-entropy on the 16 sum digits of random 15-digit additions (never a held-out one);
+- rgb:    the run's depth loss (`si_log` or `l1`) on random training frames, flipped left-right at
+          random; validation: median-scaled AbsRel on the val frames.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from reconbench.families.base import FamilyTraining, RunHooks, TrainData, array_digest
+from reconbench.families.mono_depth.data import (IGNORE, AdditionData, DepthArrays, digit_accuracy, digits_batch,
+                                                 load_digits_split, load_split, seed_shift)
+from reconbench.families.mono_depth.losses import depth_loss
+from reconbench.families.mono_depth.registry import MODELS, MonoDims, MonoRunConfig
+
+log = logging.getLogger("reconbench.families.mono_depth")
+VAL_FRAMES = 32
+
+
+def rgb_tensor(rgb: np.ndarray, device: Any = "cpu") -> torch.Tensor:
+    """(N, H, W, 3) uint8 -> (N, 3, H, W) float32 in [0, 1]."""
+    return torch.from_numpy(np.ascontiguousarray(rgb)).to(device).permute(0, 3, 1, 2).float() / 255.0
+
+
+def depth_batch(arrays: DepthArrays, rng: np.random.Generator, batch_size: int, device: Any = "cpu"):
+    """Random frames, each flipped left-right with probability 1/2 -> (rgb (B,3,H,W), depth (B,1,H,W))."""
+    idx = rng.integers(0, len(arrays), batch_size)
+    flip = rng.random(batch_size) < 0.5
+    rgb, depth = arrays.rgb[idx].copy(), arrays.depth[idx].copy()
+    rgb[flip], depth[flip] = rgb[flip][:, :, ::-1], depth[flip][:, :, ::-1]
+    return rgb_tensor(rgb, device), torch.from_numpy(np.ascontiguousarray(depth)).to(device)[:, None]
+
+
+@torch.no_grad()
+def predict_depth(model: torch.nn.Module, rgb: np.ndarray, batch: int = 16) -> np.ndarray:
+    """Metres (N, H, W) float32 for frames (N, H, W, 3) uint8."""
+    model.eval()
+    dev = next(model.parameters()).device
+    out = [torch.exp(model(rgb_tensor(rgb[i:i + batch], dev)))[:, 0].cpu().numpy() for i in range(0, len(rgb), batch)]
+    return np.concatenate(out).astype(np.float32) if out else np.zeros((0, *rgb.shape[1:3]), np.float32)
+
+
+def median_scale(pred: np.ndarray, gt: np.ndarray) -> np.ndarray:
+    """pred * median(gt) / median(pred) over the pixels with finite positive gt (per image): (H, W) -> (H, W).
+    An image without such pixels is returned unchanged (its metrics are NaN and skipped)."""
+    m = np.isfinite(gt) & (gt > 0) & np.isfinite(pred) & (pred > 0)
+    if not m.any():
+        return pred
+    return pred * (np.median(gt[m]) / np.median(pred[m]))
+
+
+def load_data(cfg: Any, ctx: Any) -> TrainData:
+    """Digits, the addition sampler and the depth train / val frames; dims carry the training median depth."""
+    digits = load_digits_split(cfg.digits.test_fraction, cfg.digits.seed)
+    addition = AdditionData(cfg.addition.digits, cfg.addition.n_test, cfg.addition.seed)
+    train, val = load_split(ctx.dataset, "train"), load_split(ctx.dataset, "val")
+    finite = train.depth[np.isfinite(train.depth)]
+    dims = MonoDims(cfg.data.height, cfg.data.width, float(np.median(finite)) if finite.size else 2.0)
+    digest = array_digest({"rgb": train.rgb, "depth": train.depth}, {"rgb": val.rgb, "depth": val.depth},
+                          {"x": digits.x_train, "y": digits.y_train}, addition.test_tokens)
+    return TrainData({"digits": digits, "addition": addition, "depth": train, "cfg": cfg}, val, dims, digest)
+
+
+def hooks(name: str, run: MonoRunConfig, model: torch.nn.Module, data: TrainData, device: torch.device) -> RunHooks:
+    task = run.task
+    if task == "digits":
+        split = data.train["digits"]
+        ms = data.train["cfg"].digits.max_shift
+        shift = seed_shift(split.x_train.shape[-1]) if ms < 0 else ms
+
+        def loss_fn(m, batch):
+            x, y = batch
+            logits = m(x)
+            return F.cross_entropy(logits, y), {"acc": float((logits.argmax(1) == y).float().mean())}
+
+        def sample(rng, bs):
+            x, y = digits_batch(split, rng, bs, shift)
+            return x.to(device), y.to(device)
+
+        return RunHooks(loss_fn, sample, summary={"max_shift": shift})
+    if task == "tokens":
+        add: AdditionData = data.train["addition"]
+
+        def loss_fn(m, batch):
+            tok, tgt = batch
+            logits = m(tok)
+            loss = F.cross_entropy(logits.reshape(-1, logits.shape[-1]), tgt.reshape(-1), ignore_index=IGNORE)
+            return loss, {"digit_acc": digit_accuracy(logits.detach(), tgt)}
+
+        def sample(rng, bs):
+            tok, tgt = add.batch(rng, bs)
+            return tok.to(device), tgt.to(device)
+
+        return RunHooks(loss_fn, sample)
+    train: DepthArrays = data.train["depth"]
+    if len(train) == 0:
+        raise ValueError(f"run {name!r}: the depth train split is empty; check dataset@mono_depth")
+
+    def loss_fn(m, batch):
+        rgb, depth = batch
+        return depth_loss(run.loss, m(rgb), depth), {}
+
+    val: DepthArrays = data.val
+    validate = None
+    if val is not None and len(val):
+        pick = np.unique(np.linspace(0, len(val) - 1, min(VAL_FRAMES, len(val))).round().astype(int))
+
+        def validate(m):
+            from reconbench.metrics.depth import abs_rel
+
+            pred = predict_depth(m, val.rgb[pick])
+            vals = [abs_rel(median_scale(p, g), g) for p, g in zip(pred, val.depth[pick])]
+            vals = [v for v in vals if np.isfinite(v)]
+            return {"abs_rel_median_scaled": float(np.mean(vals)) if vals else float("nan")}
+
+    return RunHooks(loss_fn, lambda rng, bs: depth_batch(train, rng, bs, device), validate,
+                    summary={"loss": run.loss, "init_depth": data.dims.init_depth})
+
+
+def check(name: str, run: MonoRunConfig) -> None:
+    if not run.learned:
+        raise ValueError(f"run {name!r}: model {run.model!r} is not learned; nothing to train")
+
+
+TRAINING = FamilyTraining("mono_depth", MODELS, load_data, hooks,
+                          code=("reconbench.families.mono_depth.losses", "reconbench.families.mono_depth.data",
+                                __name__), check=check)

@@ -1,0 +1,122 @@
+"""The mono_depth family end to end on the tiny profile: dataset, train_all, evaluate, report section.
+
+Scenes are made by the real ingest readers (tiny tabletops, the two real RGB-D frames of ../shared/data);
+the stages' code runs in-process (the one DVC end-to-end test is tests/test_pipeline_e2e.py).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import torch
+
+from reconbench import config
+from reconbench.families import StageContext
+from reconbench.families.base import train_all
+from reconbench.families.mono_depth import dataset, evaluate, report
+from reconbench.families.mono_depth.config import MonoDepthConfig
+from reconbench.families.mono_depth.data import load_split
+from reconbench.families.mono_depth.train import TRAINING
+from reconbench.ingest.config import SourceConfig
+
+torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory, shared_data_module):
+    from reconbench.ingest.readers.rgbd import read_rgbd
+    from reconbench.synthetic.tabletop import ingest as tabletop_ingest
+
+    root = tmp_path_factory.mktemp("mono")
+    eff = config.resolve(config.load_raw(config.REPO_ROOT / "params.yaml"), "tiny")
+    cfg = config.from_dict(MonoDepthConfig, eff["mono_depth"], "mono_depth")
+    tab = next(s for s in eff["ingest"]["sources"] if s["kind"] == "synthetic_tabletop")
+    scenes = root / "data" / "scenes"
+    scenes.mkdir(parents=True)
+    ctx_ingest = SimpleNamespace(seed=0, png_compress_level=1, max_image_size=640, resolve=lambda p: Path(p))
+    tabletop_ingest(SourceConfig(**tab), scenes, ctx_ingest)
+    read_rgbd(SourceConfig(name="rgbd_real", kind="rgbd", path=str(shared_data_module / "rgbd_real")), scenes,
+              ctx_ingest)
+    ctx = StageContext(root=root, family="mono_depth", seed=0)
+    counts = dataset.build(cfg, ctx)
+    summary = train_all(TRAINING, cfg, ctx, tracker=None, progress=False)
+    metrics = json.loads(json.dumps(evaluate.evaluate_all(cfg, ctx)))
+    return SimpleNamespace(cfg=cfg, ctx=ctx, counts=counts, summary=summary, metrics=metrics)
+
+
+@pytest.fixture(scope="module")
+def shared_data_module():
+    data = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+    assert data.is_dir(), f"{data} is missing: real-data tests need ../shared/data beside the repo"
+    return data
+
+
+def test_dataset_splits_by_scene(tiny):
+    c = tiny.counts
+    assert c["train"] > 0 and c["test"] == 2 and c["val"] > 0 and c["tabletop"] == 8 and c["real"] == 2
+    splits = {sp: load_split(tiny.ctx.dataset, sp) for sp in ("train", "val", "test", "tabletop", "real")}
+    scenes = {sp: set(a.scene.tolist()) for sp, a in splits.items()}
+    for a in scenes:
+        for b in scenes:
+            assert a == b or not (scenes[a] & scenes[b]), (a, b)
+    assert scenes["real"] == {"rgbd_real_nyu", "rgbd_real_sun"}
+    assert scenes["tabletop"] == {"tabletop_02"}  # the MVS family's test scene (the last one)
+    assert splits["train"].rgb.shape[1:] == (24, 32, 3) and splits["train"].depth.dtype == np.float32
+
+
+def test_every_run_trained_and_the_metrics_have_the_issue_shape(tiny):
+    assert set(tiny.summary) == set(tiny.cfg.models)
+    m = tiny.metrics
+    for run in ("grid_lstm_depth", "eigen"):
+        r = m[run]
+        for k in ("abs_rel", "sq_rel", "rmse", "rmse_log", "log10", "delta1", "delta2", "delta3"):
+            assert math.isfinite(r[k]) and math.isfinite(r["median_scaled"][k]), (run, k)
+            assert math.isfinite(r["tabletop"][k])
+        assert set(r["real"]) == {"rgbd_real_nyu", "rgbd_real_sun"}
+        assert math.isfinite(r["real"]["rgbd_real_nyu"]["median_scaled"]["abs_rel"])
+        assert r["ms_per_sample"] > 0 and r["peak_mem_mb"] > 0 and r["steps"] == 3
+    assert set(m["digits"]) >= {"grid_lstm_digits", "lenet"} and 0 <= m["digits"]["lenet"]["acc"] <= 1
+    assert set(m["addition"]) == {"grid_lstm_addition", "stacked_lstm"}
+    assert "constant_median" in m["baselines"]
+
+
+def test_constant_baseline_known_answers(tiny):
+    """Median-scaled, a constant prediction becomes each image's median depth: delta1 >= 0.5 is not
+    guaranteed, but AbsRel raw of the constant equals mean |c - g| / g, computed here independently."""
+    b = tiny.metrics["baselines"]["constant_median"]
+    test = load_split(tiny.ctx.dataset, "test")
+    c = b["depth_m"]
+    vals = []
+    for g in test.depth:
+        v = g[np.isfinite(g) & (g > 0.05) & (g <= 10.0)]
+        vals.append(np.mean(np.abs(c - v) / v))
+    assert b["abs_rel"] == pytest.approx(float(np.mean(vals)), rel=1e-5)
+
+
+def test_report_section_renders(tiny):
+    md = report.section(tiny.metrics, tiny.ctx, tiny.ctx.root / "figs")
+    assert "## Monocular depth" in md and "grid_lstm_depth" in md and "rgbd_real_nyu" in md
+    assert "not MNIST" in md and "nan" not in md.lower().replace("n/a", "")
+
+
+def test_frame_without_valid_depth_is_skipped_not_nan(tmp_path, caplog):
+    from reconbench.families.mono_depth.dataset import scene_frames
+    from reconbench.scene import Camera, SceneInfo, Scene, write_cameras, write_scene_info
+    from PIL import Image
+
+    d = tmp_path / "bad"
+    (d / "images").mkdir(parents=True)
+    (d / "depth").mkdir()
+    for i, depth in enumerate([np.full((8, 8), np.nan), np.full((8, 8), np.inf), np.ones((8, 8))]):
+        Image.fromarray(np.zeros((8, 8, 3), np.uint8)).save(d / "images" / f"{i:04d}.png")
+        np.save(d / "depth" / f"{i:04d}.npy", depth.astype(np.float32))
+    write_scene_info(d, SceneInfo(name="bad", kind="rgbd"))
+    with caplog.at_level("WARNING"):
+        frames = scene_frames(Scene.open(d), 8, 8, 10.0, 0.05)
+    assert [f[0] for f in frames] == [2]
+    assert "bad view 0" in caplog.text and "bad view 1" in caplog.text
