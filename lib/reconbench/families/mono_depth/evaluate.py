@@ -78,6 +78,38 @@ def evaluate_depth(pred_of, splits: dict[str, DepthArrays], ec) -> tuple[dict[st
     return out, flat
 
 
+def depth_figure(path: Path, arrays: DepthArrays, preds: dict[str, np.ndarray], n: int) -> None:
+    """Rows of frames: RGB, ground truth, each run's median-scaled prediction (one colour scale per row)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    idx = np.unique(np.linspace(0, len(arrays) - 1, min(n, len(arrays))).round().astype(int))
+    cols = 2 + len(preds)
+    fig, axes = plt.subplots(len(idx), cols, figsize=(2.2 * cols, 1.8 * len(idx)), squeeze=False)
+    for r, i in enumerate(idx):
+        g = arrays.depth[i]
+        lo, hi = np.nanpercentile(g, 2), np.nanpercentile(g, 98)
+        axes[r, 0].imshow(arrays.rgb[i])
+        axes[r, 1].imshow(g, vmin=lo, vmax=hi, cmap="viridis")
+        for c, (name, p) in enumerate(preds.items()):
+            axes[r, 2 + c].imshow(median_scale(p[i], g), vmin=lo, vmax=hi, cmap="viridis")
+            if r == 0:
+                axes[r, 2 + c].set_title(name, fontsize=7)
+        if r == 0:
+            axes[r, 0].set_title("RGB", fontsize=7)
+            axes[r, 1].set_title("ground truth", fontsize=7)
+        axes[r, 0].set_ylabel(arrays.names()[i], fontsize=6)
+    for a in axes.ravel():
+        a.set_xticks([])
+        a.set_yticks([])
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+
+
 def evaluate_all(cfg: MonoDepthConfig, ctx) -> dict[str, Any]:
     from reconbench.families.base import model_for_eval
     from reconbench.families.mono_depth.bench import measure_in_subprocess
@@ -96,6 +128,7 @@ def evaluate_all(cfg: MonoDepthConfig, ctx) -> dict[str, Any]:
     addition = AdditionData(cfg.addition.digits, cfg.addition.n_test, cfg.addition.seed)
     import torch
 
+    preds: dict[str, dict[str, np.ndarray]] = {"test": {}, "real": {}}
     for name, run in cfg.models.items():
         model = model_for_eval(run, Path(ctx.models) / name).cpu()
         common = {"model": run.model, "steps": run.train.steps,
@@ -109,7 +142,13 @@ def evaluate_all(cfg: MonoDepthConfig, ctx) -> dict[str, Any]:
             metrics["addition"][name] = {**common, "digit_acc": digit_accuracy(
                 logits, torch.from_numpy(addition.test_targets))}
         else:
-            res, rows = evaluate_depth(lambda sp, a: predict_depth(model, a.rgb), splits, ec)
+            def pred_of(sp, a, model=model, name=name):
+                p = predict_depth(model, a.rgb)
+                if sp in preds:
+                    preds[sp][name] = p
+                return p
+
+            res, rows = evaluate_depth(pred_of, splits, ec)
             short = "grid_lstm" if run.model == "grid_lstm_depth" else "eigen"
             from reconbench.families.base import jsonable
 
@@ -122,6 +161,9 @@ def evaluate_all(cfg: MonoDepthConfig, ctx) -> dict[str, Any]:
     eval_dir = Path(ctx.eval)
     eval_dir.mkdir(parents=True, exist_ok=True)
     (eval_dir / "figures").mkdir(exist_ok=True)
+    for sp in ("test", "real"):
+        if preds[sp] and len(splits[sp]):
+            depth_figure(eval_dir / "figures" / f"depth_{sp}.png", splits[sp], preds[sp], ec.figure_views)
     with atomic_path(eval_dir / "per_frame.parquet") as p:
         pd.DataFrame(per_frame).to_parquet(p, index=False)
     return metrics

@@ -79,7 +79,16 @@ def claims(metrics: dict) -> list[str]:
 
 
 def section(metrics: dict, ctx, fig_dir: Path) -> str:
+    """Markdown of the section; copies the evaluate stage's figures into `fig_dir` (reports/figures/mono_depth)."""
+    import shutil
+
     root = Path(ctx.root)
+    src = Path(ctx.eval) / "figures"
+    figs = sorted(src.glob("*.png")) if src.is_dir() else []
+    if figs:
+        Path(fig_dir).mkdir(parents=True, exist_ok=True)
+        for p in figs:
+            shutil.copy2(p, Path(fig_dir) / p.name)
     L = ["## Monocular depth: Grid LSTM vs CNN (seed 001)", "",
          "The seed's chapter 4 (depth) is empty apart from its NYU / Make3D reference tables, so the depth study "
          "below is this project's own: procedural indoor rooms and tabletops rendered at a CPU-sized resolution, "
@@ -156,6 +165,9 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
                 L += ["", "| Patches | Wavefront steps | Cell-by-cell ms | Wavefront ms | CNN ms |", "|---|---|---|---|---|"]
                 L += [f"| {t['patches']} | {t['wavefront_steps']} | {_f(t['grid_lstm_cell'], 2)} | "
                       f"{_f(t['grid_lstm_wavefront'], 2)} | {_f(t['eigen_cnn'], 2)} |" for t in b["time_vs_patches"]]
+    for p in figs:
+        L += ["", f"![{p.stem}](figures/{Path(fig_dir).name}/{p.name}) *{p.stem.replace('_', ' ')}: RGB, ground "
+                  "truth, each depth run median-scaled (one colour scale per row).*"]
     c = claims(metrics)
     if c:
         L += ["", "### Claims", ""] + c
