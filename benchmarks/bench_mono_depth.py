@@ -8,9 +8,10 @@
    in the number of patches).
 3. Memory vs image size: peak memory of a training pass (the seed: grows with the unrolled clones).
 
-Every measurement runs in a fresh process (`reconbench.families.mono_depth.bench`). Times are the
-median of --runs passes; "best" is the fastest pass, the least disturbed by other jobs on a shared
-machine, and the ratios use it. Inputs are random: speed does not depend on their content.
+Every measurement runs in a fresh process (`reconbench.families.mono_depth.bench`), one thread by
+default. Times are process CPU milliseconds per sample (the best of --runs passes): on a shared,
+overloaded machine wall time measures the other jobs, CPU time of a one-thread process does not;
+the median wall time is printed beside it. Inputs are random: speed does not depend on their content.
 
     PYTHONPATH=lib .venv/bin/python benchmarks/bench_mono_depth.py
     PYTHONPATH=lib .venv/bin/python benchmarks/bench_mono_depth.py --quick     # fewer sizes
@@ -47,19 +48,19 @@ def main() -> None:
     results: dict = {"settings": vars(a), "equal_size": {}, "time_vs_patches": [], "memory_vs_size": []}
 
     print(f"== equal input size {a.width}x{a.height}, batch {a.batch}, {a.threads} thread(s), {a.runs} runs")
-    print(f"{'model':22s} {'params':>8s} {'infer ms':>9s} {'best':>7s} {'train ms':>9s} {'best':>7s} "
+    print(f"{'model':22s} {'params':>8s} {'infer cpu':>9s} {'wall':>7s} {'train cpu':>9s} {'wall':>7s} "
           f"{'peak MB (train)':>15s}")
     for name, (model, opts) in variants().items():
         inf = measure_in_subprocess(model, opts, a.height, a.width, a.batch, False, a.runs, a.threads)
         tr = measure_in_subprocess(model, opts, a.height, a.width, a.batch, True, a.runs, a.threads)
         results["equal_size"][name] = {"inference": inf, "train": tr}
-        print(f"{name:22s} {inf['parameters']:8d} {inf['ms_per_sample']:9.2f} {inf['ms_per_sample_best']:7.2f} "
-              f"{tr['ms_per_sample']:9.2f} {tr['ms_per_sample_best']:7.2f} {tr['peak_mem_mb']:15.0f}")
+        print(f"{name:22s} {inf['parameters']:8d} {inf['cpu_ms_per_sample_best']:9.2f} {inf['ms_per_sample']:7.2f} "
+              f"{tr['cpu_ms_per_sample_best']:9.2f} {tr['ms_per_sample']:7.2f} {tr['peak_mem_mb']:15.0f}")
     eq = results["equal_size"]
     for mode in ("inference", "train"):
-        cnn = eq["eigen_cnn"][mode]["ms_per_sample_best"]
-        wf = eq["grid_lstm_wavefront"][mode]["ms_per_sample_best"]
-        cell = eq["grid_lstm_cell"][mode]["ms_per_sample_best"]
+        cnn = eq["eigen_cnn"][mode]["cpu_ms_per_sample_best"]
+        wf = eq["grid_lstm_wavefront"][mode]["cpu_ms_per_sample_best"]
+        cell = eq["grid_lstm_cell"][mode]["cpu_ms_per_sample_best"]
         results[f"ratio_{mode}"] = {"wavefront_over_cnn": wf / cnn, "cell_over_cnn": cell / cnn,
                                     "cell_over_wavefront": cell / wf}
         print(f"{mode}: wavefront / CNN = {wf / cnn:.2f}x ({'<=' if wf / cnn <= 3 else '>'} 3x), "
@@ -68,12 +69,12 @@ def main() -> None:
     sizes = [(24, 32), (48, 64), (96, 128)] if a.quick else [(24, 32), (48, 64), (72, 96), (96, 128)]
     runs = 2 if a.quick else 3
     p = GRID["patch"]
-    print(f"\n== time vs patch count (patch {p}x{p}, inference, batch {a.batch})")
+    print(f"\n== time vs patch count (patch {p}x{p}, inference CPU ms per sample, batch {a.batch})")
     print(f"{'size':>8s} {'patches':>8s} {'steps':>6s} {'cell ms':>8s} {'wave ms':>8s} {'cnn ms':>8s}")
     for h, w in sizes:
         row = {"height": h, "width": w, "patches": (h // p) * (w // p), "wavefront_steps": h // p + w // p - 1}
         for name, (model, opts) in variants().items():
-            row[name] = measure_in_subprocess(model, opts, h, w, a.batch, False, runs, a.threads)["ms_per_sample_best"]
+            row[name] = measure_in_subprocess(model, opts, h, w, a.batch, False, runs, a.threads)["cpu_ms_per_sample_best"]
         results["time_vs_patches"].append(row)
         print(f"{w:4d}x{h:<3d} {row['patches']:8d} {row['wavefront_steps']:6d} {row['grid_lstm_cell']:8.2f} "
               f"{row['grid_lstm_wavefront']:8.2f} {row['eigen_cnn']:8.2f}")

@@ -1,8 +1,9 @@
 """Time and peak memory of one mono-depth model at one input size, in a fresh process.
 
 `measure(...)` times `runs` passes (after one warm-up) in this process and reports the median and
-the best (least disturbed by other jobs on a shared machine) milliseconds per sample, and the
-process's peak resident memory. `measure_in_subprocess(...)` times in one fresh Python process with
+the best (least disturbed by other jobs on a shared machine) milliseconds per sample, wall clock and
+process CPU time (with one thread, CPU time is what the pass costs whatever else the machine runs),
+and the process's peak resident memory. `measure_in_subprocess(...)` times in one fresh Python process with
 the normal allocator, and takes the memory from a second one (so the peak is this model's alone)
 with glibc's mmap threshold fixed at 64 KiB, so that freed tensors go back to the OS and the
 high-water mark follows the live tensors (that setting slows large allocations, so it is not timed).
@@ -43,25 +44,28 @@ def measure(model: str, options: dict | None, height: int, width: int, batch: in
     x = torch.rand(batch, 3, height, width, generator=torch.Generator().manual_seed(0))
     net.train(train)
     before = rss_peak_mb()
-    times = []
+    times, cpu = [], []
     for i in range(runs + 1):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         if train:
             out = net(x)
             out.mean().backward()
         else:
             with torch.no_grad():
                 out = net(x)
-        dt = time.perf_counter() - t0
+        dt, dc = time.perf_counter() - t0, time.process_time() - c0
         if not torch.isfinite(out).all():
             raise RuntimeError(f"{model}: non-finite output on the benchmark input")
         del out
         if i:
             times.append(dt)
+            cpu.append(dc)
     ms = [1000.0 * t / batch for t in times]
+    cpu_ms = [1000.0 * t / batch for t in cpu]
     return {"model": model, "options": options or {}, "height": height, "width": width, "batch": batch,
             "train": train, "threads": torch.get_num_threads(), "ms_per_sample": statistics.median(ms),
-            "ms_per_sample_best": min(ms), "peak_mem_mb": rss_peak_mb(), "pass_mem_mb": rss_peak_mb() - before,
+            "ms_per_sample_best": min(ms), "cpu_ms_per_sample": statistics.median(cpu_ms),
+            "cpu_ms_per_sample_best": min(cpu_ms), "peak_mem_mb": rss_peak_mb(), "pass_mem_mb": rss_peak_mb() - before,
             "parameters": n_params(net)}
 
 

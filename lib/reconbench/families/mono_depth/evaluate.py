@@ -154,7 +154,8 @@ def evaluate_all(cfg: MonoDepthConfig, ctx) -> dict[str, Any]:
 
             b = measure_in_subprocess(short, jsonable(run.options), cfg.data.height, cfg.data.width,
                                       ec.bench_batch, False, ec.bench_runs, ec.bench_threads)
-            metrics[name] = {**common, "loss": run.loss, **res, "ms_per_sample": b["ms_per_sample_best"],
+            metrics[name] = {**common, "loss": run.loss, **res, "ms_per_sample": b["cpu_ms_per_sample_best"],
+                             "ms_per_sample_wall": b["ms_per_sample"],
                              "peak_mem_mb": b["peak_mem_mb"],
                              "bench": {k: b[k] for k in ("height", "width", "batch", "threads")}}
             per_frame += [{"run": name, **r} for r in rows]

@@ -30,14 +30,20 @@ def digits_accuracy(model: torch.nn.Module, x: np.ndarray, y: np.ndarray, batch:
 
 @torch.no_grad()
 def ms_per_sample(model: torch.nn.Module, x: torch.Tensor, repeats: int = 3) -> float:
-    """Inference wall time per sample (ms), best of `repeats` passes over the batch x."""
+    """Inference CPU time per sample (ms) on one thread, best of `repeats` passes over the batch x
+    (one thread's CPU time is what the pass costs whatever else a shared machine runs)."""
     model.eval()
-    model(x[:2])
-    best = float("inf")
-    for _ in range(repeats):
-        t = time.perf_counter()
-        model(x)
-        best = min(best, time.perf_counter() - t)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        model(x[:2])
+        best = float("inf")
+        for _ in range(repeats):
+            t = time.process_time()
+            model(x)
+            best = min(best, time.process_time() - t)
+    finally:
+        torch.set_num_threads(threads)
     return 1000.0 * best / len(x)
 
 
