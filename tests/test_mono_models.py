@@ -115,3 +115,15 @@ def test_short_digits_training_beats_chance_by_far(tmp_path):
     res, figs = train_digits("tiny", model, split, cfg, tmp_path)
     assert figs["acc"] > 0.8, figs
     assert (tmp_path / "model.pt").exists() and res.steps == 250
+
+
+def test_frame_metrics_raw_and_median_scaled_known_answers():
+    """pred = 2 g: AbsRel 1 and delta1 0 raw; exact after per-image median scaling. Unknown pixels ignored."""
+    from reconbench.families.mono_depth.evaluate import frame_metrics
+    from reconbench.families.mono_depth.train import median_scale
+
+    g = np.array([[1.0, 2.0], [4.0, np.nan]], np.float32)
+    m = frame_metrics(2 * np.nan_to_num(g, nan=1.0), g, 0.05, 10.0)
+    assert m["abs_rel"] == pytest.approx(1.0) and m["delta1"] == 0.0
+    assert m["median_scaled"]["abs_rel"] == pytest.approx(0.0, abs=1e-7) and m["median_scaled"]["delta1"] == 1.0
+    np.testing.assert_allclose(median_scale(np.full((2, 2), 5.0), g)[0], [2.0, 2.0])  # the median of 1, 2, 4
