@@ -281,45 +281,45 @@ mono_depth:
   models:
     grid_lstm_digits:
       model: grid_lstm_digits
-      train: {steps: 800, batch_size: 64, lr: 0.002, lr_schedule: cosine, checkpoint_every: 400, val_every: 800, log_every: 10, seed: 0, threads: 0}
+      train: {steps: 800, batch_size: 64, lr: 0.002, lr_schedule: cosine, checkpoint_every: 400, val_every: 800, log_every: 10, seed: 0, threads: 1}
       options: {grid: {hidden: 32, layers: 4, directions: 4, multidir: sequential, priority: false, cell_output: paper}, patch: 2, width: 512}
     grid_lstm_digits_priority:
       model: grid_lstm_digits
-      train: {steps: 800, batch_size: 64, lr: 0.002, lr_schedule: cosine, checkpoint_every: 400, val_every: 800, log_every: 10, seed: 0, threads: 0}
+      train: {steps: 800, batch_size: 64, lr: 0.002, lr_schedule: cosine, checkpoint_every: 400, val_every: 800, log_every: 10, seed: 0, threads: 1}
       options: {grid: {hidden: 32, layers: 4, directions: 4, multidir: sequential, priority: true, cell_output: paper}, patch: 2, width: 512}
     grid_lstm_digits_parallel:      # 4 corner scans side by side in one layer (the same 4 scans as sequential)
       model: grid_lstm_digits
-      train: {steps: 800, batch_size: 64, lr: 0.002, lr_schedule: cosine, checkpoint_every: 400, val_every: 800, log_every: 10, seed: 0, threads: 0}
+      train: {steps: 800, batch_size: 64, lr: 0.002, lr_schedule: cosine, checkpoint_every: 400, val_every: 800, log_every: 10, seed: 0, threads: 1}
       options: {grid: {hidden: 32, layers: 1, directions: 4, multidir: parallel, priority: false, cell_output: paper}, patch: 2, width: 512}
     grid_lstm_digits_dir1:
       model: grid_lstm_digits
-      train: {steps: 800, batch_size: 64, lr: 0.002, lr_schedule: cosine, checkpoint_every: 400, val_every: 800, log_every: 10, seed: 0, threads: 0}
+      train: {steps: 800, batch_size: 64, lr: 0.002, lr_schedule: cosine, checkpoint_every: 400, val_every: 800, log_every: 10, seed: 0, threads: 1}
       options: {grid: {hidden: 32, layers: 4, directions: 1, multidir: sequential, priority: false, cell_output: paper}, patch: 2, width: 512}
     grid_lstm_digits_dir2:
       model: grid_lstm_digits
-      train: {steps: 800, batch_size: 64, lr: 0.002, lr_schedule: cosine, checkpoint_every: 400, val_every: 800, log_every: 10, seed: 0, threads: 0}
+      train: {steps: 800, batch_size: 64, lr: 0.002, lr_schedule: cosine, checkpoint_every: 400, val_every: 800, log_every: 10, seed: 0, threads: 1}
       options: {grid: {hidden: 32, layers: 4, directions: 2, multidir: sequential, priority: false, cell_output: paper}, patch: 2, width: 512}
     lenet:
       model: lenet
-      train: {steps: 800, batch_size: 64, lr: 0.002, lr_schedule: cosine, checkpoint_every: 400, val_every: 800, log_every: 10, seed: 0, threads: 0}
+      train: {steps: 800, batch_size: 64, lr: 0.002, lr_schedule: cosine, checkpoint_every: 400, val_every: 800, log_every: 10, seed: 0, threads: 1}
       options: {channels: [16, 32], width: 128}
     grid_lstm_addition:
       model: grid_lstm_addition
-      train: {steps: 600, batch_size: 32, lr: 0.002, lr_schedule: cosine, checkpoint_every: 300, val_every: 600, log_every: 10, seed: 0, threads: 0}
+      train: {steps: 600, batch_size: 32, lr: 0.002, lr_schedule: cosine, checkpoint_every: 300, val_every: 600, log_every: 10, seed: 0, threads: 1}
       options: {hidden: 64, layers: 2, tie_depth: true, cell_output: paper}
     stacked_lstm:
       model: stacked_lstm
-      train: {steps: 600, batch_size: 32, lr: 0.002, lr_schedule: cosine, checkpoint_every: 300, val_every: 600, log_every: 10, seed: 0, threads: 0}
+      train: {steps: 600, batch_size: 32, lr: 0.002, lr_schedule: cosine, checkpoint_every: 300, val_every: 600, log_every: 10, seed: 0, threads: 1}
       options: {hidden: 64, layers: 2}
     grid_lstm_depth:
       model: grid_lstm_depth
       loss: si_log
-      train: {steps: 400, batch_size: 8, lr: 0.001, lr_schedule: cosine, checkpoint_every: 200, val_every: 200, log_every: 10, seed: 0, threads: 0}
+      train: {steps: 400, batch_size: 8, lr: 0.001, lr_schedule: cosine, checkpoint_every: 200, val_every: 200, log_every: 10, seed: 0, threads: 1}
       options: {grid: {hidden: 32, layers: 4, directions: 4, multidir: sequential, priority: false, cell_output: paper}, patch: 4, refine_channels: 8}
     eigen:
       model: eigen
       loss: si_log
-      train: {steps: 400, batch_size: 8, lr: 0.001, lr_schedule: cosine, checkpoint_every: 200, val_every: 200, log_every: 10, seed: 0, threads: 0}
+      train: {steps: 400, batch_size: 8, lr: 0.001, lr_schedule: cosine, checkpoint_every: 200, val_every: 200, log_every: 10, seed: 0, threads: 1}
       options: {coarse_channels: [16, 32, 32], coarse_fc: 48, fine_channels: 32}
   eval: {min_depth: 0.05, max_depth: 10.0, bench_batch: 16, bench_runs: 3, bench_threads: 1, figure_views: 3}
 
