@@ -106,7 +106,7 @@ def test_report_section_renders(tiny):
 
 def test_frame_without_valid_depth_is_skipped_not_nan(tmp_path, caplog):
     from reconbench.families.mono_depth.dataset import scene_frames
-    from reconbench.scene import Camera, SceneInfo, Scene, write_cameras, write_scene_info
+    from reconbench.scene import Scene, SceneInfo, write_scene_info
     from PIL import Image
 
     d = tmp_path / "bad"

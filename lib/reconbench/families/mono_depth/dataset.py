@@ -17,7 +17,6 @@ The whole folder is replaced atomically at the end: a failed run keeps the previ
 from __future__ import annotations
 
 import logging
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
