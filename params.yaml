@@ -281,27 +281,27 @@ mono_depth:
   models:
     grid_lstm_digits:
       model: grid_lstm_digits
-      train: {steps: 800, batch_size: 64, lr: 0.002, lr_schedule: cosine, checkpoint_every: 400, val_every: 800, log_every: 10, seed: 0, threads: 1}
+      train: {steps: 1200, batch_size: 64, lr: 0.002, lr_schedule: cosine, checkpoint_every: 400, val_every: 1200, log_every: 10, seed: 0, threads: 1}
       options: {grid: {hidden: 32, layers: 4, directions: 4, multidir: sequential, priority: false, cell_output: paper}, patch: 2, width: 512}
     grid_lstm_digits_priority:
       model: grid_lstm_digits
-      train: {steps: 800, batch_size: 64, lr: 0.002, lr_schedule: cosine, checkpoint_every: 400, val_every: 800, log_every: 10, seed: 0, threads: 1}
+      train: {steps: 1200, batch_size: 64, lr: 0.002, lr_schedule: cosine, checkpoint_every: 400, val_every: 1200, log_every: 10, seed: 0, threads: 1}
       options: {grid: {hidden: 32, layers: 4, directions: 4, multidir: sequential, priority: true, cell_output: paper}, patch: 2, width: 512}
     grid_lstm_digits_parallel:      # 4 corner scans side by side in one layer (the same 4 scans as sequential)
       model: grid_lstm_digits
-      train: {steps: 800, batch_size: 64, lr: 0.002, lr_schedule: cosine, checkpoint_every: 400, val_every: 800, log_every: 10, seed: 0, threads: 1}
+      train: {steps: 1200, batch_size: 64, lr: 0.002, lr_schedule: cosine, checkpoint_every: 400, val_every: 1200, log_every: 10, seed: 0, threads: 1}
       options: {grid: {hidden: 32, layers: 1, directions: 4, multidir: parallel, priority: false, cell_output: paper}, patch: 2, width: 512}
     grid_lstm_digits_dir1:
       model: grid_lstm_digits
-      train: {steps: 800, batch_size: 64, lr: 0.002, lr_schedule: cosine, checkpoint_every: 400, val_every: 800, log_every: 10, seed: 0, threads: 1}
+      train: {steps: 1200, batch_size: 64, lr: 0.002, lr_schedule: cosine, checkpoint_every: 400, val_every: 1200, log_every: 10, seed: 0, threads: 1}
       options: {grid: {hidden: 32, layers: 4, directions: 1, multidir: sequential, priority: false, cell_output: paper}, patch: 2, width: 512}
     grid_lstm_digits_dir2:
       model: grid_lstm_digits
-      train: {steps: 800, batch_size: 64, lr: 0.002, lr_schedule: cosine, checkpoint_every: 400, val_every: 800, log_every: 10, seed: 0, threads: 1}
+      train: {steps: 1200, batch_size: 64, lr: 0.002, lr_schedule: cosine, checkpoint_every: 400, val_every: 1200, log_every: 10, seed: 0, threads: 1}
       options: {grid: {hidden: 32, layers: 4, directions: 2, multidir: sequential, priority: false, cell_output: paper}, patch: 2, width: 512}
     lenet:
       model: lenet
-      train: {steps: 800, batch_size: 64, lr: 0.002, lr_schedule: cosine, checkpoint_every: 400, val_every: 800, log_every: 10, seed: 0, threads: 1}
+      train: {steps: 1200, batch_size: 64, lr: 0.002, lr_schedule: cosine, checkpoint_every: 400, val_every: 1200, log_every: 10, seed: 0, threads: 1}
       options: {channels: [16, 32], width: 128}
     grid_lstm_addition:
       model: grid_lstm_addition
