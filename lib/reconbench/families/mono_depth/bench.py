@@ -27,6 +27,14 @@ import torch
 
 
 def rss_peak_mb() -> float:
+    """This process's peak resident memory (MB): VmHWM, which starts afresh at exec (getrusage's ru_maxrss
+    carries the parent's peak across fork + exec, so a child started by a big process would report it)."""
+    try:
+        for line in open("/proc/self/status"):
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 

@@ -34,7 +34,9 @@ def claims(metrics: dict) -> list[str]:
     """The issue's claims, each answered with numbers from these metrics."""
     out = []
     dig = metrics.get("digits", {})
-    by = {m["model"]: (r, m) for r, m in sorted(dig.items())}
+    by = {}
+    for r, m in sorted(dig.items(), key=lambda kv: (len(kv[0]), kv[0])):  # the plainest run name of each model
+        by.setdefault(m["model"], (r, m))
     if "grid_lstm_digits" in by and "lenet" in by:
         (gr, g), (cr, c) = by["grid_lstm_digits"], by["lenet"]
         out.append(f"- Grid LSTM reaches the CNN's digit accuracy: {gr} {g['acc']:.3f} vs {cr} {c['acc']:.3f} "
@@ -154,6 +156,9 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
         for r in runs:
             m = metrics[r]
             L.append(f"| {r} | {_f(m.get('ms_per_sample'), 2)} | {_f(m.get('peak_mem_mb'), 0)} | {m.get('parameters')} |")
+        L += ["", "ms/sample: one-thread CPU time of inference at the data size, batch "
+              f"{metrics[runs[0]]['bench']['batch']}, best of the runs, in a fresh process (whose peak RSS, torch "
+              "included, is the memory column)."]
         bench = root / "benchmarks" / "results" / "mono_depth.json"
         if bench.is_file():
             b = json.loads(bench.read_text())
@@ -165,6 +170,11 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
                 L += ["", "| Patches | Wavefront steps | Cell-by-cell ms | Wavefront ms | CNN ms |", "|---|---|---|---|---|"]
                 L += [f"| {t['patches']} | {t['wavefront_steps']} | {_f(t['grid_lstm_cell'], 2)} | "
                       f"{_f(t['grid_lstm_wavefront'], 2)} | {_f(t['eigen_cnn'], 2)} |" for t in b["time_vs_patches"]]
+            if b.get("memory_vs_size"):
+                L += ["", "Peak RSS of a training pass (MB; torch included) vs image size:", "",
+                      "| Image | Wavefront Grid LSTM | CNN |", "|---|---|---|"]
+                L += [f"| {t['width']}x{t['height']} | {_f(t['grid_lstm_wavefront']['peak_mem_mb'], 0)} | "
+                      f"{_f(t['eigen_cnn']['peak_mem_mb'], 0)} |" for t in b["memory_vs_size"]]
     for p in figs:
         L += ["", f"![{p.stem}](figures/{Path(fig_dir).name}/{p.name}) *{p.stem.replace('_', ' ')}: RGB, ground "
                   "truth, each depth run median-scaled (one colour scale per row).*"]
