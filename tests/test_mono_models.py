@@ -37,13 +37,13 @@ def test_losses_ignore_invalid_pixels_and_empty_images():
     gt = torch.tensor([[2.0, float("nan"), float("inf"), 0.0], [float("nan")] * 4])
     pred = torch.full((2, 4), math.log(3.0), requires_grad=True)
     l1 = l1_depth(pred, gt)
-    assert float(l1) == pytest.approx(1.0, rel=1e-6)  # only the 2 m pixel counts: |3 - 2|
+    assert float(l1.detach()) == pytest.approx(1.0, rel=1e-6)  # only the 2 m pixel counts: |3 - 2|
     si = scale_invariant_log(pred, gt)
-    assert torch.isfinite(si) and float(si) == pytest.approx(0.5 * math.log(1.5) ** 2, rel=1e-5)
+    assert torch.isfinite(si) and float(si.detach()) == pytest.approx(0.5 * math.log(1.5) ** 2, rel=1e-5)
     (l1 + si).backward()
     assert torch.isfinite(pred.grad).all()
     empty = depth_loss("si_log", pred, torch.full((2, 4), float("nan")))
-    assert float(empty) == 0.0
+    assert float(empty.detach()) == 0.0
     with pytest.raises(ValueError, match="unknown depth loss"):
         depth_loss("l2", pred, gt)
 
