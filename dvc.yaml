@@ -1,5 +1,6 @@
-# The pipeline graph: the only place stages are wired. Every stage is `python stages/<name>.py`
-# (the venv's python: run through `reconbench run`, `make repro`, or with .venv/bin on PATH).
+# The pipeline graph: the only place stages are wired. Every stage is `scripts/python stages/<name>.py`
+# (scripts/python finds the venv's python: activated venv, the repo's .venv, or PATH; so plain
+# `dvc repro` in an activated venv and `.venv/bin/dvc repro` both work).
 # Each stage depends on its own params section in the active profile AND in every profile, so a
 # change to any profile's section re-runs only that stage (DVC cannot follow the `profile:` switch).
 # Deps are the files each stage imports or reads, no more (tests/test_stage_deps.py and the end-to-end test
@@ -16,24 +17,34 @@ vars:
         data_extra: lib/reconbench/synthetic/trees.py
         model_extra: lib/reconbench/families/volumetric/models.py
         train_extra: lib/reconbench/metrics
-        eval_extra: lib/reconbench/families/volumetric/report.py        # evaluate draws the figures
-        eval_extra2: lib/reconbench/synthetic/trees.py
+        eval_extra: lib/reconbench/families/volumetric/figures.py       # evaluate draws the figures
+        eval_extra2: lib/reconbench/report/tables.py        # the figures' published reference points
+        train_extra2: lib/reconbench/metrics
       mvs:
         data_extra: lib/reconbench/families/mvs/fusion.py
         model_extra: lib/reconbench/families/mvs/modules.py
         train_extra: lib/reconbench/families/mvs/modules.py
         eval_extra: lib/reconbench/families/mvs/plane_sweep.py
         eval_extra2: lib/reconbench/families/mvs/bench.py
+        train_extra2: lib/reconbench/families/mvs/modules.py
       mono_depth:
         data_extra: lib/reconbench/synthetic/room.py
         model_extra: lib/reconbench/families/mono_depth/grid_lstm.py
         train_extra: lib/reconbench/metrics
         eval_extra: lib/reconbench/families/mono_depth/bench.py
         eval_extra2: lib/reconbench/families/mono_depth/sanity.py
+        train_extra2: lib/reconbench/metrics
+      splat:
+        data_extra: lib/reconbench/families/splat/data.py             # (no extra: the role file again)
+        model_extra: lib/reconbench/families/splat/nets               # backbone, heads, SplatNet, rays, per-scene
+        train_extra: lib/reconbench/render                            # the rasterizer
+        train_extra2: lib/reconbench/metrics                          # the D-SSIM loss (metrics/images.py)
+        eval_extra: lib/reconbench/render
+        eval_extra2: lib/reconbench/families/splat/nets
 
 stages:
   ingest:
-    cmd: python stages/ingest.py
+    cmd: scripts/python stages/ingest.py
     deps:
       - stages/ingest.py
       - lib/reconbench/__init__.py
@@ -42,9 +53,12 @@ stages:
       - lib/reconbench/pipeline.py
       - lib/reconbench/tracking.py
       - lib/reconbench/depcheck.py
+      - lib/reconbench/procs.py
+      - lib/reconbench/families/__init__.py      # the params check lists the registered families
       - lib/reconbench/ingest
       - lib/reconbench/synthetic
       - lib/reconbench/scene.py
+      - lib/reconbench/geometry.py
     params:
       - profile
       - seed
@@ -57,7 +71,7 @@ stages:
           persist: true
 
   poses:
-    cmd: python stages/poses.py
+    cmd: scripts/python stages/poses.py
     deps:
       - stages/poses.py
       - lib/reconbench/__init__.py
@@ -66,11 +80,13 @@ stages:
       - lib/reconbench/pipeline.py
       - lib/reconbench/tracking.py
       - lib/reconbench/depcheck.py
+      - lib/reconbench/procs.py
       - lib/reconbench/scene.py
+      - lib/reconbench/geometry.py
+      - lib/reconbench/families/__init__.py
       - lib/reconbench/poses
       - lib/reconbench/metrics/__init__.py
       - lib/reconbench/metrics/poses.py
-      - lib/reconbench/geometry.py
       - data/scenes
     params:
       - profile
@@ -89,7 +105,7 @@ stages:
   dataset:
     foreach: ${family_code}
     do:
-      cmd: python stages/family.py dataset ${key}
+      cmd: scripts/python stages/family.py dataset ${key}
       deps:
         - lib/reconbench/__init__.py
         - lib/reconbench/atomic.py
@@ -97,6 +113,7 @@ stages:
         - lib/reconbench/pipeline.py
         - lib/reconbench/tracking.py
         - lib/reconbench/depcheck.py
+        - lib/reconbench/procs.py
         - lib/reconbench/scene.py
         - stages/family.py
         - lib/reconbench/families/__init__.py
@@ -130,7 +147,7 @@ stages:
   train:
     foreach: ${family_code}
     do:
-      cmd: python stages/family.py train ${key}
+      cmd: scripts/python stages/family.py train ${key}
       deps:
         - lib/reconbench/__init__.py
         - lib/reconbench/atomic.py
@@ -138,6 +155,7 @@ stages:
         - lib/reconbench/pipeline.py
         - lib/reconbench/tracking.py
         - lib/reconbench/depcheck.py
+        - lib/reconbench/procs.py
         - lib/reconbench/scene.py
         - stages/family.py
         - lib/reconbench/families/__init__.py
@@ -154,7 +172,13 @@ stages:
         - lib/reconbench/families/${key}/train.py
         - ${item.model_extra}
         - ${item.train_extra}
+        - ${item.train_extra2}
         - lib/reconbench/training/loop.py
+        - lib/reconbench/geometry.py
+        - ${item.data_extra}
+        - lib/reconbench/synthetic/__init__.py      # the family configs embed their generators' configs
+        - lib/reconbench/synthetic/ring_scene.py
+        - lib/reconbench/synthetic/tabletop.py
         - data/datasets/${key}
       params:
         - profile
@@ -170,7 +194,7 @@ stages:
   evaluate:
     foreach: ${family_code}
     do:
-      cmd: python stages/family.py evaluate ${key}
+      cmd: scripts/python stages/family.py evaluate ${key}
       deps:
         - lib/reconbench/__init__.py
         - lib/reconbench/atomic.py
@@ -178,6 +202,7 @@ stages:
         - lib/reconbench/pipeline.py
         - lib/reconbench/tracking.py
         - lib/reconbench/depcheck.py
+        - lib/reconbench/procs.py
         - lib/reconbench/scene.py
         - stages/family.py
         - lib/reconbench/families/__init__.py
@@ -203,6 +228,7 @@ stages:
         - lib/reconbench/synthetic/tabletop.py
         - lib/reconbench/geometry.py
         - lib/reconbench/metrics
+        - lib/reconbench/report/__init__.py
         - lib/reconbench/training/loop.py
         - data/datasets/${key}
         - data/models/${key}
@@ -223,7 +249,7 @@ stages:
             persist: true
 
   report:
-    cmd: python stages/report.py
+    cmd: scripts/python stages/report.py
     deps:
       - stages/report.py
       - lib/reconbench/__init__.py
@@ -232,13 +258,16 @@ stages:
       - lib/reconbench/pipeline.py
       - lib/reconbench/tracking.py
       - lib/reconbench/depcheck.py
+      - lib/reconbench/procs.py
       - lib/reconbench/scene.py
+      - lib/reconbench/geometry.py
       - lib/reconbench/report
       - lib/reconbench/poses/report.py
       - lib/reconbench/families/__init__.py
       - lib/reconbench/families/volumetric/report.py
       - lib/reconbench/families/mvs/report.py
       - lib/reconbench/families/mono_depth/report.py
+      - lib/reconbench/families/splat/report.py
       - ../shared/reference/published.yaml       # the seeds' published numbers (labelled reference rows)
       - benchmarks/results/mvs_steps            # the measured training-budget curves (benchmarks/bench_mvs_steps.py)
       - data/scenes                             # the Scenes table
@@ -251,6 +280,9 @@ stages:
       - data/eval/mono_depth
       - reports/metrics/mono_depth.json
       - benchmarks/results/mono_depth.json      # the cost benchmark (benchmarks/bench_mono_depth.py)
+      - data/eval/splat
+      - reports/metrics/splat.json
+      - benchmarks/results/render.json           # rasterizer figures (benchmarks/bench_render.py)
     params:
       - profile
       - seed
@@ -258,6 +290,7 @@ stages:
       - mvs
       - volumetric
       - mono_depth
+      - splat
     outs:
       - reports/index.html
       - reports/report.md

@@ -6,7 +6,7 @@
 profile: default
 seed: 0                   # feeds every generator: the same params give the same bytes
 # model families run by dataset@/train@/evaluate@ (registry: lib/reconbench/families/__init__.py)
-families: [volumetric, mvs, mono_depth]
+families: [volumetric, mvs, splat, mono_depth]
 
 ingest:
   max_image_size: 1600    # long side in px; larger images (Strecha 3072x2048) are downscaled, K scaled to match
@@ -56,8 +56,11 @@ poses:
   sequential_overlap: 10
   camera_model: SIMPLE_RADIAL
   camera_mode: single
-  intrinsics_prior: fixed       # ground-truth (calibrated) K held fixed; EXIF focal is a refined prior; "none" = plain SfM
-  min_registered_ratio: 0.5     # the stage fails if registered/total views over GT scenes falls below this
+  intrinsics_prior: fixed       # ground-truth or user-calibrated K held fixed; EXIF focal is a refined prior; "none" = plain SfM
+  final_ba: true                # self-calibrated models: a last global BA of the shared intrinsics, principal point included
+  uncalibrated: true            # GT scenes are also scored by a run that does not see GT K (poses.json "uncalibrated")
+  rescue: true                  # a scene leaving views unregistered is rerun with a lower SIFT threshold + guided matching
+  min_registered_ratio: 0.5     # the stage fails if any GT scene registers a smaller share of its views
   min_images: 3
   abs_pose_min_num_inliers: 15  # COLMAP's 30 leaves 3 templeSparseRing views unregistered
   num_threads: -1
@@ -94,7 +97,7 @@ volumetric:
         batch_norm: true
         one_hot: true
       loss_options: {weight_power: 0.5}
-      train: {steps: 200, batch_size: 8, lr: 0.002, checkpoint_every: 50, val_every: 50, log_every: 10}
+      train: {steps: 100, batch_size: 8, lr: 0.002, checkpoint_every: 50, val_every: 50, log_every: 10}
     m3d_s_bce:
       model: m3d_s
       loss: bce
@@ -103,7 +106,7 @@ volumetric:
         convs_per_level: 2
         batch_norm: true
         one_hot: true
-      train: {steps: 80, batch_size: 8, lr: 0.002, checkpoint_every: 40, val_every: 40, log_every: 10}
+      train: {steps: 100, batch_size: 8, lr: 0.002, checkpoint_every: 50, val_every: 50, log_every: 10}
     m3d_s_f1:
       model: m3d_s
       loss: f1
@@ -112,7 +115,7 @@ volumetric:
         convs_per_level: 2
         batch_norm: true
         one_hot: true
-      train: {steps: 80, batch_size: 8, lr: 0.002, checkpoint_every: 40, val_every: 40, log_every: 10}
+      train: {steps: 100, batch_size: 8, lr: 0.002, checkpoint_every: 50, val_every: 50, log_every: 10}
     m3d_s_hybrid:
       model: m3d_s
       loss: hybrid
@@ -122,7 +125,7 @@ volumetric:
         batch_norm: true
         one_hot: true
       loss_options: {weight_power: 0.5, f1_weight: 1.0}
-      train: {steps: 80, batch_size: 8, lr: 0.002, checkpoint_every: 40, val_every: 40, log_every: 10}
+      train: {steps: 100, batch_size: 8, lr: 0.002, checkpoint_every: 50, val_every: 50, log_every: 10}
     m3d_ns_wbce:
       model: m3d_ns
       loss: wbce
@@ -132,7 +135,7 @@ volumetric:
         batch_norm: true
         one_hot: true
       loss_options: {weight_power: 0.5}
-      train: {steps: 80, batch_size: 8, lr: 0.002, checkpoint_every: 40, val_every: 40, log_every: 10}
+      train: {steps: 100, batch_size: 8, lr: 0.002, checkpoint_every: 50, val_every: 50, log_every: 10}
     m3d_d_wbce:
       model: m3d_d
       loss: wbce
@@ -144,7 +147,7 @@ volumetric:
         deep_extra_levels: 1
         deep_extra_convs: 1
       loss_options: {weight_power: 0.5}
-      train: {steps: 80, batch_size: 8, lr: 0.002, checkpoint_every: 40, val_every: 40, log_every: 10}
+      train: {steps: 100, batch_size: 8, lr: 0.002, checkpoint_every: 50, val_every: 50, log_every: 10}
     m2d_voxel_leafy:
       model: m2d_voxel
       loss: wbce
@@ -154,7 +157,7 @@ volumetric:
         latent: 512
         hidden: [512, 1024]
       loss_options: {weight_power: 0.5}
-      train: {steps: 80, batch_size: 8, lr: 0.001, checkpoint_every: 40, val_every: 40, log_every: 10}
+      train: {steps: 100, batch_size: 8, lr: 0.001, checkpoint_every: 50, val_every: 50, log_every: 10}
     m2d_voxel_leafless:
       model: m2d_voxel
       loss: wbce
@@ -164,7 +167,7 @@ volumetric:
         latent: 512
         hidden: [512, 1024]
       loss_options: {weight_power: 0.5}
-      train: {steps: 80, batch_size: 8, lr: 0.001, checkpoint_every: 40, val_every: 40, log_every: 10}
+      train: {steps: 100, batch_size: 8, lr: 0.001, checkpoint_every: 50, val_every: 50, log_every: 10}
     m2d_points:
       model: m2d_points
       loss: chamfer
@@ -173,7 +176,7 @@ volumetric:
         base_width: 32
         latent: 512
         hidden: [512, 1024]
-      train: {steps: 80, batch_size: 8, lr: 0.001, checkpoint_every: 40, val_every: 40, log_every: 10}
+      train: {steps: 100, batch_size: 8, lr: 0.001, checkpoint_every: 50, val_every: 50, log_every: 10}
     m2d_mesh:
       model: m2d_mesh
       loss: chamfer
@@ -185,12 +188,13 @@ volumetric:
         n_vertices_subdiv: 2
         template_radius: 0.3
       loss_options: {mesh_edge_weight: 0.1}
-      train: {steps: 80, batch_size: 8, lr: 0.001, checkpoint_every: 40, val_every: 40, log_every: 10}
+      train: {steps: 100, batch_size: 8, lr: 0.001, checkpoint_every: 50, val_every: 50, log_every: 10}
   eval:
     thresholds: [0.3, 0.4, 0.5, 0.55]
     sweep: [0.05, 0.95, 0.025]
     fscore_tau: 0.02
     emd_points: 500
+    dcd_alpha: 40.0         # density-aware Chamfer metric (Wu et al. 2021), plain distances in grid-cube units
     n_figure_trees: 4
     batch_size: 16
     real_trees: {enabled: true, source: trees_real, run: m3d_s_wbce, hpr_factor: 100.0}
@@ -322,6 +326,41 @@ mono_depth:
       train: {steps: 1000, batch_size: 8, lr: 0.001, lr_schedule: cosine, checkpoint_every: 250, val_every: 250, log_every: 10, seed: 0, threads: 1}
       options: {coarse_channels: [16, 32, 32], coarse_fc: 48, fine_channels: 32}
   eval: {min_depth: 0.05, max_depth: 10.0, bench_batch: 16, bench_runs: 3, bench_threads: 1, figure_views: 3}
+splat:
+  # feed-forward Gaussian splatting (seed 004) on the tabletop scenes of the ingest source `tabletop`
+  # (their class / instance masks); real scenes are evaluated only (cross-dataset)
+  data: {image_size: 64, val_scenes: 1, test_scenes: 2, real_scenes: [fountain_p11, temple_sparse_ring], poses_source: gt}
+  # order matters: the teacher trains first; the teacher branch (frozen backbone, trains decoder, heads and
+  # H_reg) next; the three students start from it with H_reg frozen and equal budgets (Table 8)
+  models:
+    teacher:
+      model: teacher2d
+      train: {steps: 150, batch_size: 8, lr: 0.001, lr_schedule: cosine, checkpoint_every: 50, val_every: 150,
+        log_every: 10, seed: 0, threads: 0}
+      options: {dim: 128, depth: 6, heads: 4, decoder_width: 32, depth_weight: 1.0}
+    teacher_branch:
+      model: splatnet
+      train: &splat_train {steps: 120, batch_size: 1, lr: 0.0005, lr_schedule: cosine, grad_clip: 1.0,
+        checkpoint_every: 40, val_every: 120, log_every: 10, seed: 0, threads: 0}
+      options: &splat_opts {mode: frozen, rank: 8, teacher: teacher, init_from: "", freeze_reg_head: false, window: 4,
+        intra_layers: 2, n_local: 2, decoder_width: 32, sem_dim: 8, ins_dim: 8, reg_dim: 32, gaussian_stride: 2,
+        scale_max: 0.06, depth_min: 0.2, depth_max: 1.5, context: 2, targets: 2, tile_size: 8}
+    frozen:
+      model: splatnet
+      train: *splat_train
+      options: {<<: *splat_opts, mode: frozen, init_from: teacher_branch, freeze_reg_head: true}
+    full:
+      model: splatnet
+      train: *splat_train
+      options: {<<: *splat_opts, mode: full, init_from: teacher_branch, freeze_reg_head: true}
+    lora:
+      model: splatnet
+      train: *splat_train
+      options: {<<: *splat_opts, mode: lora, init_from: teacher_branch, freeze_reg_head: true}
+    per_scene_opt:
+      model: per_scene
+      options: {steps: 50, lr: 0.01, stride: 2, scale: 0.01, opacity: 0.5, w_dssim: 0.2, w_sem: 0.2, tile_size: 8}
+  eval: {views: [2, 4, 8], targets: 2, episodes: 2, probe_steps: 150, probe_lr: 0.05, seed: 0}
 
 flow:
   retries: 1              # a failed DVC stage is retried this many times by the Prefect flow
@@ -336,6 +375,7 @@ profiles:
     volumetric: {}
     mvs: {}
     mono_depth: {}
+    splat: {}
   tiny:
     ingest:
       max_image_size: 640
@@ -345,6 +385,8 @@ profiles:
            height: 48, supersample: 1}}
         - {name: trees, kind: synthetic_trees, options: {trees: &tiny_trees {n_trees: 6, flushes: [3, 4]},
            render: &tiny_render {n_views: 8, view_step_deg: 45.0, image_size: 64}}}
+        - {name: trees_real, kind: pointcloud, path: ../shared/data/tree_pointclouds_real, optional: true,
+           options: {provenance: "AdTree laser scans (Du et al., Remote Sensing 2019)"}}
     poses:
       sift: {max_image_size: 640, max_num_features: 2048}
     volumetric:
@@ -356,7 +398,7 @@ profiles:
           options:
             widths: [16, 16]
             convs_per_level: 1
-          train: {steps: 4, batch_size: 2, checkpoint_every: 2, val_every: 2, log_every: 1}
+          train: {steps: 2, batch_size: 2, checkpoint_every: 2, val_every: 2, log_every: 1}
         m3d_s_bce:
           options:
             widths: [16, 16]
@@ -460,6 +502,21 @@ profiles:
         stacked_lstm: {train: {steps: 3, batch_size: 4, checkpoint_every: 2, val_every: 3, log_every: 1}, options: {hidden: 8}}
         grid_lstm_depth: {train: {steps: 3, batch_size: 4, checkpoint_every: 2, val_every: 3, log_every: 1}, options: {grid: {hidden: 4, layers: 2, directions: 2}, refine_channels: 2}}
         eigen: {train: {steps: 3, batch_size: 4, checkpoint_every: 2, val_every: 3, log_every: 1}, options: {coarse_channels: [4, 4, 4], coarse_fc: 8, fine_channels: 4}}
+    splat:
+      data: {image_size: 32, val_scenes: 1, test_scenes: 1, real_scenes: []}
+      models:
+        teacher:
+          train: {steps: 6, batch_size: 4, checkpoint_every: 3, val_every: 6, log_every: 2}
+          options: {dim: 32, depth: 4, heads: 2, decoder_width: 8}
+        teacher_branch: &tiny_splat
+          train: {steps: 3, checkpoint_every: 2, val_every: 3, log_every: 1}
+          options: {decoder_width: 8, sem_dim: 4, ins_dim: 4, reg_dim: 8, rank: 2, window: 2, intra_layers: 1}
+        frozen: *tiny_splat
+        full: *tiny_splat
+        lora: *tiny_splat
+        per_scene_opt:
+          options: {steps: 3}
+      eval: {views: [2, 4, 8], targets: 2, episodes: 1, probe_steps: 5}
   large:
     ingest:
       max_image_size: 3072      # Strecha at full resolution
@@ -602,3 +659,21 @@ profiles:
         stacked_lstm: {device: auto, train: {steps: 100000, batch_size: 15, checkpoint_every: 1000, val_every: 1000, log_every: 50}, options: {hidden: 128, layers: 2}}
         grid_lstm_depth: {device: auto, train: {steps: 20000, batch_size: 32, checkpoint_every: 1000, val_every: 1000, log_every: 50}, options: {grid: {hidden: 64}, patch: 4, refine_channels: 16}}
         eigen: {device: auto, train: {steps: 20000, batch_size: 32, checkpoint_every: 1000, val_every: 1000, log_every: 50}, options: {coarse_channels: [32, 64, 64], coarse_fc: 512, fine_channels: 63}}
+    splat:
+      data: {image_size: 128, test_scenes: 4}
+      models:
+        teacher:
+          device: auto
+          train: {steps: 20000, batch_size: 64, checkpoint_every: 2000, val_every: 2000, log_every: 50}
+          options: {dim: 384, depth: 12, heads: 6, decoder_width: 64}
+        teacher_branch: &large_splat
+          device: auto
+          train: {steps: 20000, checkpoint_every: 1000, val_every: 1000, log_every: 50, lr: 0.0001}
+          options: {decoder_width: 64, sem_dim: 64, ins_dim: 8, reg_dim: 64, rank: 16, window: 16, context: 8,
+            gaussian_stride: 1}
+        frozen: *large_splat
+        full: *large_splat
+        lora: *large_splat
+        per_scene_opt:
+          options: {steps: 2000, stride: 1}
+      eval: {views: [2, 8, 16], episodes: 8, probe_steps: 1000}

@@ -1,7 +1,7 @@
 """DVC stage `report`: reports/index.html + reports/report.md + reports/figures/."""
 
 from reconbench.pipeline import stage
-from reconbench.report import build_report
+from reconbench.report.build import build_report
 
 with stage("report") as s:
     out = build_report(s.root, s.params)

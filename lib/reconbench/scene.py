@@ -4,7 +4,9 @@
 scene.json          name, kind, units, up axis, provenance, license, extra metadata
 images/NNNN.png     8-bit RGB
 depth/NNNN.npy      optional, float32 z-depth in metres, NaN = unknown
-masks/NNNN.png      optional
+masks/              optional per-pixel labels at pixel centres, 8-bit grey PNGs:
+  class/NNNN.png      semantic class id (0 = background); names in masks/classes.json `classes`
+  instance/NNNN.png   instance id (0 = background); `instance_class` maps it to its class
 cameras.parquet     one row per view (see CAMERA_COLUMNS); OpenCV axes, world-to-camera R, t
 geometry/           optional: mesh.ply, points.ply, skeleton.parquet, anything else
 ```
@@ -13,6 +15,7 @@ geometry/           optional: mesh.ply, points.ply, skeleton.parquet, anything e
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Iterable
@@ -22,12 +25,46 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from reconbench.atomic import atomic_path
+from reconbench.geometry import scale_intrinsics
 
 CAMERA_COLUMNS = ("view", "image", "width", "height", "fx", "fy", "cx", "cy", "dist", "R", "t", "source")
 
 
 class SceneError(ValueError):
     """A scene on disk is missing or malformed; the message names the file and the fix."""
+
+
+# A scene or source name becomes a folder name: no separators, no "." / "..", no leading "." or "-".
+SCENE_NAME_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]{0,199}$")
+
+
+def check_scene_name(name: object, what: str = "scene name") -> str:
+    """`name` if it is a valid scene/source name (letters, digits, `_ . -`; starts with a letter, digit or `_`;
+    at most 200 characters), else SceneError naming it and the rule."""
+    if not isinstance(name, str) or not SCENE_NAME_RE.match(name):
+        raise SceneError(f"{what} {name!r} is not allowed: use letters, digits and _ . - (starting with a letter, "
+                         f"digit or _, at most 200 characters), e.g. {_suggest(name)!r}")
+    return name
+
+
+def _suggest(name: object) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", str(name)).lstrip(".-_")[:200] or "scene"
+
+
+def scene_dir(scenes_root: str | Path, name: str) -> Path:
+    """`scenes_root/<name>`: the one place a scene folder path is built (every reader and generator uses it).
+
+    Validates `name` (see `check_scene_name`) and refuses a path that resolves outside `scenes_root`
+    (e.g. through a symlink), so no source name can make ingest write anywhere else. Does not create it.
+    """
+    check_scene_name(name)
+    root = Path(scenes_root)
+    d = root / name
+    real_root, real = root.resolve(), d.resolve()
+    if real.parent != real_root:
+        raise SceneError(f"scene folder {d} resolves to {real}, outside {real_root}; remove the link or rename "
+                         f"the source")
+    return d
 
 
 @dataclass
@@ -80,9 +117,9 @@ class Camera:
     def scaled(self, s: float) -> "Camera":
         """The same camera for an image resized by factor `s` (pixel-centre convention)."""
         w, h = int(round(self.width * s)), int(round(self.height * s))
-        sx, sy = w / self.width, h / self.height
-        return Camera(self.view, w, h, self.fx * sx, self.fy * sy, (self.cx + 0.5) * sx - 0.5,
-                      (self.cy + 0.5) * sy - 0.5, self.R, self.t, self.image, self.dist, self.source)
+        K = scale_intrinsics(self.K, w / self.width, h / self.height)
+        return Camera(self.view, w, h, float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]),
+                      self.R, self.t, self.image, self.dist, self.source)
 
 
 def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray = np.array([0.0, 0.0, 1.0])) -> tuple[np.ndarray, np.ndarray]:
@@ -133,6 +170,41 @@ def read_cameras(path: str | Path) -> list[Camera]:
     return [Camera(view=r["view"], width=r["width"], height=r["height"], fx=r["fx"], fy=r["fy"], cx=r["cx"],
                    cy=r["cy"], R=np.array(r["R"]), t=np.array(r["t"]), image=r["image"],
                    dist=tuple(r["dist"] or ()), source=r["source"]) for r in rows]
+
+
+def write_ply(path: str | Path, points: np.ndarray, colors: np.ndarray | None = None) -> None:
+    """Binary little-endian PLY point cloud (float32 x y z, optional uint8 red green blue), atomically.
+
+    points (P, 3); colors (P, 3) either integers 0..255 (written as uint8) or floats in [0, 1] (scaled
+    by 255, rounded and clipped).
+    """
+    points = np.asarray(points, dtype="<f4").reshape(-1, 3)
+    header = ["ply", "format binary_little_endian 1.0", f"element vertex {len(points)}",
+              "property float x", "property float y", "property float z"]
+    dtype = [("x", "<f4"), ("y", "<f4"), ("z", "<f4")]
+    if colors is not None:
+        colors = np.asarray(colors).reshape(-1, 3)
+        if len(colors) != len(points):
+            raise ValueError(f"{path}: {len(points)} points but {len(colors)} colours")
+        if np.issubdtype(colors.dtype, np.floating):
+            colors = np.clip(np.round(colors * 255), 0, 255)
+        colors = colors.astype(np.uint8)
+        header += ["property uchar red", "property uchar green", "property uchar blue"]
+        dtype += [("red", "u1"), ("green", "u1"), ("blue", "u1")]
+    header.append("end_header")
+    rec = np.empty(len(points), dtype=dtype)
+    rec["x"], rec["y"], rec["z"] = points.T
+    if colors is not None:
+        rec["red"], rec["green"], rec["blue"] = colors.T
+    with atomic_path(path) as tmp:
+        Path(tmp).write_bytes(("\n".join(header) + "\n").encode("ascii") + rec.tobytes())
+
+
+def read_ply_points(path: str | Path) -> np.ndarray:
+    """(P, 3) float64 vertex positions of a PLY file (points or mesh), via open3d; (0, 3) when it has none."""
+    import open3d as o3d
+
+    return np.asarray(o3d.io.read_point_cloud(str(path)).points, dtype=np.float64).reshape(-1, 3)
 
 
 @dataclass
@@ -193,6 +265,15 @@ class Scene:
         from PIL import Image
 
         return np.asarray(Image.open(self.image_paths()[i]).convert("RGB"))
+
+    def load_masks(self, i: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """(class (H, W), instance (H, W)) uint8 label maps of view i, or None if the scene has none."""
+        from PIL import Image
+
+        c, n = (self.root / "masks" / sub / f"{i:04d}.png" for sub in ("class", "instance"))
+        if not (c.exists() and n.exists()):
+            return None
+        return np.asarray(Image.open(c)), np.asarray(Image.open(n))
 
     def load_depth(self, i: int) -> np.ndarray | None:
         """(H, W) float32 z-depth of view i in metres (NaN unknown), or None."""

@@ -31,6 +31,8 @@ FAMILIES: dict[str, FamilySpec] = {
     "mono_depth": FamilySpec("mono_depth", "001_52fa96dc27ad280f.txt",
                              "monocular depth: multi-directional Grid LSTM (wavefront kernel) vs CNNs; digits and "
                              "15-digit addition sanity studies", "MonoDepthConfig"),
+    "splat": FamilySpec("splat", "004_b3901d6d40b1eb8e.txt",
+                        "feed-forward Gaussian splatting from posed views: frozen teacher, LoRA student", "SplatConfig"),
 }
 
 

@@ -29,6 +29,7 @@ import hashlib
 import importlib
 import json
 import logging
+import re
 import sys
 import time
 from dataclasses import dataclass, field
@@ -120,6 +121,18 @@ class RunConfig:
     @property
     def learned(self) -> bool:
         return self.spec.learned
+
+
+RUN_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
+
+
+def check_run_names(models: dict[str, Any], where: str) -> None:
+    """Run names become folder and file names (data/models/<family>/<run>/) and report labels: letters,
+    digits and `_ . -` only, starting with a letter or digit."""
+    for name in models:
+        if not isinstance(name, str) or not RUN_NAME.fullmatch(name) or len(name) > 100:
+            raise ConfigError(f"{where}: run name {name!r} is not allowed; use letters, digits and _ . - only "
+                              f"(it names the run's folder under data/models)")
 
 
 # ----------------------------------------------------------------------------- what a family supplies
@@ -315,6 +328,7 @@ def train_all(training: FamilyTraining, cfg: Any, ctx: Any, tracker: Any = None,
     stage's run (when `tracker` tracks) with its typed options as params, its per-step losses, its
     summary and its weights as an MLflow PyTorch model.
     """
+    check_run_names(cfg.models, f"{training.family}.models")
     runs = {name: run for name, run in cfg.models.items() if run.learned}
     if not runs:
         return {}
@@ -357,7 +371,9 @@ def train_run(training: FamilyTraining, name: str, run: RunConfig, data: TrainDa
     device = resolve_device(run.device)
     model = build_model(run, data.dims).to(device)
     hooks = training.hooks(name, run, model, data, device)
-    code = model_modules(model) | set(training.code) | {type(run).__module__}
+    # the registry module is not part of it: its option defaults are in the config already, and adding a
+    # model there must not retrain the others
+    code = model_modules(model) | set(training.code)
     fp = fingerprint(run, data.dims, data.manifest_hash, code, hooks.fingerprint)
     run_json = out_dir / "run.json"
     previous = json.loads(run_json.read_text()) if run_json.is_file() else None

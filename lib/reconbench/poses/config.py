@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 MATCHERS = ("auto", "exhaustive", "sequential")
-CAMERA_MODELS = ("SIMPLE_PINHOLE", "PINHOLE", "SIMPLE_RADIAL", "RADIAL", "OPENCV")
+CAMERA_MODELS = ("SIMPLE_PINHOLE", "PINHOLE", "SIMPLE_RADIAL", "RADIAL", "OPENCV", "FULL_OPENCV")
 CAMERA_MODES = ("auto", "single", "per_image")
 INTRINSICS_PRIORS = ("none", "focal", "fixed")
 
@@ -18,6 +18,13 @@ class SiftConfig:
     max_num_features: int = 8192
     first_octave: int = -1              # -1 upsamples once, finding small-scale features
     peak_threshold: float = 0.0066667   # DoG contrast threshold (COLMAP's 0.02 / octave_resolution)
+    # Scenes whose images are larger than large_image_size (long side, as extracted) use these two
+    # instead: upsampling 1600 px images quadruples the pixels for features the full size already
+    # has; a lower threshold recovers their number. On fountain-P11 at 1600 px: 3x less SfM time,
+    # AUC@5 0.982 vs 0.981 (benchmarks/bench_poses.py).
+    large_image_size: int = 1000
+    large_first_octave: int = 0
+    large_peak_threshold: float = 0.004
     estimate_affine_shape: bool = False
     domain_size_pooling: bool = False
     max_ratio: float = 0.8              # Lowe ratio test
@@ -45,8 +52,16 @@ class PosesConfig:
     calibrated, undistorted captures; an EXIF focal is only ever a refined starting value). On
     fountain-P11 / Herz-Jesus-P8 at 1600 px "fixed" lifts AUC@5 from 0.93 / 0.94 to 0.99 / 0.99
     (benchmarks/bench_poses.py). Scenes without known intrinsics always run as "none".
-    min_registered_ratio: registered / total views, summed over scenes with ground-truth cameras,
-    below which the stage fails (`check_registration`); a scene below it is marked "failed".
+    A user calibration of an `images` source (scene.json extra["calibration"]) counts as exact.
+    final_ba: self-calibrated models (intrinsics not held fixed) get a final global bundle adjustment of
+    the shared intrinsics, the principal point included (`sfm.refine_intrinsics`).
+    uncalibrated: scenes with ground-truth cameras are run a second time without seeing GT K (EXIF focal
+    priors only); its scores are the metrics' "uncalibrated" entry.
+    rescue: a scene that leaves views unregistered is run again with `rescue_peak_threshold` (4.4x lower DoG
+    threshold: dark, low-contrast images get features; guided matching under the verified geometry);
+    the pass registering more views is kept (the first on a tie).
+    min_registered_ratio: registered / total views per scene with ground-truth cameras, below which the
+    scene is "failed" and the stage fails (`check_registration`).
     """
 
     matcher: str = "auto"
@@ -62,6 +77,13 @@ class PosesConfig:
     abs_pose_min_num_inliers: int = 15  # registering a further image (COLMAP default 30)
     ba_refine_principal_point: bool = False
     ba_global_max_refinements: int = 5
+    final_ba: bool = True                      # self-calibrated models: a last global BA of the shared intrinsics
+    final_ba_refine_principal_point: bool = True
+    final_ba_max_pp_shift: float = 0.05        # undo a final BA moving the principal point further (x image size)
+    uncalibrated: bool = True                  # scenes with GT cameras: also score a run that does not see GT K
+    rescue: bool = True                        # scenes leaving views unregistered get a second, low-texture pass
+    rescue_peak_threshold: float = 0.0015      # the rescue pass's sift.peak_threshold
+    rescue_guided_matching: bool = True        # and its sift.guided_matching (other sift options as configured)
     num_threads: int = -1               # -1 = all cores
     seed: int = 0
     colmap_log_level: int = 1           # COLMAP's own log on stderr: 0 info, 1 warnings, 2 errors only

@@ -3,21 +3,18 @@
 For every run in `cfg.models` the test split is scored; voxel outputs at the seed's thresholds
 (0.3, 0.4, 0.5, 0.55), on a fine sweep (curves) and at a threshold calibrated on the validation
 split (the seed's adaptive-threshold future work), over all voxels and over the voxels unknown in
-the partial input alone (true completion). Point and mesh outputs get Chamfer, F-score@tau and EMD
-against the leafless tree's surface points, and voxel scores of their voxelised points.
+the partial input alone (true completion). Point and mesh outputs get Chamfer, density-aware Chamfer,
+F-score@tau and EMD against the leafless tree's surface points, and voxel scores of their voxelised points.
 
 Writes under ctx.eval: per_sample.parquet, curves.json, real_trees.parquet and figures/*.png, and
-returns the content of reports/metrics/volumetric.json::
+returns the content of reports/metrics/volumetric.json, keyed by run name::
 
-    {"<model>": {"<loss>": {"f1@0.3": .., "iou@0.3": .., ..., "f1@calibrated": .., "threshold_calibrated": ..,
-                            "f1_unknown@0.3": .., ...}},
+    {"runs": {"<run name>": {"model": .., "loss": .., "image": .., "output": .., "steps": .., "batch_size": ..,
+                             "seconds": .., "f1@0.3": .., "iou@0.3": .., ..., "f1@calibrated": ..,
+                             "threshold_calibrated": .., "f1_unknown@0.3": .., ...}},
      "baselines": {"copy": {...}, "copy_dilated": {...}},
      "difficulty": {"skeleton_seen_share": .., "foliage_share_of_input": .., ...},
-     "real_trees": {same keys, "run": .., "n_samples": .., "baselines": {...}},
-     "runs": {"<run name>": {"model_key": .., "loss": .., "train_seconds": .., ...}}}
-
-M2D runs are keyed `<model>_<image>` (e.g. m2d_voxel_leafy, m2d_voxel_leafless) since the same
-model is trained on both inputs; M3D runs by their model name.
+     "real_trees": {same keys, "run": .., "n_samples": .., "baselines": {...}}}
 """
 
 from __future__ import annotations
@@ -34,6 +31,7 @@ from reconbench.atomic import atomic_path, write_json
 from reconbench.families.volumetric import dataset as D
 from reconbench.families.volumetric.data import VoxelSplit, load_split, read_meta
 from reconbench.metrics import voxels as V
+from reconbench.scene import read_ply_points
 from reconbench.synthetic import trees as T
 
 log = logging.getLogger("reconbench.volumetric.evaluate")
@@ -41,10 +39,6 @@ log = logging.getLogger("reconbench.volumetric.evaluate")
 
 def _tkey(t: float) -> str:
     return f"{t:g}"
-
-
-def model_key(run) -> str:
-    return f"{run.model}_{run.image}" if run.model.startswith("m2d") else run.model
 
 
 def sweep_grid(cfg) -> np.ndarray:
@@ -108,40 +102,26 @@ def baselines(split: VoxelSplit) -> dict[str, np.ndarray]:
 
 # ----------------------------------------------------------------------------- point scoring
 
-def emd_points(pred: np.ndarray, gt: np.ndarray) -> float:
-    """Exact Earth Mover's distance between equal-size clouds (n, 3): the mean Euclidean distance of the
-    optimal one-to-one matching (POT's network simplex, uniform weights).
-
-    >>> emd_points(np.zeros((2, 3)), np.array([[0., 0., 1.], [0., 0., 3.]]))
-    2.0
-    """
-    import ot
-
-    if len(pred) != len(gt):
-        raise ValueError(f"emd_points: clouds must have equal size, got {len(pred)} and {len(gt)}")
-    M = ot.dist(pred.astype(np.float64), gt.astype(np.float64), metric="euclidean")
-    w = np.full(len(pred), 1.0 / len(pred))
-    return float(ot.emd2(w, w, M))
-
-
-def score_points(pred: np.ndarray, split: VoxelSplit, tau: float, emd_n: int, seed: int) -> tuple[dict, np.ndarray]:
+def score_points(pred: np.ndarray, split: VoxelSplit, tau: float, emd_n: int, dcd_alpha: float, seed: int
+                 ) -> tuple[dict, np.ndarray]:
     """Point outputs (N, P', 3) in [0, 1]^3 against split.points: Chamfer (Euclidean, sum of both
-    directions), F-score@tau, EMD on `emd_n` points per cloud; per-sample (N, 3) [chamfer, fscore, emd]."""
-    from reconbench.metrics.points import chamfer, fscore
+    directions), density-aware Chamfer at `dcd_alpha`, F-score@tau, exact EMD on `emd_n` points per
+    cloud; per-sample (N, 4) [chamfer, fscore, emd, dcd] (metrics.points has the formulas)."""
+    from reconbench.metrics.points import chamfer, density_aware_chamfer, emd, fscore
 
     rng = np.random.default_rng(seed)
     rows = []
     for p, g in zip(pred, split.points):
         p = p[np.all(np.isfinite(p), 1)]
         if len(p) == 0:
-            rows.append((np.nan, 0.0, np.nan))
+            rows.append((np.nan, 0.0, np.nan, np.nan))
             continue
         n = min(emd_n, len(p), len(g))
-        e = emd_points(p[rng.choice(len(p), n, replace=False)], g[rng.choice(len(g), n, replace=False)])
-        rows.append((chamfer(p, g), fscore(p, g, tau)[2], e))
+        e = emd(p[rng.choice(len(p), n, replace=False)], g[rng.choice(len(g), n, replace=False)])
+        rows.append((chamfer(p, g), fscore(p, g, tau)[2], e, density_aware_chamfer(p, g, dcd_alpha)))
     a = np.array(rows, np.float64)
     return {"chamfer": float(np.nanmean(a[:, 0])), f"fscore@{tau:g}": float(a[:, 1].mean()),
-            "emd": float(np.nanmean(a[:, 2]))}, a
+            "emd": float(np.nanmean(a[:, 2])), f"dcd@{dcd_alpha:g}": float(np.nanmean(a[:, 3]))}, a
 
 
 def points_to_grid(points: np.ndarray, G: int) -> np.ndarray:
@@ -165,11 +145,9 @@ def scan_scenes(scenes_root: Path, source: str) -> list[Path]:
 
 def read_scan(scene_dir: Path) -> np.ndarray:
     """(N, 3) float64 points of a point-cloud scene; raises ValueError naming the file if unusable."""
-    import open3d as o3d
-
     path = scene_dir / "geometry" / "points.ply"
-    pts = np.asarray(o3d.io.read_point_cloud(str(path)).points, np.float64)
-    pts = pts[np.all(np.isfinite(pts), 1)] if len(pts) else pts.reshape(0, 3)
+    pts = read_ply_points(path)
+    pts = pts[np.all(np.isfinite(pts), 1)]
     if len(pts) < 100:
         raise ValueError(f"{path}: only {len(pts)} finite points; a tree scan needs more")
     return pts
@@ -274,12 +252,12 @@ def evaluate_all(cfg, ctx, progress: bool = True) -> dict:
     for run_name, run in cfg.models.items():
         model = load_model(Path(ctx.models) / run_name, run)
         kind = run.spec.output_kind
-        key = model_key(run)
-        info = {"model_key": key, "model": run.model, "loss": run.loss, "image": run.image, "output": kind}
+        info = {"model": run.model, "loss": run.loss, "image": run.image, "output": kind,
+                "steps": run.train.steps, "batch_size": run.train.batch_size}
         train_json = Path(ctx.models) / run_name / "train.json"
         if train_json.is_file():
             tj = json.loads(train_json.read_text())
-            info.update({k: tj[k] for k in ("steps", "seconds", "samples_per_sec", "final_loss") if k in tj})
+            info.update({k: tj[k] for k in ("seconds", "samples_per_sec", "final_loss") if k in tj})
         pred = predict(run_name, model, test, cfg.eval.batch_size, run=run, progress=progress)
         if kind == "voxel":
             pv = predict(run_name, model, val, cfg.eval.batch_size, run=run, progress=progress)
@@ -291,14 +269,14 @@ def evaluate_all(cfg, ctx, progress: bool = True) -> dict:
             per_sample[f"{run_name}_f1@calibrated"] = ps[:, -1]
             preds_for_figure[run_name] = pred
         else:
-            m_pts, a = score_points(pred, test, cfg.eval.fscore_tau, cfg.eval.emd_points, ctx.seed)
+            m_pts, a = score_points(pred, test, cfg.eval.fscore_tau, cfg.eval.emd_points, cfg.eval.dcd_alpha, ctx.seed)
             m, cv, ps = score_binary(points_to_grid(pred, G), test, thresholds, sweep)
             m.update(m_pts)
             per_sample[f"{run_name}_chamfer"] = a[:, 0]
             per_sample[f"{run_name}_fscore"] = a[:, 1]
             per_sample[f"{run_name}_emd"] = a[:, 2]
-        metrics.setdefault(key, {})[run.loss] = m
-        metrics["runs"][run_name] = info
+            per_sample[f"{run_name}_dcd"] = a[:, 3]
+        metrics["runs"][run_name] = {**info, **m}
         curves["runs"][run_name] = {**cv, **info}
     diff = dict(meta.get("difficulty", {}))
     occ = test.partial >= 0.75
@@ -310,26 +288,31 @@ def evaluate_all(cfg, ctx, progress: bool = True) -> dict:
     ctx.eval.mkdir(parents=True, exist_ok=True)
     rt = cfg.eval.real_trees
     if rt.enabled:
-        metrics["real_trees"] = evaluate_real_trees(cfg, ctx, metrics, progress)
+        try:
+            scans = scan_scenes(ctx.scenes, rt.source)
+        except FileNotFoundError as e:   # the source is optional (../shared may be absent): skip the row, say so
+            log.warning("sim-to-real row skipped: %s", e)
+        else:
+            metrics["real_trees"] = evaluate_real_trees(cfg, ctx, metrics, scans, progress)
     with atomic_path(ctx.eval / "per_sample.parquet") as tmp:
         per_sample.to_parquet(tmp, index=False)
     write_json(ctx.eval / "curves.json", curves)
-    from reconbench.families.volumetric import report
+    from reconbench.families.volumetric import figures
 
-    report.make_figures(metrics, curves, test, preds_for_figure, cfg, ctx.eval / "figures")
+    figures.make_figures(metrics, curves, test, preds_for_figure, cfg, ctx.eval / "figures")
     return metrics
 
 
-def evaluate_real_trees(cfg, ctx, metrics: dict, progress: bool = True) -> dict:
+def evaluate_real_trees(cfg, ctx, metrics: dict, scans: list[Path], progress: bool = True) -> dict:
     """The sim-to-real row: the synthetic-trained run `eval.real_trees.run` completing the laser scans."""
     from reconbench.families.base import load_model
     from reconbench.families.volumetric.train import predict
 
     rt = cfg.eval.real_trees
-    split, rows = real_tree_samples(cfg, scan_scenes(ctx.scenes, rt.source))
+    split, rows = real_tree_samples(cfg, scans)
     run = cfg.models[rt.run]
     model = load_model(Path(ctx.models) / rt.run, run)
-    t_cal = metrics[model_key(run)][run.loss]["threshold_calibrated"]
+    t_cal = metrics["runs"][rt.run]["threshold_calibrated"]
     pred = predict(rt.run, model, split, cfg.eval.batch_size, run=run, progress=progress)
     thresholds, sweep = list(cfg.eval.thresholds), sweep_grid(cfg)
     m, _, ps = score_voxels(pred, split, thresholds, sweep, t_cal)

@@ -1,0 +1,110 @@
+"""The splat section of the report: the seed's Tables 1 and 8 in shape, on our small data."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+from typing import Any
+
+from reconbench.report.tables import Markup, bold_if_unequal, esc, fmt, md_table, published
+
+PUBLISHED = "gaussian_splatting_scannet"
+BENCH = Path("benchmarks") / "results" / "render.json"   # written by benchmarks/bench_render.py
+ORDER = ("per_scene_opt", "frozen", "full", "lora")
+
+
+def _splatnets(metrics: dict) -> dict[str, dict]:
+    return {r: m for r, m in metrics.items() if isinstance(m, dict) and m.get("model") == "splatnet"}
+
+
+def claims(metrics: dict) -> list[str]:
+    """The issue's 'must show' statements, each with its numbers, whichever way they fall."""
+    by_mode: dict[str, tuple[str, dict]] = {}
+    for r, m in _splatnets(metrics).items():
+        if r != "teacher_branch":
+            by_mode.setdefault(m.get("mode"), (r, m))
+    out = []
+    pso = metrics.get("per_scene_opt", {}).get("views", {}).get("2", {})
+    if "lora" in by_mode and pso.get("psnr") is not None and by_mode["lora"][1]["views"].get("2", {}).get("psnr") is not None:
+        r, m = by_mode["lora"]
+        a, b = m["views"]["2"]["psnr"], pso["psnr"]
+        out.append(f"- Feed-forward ({esc(r)}) {'beats' if round(a - b, 2) > 0 else 'does not beat'} per-scene optimisation at 2 views: "
+                   f"PSNR {a:.2f} vs {b:.2f} dB ({a - b:+.2f} dB; the seed: 25.67 vs 24.49 dB on ScanNet).")
+    if "full" in by_mode and "lora" in by_mode:
+        mf, ml = by_mode["full"][1], by_mode["lora"][1]
+        before = mf["probe"]["before"]
+        df, dl = mf["probe"]["after"] - before, ml["probe"]["after"] - before
+        out.append(f"- Forgetting (2D probe mIoU; teacher {before:.3f}): full fine-tuning {mf['probe']['after']:.3f} "
+                   f"({df:+.3f}: {'lowers it' if round(df, 3) < 0 else 'does not lower it'}); LoRA {ml['probe']['after']:.3f} "
+                   f"({dl:+.3f}: {'within 1% or better' if dl >= -0.01 * before else 'more than 1% lower'}).")
+    if "frozen" in by_mode and "lora" in by_mode:
+        fz, lo = by_mode["frozen"][1]["views"].get("2", {}), by_mode["lora"][1]["views"].get("2", {})
+        if fz.get("psnr") is not None and lo.get("psnr") is not None:
+            out.append(f"- LoRA vs frozen backbone at 2 views: PSNR {lo['psnr']:.2f} vs {fz['psnr']:.2f} dB, AbsRel "
+                       f"{fmt(lo.get('abs_rel'))} vs {fmt(fz.get('abs_rel'))}, mIoU {fmt(lo.get('miou'))} vs "
+                       f"{fmt(fz.get('miou'))} ({'LoRA improves' if round(lo['psnr'] - fz['psnr'], 2) > 0 else 'LoRA does not improve'} PSNR).")
+    return out
+
+
+def section(metrics: dict, ctx, fig_dir: Path) -> str:
+    """Markdown of the splat section; copies the evaluate stage's figures into `fig_dir`."""
+    root = Path(ctx.root)
+    fig_dir = Path(fig_dir)
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    src = Path(ctx.eval) / "figures"
+    figs = sorted(src.glob("*.png")) if src.is_dir() else []
+    for p in figs:
+        shutil.copy2(p, fig_dir / p.name)
+    lines = ["## Feed-forward Gaussian splatting (seed 004, DINOv3D at small scale)", "",
+             "Stand-ins (the weights of DINOv3, VGGT, LSeg, SAM, CLIP and LPIPS cannot be had here): the teacher is a "
+             "small ViT (patch 8, 64x64) pretrained in the pipeline on 2D semantic segmentation + depth of single "
+             "tabletop views, then frozen; semantics are supervised by the procedural classes (not LSeg), instances "
+             "by the procedural instance masks (not SAM); LPIPS is n/a. Context views are posed (ground-truth "
+             "cameras). Rendering uses this project's pure-PyTorch rasterizer, checked against gsplat's PyTorch "
+             "reference. Published rows: ScanNet at 256x256 on GPUs, 2 views: context, not comparable values.", ""]
+    runs = [r for r in ORDER if r in metrics] + [r for r in metrics if r not in ORDER and isinstance(metrics[r], dict)
+                                                 and "views" in metrics[r]]
+    steps = bold_if_unequal({r: metrics[r].get("steps") for r in runs if r != "per_scene_opt"})
+    rows = []
+    for r in runs:
+        for n, m in sorted(metrics[r]["views"].items(), key=lambda kv: int(kv[0])):
+            auc = "/".join(fmt(m.get(k), nd=2) for k in ("pose_auc5", "pose_auc10", "pose_auc20")) if "pose_auc5" in m else "n/a"
+            budget = steps.get(r, Markup(f"{fmt(metrics[r].get('steps'))} opt. steps / scene"))
+            rows.append([r, int(n), Markup(fmt(m.get("psnr"), nd=2)), m.get("ssim"), m.get("abs_rel"), m.get("delta1"),
+                         m.get("miou"), m.get("macc"), auc, budget])
+    pub = published(root, PUBLISHED).get("rows") or {}
+    for name, p in pub.items():
+        rows.append([Markup(f"*{esc(name)} (published, ScanNet)*"), 2, Markup(fmt(p[0], nd=2)), p[1],
+                     None if p[4] is None else p[4] / 100, None if p[5] is None else p[5] / 100, p[2], p[3], "n/a", "n/a"])
+    lines += md_table(["Method", "Views", "PSNR", "SSIM", "AbsRel", "δ<1.25", "mIoU", "mAcc", "pose AUC@5/10/20", "steps"], rows)
+    lines += ["", "Fine-tuning strategy (the seed's Table 8 in shape). 2D column: linear-probe mIoU of the backbone on "
+              "held-out single views (higher is better), before = the frozen teacher, after = the run's backbone "
+              "(LoRA merged). The seed's Table 8 is not in published.yaml, so it has no published rows here.", ""]
+    nets = _splatnets(metrics)
+    st = bold_if_unequal({r: m.get("steps") for r, m in nets.items()})
+    lines += md_table(["Run", "Mode", "Trainable / student params", "PSNR (2 views)", "AbsRel", "probe before",
+                       "probe after", "steps", "ms / scene"],
+                      [[r, m.get("mode"), Markup(f"{m.get('trainable_params', 0):,} / {m.get('student_params', 0):,} "
+                                                 f"({100 * m.get('trainable_share', 0):.1f}%)"),
+                        Markup(fmt(m["views"].get("2", {}).get("psnr"), nd=2)), m["views"].get("2", {}).get("abs_rel"),
+                        m["probe"]["before"], m["probe"]["after"], st[r], Markup(fmt(m.get("ms_per_scene"), nd=0))]
+                       for r, m in nets.items()])
+    if metrics.get("real"):
+        lines += ["", "Cross-dataset (never trained on): rendered real target views, cameras rescaled to the tabletop "
+                  "camera spacing.", ""]
+        lines += md_table(["Scene", "Run", "Context views", "PSNR", "SSIM"],
+                          [[s, m["run"], m["context_views"], Markup(fmt(m["psnr"], nd=2)), m["ssim"]]
+                           for s, m in metrics["real"].items()])
+    lines += ["", "Claims:", ""] + (claims(metrics) or ["- (not enough runs to test the claims)"])
+    bench = root / BENCH
+    if bench.is_file():
+        b = json.loads(bench.read_text())
+        lines += ["", f"Rasterizer benchmark (benchmarks/bench_render.py; pure PyTorch on the CPU, {b['threads']} "
+                      "thread(s), one view, random Gaussians in view):", ""]
+        lines += md_table(["Image", "Gaussians", "Pass", "ms / view", "Peak RSS (MB)"],
+                          [[f"{r['size']}x{r['size']}", r["n"], r["mode"], Markup(fmt(r["ms"], nd=0)),
+                            Markup(fmt(r["peak_rss_mb"], nd=0))] for r in b["rows"]])
+    for p in figs:
+        lines += ["", f"![{esc(p.stem)}](figures/{fig_dir.name}/{p.name})"]
+    return "\n".join(lines) + "\n"
