@@ -27,6 +27,13 @@ vars:
         eval_extra: lib/reconbench/families/mvs/plane_sweep.py
         eval_extra2: lib/reconbench/families/mvs/bench.py
         train_extra2: lib/reconbench/families/mvs/modules.py
+      mono_depth:
+        data_extra: lib/reconbench/synthetic/room.py
+        model_extra: lib/reconbench/families/mono_depth/grid_lstm.py
+        train_extra: lib/reconbench/metrics
+        eval_extra: lib/reconbench/families/mono_depth/bench.py
+        eval_extra2: lib/reconbench/families/mono_depth/sanity.py
+        train_extra2: lib/reconbench/metrics
       splat:
         data_extra: lib/reconbench/families/splat/data.py             # (no extra: the role file again)
         model_extra: lib/reconbench/families/splat/nets               # backbone, heads, SplatNet, rays, per-scene
@@ -273,6 +280,9 @@ stages:
       - reports/metrics/volumetric.json
       - data/eval/mvs
       - reports/metrics/mvs.json
+      - data/eval/mono_depth
+      - reports/metrics/mono_depth.json
+      - benchmarks/results/mono_depth.json      # the cost benchmark (benchmarks/bench_mono_depth.py)
       - data/eval/splat
       - reports/metrics/splat.json
       - benchmarks/results/render.json           # rasterizer figures (benchmarks/bench_render.py)
@@ -282,6 +292,7 @@ stages:
       - families
       - mvs
       - volumetric
+      - mono_depth
       - splat
     outs:
       - reports/index.html

@@ -132,8 +132,9 @@ def test_every_model_run_is_a_finished_child_run_with_a_logged_model(repro):
     logged = {m.source_run_id for m in mlflow.search_logged_models(experiment_ids=[exp.experiment_id],
                                                                    output_format="list")}
     for fam in params["families"]:
-        parent = runs[runs["tags.stage"] == f"train@{fam}"]
-        assert len(parent) == 1
+        stage_runs = runs[runs["tags.stage"] == f"train@{fam}"]
+        parent = stage_runs[stage_runs["tags.mlflow.parentRunId"].isna()]
+        assert len(parent) == 1, f"train@{fam}: {len(parent)} stage runs"
         kids = runs[runs["tags.mlflow.parentRunId"] == parent["run_id"].iloc[0]]
         learned = {n for n, r in family_config(fam, params).models.items() if r.learned}
         assert set(kids["tags.model_run"]) == learned, fam
