@@ -215,10 +215,81 @@ def _splat_predict(model: Any, run: RunConfig, data: TrainData) -> np.ndarray:
         return model.render(g, b["tgt_vm"], b["tgt_K"], SPLAT_SIZE, SPLAT_SIZE, RasterConfig(tile_size=8))["rgb"].numpy()
 
 
+# ----------------------------------------------------------------------------- mono_depth
+
+MONO_GRID = {"hidden": 8, "layers": 2, "directions": 2}
+MONO_OPTIONS = {
+    "grid_lstm_digits": {"grid": MONO_GRID, "patch": 2, "width": 32},
+    "lenet": {"channels": [4, 8], "width": 16},
+    "grid_lstm_addition": {"hidden": 16, "layers": 2},
+    "stacked_lstm": {"hidden": 16, "layers": 2},
+    "grid_lstm_depth": {"grid": MONO_GRID, "patch": 4, "refine_channels": 4},
+    "eigen": {"coarse_channels": [4, 8, 8], "coarse_fc": 16, "fine_channels": 8},
+}
+MONO_SAMPLES = 8
+MONO_STEPS = 80
+# Ratios (last 3 steps' mean / first step, measured at seed 0): digits (cross-entropy on 8 fixed images,
+# shift off) in 80 steps fall below 0.5, depth (L1 on 4 fixed frames, from the median-depth start) below 0.7;
+# the addition models
+# see fresh random sums every step, so their cross-entropy can only fall from ln 13 (uniform over the
+# vocabulary) towards ln 10 (uniform over the digits) in so few steps: 0.95.
+MONO_RATIO = {"class": 0.5, "depth": 0.7, "tokens": 0.95}
+
+
+def _mono_data() -> TrainData:
+    from types import SimpleNamespace
+
+    from reconbench.families.base import array_digest
+    from reconbench.families.mono_depth.data import AdditionData, DepthArrays, DigitsSplit, load_digits_split
+    from reconbench.families.mono_depth.registry import MonoDims
+
+    d = load_digits_split(0.2, 0)
+    digits = DigitsSplit(d.x_train[:MONO_SAMPLES], d.y_train[:MONO_SAMPLES], d.x_test[:4], d.y_test[:4])
+    addition = AdditionData(4, 8, 0)
+    rng = np.random.default_rng(3)
+    h, w = 16, 16
+    yy = np.linspace(0, 1, h)[:, None] * np.ones((1, w))
+    depth = np.stack([(1.0 + k * 0.5 + 1.5 * yy).astype(np.float32) for k in range(4)])   # floors of 4 tilts
+    # brightness encodes depth pixel by pixel (plus a little noise): learnable by both nets in a few steps
+    gray = (depth - 1.0) / 3.0 + 0.02 * rng.standard_normal(depth.shape)
+    rgb = np.clip(255 * np.repeat(gray[..., None], 3, -1), 0, 255).astype(np.uint8)
+    frames = DepthArrays(rgb, depth, np.array(["toy"] * 4), np.arange(4))
+    cfg = SimpleNamespace(digits=SimpleNamespace(max_shift=0))
+    dims = MonoDims(h, w, float(np.median(depth)))
+    return TrainData({"digits": digits, "addition": addition, "depth": frames, "cfg": cfg}, None, dims,
+                     array_digest({"x": digits.x_train, "rgb": rgb, "depth": depth}))
+
+
+def _mono_run(spec: ModelSpec) -> RunConfig:
+    from reconbench.families.mono_depth.registry import MonoRunConfig
+
+    if spec.name not in MONO_OPTIONS:
+        raise KeyError(f"tests/family_fixtures.py: add tiny options for mono_depth model {spec.name!r} to MONO_OPTIONS")
+    bs = 4 if spec.output_kind == "depth" else MONO_SAMPLES
+    extra = {"loss": "l1"} if spec.output_kind == "depth" else {}   # scale-invariant log starts near 0 on the toy
+    return from_dict(MonoRunConfig, {"model": spec.name, "options": MONO_OPTIONS[spec.name], "device": "cpu",
+                                     "train": _train(MONO_STEPS, bs, 2e-3 if extra else 1e-2), **extra}, f"tiny mono_depth run {spec.name}")
+
+
+def _mono_predict(model: Any, run: RunConfig, data: TrainData) -> np.ndarray:
+    import torch
+
+    from reconbench.families.mono_depth.train import predict_depth
+
+    model.eval()
+    with torch.no_grad():
+        if run.spec.input_kind == "digits":
+            return model(torch.from_numpy(data.train["digits"].x_train)).numpy()
+        if run.spec.input_kind == "tokens":
+            return model(torch.from_numpy(data.train["addition"].test_tokens)).numpy()
+    return predict_depth(model, data.train["depth"].rgb)
+
+
 # ----------------------------------------------------------------------------- the registry of fixtures
 
 FIXTURES: dict[str, FamilyFixture] = {
     "mvs": FamilyFixture(_mvs_data, _mvs_run, _mvs_predict, lambda spec: MVS_RATIO.get(spec.name, 0.5)),
     "volumetric": FamilyFixture(_vol_data, _vol_run, _vol_predict, lambda spec: VOL_RATIO[spec.output_kind]),
     "splat": FamilyFixture(_splat_data, _splat_run, _splat_predict, lambda spec: SPLAT_RATIO.get(spec.name, 0.8)),
+    "mono_depth": FamilyFixture(_mono_data, _mono_run, _mono_predict, lambda spec: MONO_RATIO[spec.output_kind]),
 }
