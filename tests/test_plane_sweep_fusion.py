@@ -8,6 +8,7 @@ import torch
 
 from reconbench.families.mvs import fusion, plane_sweep
 from reconbench.families.mvs.registry import MODELS
+from reconbench.scene import read_ply_points
 
 PS = MODELS["plane_sweep"]
 from reconbench.families.mvs.evaluate import render_points
@@ -194,7 +195,7 @@ def test_evaluate_and_report_on_tiny_tabletop(tmp_path):
     gt = evaluate.visible_mesh_points(tmp_path / "data" / "scenes" / "tt_02" / "geometry" / "mesh.ply",
                                       evaluate.scene_views(load_samples(ctx.dataset, "test"), "tt_02"), ec.gt_points,
                                       ec.gt_visibility_tol, seed=0)
-    pred = thin(fusion.read_ply_points(ctx.eval / "fused" / "ps" / "tt_02.ply"), ec.spacing)
+    pred = thin(read_ply_points(ctx.eval / "fused" / "ps" / "tt_02.ply"), ec.spacing)
     gt = thin(gt, ec.spacing)
     d_acc, d_comp = cKDTree(gt).query(pred)[0], cKDTree(pred).query(gt)[0]
     acc, comp = d_acc[d_acc <= ec.outlier_cut].mean(), d_comp[d_comp <= ec.outlier_cut].mean()
