@@ -15,15 +15,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import resource
 import statistics
-import subprocess
 import sys
 import time
 from typing import Any
 
 import torch
+
+from reconbench.procs import run_json_child
 
 
 def rss_peak_mb() -> float:
@@ -96,17 +96,7 @@ def _subprocess(model: str, options: dict | None, height: int, width: int, batch
     cmd = [sys.executable, "-m", "reconbench.families.mono_depth.bench", "--model", model, "--options",
            json.dumps(options or {}), "--height", str(height), "--width", str(width), "--batch", str(batch),
            "--runs", str(runs), "--threads", str(threads)] + (["--train"] if train else [])
-    env = {**os.environ, **extra_env}
-    if threads > 0:
-        env["OMP_NUM_THREADS"] = str(threads)
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
-    if proc.returncode != 0:
-        raise RuntimeError(f"benchmark of {model} at {width}x{height} failed (exit {proc.returncode}):\n"
-                           f"{proc.stderr[-3000:]}")
-    lines = [line for line in proc.stdout.splitlines() if line.startswith("{")]
-    if not lines:
-        raise RuntimeError(f"benchmark of {model} printed no result:\n{proc.stdout[-2000:]}")
-    return json.loads(lines[-1])
+    return run_json_child(cmd, f"{model} at {width}x{height}", threads, timeout, extra_env)
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -21,10 +21,8 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import resource
 import statistics
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -34,6 +32,7 @@ import numpy as np
 import torch
 
 from reconbench.families.base import jsonable
+from reconbench.procs import run_json_child
 
 
 def rss_peak_mb() -> float:
@@ -124,17 +123,7 @@ def _subprocess(model_name: str, options: dict | None, H: int, W: int, V: int, r
     cmd = [sys.executable, "-m", "reconbench.families.mvs.bench", "--model", model_name,
            "--options", json.dumps(options or {}), "--height", str(H), "--width", str(W), "--views", str(V),
            "--runs", str(runs), "--threads", str(threads)]
-    env = {**os.environ, **extra_env}
-    if threads > 0:
-        env["OMP_NUM_THREADS"] = str(threads)
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
-    if proc.returncode != 0:
-        raise RuntimeError(f"benchmark of {model_name} at {H}x{W}, V={V} failed (exit {proc.returncode}):\n"
-                           f"{proc.stderr[-3000:]}")
-    lines = [l for l in proc.stdout.splitlines() if l.startswith("{")]
-    if not lines:
-        raise RuntimeError(f"benchmark of {model_name} printed no result:\n{proc.stdout[-2000:]}")
-    return json.loads(lines[-1])
+    return run_json_child(cmd, f"{model_name} at {H}x{W}, V={V}", threads, timeout, extra_env)
 
 
 def measure_run(run, H: int, W: int, V: int, runs: int = 3, threads: int = 1) -> dict[str, Any]:
