@@ -24,33 +24,56 @@ def start_repro(root: Path) -> subprocess.Popen:
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
-def stage_process(repro: subprocess.Popen, script_args: str) -> psutil.Process | None:
-    """The running stage (a descendant of `repro` whose command line contains `script_args`)."""
+def stage_processes(repro: subprocess.Popen, script_args: str) -> list[psutil.Process]:
+    """The running stage: every descendant of `repro` whose command line contains `script_args`, deepest
+    first (the shell DVC starts, the `scripts/python` launcher until it execs, and the Python itself)."""
     try:
-        for p in psutil.Process(repro.pid).children(recursive=True):
-            if script_args in " ".join(p.cmdline()):
-                return p
+        found = [p for p in psutil.Process(repro.pid).children(recursive=True)
+                 if script_args in " ".join(p.cmdline())]
     except psutil.NoSuchProcess:
-        pass
-    return None
+        return []
+    return sorted(found, key=lambda p: len(p.parents()), reverse=True)
+
+
+def stage_run_running(root: Path, stage: str) -> bool:
+    """True once the stage's own MLflow run is open (it is RUNNING in the store)."""
+    import sqlite3
+
+    db = root / "mlflow.db"
+    if not db.exists():
+        return False
+    try:
+        with sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=1) as con:
+            rows = con.execute("SELECT 1 FROM runs r JOIN tags t ON t.run_uuid = r.run_uuid WHERE t.key = 'stage' "
+                               "AND t.value = ? AND r.status = 'RUNNING'", (stage,)).fetchall()
+    except sqlite3.Error:  # the store is being created or migrated
+        return False
+    return bool(rows)
 
 
 def kill_when(repro: subprocess.Popen, script_args: str, ready, whole_group: bool, timeout: float = 300) -> str:
-    """SIGKILL the stage `script_args` (or dvc's whole process group) once `ready()`; return dvc's output."""
+    """SIGKILL the stage `script_args` (or dvc's whole process group) once `ready()`; return dvc's output.
+
+    Every process of the stage is killed, so that no part of it goes on to end its MLflow run cleanly."""
     deadline = time.monotonic() + timeout
     while True:
         assert repro.poll() is None, f"dvc ended before the kill:\n{repro.stdout.read()[-3000:]}"
         assert time.monotonic() < deadline, "the stage never reached the point to kill it"
-        proc = stage_process(repro, script_args)
-        if proc is not None and ready():
+        procs = stage_processes(repro, script_args)
+        if procs and ready():
             break
         time.sleep(0.05)
     if whole_group:
         os.killpg(repro.pid, signal.SIGKILL)
     else:
-        proc.kill()
+        for p in procs:
+            try:
+                p.kill()
+            except psutil.NoSuchProcess:
+                pass
     out = repro.communicate(timeout=120)[0]
     assert repro.returncode != 0
+    psutil.wait_procs(procs, timeout=30)
     return out
 
 
@@ -94,7 +117,7 @@ def test_sigkill_in_ingest_and_in_training_then_rerun(tiny_volumetric_run, tmp_p
         # 2. rerun; kill -9 the training stage once a model has checkpointed (some done, one mid-way)
         repro = start_repro(root)
         models = root / "data" / "models" / "volumetric"
-        checkpointed = lambda: any(models.rglob("last.pt"))  # noqa: E731
+        checkpointed = lambda: any(models.rglob("last.pt")) and stage_run_running(root, "train@volumetric")  # noqa: E731
         out = kill_when(repro, "stages/family.py train volumetric", checkpointed, whole_group=False)
         assert "Running stage 'train@volumetric'" in out
         assert not (root / "data" / ".scenes.tmp").exists() and not list((root / "data").glob(".scenes.tmp.*"))
@@ -118,6 +141,6 @@ def test_sigkill_in_ingest_and_in_training_then_rerun(tiny_volumetric_run, tmp_p
     r = runs(root)
     assert "RUNNING" not in set(r["status"]), r[["tags.stage", "status"]]
     killed = r[r["status"] == "KILLED"]
-    assert {"ingest", "train@volumetric"} <= set(killed["tags.stage"])
+    assert {"ingest", "train@volumetric"} <= set(killed["tags.stage"]), r[["tags.stage", "status", "tags.pid"]]
     assert killed["tags.killed_reason"].str.contains("is gone").all()
     assert set(r[r["status"] == "FINISHED"]["tags.stage"]) >= {"ingest", "poses", "train@volumetric", TINY_TARGET}
