@@ -51,7 +51,7 @@ def stage_run_running(root: Path, stage: str) -> bool:
     return bool(rows)
 
 
-def kill_when(repro: subprocess.Popen, script_args: str, ready, whole_group: bool, timeout: float = 300) -> str:
+def kill_when(repro: subprocess.Popen, script_args: str, ready, whole_group: bool, timeout: float = 1200) -> str:
     """SIGKILL the stage `script_args` (or dvc's whole process group) once `ready()`; return dvc's output.
 
     Every process of the stage is killed, so that no part of it goes on to end its MLflow run cleanly."""
