@@ -256,7 +256,8 @@ mvs:
   fusion:
     {min_consistent: 2, reproj_px: 1.0, rel_depth: 0.01, min_confidence: 0.3, neighbors: 6}
   eval:
-    spacing: 0.002
+    spacing: 0.002        # DTU procedure: the fused cloud thinned greedily by this radius, the GT as is
+    thinning: radius      # radius (DTUeval-python) | grid (both clouds to one point per spacing-sized cell)
     outlier_cut: 0.02
     fscore_tau: 0.005
     depth_thresholds: [0.002, 0.004, 0.008]

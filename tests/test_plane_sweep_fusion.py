@@ -185,26 +185,26 @@ def test_evaluate_and_report_on_tiny_tabletop(tmp_path):
     for k in ("acc", "comp", "overall", "fscore", "abs_rel"):
         assert np.isfinite(ps[k]), k
     # the scores against an independent computation on what the stage wrote: the fused cloud on disk and the
-    # ground-truth points it is scored against, both thinned, scipy KD-tree distances, those beyond the cut dropped
+    # ground-truth points it is scored against; DTU's procedure: the fused cloud radius-thinned, the GT as is,
+    # scipy KD-tree distances, those at or beyond the cut dropped
     from scipy.spatial import cKDTree
 
     from reconbench.families.mvs.data import load_samples
-    from reconbench.metrics.points import thin
+    from reconbench.metrics.points import thin_radius
 
     ec = cfg.eval
     gt = evaluate.visible_mesh_points(tmp_path / "data" / "scenes" / "tt_02" / "geometry" / "mesh.ply",
                                       evaluate.scene_views(load_samples(ctx.dataset, "test"), "tt_02"), ec.gt_points,
                                       ec.gt_visibility_tol, seed=0)
-    pred = thin(read_ply_points(ctx.eval / "fused" / "ps" / "tt_02.ply"), ec.spacing)
-    gt = thin(gt, ec.spacing)
+    pred = thin_radius(read_ply_points(ctx.eval / "fused" / "ps" / "tt_02.ply"), ec.spacing)
     d_acc, d_comp = cKDTree(gt).query(pred)[0], cKDTree(pred).query(gt)[0]
-    acc, comp = d_acc[d_acc <= ec.outlier_cut].mean(), d_comp[d_comp <= ec.outlier_cut].mean()
+    acc, comp = d_acc[d_acc < ec.outlier_cut].mean(), d_comp[d_comp < ec.outlier_cut].mean()
     assert (ps["acc"], ps["comp"], ps["overall"]) == pytest.approx((acc, comp, (acc + comp) / 2), rel=1e-6)
     precision, recall = (d_acc < ec.fscore_tau).mean(), (d_comp < ec.fscore_tau).mean()
     assert ps["fscore"] == pytest.approx(2 * precision * recall / (precision + recall), rel=1e-6)
     # the plane sweep's fused cloud lies on the surface: nearly every point within the cut (measured 99%),
     # which `acc < outlier_cut` (true by construction, the far points being dropped) could not show
-    assert (d_acc <= ec.outlier_cut).mean() > 0.9 and 0 < ps["fscore"] <= 1
+    assert (d_acc < ec.outlier_cut).mean() > 0.9 and 0 < ps["fscore"] <= 1
     assert set(ps["scenes"]) == {"tt_02"} and ps["val"]["mae"] > 0
     assert (ctx.eval / "fused" / "ps" / "tt_02.ply").is_file()
     assert (ctx.eval / "figures" / "fused_ps_tt_02.png").is_file()

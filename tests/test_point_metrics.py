@@ -69,6 +69,80 @@ def test_thinning_makes_density_irrelevant():
     assert set(map(tuple, pm.thin(dense[perm], 0.01))) == set(map(tuple, thinned))
 
 
+# ----------------------------------------------------------------------------- DTU's procedure
+# jzhangbs/DTUeval-python eval.py: the prediction thinned greedily by a KD-tree radius query (a point still
+# present is kept, its neighbours within the radius dropped), the ground truth as is; then
+# mean_d2s = mean(d_pred->gt[d < max_dist]), mean_s2d = mean(d_gt->pred[d < max_dist]), overall = their mean.
+
+def test_dtu_accuracy_completeness_on_hand_placed_points():
+    pred = np.array([[0.0, 0, 0],      # kept (first)
+                     [0.125, 0, 0],    # 0.125 from the kept (0,0,0): dropped
+                     [0.25, 0, 0],     # exactly the radius from (0,0,0): dropped (ball queries include it)
+                     [0.5, 0, 0],      # 0.5 from (0,0,0), the only kept point so far: kept
+                     [0.625, 0, 0],    # 0.125 from the kept (0.5,0,0): dropped
+                     [4.0, 0, 0]])     # kept; far from everything
+    gt = np.array([[0.0, 0, 0.5],      # 0.5 from (0,0,0)
+                   [0.5, 0, 0.25],     # 0.25 from (0.5,0,0)
+                   [0.0, 0, -1.5],     # 1.5 from (0,0,0)
+                   [0.0, -2, 0]])      # exactly 2.0 = max_dist from (0,0,0): excluded (strict <)
+    radius, max_dist = 0.25, 2.0
+    assert np.array_equal(pm.thin_radius(pred, radius), pred[[0, 3, 5]])
+    # d2s of the kept (0,0,0), (0.5,0,0), (4,0,0): 0.5, 0.25, sqrt(3.5^2 + 0.25^2) = 3.509 (>= 2: excluded)
+    acc_expected = (0.5 + 0.25) / 2
+    # s2d of the 4 GT points to the kept points: 0.5, 0.25, 1.5, 2.0 (excluded)
+    comp_expected = (0.5 + 0.25 + 1.5) / 3
+    acc, comp, overall = pm.accuracy_completeness(pred, gt, spacing=radius, outlier_cut=max_dist)
+    assert abs(acc - acc_expected) < 1e-6 and abs(comp - comp_expected) < 1e-6
+    assert abs(overall - (acc_expected + comp_expected) / 2) < 1e-6
+    # F-score at tau = 0.5, strict: P = 1/3 (only 0.25 < 0.5), R = 1/4, F = 2 (1/12) / (7/12) = 2/7
+    p, r, f = pm.fscore(*pm.prepare_clouds(pred, gt, radius), tau=0.5)
+    assert (p, r) == pytest.approx((1 / 3, 1 / 4), abs=1e-12) and f == pytest.approx(2 / 7, abs=1e-12)
+    # the GT is not thinned: 0.25-spaced GT points all count
+    gt_dense = np.array([[0.0, 0, 0.25], [0.0, 0, 0.5]])
+    _, comp_dense, _ = pm.accuracy_completeness(pred, gt_dense, spacing=radius, outlier_cut=max_dist)
+    assert abs(comp_dense - (0.25 + 0.5) / 2) < 1e-6
+
+
+def dtu_thin_reference(points: np.ndarray, radius: float) -> np.ndarray:
+    """DTUeval-python's loop written out on a full distance matrix (no KD-tree), in input order."""
+    d = np.linalg.norm(points[:, None] - points[None], axis=-1)
+    mask = np.ones(len(points), dtype=bool)
+    for curr in range(len(points)):
+        if mask[curr]:
+            mask[d[curr] <= radius] = False
+            mask[curr] = True
+    return points[mask]
+
+
+def test_radius_thinning_matches_the_dtu_loop_on_random_points():
+    rng = np.random.default_rng(3)
+    pts = rng.random((400, 3)) * 0.1
+    r = 0.012
+    thinned = pm.thin_radius(pts, r)
+    assert np.array_equal(thinned, dtu_thin_reference(pts, r))
+    assert 10 < len(thinned) < 400
+    d = np.linalg.norm(thinned[:, None] - thinned[None], axis=-1) + np.eye(len(thinned)) * 1e9
+    assert d.min() > r                                                     # kept points are > r apart
+    assert pm.nearest_distances(pts, thinned).max() <= r                   # and cover every input point
+    gt = rng.random((300, 3)) * 0.1
+    cut = 0.01
+    d2s = np.linalg.norm(thinned[:, None] - gt[None], axis=-1).min(1)
+    s2d = np.linalg.norm(gt[:, None] - thinned[None], axis=-1).min(1)
+    acc, comp, overall = pm.accuracy_completeness(pts, gt, spacing=r, outlier_cut=cut)
+    assert abs(acc - d2s[d2s < cut].mean()) < 1e-6 and abs(comp - s2d[s2d < cut].mean()) < 1e-6
+
+
+def test_grid_thinning_is_the_option():
+    rng = np.random.default_rng(4)
+    pred, gt = rng.random((300, 3)), rng.random((250, 3))
+    got = pm.accuracy_completeness(pred, gt, spacing=0.1, thinning="grid")
+    want = pm.accuracy_completeness(pm.thin(pred, 0.1), pm.thin(gt, 0.1))
+    assert got == pytest.approx(want, abs=1e-12)
+    assert got != pytest.approx(pm.accuracy_completeness(pred, gt, spacing=0.1), abs=1e-6)
+    with pytest.raises(ValueError, match="thinning"):
+        pm.accuracy_completeness(pred, gt, spacing=0.1, thinning="voxel")
+
+
 def test_against_open3d_point_to_point_distances():
     o3d = pytest.importorskip("open3d")
     rng = np.random.default_rng(1)
@@ -82,7 +156,7 @@ def test_against_open3d_point_to_point_distances():
     assert acc == pytest.approx(d_ab.mean()) and comp == pytest.approx(d_ba.mean())
     assert overall == pytest.approx((d_ab.mean() + d_ba.mean()) / 2)
     p, r, _ = pm.fscore(a, b, tau=0.3)
-    assert p == pytest.approx((d_ab <= 0.3).mean()) and r == pytest.approx((d_ba <= 0.3).mean())
+    assert p == pytest.approx((d_ab < 0.3).mean()) and r == pytest.approx((d_ba < 0.3).mean())
 
 
 def test_bad_inputs_raise_clear_errors():

@@ -2,7 +2,8 @@
 
 Every function takes a predicted depth `pred` and a ground-truth depth `gt` of the same shape
 (any shape, usually (H, W)), in scene units (metres; z-depth). Valid pixels are those where the
-ground truth is finite and inside [min_depth, max_depth] (defaults: > 0, < inf) AND the
+ground truth g is finite with min_depth < g <= max_depth, i.e. in (min_depth, max_depth]
+(defaults: g > 0, g < inf) AND the
 prediction is finite and > 0 (a hole in a prediction is not scored here; `coverage` reports how
 many valid GT pixels a prediction covered). With g = gt, d = pred over the valid set V:
 

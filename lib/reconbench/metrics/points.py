@@ -1,4 +1,4 @@
-"""Point-cloud metrics: Chamfer, density-aware Chamfer, F-score, DTU-style accuracy / completeness, EMD.
+"""Point-cloud metrics: Chamfer, density-aware Chamfer, F-score, DTU accuracy / completeness, EMD.
 
 All functions take `(N, 3)` arrays in scene units (metres) and use scipy's cKDTree for nearest
 neighbours. Distances are Euclidean (not squared) unless a function says otherwise.
@@ -39,7 +39,7 @@ def nearest_distances(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
 
 
 def thin(points: np.ndarray, spacing: float) -> np.ndarray:
-    """Thin `points` (N, 3) so that at most one point is kept per cubic cell of edge `spacing` -> (M, 3).
+    """Grid thinning (the non-DTU option of `prepare_clouds`): thin `points` (N, 3) so that at most one point is kept per cubic cell of edge `spacing` -> (M, 3).
 
     The kept point in each cell is the one closest to the cell's centroid of points, so the result is
     a subset of the input (no averaging that would smooth a surface) and independent of point order.
@@ -82,11 +82,64 @@ def chamfer(pred: np.ndarray, gt: np.ndarray, squared: bool = False) -> float:
     return float(a.mean() + b.mean())
 
 
-def fscore(pred: np.ndarray, gt: np.ndarray, tau: float) -> tuple[float, float, float]:
-    """F-score at distance threshold `tau` -> (precision, recall, F).
+THINNING = ("radius", "grid")
 
-    P = share of predicted points within tau of GT, R = share of GT points within tau of the
-    prediction, F = 2PR / (P + R) (0 when P + R = 0). An empty prediction scores (0, 0, 0).
+
+def thin_radius(points: np.ndarray, radius: float) -> np.ndarray:
+    """Greedy radius thinning, as DTU's evaluation code does (jzhangbs/DTUeval-python) -> (M, 3).
+
+    Points are visited in input order; a point still present is kept and every other point within
+    `radius` of it (distance <= radius, the boundary included as in a KD-tree ball query) is dropped.
+    Kept points are therefore more than `radius` apart, and every input point lies within `radius` of
+    a kept one. The result is a subset of the input in input order. DTU shuffles the points first
+    without a seed, so its thinning varies between runs; here the order is the caller's (deterministic).
+    radius <= 0 returns the points unchanged.
+
+    >>> thin_radius(np.array([[0., 0, 0], [0.5, 0, 0], [1.2, 0, 0], [1.6, 0, 0]]), 0.6)
+    array([[0. , 0. , 0. ],
+           [1.2, 0. , 0. ]])
+    """
+    points = _check_points(points, "points", allow_empty=True)
+    if radius <= 0 or len(points) == 0:
+        return points
+    tree = cKDTree(points)
+    keep = np.ones(len(points), dtype=bool)
+    # only a kept point's ball matters: a dropped point never removes anything (as in DTU's loop)
+    for i in range(len(points)):
+        if keep[i]:
+            keep[tree.query_ball_point(points[i], radius)] = False
+            keep[i] = True
+    return points[keep]
+
+
+def prepare_clouds(pred: np.ndarray, gt: np.ndarray, spacing: float | None,
+                   thinning: str = "radius") -> tuple[np.ndarray, np.ndarray]:
+    """The clouds that accuracy / completeness and the F-score compare -> (pred', gt').
+
+    thinning="radius" (DTU's procedure, the default): the prediction thinned greedily by radius
+    `spacing` (`thin_radius`), the ground truth as is. thinning="grid": both clouds thinned to one
+    point per cubic cell of edge `spacing` (`thin`). spacing None or 0: neither is thinned.
+    """
+    if thinning not in THINNING:
+        raise ValueError(f"thinning must be one of {THINNING}, got {thinning!r}")
+    pred = _check_points(pred, "pred", allow_empty=True)
+    gt = _check_points(gt, "gt", allow_empty=True)
+    if not spacing:
+        return pred, gt
+    if thinning == "radius":
+        return thin_radius(pred, spacing), gt
+    return thin(pred, spacing), thin(gt, spacing)
+
+
+def fscore(pred: np.ndarray, gt: np.ndarray, tau: float) -> tuple[float, float, float]:
+    """F-score at distance threshold `tau` (Tanks and Temples) -> (precision, recall, F).
+
+    P = share of predicted points closer than tau to GT (d < tau, strict, as Tanks and Temples'
+    evaluation), R = share of GT points closer than tau to the prediction, F = 2PR / (P + R) (0 when
+    P + R = 0). An empty prediction scores (0, 0, 0). No thinning here: see `prepare_clouds`.
+
+    >>> fscore(np.array([[0., 0, 0], [0, 0, 1]]), np.array([[0., 0, 0.5]]), tau=0.5)   # d = 0.5 is not < 0.5
+    (0.0, 0.0, 0.0)
     """
     if tau <= 0:
         raise ValueError(f"fscore: tau must be positive, got {tau}")
@@ -94,24 +147,28 @@ def fscore(pred: np.ndarray, gt: np.ndarray, tau: float) -> tuple[float, float, 
     pred = _check_points(pred, "pred", allow_empty=True)
     if len(pred) == 0:
         return 0.0, 0.0, 0.0
-    p = float((nearest_distances(pred, gt) <= tau).mean())
-    r = float((nearest_distances(gt, pred) <= tau).mean())
+    p = float((nearest_distances(pred, gt) < tau).mean())
+    r = float((nearest_distances(gt, pred) < tau).mean())
     f = 2 * p * r / (p + r) if p + r > 0 else 0.0
     return p, r, f
 
 
 def accuracy_completeness(pred: np.ndarray, gt: np.ndarray, spacing: float | None = None,
-                          outlier_cut: float | None = None) -> tuple[float, float, float]:
-    """DTU-style accuracy, completeness and overall -> (acc, comp, overall), in input units.
+                          outlier_cut: float | None = None, thinning: str = "radius"
+                          ) -> tuple[float, float, float]:
+    """DTU accuracy, completeness and overall -> (acc, comp, overall), in input units.
 
-    1. both clouds are thinned to one point per cell of edge `spacing` (None = no thinning);
-    2. acc  = mean over predicted points of the distance to the nearest GT point,
-       comp = mean over GT points of the distance to the nearest predicted point,
-       where distances greater than `outlier_cut` are EXCLUDED from the mean (not clamped), as in
-       the DTU evaluation code (None = keep all);
+    By DTU's own procedure (jzhangbs/DTUeval-python `eval.py`, without its observation masks):
+    1. the prediction is thinned greedily by radius `spacing` and the ground truth is left as is
+       (thinning="radius"; "grid" thins both to one point per cell, the older convention here;
+       spacing None = no thinning), see `prepare_clouds`;
+    2. acc  = mean over the thinned predicted points of the distance d to the nearest GT point,
+       comp = mean over GT points of the distance d to the nearest thinned predicted point,
+       each mean over the distances d < `outlier_cut` only (strict: d equal to the cut is excluded;
+       excluded, not clamped; None = keep all);
     3. overall = (acc + comp) / 2.
 
-    If every distance of one direction is beyond the cut, that mean is NaN (nothing to average);
+    If every distance of one direction is at or beyond the cut, that mean is NaN (nothing to average);
     callers report it as missing. Empty inputs raise ValueError.
 
     >>> accuracy_completeness(np.array([[0., 0., 0.], [9., 0., 0.]]), np.array([[0., 0., 1.]]), outlier_cut=5.0)
@@ -119,13 +176,12 @@ def accuracy_completeness(pred: np.ndarray, gt: np.ndarray, spacing: float | Non
     """
     pred = _check_points(pred, "pred")
     gt = _check_points(gt, "gt")
-    if spacing:
-        pred, gt = thin(pred, spacing), thin(gt, spacing)
+    pred, gt = prepare_clouds(pred, gt, spacing, thinning)
     d_acc = nearest_distances(pred, gt)
     d_comp = nearest_distances(gt, pred)
     if outlier_cut is not None:
-        d_acc = d_acc[d_acc <= outlier_cut]
-        d_comp = d_comp[d_comp <= outlier_cut]
+        d_acc = d_acc[d_acc < outlier_cut]
+        d_comp = d_comp[d_comp < outlier_cut]
     acc = float(d_acc.mean()) if len(d_acc) else float("nan")
     comp = float(d_comp.mean()) if len(d_comp) else float("nan")
     return acc, comp, 0.5 * (acc + comp)

@@ -125,7 +125,8 @@ def pose_auc(errors: np.ndarray, thresholds: Sequence[float] = AUC_THRESHOLDS_DE
     With the errors sorted e_1 <= ... <= e_P and recall r_k = k / P, the curve is the piecewise
     linear interpolation through (0, 0), (e_1, r_1), ..., held flat from the last e_k <= T up to T:
         AUC@T = (1 / T) * integral_0^T recall(e) de      (trapezoid rule)
-    This is the convention of the SuperGlue / LoFTR / DUSt3R evaluations. inf or NaN errors
+    The integration is exactly LoFTR's `error_auc` (zju3dv/LoFTR src/utils/metrics.py: errors
+    prefixed with 0, recall linspace(0, 1), np.trapz up to the threshold). inf or NaN errors
     (failures) count in P but never reach any threshold.
 
     Args:

@@ -90,8 +90,9 @@ class FusionConfig:
 class EvalConfig:
     """evaluate@mvs: metric parameters (scene units: metres)."""
 
-    spacing: float = 0.002                # both clouds thinned to this cell size before acc/comp
-    outlier_cut: float = 0.02             # distances beyond this are excluded from acc/comp (DTU style)
+    spacing: float = 0.002                # thinning radius (DTU: the fused cloud only) or grid cell (both clouds)
+    thinning: str = "radius"              # "radius": DTU's procedure (metrics.points.prepare_clouds) | "grid"
+    outlier_cut: float = 0.02             # distances >= this are excluded from acc/comp (DTU: `< max_dist`)
     fscore_tau: float = 0.005
     depth_thresholds: list[float] = field(default_factory=lambda: [0.002, 0.004, 0.008])
     gt_points: int = 600000               # points sampled from the GT mesh (those seen by a view are kept)
@@ -112,6 +113,8 @@ class EvalConfig:
     def __post_init__(self) -> None:
         if self.spacing < 0 or self.outlier_cut <= 0 or self.fscore_tau <= 0:
             raise ValueError("eval: need spacing >= 0, outlier_cut > 0, fscore_tau > 0")
+        if self.thinning not in ("radius", "grid"):
+            raise ValueError(f"mvs.eval.thinning must be 'radius' (DTU's procedure) or 'grid', got {self.thinning!r}")
 
 
 def _default_models() -> dict[str, ModelRunConfig]:

@@ -52,7 +52,8 @@ def test_scorer(cfg: MVSConfig, dataset_dir: Path, scenes_dir: Path, seed: int =
         per_scene = []
         for sc, v in views.items():
             cloud = fuse_scene(v, depth[v["index"]], conf[v["index"]], cfg.fusion)
-            per_scene.append(score_cloud(cloud.points, gt[sc], ec.spacing, ec.outlier_cut, ec.fscore_tau))
+            per_scene.append(score_cloud(cloud.points, gt[sc], ec.spacing, ec.outlier_cut, ec.fscore_tau,
+                                        ec.thinning))
         out = {k: float(np.nanmean([s[k] for s in per_scene])) for k in POINT_KEYS}
         return {**out, **depth_errors(depth, test.depth_gt, test.depth_min, test.depth_max)}
 
@@ -135,7 +136,7 @@ def curve_config_hash(cfg: MVSConfig, run_name: str) -> str:
     run = cfg.models[run_name]
     return params_hash({"tabletop": dataclasses.asdict(cfg.tabletop), "data": dataclasses.asdict(cfg.data),
                         "fusion": dataclasses.asdict(cfg.fusion),
-                        "eval": {k: getattr(cfg.eval, k) for k in ("spacing", "outlier_cut", "fscore_tau", "gt_points",
-                                                                  "gt_visibility_tol")},
+                        "eval": {k: getattr(cfg.eval, k) for k in ("spacing", "thinning", "outlier_cut", "fscore_tau",
+                                                                  "gt_points", "gt_visibility_tol")},
                         "model": run.model, "options": options(run),
                         "baseline": options(base[0]) if base else None})

@@ -6,8 +6,10 @@ Per run (cfg.models):
 - per scene, the depth maps fused into a point cloud (fusion.fuse), written to
   data/eval/mvs/fused/<run>/<scene>.ply and scored DTU-style against ground-truth surface points:
   points sampled from the scene mesh, kept where some view's GT depth sees them (the tabletop's
-  underside and hidden faces are no more ground truth than DTU's unscanned parts), both clouds thinned
-  to `eval.spacing`, distances beyond `eval.outlier_cut` excluded; F-score at `eval.fscore_tau`;
+  underside and hidden faces are no more ground truth than DTU's unscanned parts); by DTU's procedure
+  the fused cloud is thinned greedily by radius `eval.spacing` and the GT left as is (`eval.thinning:
+  grid` thins both to a grid instead), distances >= `eval.outlier_cut` excluded; F-score at `eval.fscore_tau`
+  (d < tau);
 - real scenes (no GT geometry): the same distances against the points triangulated from the GT
   cameras (dataset points/<scene>.ply); `acc` = fused -> triangulated, `comp` = triangulated -> fused,
   with spacing and outlier cut in pixel footprints of the scene (median depth / focal length);
@@ -75,14 +77,17 @@ def pixel_footprint(views: dict[str, np.ndarray], depth: np.ndarray) -> float:
 
 # ----------------------------------------------------------------------------- scoring
 
-def score_cloud(points: np.ndarray, gt: np.ndarray, spacing: float, cut: float, tau: float) -> dict[str, float]:
-    """DTU-style acc / comp / overall and F-score of a fused cloud; NaN (and a warning) if it is empty."""
+def score_cloud(points: np.ndarray, gt: np.ndarray, spacing: float, cut: float, tau: float,
+                thinning: str = "radius") -> dict[str, float]:
+    """DTU acc / comp / overall and F-score of a fused cloud, on the clouds `metrics.points.prepare_clouds`
+    gives (default: the fused cloud radius-thinned, GT as is); NaN (and a warning) if it is empty."""
     if len(points) == 0:
         log.warning("empty fused cloud: point metrics are missing (reported as null)")
         return {"acc": float("nan"), "comp": float("nan"), "overall": float("nan"), "fscore": 0.0,
                 "precision": 0.0, "recall": 0.0, "points": 0}
-    acc, comp, overall = pm.accuracy_completeness(points, gt, spacing=spacing, outlier_cut=cut)
-    p, r, f = pm.fscore(pm.thin(points, spacing), pm.thin(gt, spacing), tau)
+    pred, gt = pm.prepare_clouds(points, gt, spacing, thinning)
+    acc, comp, overall = pm.accuracy_completeness(pred, gt, outlier_cut=cut)
+    p, r, f = pm.fscore(pred, gt, tau)
     return {"acc": acc, "comp": comp, "overall": overall, "fscore": f, "precision": p, "recall": r,
             "points": int(len(points))}
 
@@ -250,11 +255,12 @@ def evaluate_all(cfg: MVSConfig, ctx, progress: bool = True, bench: bool = True)
                 write_ply(out_dir / "fused" / run_name / f"{scene}.ply", cloud.points, cloud.colors)
                 save_png(fig_dir / f"fused_{run_name}_{scene}.png", render_cloud(cloud, views, ec.render_scale))
                 if kind == "synthetic":
-                    s = score_cloud(cloud.points, gt_points[scene], ec.spacing, ec.outlier_cut, ec.fscore_tau)
+                    s = score_cloud(cloud.points, gt_points[scene], ec.spacing, ec.outlier_cut, ec.fscore_tau,
+                                    ec.thinning)
                 else:
                     fp = pixel_footprint(views, depth[idx])
                     s = score_cloud(cloud.points, gt_points.get(scene, np.zeros((0, 3))), ec.real_spacing_px * fp,
-                                    ec.real_outlier_px * fp, ec.real_tau_px * fp) if len(gt_points.get(scene, [])) else {}
+                                    ec.real_outlier_px * fp, ec.real_tau_px * fp, ec.thinning) if len(gt_points.get(scene, [])) else {}
                     s["pixel_footprint_m"] = fp
                 scene_rows = [r for r in rows if r["scene"] == scene]
                 if scene_rows:

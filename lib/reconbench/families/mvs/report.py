@@ -241,8 +241,8 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
     runs = sorted(metrics, key=lambda r: (order.get(metrics[r].get("model"), 99), r))  # baseline first
     lines = ["## Multi-view stereo (seed 002)", "",
              "Synthetic tabletop test scenes (scene units metres; numbers in mm). Accuracy / completeness / overall "
-             "as DTU computes them (both clouds thinned to a common spacing, distances beyond the outlier cut "
-             "excluded) against ground-truth mesh points seen by at least one view; F-score at the eval tau. "
+             "by DTU's procedure (jzhangbs/DTUeval-python: the fused cloud thinned greedily by radius, the "
+             "ground truth as is, distances at or beyond the outlier cut excluded) against ground-truth mesh points seen by at least one view; F-score at the eval tau. "
              "Peak memory is the benchmark process's resident-set high-water mark on the CPU (not GPU memory); "
              "run time is seconds per depth map on the CPU at the benchmark resolution. Published rows are DTU "
              "numbers on GPUs from the seed's Table 1: context, not comparable values. Steps: each learned run's "
@@ -282,7 +282,7 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
         lines += ["", "### Real scenes (ground-truth cameras; no ground-truth geometry)", "",
                   "Against points triangulated from the ground-truth cameras (SIFT matches, DLT, reprojection error "
                   "< 1 px): acc = fused -> triangulated, comp = triangulated -> fused, F-score at 2 pixel footprints; "
-                  "spacing 1 and outlier cut 10 pixel footprints of the scene.", ""]
+                  "thinning radius 1 and outlier cut 10 pixel footprints of the scene.", ""]
         lines += md_table(["Method", "steps", "scene", "acc (mm)", "comp (mm)", "F-score", "fused points",
                            "footprint (mm/px)"],
                           [[r, steps.get(r, "-"), sc, _f(v.get("acc"), 1000), _f(v.get("comp"), 1000),
