@@ -237,7 +237,7 @@ mvs:
         feat_base: 8
         feat_out: 16
         gru_channels: [16, 4, 2]
-        refine: true
+        refine: learned
         refine_channels: 16
         refine_weight: 1.0
         subhypothesis_window: 1

@@ -11,6 +11,8 @@ compared by the harness without editing the test. A fixture gives:
                          kind needs no entry here)
 - `predict(model, run, data)` the family's prediction on `data.train` as one float array
 - `loss_ratio(spec)`     the factor the loss must fall by in `steps` (final < ratio * first)
+- `variants(spec)`       optional: option variants of a model (name -> option overrides), each trained,
+                         reloaded and compared by the harness too
 
 Keep everything tiny: the whole harness must stay under ~90 s on a shared 2-core CPU.
 """
@@ -26,12 +28,19 @@ from reconbench.config import from_dict
 from reconbench.families.base import ModelSpec, RunConfig, TrainData
 
 
+def _no_variants(spec: ModelSpec) -> dict[str, dict]:
+    return {}
+
+
 @dataclass(frozen=True)
 class FamilyFixture:
     data: Callable[[], TrainData]
     run: Callable[[ModelSpec], RunConfig]
     predict: Callable[[Any, RunConfig, TrainData], np.ndarray]
     loss_ratio: Callable[[ModelSpec], float]
+    # option variants of a model, each run by the harness like a model of its own: name -> overrides of
+    # the tiny run's options
+    variants: Callable[[ModelSpec], dict[str, dict]] = _no_variants
 
 
 def _train(steps: int, batch_size: int, lr: float) -> dict:
@@ -58,6 +67,14 @@ MVS_OPTIONS = {
 # (up to ln 2, against ln 8 at the start), so it gets 50 steps and 0.7.
 MVS_RATIO = {"mvsnet": 0.5, "casmvsnet": 0.5, "rmvsnet": 0.7}
 MVS_STEPS = {"rmvsnet": 50}
+# The papers' options that are not the defaults (registry.py): each a variant run of its own.
+MVS_VARIANTS = {
+    "mvsnet": {"refine_lowres": {"refine_resolution": "cost"}},
+    "rmvsnet": {"paper": {"features": "unet", "pre_conv": True, "negate_cost": True, "refine": "variational",
+                          "subhypothesis_window": 0, "label": "nearest", "sampling": "inverse_depth",
+                          "variational_iters": 3}},
+    "casmvsnet": {"stage_loss": {"loss_resolution": "stage"}},
+}
 
 
 def _mvs_data() -> TrainData:
@@ -288,7 +305,8 @@ def _mono_predict(model: Any, run: RunConfig, data: TrainData) -> np.ndarray:
 # ----------------------------------------------------------------------------- the registry of fixtures
 
 FIXTURES: dict[str, FamilyFixture] = {
-    "mvs": FamilyFixture(_mvs_data, _mvs_run, _mvs_predict, lambda spec: MVS_RATIO.get(spec.name, 0.5)),
+    "mvs": FamilyFixture(_mvs_data, _mvs_run, _mvs_predict, lambda spec: MVS_RATIO.get(spec.name, 0.5),
+                         lambda spec: MVS_VARIANTS.get(spec.name, {})),
     "volumetric": FamilyFixture(_vol_data, _vol_run, _vol_predict, lambda spec: VOL_RATIO[spec.output_kind]),
     "splat": FamilyFixture(_splat_data, _splat_run, _splat_predict, lambda spec: SPLAT_RATIO.get(spec.name, 0.8)),
     "mono_depth": FamilyFixture(_mono_data, _mono_run, _mono_predict, lambda spec: MONO_RATIO[spec.output_kind]),

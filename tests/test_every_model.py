@@ -11,6 +11,8 @@ only the run folder and the data. Non-learned models: built, and their predictio
 Adding a family (mono_depth, splat): register it in `reconbench.families.FAMILIES` and add ONE
 `FamilyFixture` to `FIXTURES` in tests/family_fixtures.py (tiny `data()`, `run(spec)`, `predict` and
 `loss_ratio(spec)`; see that module's docstring). Until then its models fail here with a message saying so.
+A fixture may also list option variants of a model (`variants(spec)`: name -> option overrides), each
+trained, reloaded and compared like a model of its own (e.g. the paper-faithful R-MVSNet).
 """
 
 from __future__ import annotations
@@ -38,8 +40,24 @@ TESTS = Path(__file__).resolve().parent
 
 
 def registered() -> list:
-    return [pytest.param(fam, name, id=f"{fam}-{name}")
-            for fam in FAMILIES for name in family_module(fam, "registry").MODELS]
+    """(family, model, variant) for every registered model, once as the fixture's tiny run (variant "")
+    and once per option variant the family's fixture lists for it (`FamilyFixture.variants`)."""
+    out = []
+    for fam in FAMILIES:
+        for name, spec in family_module(fam, "registry").MODELS.items():
+            out.append(pytest.param(fam, name, "", id=f"{fam}-{name}"))
+            variants = FIXTURES[fam].variants(spec) if fam in FIXTURES else {}
+            out += [pytest.param(fam, name, v, id=f"{fam}-{name}@{v}") for v in variants]
+    return out
+
+
+def run_of(family: str, name: str, variant: str) -> base.RunConfig:
+    """The fixture's tiny run of a model, with a variant's option overrides (re-parsed and validated)."""
+    fx, spec = fixture_of(family), family_module(family, "registry").MODELS[name]
+    run = fx.run(spec)
+    if not variant:
+        return run
+    return dataclasses.replace(run, options={**dataclasses.asdict(run.options), **fx.variants(spec)[variant]})
 
 
 def fixture_of(family: str) -> FamilyFixture:
@@ -63,7 +81,7 @@ class Trained:
     prediction: np.ndarray     # its prediction on the tiny data, right after training
 
 
-_TRAINED: dict[tuple[Path, str, str], Trained] = {}
+_TRAINED: dict[tuple[Path, str, str, str], Trained] = {}
 
 
 @pytest.fixture(scope="module")
@@ -71,12 +89,12 @@ def runs_root(tmp_path_factory) -> Path:
     return tmp_path_factory.mktemp("every_model")
 
 
-def trained(family: str, name: str, root: Path) -> Trained:
-    """Train the tiny run of one model once per test session (the reload tests reuse it)."""
-    key = (root, family, name)
+def trained(family: str, name: str, root: Path, variant: str = "") -> Trained:
+    """Train the tiny run of one model (variant) once per test session (the reload tests reuse it)."""
+    key = (root, family, name, variant)
     if key not in _TRAINED:
-        fx, spec = fixture_of(family), family_module(family, "registry").MODELS[name]
-        run, data = fx.run(spec), tiny_data(family)
+        fx = fixture_of(family)
+        run, data = run_of(family, name, variant), tiny_data(family)
         training = family_module(family, "train").TRAINING
         seen: dict[str, Any] = {}
 
@@ -84,7 +102,7 @@ def trained(family: str, name: str, root: Path) -> Trained:
             seen["model"] = model
             return training.hooks(run_name, run_cfg, model, train_data, device)
 
-        run_dir = root / family / name
+        run_dir = root / family / (f"{name}@{variant}" if variant else name)
         summary = base.train_run(dataclasses.replace(training, hooks=hooks), name, run, data, run_dir,
                                  progress=False)
         _TRAINED[key] = Trained(run, run_dir, summary, seen["model"], fx.predict(seen["model"], run, data))
@@ -96,17 +114,17 @@ def assert_differs(a: np.ndarray, b: np.ndarray, what: str) -> None:
     assert float(np.nanmax(np.abs(a - b))) > 1e-4, f"{what}: predictions equal those of a fresh initialisation"
 
 
-@pytest.mark.parametrize("family,name", registered())
-def test_model_learns_saves_and_reloads(family, name, runs_root):
+@pytest.mark.parametrize("family,name,variant", registered())
+def test_model_learns_saves_and_reloads(family, name, variant, runs_root):
     spec = family_module(family, "registry").MODELS[name]
     fx, data = fixture_of(family), tiny_data(family)
     if not spec.learned:
-        run = fx.run(spec)
+        run = run_of(family, name, variant)
         out = fx.predict(base.build_model(run, data.dims), run, data)
         assert out.size > 0 and np.isfinite(out).all(), f"{family}/{name}: non-finite predictions"
         return
 
-    t = trained(family, name, runs_root)
+    t = trained(family, name, runs_root, variant)
     losses = [h["loss"] for h in t.summary["history"]]
     assert len(losses) == t.run.train.steps and t.summary["steps"] == t.run.train.steps
     ratio = fx.loss_ratio(spec)
@@ -144,16 +162,17 @@ def test_every_run_reloads_in_a_fresh_process(runs_root):
     in-memory model predicted: nothing load_model needs lives in the training process."""
     jobs, expected = [], {}
     for p in registered():
-        family, name = p.values
+        family, name, variant = p.values
         if not family_module(family, "registry").MODELS[name].learned:
             continue
-        t = trained(family, name, runs_root)
+        t = trained(family, name, runs_root, variant)
         data_file = runs_root / f"{family}.data.pkl"
         if not data_file.exists():
             data_file.write_bytes(pickle.dumps(tiny_data(family)))
-        out = runs_root / f"{family}-{name}.reloaded.npy"
+        label = f"{family}-{name}" + (f"@{variant}" if variant else "")
+        out = runs_root / f"{label}.reloaded.npy"
         jobs.append({"family": family, "run_dir": str(t.run_dir), "data": str(data_file), "out": str(out)})
-        expected[out] = (f"{family}/{name}", t.prediction)
+        expected[out] = (label, t.prediction)
     assert jobs, "no learned model is registered"
     (runs_root / "jobs.json").write_text(json.dumps(jobs))
     proc = subprocess.run([sys.executable, "-c", RELOAD, str(TESTS), str(runs_root / "jobs.json")],

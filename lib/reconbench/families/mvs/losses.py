@@ -45,12 +45,22 @@ def _metrics(depth: torch.Tensor, batch: Batch, mask: torch.Tensor) -> dict[str,
     return {"mae": float(err.sum() / n), "abs_rel": float(rel.sum() / n), "valid_share": float(mask.float().mean())}
 
 
+def stage_l1(depth: torch.Tensor, batch: Batch) -> torch.Tensor:
+    """Masked L1 of a depth map (B,h,w) at its own resolution: the ground truth nearest-sampled down to
+    (h, w) (`downsample_gt`), its valid pixels only."""
+    gt = downsample_gt(batch["depth_gt"], *depth.shape[-2:])
+    return masked_l1(depth, gt, valid_mask(gt, batch["depth_min"], batch["depth_max"]))
+
+
 def mvsnet_loss(out: dict[str, torch.Tensor], batch: Batch) -> tuple[torch.Tensor, dict[str, float]]:
-    """MVSNet: L1 of the initial depth + L1 of the refined depth (once if there is no refinement)."""
+    """MVSNet: L1 of the initial depth + L1 of the refined depth (once if there is no refinement);
+    a refinement run at the cost volume's resolution is scored there (`depth_refined_lo`)."""
     mask = valid_mask(batch["depth_gt"], batch["depth_min"], batch["depth_max"])
     l_init = masked_l1(out["depth_init"], batch["depth_gt"], mask)
     loss = l_init
-    if out["depth"] is not out["depth_init"]:
+    if "depth_refined_lo" in out:
+        loss = loss + stage_l1(out["depth_refined_lo"], batch)
+    elif out["depth"] is not out["depth_init"]:
         loss = loss + masked_l1(out["depth"], batch["depth_gt"], mask)
     return loss, {"l1_init": float(l_init.detach()), **_metrics(out["depth"], batch, mask)}
 
@@ -58,29 +68,31 @@ def mvsnet_loss(out: dict[str, torch.Tensor], batch: Batch) -> tuple[torch.Tenso
 def hypothesis_labels(depth_gt: torch.Tensor, hyp: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Index of the hypothesis nearest the ground truth, and where it is valid.
 
-    depth_gt (B,h,w), hyp (B,D,h,w) increasing along D -> labels (B,h,w) long, valid (B,h,w) bool
-    (finite ground truth within half an interval of the hypothesis range).
+    depth_gt (B,h,w), hyp (B,D,h,w) increasing along D (uniform or not) -> labels (B,h,w) long,
+    valid (B,h,w) bool (finite ground truth within half the end interval beyond either end).
     """
     gt = torch.nan_to_num(depth_gt, nan=-1.0)
     idx = (hyp - gt[:, None]).abs().argmin(dim=1)
     lo, hi = hyp[:, 0], hyp[:, -1]
-    half = (hyp[:, 1] - hyp[:, 0]) / 2
-    valid = torch.isfinite(depth_gt) & (depth_gt >= lo - half) & (depth_gt <= hi + half)
+    valid = (torch.isfinite(depth_gt) & (depth_gt >= lo - (hyp[:, 1] - lo) / 2)
+             & (depth_gt <= hi + (hi - hyp[:, -2]) / 2))
     return idx, valid
 
 
 def two_hot_targets(depth_gt: torch.Tensor, hyp: torch.Tensor) -> torch.Tensor:
-    """Target distribution over uniformly spaced hypotheses whose expectation is the ground truth: the
-    mass split between the two hypotheses bracketing it by linear interpolation (all of it on the end
-    hypothesis outside the range). depth_gt (B,h,w), hyp (B,D,h,w) -> (B,D,h,w), rows sum to 1
-    (NaN ground truth gives an arbitrary row; mask it with hypothesis_labels' `valid`)."""
+    """Target distribution over increasing hypotheses (uniform in depth or not) whose expectation is
+    the ground truth: the mass split between the two hypotheses bracketing it by linear interpolation
+    in depth (all of it on the end hypothesis outside the range). depth_gt (B,h,w), hyp (B,D,h,w) ->
+    (B,D,h,w), rows sum to 1 (NaN ground truth gives an arbitrary row; mask it with
+    hypothesis_labels' `valid`)."""
     D = hyp.shape[1]
-    t = ((torch.nan_to_num(depth_gt, nan=0.0) - hyp[:, 0]) / (hyp[:, 1] - hyp[:, 0])).clamp(0, D - 1)
-    lo = t.floor().long().clamp(max=D - 2)
-    frac = (t - lo).unsqueeze(1)
+    gt = torch.nan_to_num(depth_gt, nan=0.0)[:, None]                           # (B,1,h,w)
+    lo = ((hyp <= gt).sum(dim=1, keepdim=True) - 1).clamp(0, D - 2)               # lower bracketing index
+    d0, d1 = torch.gather(hyp, 1, lo), torch.gather(hyp, 1, lo + 1)
+    frac = ((gt - d0) / (d1 - d0)).clamp(0, 1)
     target = torch.zeros_like(hyp)
-    target.scatter_(1, lo.unsqueeze(1), 1 - frac)
-    target.scatter_add_(1, lo.unsqueeze(1) + 1, frac)
+    target.scatter_(1, lo, 1 - frac)
+    target.scatter_add_(1, lo + 1, frac)
     return target
 
 
@@ -106,14 +118,19 @@ def rmvsnet_loss(out: dict[str, torch.Tensor], batch: Batch, refine_weight: floa
     return loss, {"ce": float(ce.detach()), "label_acc": float(acc), **_metrics(out["depth"], batch, mask)}
 
 
-def casmvsnet_loss(out: dict[str, torch.Tensor], batch: Batch, stage_weights=(0.5, 1.0, 2.0)
-                   ) -> tuple[torch.Tensor, dict[str, float]]:
-    """CasMVSNet: sum over stages of weight_s * L1 of that stage's depth (upsampled to full size)."""
+def casmvsnet_loss(out: dict[str, torch.Tensor], batch: Batch, stage_weights=(0.5, 1.0, 2.0),
+                   resolution: str = "full") -> tuple[torch.Tensor, dict[str, float]]:
+    """CasMVSNet: sum over stages of weight_s * L1 of that stage's depth, upsampled to full size
+    (resolution "full") or at the stage's own resolution against the GT sampled down to it ("stage",
+    the paper's)."""
     mask = valid_mask(batch["depth_gt"], batch["depth_min"], batch["depth_max"])
     loss = 0.0
     parts = {}
     for s, wgt in enumerate(stage_weights, start=1):
-        l = masked_l1(out[f"depth_stage{s}"], batch["depth_gt"], mask)
+        if resolution == "stage":
+            l = stage_l1(out[f"depth_stage{s}_lo"], batch)
+        else:
+            l = masked_l1(out[f"depth_stage{s}"], batch["depth_gt"], mask)
         parts[f"l1_stage{s}"] = float(l.detach())
         loss = loss + wgt * l
     return loss, {**parts, **_metrics(out["depth"], batch, mask)}
@@ -126,5 +143,5 @@ def loss_for(model_name: str, options) -> Callable[[dict, Batch], tuple[torch.Te
     if model_name == "rmvsnet":
         return lambda out, batch: rmvsnet_loss(out, batch, options.refine_weight, options.label)
     if model_name == "casmvsnet":
-        return lambda out, batch: casmvsnet_loss(out, batch, tuple(options.stage_weights))
+        return lambda out, batch: casmvsnet_loss(out, batch, tuple(options.stage_weights), options.loss_resolution)
     raise ValueError(f"model {model_name!r} has no loss (is it learned?); learned models: mvsnet, rmvsnet, casmvsnet")

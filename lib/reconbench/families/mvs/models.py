@@ -48,7 +48,9 @@ class _Padded(nn.Module):
 
 class MVSNet(_Padded):
     """Yao et al. 2018: features at 1/4, variance cost volume over D fronto-parallel planes,
-    3D U-Net, softmax, soft-argmin depth, probability-mass confidence, depth-residual refinement."""
+    3D U-Net, softmax, soft-argmin depth, probability-mass confidence, depth-residual refinement:
+    on the upsampled depth with the full image (refine_resolution "full", the default here) or at the
+    cost volume's resolution with the image resized to it, then upsampled ("cost", the paper's 1/4)."""
 
     def __init__(self, opt: MVSNetOptions):
         super().__init__()
@@ -70,35 +72,56 @@ class MVSNet(_Padded):
         conf_lo = M.probability_mass(prob, window=4)
         depth0 = M.upsample(depth_lo, H, W)
         out = {"depth_init": depth0, "confidence": M.upsample(conf_lo, H, W).clamp(0, 1), "prob": prob}
-        if self.refiner is not None:
-            out["depth"] = self.refiner(images[:, 0], depth0, depth_min, depth_max)
-        else:
+        if self.refiner is None:
             out["depth"] = depth0
+        elif self.opt.refine_resolution == "cost":
+            ref_lo = F.interpolate(images[:, 0], size=(h, w), mode="bilinear", align_corners=False, antialias=True)
+            out["depth_refined_lo"] = self.refiner(ref_lo, depth_lo, depth_min, depth_max)
+            out["depth"] = M.upsample(out["depth_refined_lo"], H, W)
+        else:
+            out["depth"] = self.refiner(images[:, 0], depth0, depth_min, depth_max)
         return out
 
 
 class RMVSNet(_Padded):
-    """Yao et al. 2019: the same features and variance cost, regularised slice by slice along depth by
-    stacked convolutional GRUs (one cost slice in memory at a time); trained as classification over
-    hypotheses; winner-take-all depth plus the depth-residual refinement at test time.
+    """Yao et al. 2019: 2D features, variance cost slices regularised one at a time along depth by
+    stacked convolutional GRUs; trained as classification over hypotheses; winner-take-all depth.
 
-    The WTA depth is refined below one hypothesis interval by the expectation over the winning
-    hypothesis and its `subhypothesis_window` neighbours on each side (probabilities renormalised):
-    plain WTA quantises depth to (depth_max - depth_min) / num_depth, 17 mm on our tabletops."""
+    Options (registry.RMVSNetOptions; `RMVSNetOptions.paper()` is the published network): the
+    features (MVSNet's tower or the paper's U-Net), a 2D conv before the GRUs, the cost negated,
+    hypotheses uniform in depth or inverse depth, and the refinement: none, MVSNet's learned residual
+    net, or the paper's variational refinement (modules.variational_refine, a per-image optimisation
+    of the depth map at test time, no weights).
+
+    The WTA depth may be refined below one hypothesis interval by the expectation over the winning
+    hypothesis and its `subhypothesis_window` neighbours on each side (probabilities renormalised;
+    0 = the paper's plain WTA): plain WTA quantises depth to (depth_max - depth_min) / num_depth,
+    17 mm on our tabletops."""
 
     def __init__(self, opt: RMVSNetOptions):
         super().__init__()
         self.opt = opt
-        self.features = M.FeatureNet(opt.feat_base, opt.feat_out)
-        self.regularize = M.GRURegularizer(opt.feat_out, opt.gru_channels)
-        self.refiner = M.RefineNet(opt.refine_channels) if opt.refine else None
+        if opt.features == "unet":
+            self.features = M.UNetFeatures(opt.feat_base, opt.feat_out)
+            self.multiple = 16
+        else:
+            self.features = M.FeatureNet(opt.feat_base, opt.feat_out)
+        self.regularize = M.GRURegularizer(opt.feat_out, opt.gru_channels, pre_conv=opt.pre_conv,
+                                           negate=opt.negate_cost)
+        self.refiner = M.RefineNet(opt.refine_channels) if opt.refine == "learned" else None
+
+    def hypotheses(self, depth_min, depth_max, h: int, w: int) -> torch.Tensor:
+        """(B,D,h,w) hypotheses by the `sampling` option."""
+        if self.opt.sampling == "inverse_depth":
+            return M.inverse_depth_hypotheses(depth_min, depth_max, self.opt.num_depth, h, w)
+        return M.plane_hypotheses(depth_min, depth_max, self.opt.num_depth, h, w)
 
     def _forward(self, images, intrinsics, extrinsics, depth_min, depth_max):
         B, V, _, H, W = images.shape
         feats = self.features(images.flatten(0, 1)).unflatten(0, (B, V))
         h, w = feats.shape[-2:]
         K = scale_intrinsics(intrinsics, w / W, h / H)
-        hyp = M.plane_hypotheses(depth_min, depth_max, self.opt.num_depth, h, w)
+        hyp = self.hypotheses(depth_min, depth_max, h, w)
         logits = self.regularize(
             (M.variance_cost_slice(feats, K, extrinsics, hyp[:, d]) for d in range(hyp.shape[1])))  # (B,D,h,w)
         prob = torch.softmax(logits, dim=1)
@@ -111,6 +134,12 @@ class RMVSNet(_Padded):
         if self.refiner is not None:
             # WTA is not differentiable: the refinement learns from its own L1 loss on a detached input
             out["depth"] = self.refiner(images[:, 0], depth0.detach(), depth_min, depth_max)
+        elif self.opt.refine == "variational" and not self.training and self.opt.variational_iters > 0:
+            # the paper refines at test time; training sees the cross-entropy only
+            o = self.opt
+            out["depth"], _ = M.variational_refine(depth0, images, intrinsics, extrinsics, depth_min, depth_max,
+                                                   o.variational_iters, o.variational_lr, o.variational_smooth,
+                                                   o.variational_sigma)
         else:
             out["depth"] = depth0
         return out
@@ -119,7 +148,8 @@ class RMVSNet(_Padded):
 class CasMVSNet(_Padded):
     """Gu et al. 2020: FPN features; stage s = 1, 2, 3 builds a cost volume at 1/4, 1/2, full resolution with
     `hypotheses[s]` per-pixel hypotheses spaced `interval_ratios[s]` finest intervals around the
-    previous stage's (upsampled) depth; 3D U-Net + soft-argmin per stage; loss summed over stages.
+    previous stage's (upsampled) depth; 3D U-Net + soft-argmin per stage; loss summed over stages,
+    each at full resolution or at the stage's own (`loss_resolution`; the paper's is "stage").
     Confidence: the product over stages of each stage's probability mass around its estimate."""
 
     def __init__(self, opt: CasMVSNetOptions):
@@ -146,6 +176,7 @@ class CasMVSNet(_Padded):
             cost = M.variance_cost_volume(f, K, extrinsics, hyp)
             prob = torch.softmax(self.regularize[s](cost), dim=1)
             depth_prev = M.soft_argmin(prob, hyp)
+            out[f"depth_stage{s + 1}_lo"] = depth_prev                     # at the stage's own resolution
             out[f"depth_stage{s + 1}"] = M.upsample(depth_prev, H, W)
             # a stage's probability mass near its estimate, over at most half its hypotheses (with 4
             # hypotheses a 4-wide window would always hold all the mass)

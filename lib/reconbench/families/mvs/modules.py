@@ -98,6 +98,15 @@ def plane_hypotheses(depth_min: torch.Tensor, depth_max: torch.Tensor, D: int, h
     return d[:, :, None, None].expand(-1, -1, h, w)
 
 
+def inverse_depth_hypotheses(depth_min: torch.Tensor, depth_max: torch.Tensor, D: int, h: int, w: int) -> torch.Tensor:
+    """(B,D,h,w) fronto-parallel planes uniform in inverse depth (R-MVSNet's sampling for deep scenes):
+    1/d_k = 1/depth_min + k/(D-1) (1/depth_max - 1/depth_min), k = 0..D-1, so depth increases along D
+    and the planes crowd near the camera, where a plane step moves the projection most."""
+    steps = torch.linspace(0, 1, D, dtype=depth_min.dtype, device=depth_min.device)
+    inv = 1 / depth_min[:, None] + (1 / depth_max - 1 / depth_min)[:, None] * steps[None]   # (B,D)
+    return (1 / inv)[:, :, None, None].expand(-1, -1, h, w)
+
+
 def range_hypotheses(center: torch.Tensor, interval: torch.Tensor, D: int,
                      depth_min: torch.Tensor, depth_max: torch.Tensor) -> torch.Tensor:
     """(B,D,h,w) per-pixel hypotheses spaced `interval` (B,) around `center` (B,h,w), the window
@@ -381,11 +390,17 @@ class ConvGRUCell(nn.Module):
 
 class GRURegularizer(nn.Module):
     """R-MVSNet's recurrent regularisation: stacked conv-GRUs swept along depth, one cost slice at a
-    time. Iterable of D slices (B,C,h,w) -> logits (B,D,h,w)."""
+    time. Iterable of D slices (B,C,h,w) -> logits (B,D,h,w).
 
-    def __init__(self, cin: int, channels: Sequence[int] = (16, 4, 2)):
+    pre_conv: a 2D conv (cin -> channels[0], as the paper's 32 -> 16 reduction) on each slice before
+    the first GRU; negate: the GRUs see -C, so a low variance (a good match) is a large input, as in
+    the paper (the softmax then reads large as likely)."""
+
+    def __init__(self, cin: int, channels: Sequence[int] = (16, 4, 2), pre_conv: bool = False, negate: bool = False):
         super().__init__()
-        ins = [cin, *channels[:-1]]
+        self.pre = Conv2d(cin, channels[0], 3, padding=1) if pre_conv else None
+        self.negate = negate
+        ins = [channels[0] if pre_conv else cin, *channels[:-1]]
         self.cells = nn.ModuleList(ConvGRUCell(i, o) for i, o in zip(ins, channels))
         self.head = Conv2d(channels[-1], 1, 3, padding=1)
 
@@ -393,8 +408,119 @@ class GRURegularizer(nn.Module):
         states: list[torch.Tensor | None] = [None] * len(self.cells)
         logits = []
         for cost in slices:
-            x = cost
+            x = -cost if self.negate else cost
+            if self.pre is not None:
+                x = self.pre(x)
             for i, cell in enumerate(self.cells):
                 states[i] = x = cell(x, states[i])
             logits.append(self.head(x))
         return torch.cat(logits, dim=1)
+
+
+class UNetFeatures(nn.Module):
+    """R-MVSNet's 2D U-Net feature net (`UNetDS2GN` in the authors' code): a group-normed U-Net at full
+    resolution (4 stride-2 levels down to 1/16, transposed convs up, skips concatenated), then two
+    stride-2 5x5 convs to 1/4 resolution. (N,3,H,W) -> (N,out,H/4,W/4), H and W divisible by 16."""
+
+    levels = 4
+
+    def __init__(self, base: int = 8, out: int = 16):
+        super().__init__()
+        b = base
+        w = [b * 2 ** i for i in range(self.levels + 1)]                    # b, 2b, 4b, 8b, 16b
+        self.skip0 = nn.Sequential(conv2d(3, b), conv2d(b, b))
+        # every level's stride-2 conv reads the previous level's input, the first one the image
+        # (the authors' 2dconv1_0 .. 2dconv4_0 chain), two convs per level form its skip
+        self.down = nn.ModuleList(conv2d(3 if i == 0 else w[i], w[i + 1], 3, 2) for i in range(self.levels))
+        self.enc = nn.ModuleList(nn.Sequential(conv2d(w[i], w[i]), conv2d(w[i], w[i]))
+                                 for i in range(1, self.levels + 1))
+        self.up = nn.ModuleList(nn.Sequential(nn.ConvTranspose2d(w[i + 1], w[i], 3, 2, 1, output_padding=1, bias=False),
+                                              _gn(w[i]), nn.ReLU(inplace=True)) for i in range(self.levels))
+        self.dec = nn.ModuleList(nn.Sequential(conv2d(2 * w[i], w[i]), conv2d(w[i], w[i])) for i in range(self.levels))
+        self.tail = nn.Sequential(conv2d(b, 2 * b, 5, 2), conv2d(2 * b, 2 * b), conv2d(2 * b, 2 * b),
+                                  conv2d(2 * b, 4 * b, 5, 2), conv2d(4 * b, 4 * b), Conv2d(4 * b, out, 3, 1, 1))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if x.shape[-2] % 16 or x.shape[-1] % 16:
+            raise ValueError(f"UNetFeatures needs H and W divisible by 16, got {tuple(x.shape[-2:])}")
+        skips, y = [self.skip0(x)], x
+        for i in range(self.levels):
+            y = self.down[i](y)
+            skips.append(self.enc[i](y))       # skips[i + 1] at 1 / 2^(i+1)
+        y = skips.pop()                        # the bottom level (1/16)
+        for i in reversed(range(self.levels)):
+            y = self.dec[i](torch.cat([self.up[i](y), skips[i]], dim=1))
+        return self.tail(y)
+
+
+# ----------------------------------------------------------------------------- variational refinement
+
+def zncc_cost(a: torch.Tensor, b: torch.Tensor, valid: torch.Tensor, window: int = 3, eps: float = 1e-4) -> torch.Tensor:
+    """1 - ZNCC of grey images a, b (B,1,H,W) over `window` x `window` patches -> (B,1,H,W) in [0, 2];
+    pixels where `valid` (B,1,H,W) is 0 cost 0 (the source does not see them)."""
+    pool = lambda t: F.avg_pool2d(t, window, 1, window // 2, count_include_pad=False)
+    ma, mb = pool(a), pool(b)
+    cov = pool(a * b) - ma * mb
+    va, vb = (pool(a * a) - ma ** 2).clamp(min=0), (pool(b * b) - mb ** 2).clamp(min=0)
+    return (1 - cov / torch.sqrt((va + eps) * (vb + eps))) * valid
+
+
+def warp_source_image(src: torch.Tensor, K_ref: torch.Tensor, E_ref: torch.Tensor, K_src: torch.Tensor,
+                      E_src: torch.Tensor, depth: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """A source image (B,C,H,W) resampled at the reference pixels placed at `depth` (B,H,W) -> warped
+    (B,C,H,W) and its validity (B,1,H,W) (inside the source and in front of it); differentiable in depth."""
+    ones = torch.ones_like(src[:, :1])
+    out = homography_warp(torch.cat([src, ones], 1), K_ref, E_ref, K_src, E_src, depth[:, None])[:, :, 0]
+    return out[:, :-1], (out[:, -1:] > 0.999).to(src.dtype)
+
+
+def variational_energy(depth: torch.Tensor, images: torch.Tensor, K: torch.Tensor, E: torch.Tensor,
+                       span: torch.Tensor, smooth_weight: float, sigma_color: float) -> torch.Tensor:
+    """R-MVSNet's refinement energy of a reference depth map, per sample -> (B,):
+
+        E = mean_p sum_i (1 - ZNCC(I_ref, I_i->ref))(p)                       photometric, sources i
+          + smooth_weight * mean_{p~q} w_pq ((d_p - d_q) / span)^2           bilateral smoothness
+
+    with w_pq = exp(-|I_p - I_q|_1 / sigma_color) over 4-neighbours, I_i->ref the source warped into
+    the reference through the depth map. depth (B,H,W); images (B,V,3,H,W); K, E (B,V,...) at (H,W);
+    span (B,) the depth range, so the weights do not depend on the scene's scale."""
+    grey = images.mean(dim=2, keepdim=True)                                     # (B,V,1,H,W)
+    photo = depth.new_zeros(depth.shape[0])
+    for j in range(1, images.shape[1]):
+        warped, valid = warp_source_image(grey[:, j], K[:, 0], E[:, 0], K[:, j], E[:, j], depth)
+        photo = photo + zncc_cost(grey[:, 0], warped, valid).mean(dim=(1, 2, 3))
+    ref = images[:, 0]
+    dn = depth / span[:, None, None]
+    smooth = depth.new_zeros(depth.shape[0])
+    for dim in (-1, -2):
+        dd = dn.diff(dim=dim)
+        w = torch.exp(-ref.diff(dim=dim).abs().sum(1) / sigma_color)
+        smooth = smooth + (w * dd ** 2).mean(dim=(1, 2))
+    return photo + smooth_weight * smooth
+
+
+def variational_refine(depth: torch.Tensor, images: torch.Tensor, K: torch.Tensor, E: torch.Tensor,
+                       depth_min: torch.Tensor, depth_max: torch.Tensor, iters: int = 20, lr: float = 0.002,
+                       smooth_weight: float = 1.0, sigma_color: float = 0.1
+                       ) -> tuple[torch.Tensor, list[float]]:
+    """R-MVSNet's variational refinement, simply: the depth map (B,H,W) itself optimised with Adam for
+    `iters` steps on `variational_energy` (lr in units of the depth range), clamped to the sample's
+    range; no learned weights. Runs with gradients even under no_grad; the result is detached.
+    Returns (refined depth (B,H,W), the summed energy before each step and after the last)."""
+    span = (depth_max - depth_min).detach()
+    x = (depth.detach() / span[:, None, None]).clone().requires_grad_(True)   # depth in units of the range
+    opt = torch.optim.Adam([x], lr=lr)
+    lo, hi = (depth_min / span)[:, None, None], (depth_max / span)[:, None, None]
+    energies = []
+    with torch.enable_grad():
+        for _ in range(iters):
+            opt.zero_grad()
+            e = variational_energy(x * span[:, None, None], images, K, E, span, smooth_weight, sigma_color).sum()
+            energies.append(float(e.detach()))
+            e.backward()
+            opt.step()
+            with torch.no_grad():
+                x.copy_(torch.minimum(torch.maximum(x, lo), hi))
+        energies.append(float(variational_energy(x * span[:, None, None], images, K, E, span, smooth_weight,
+                                                 sigma_color).sum()))
+    return (x * span[:, None, None]).detach(), energies

@@ -49,26 +49,44 @@ class MVSNetOptions:
     reg_base: int = 8            # channels of the 3D U-Net's first level (MVSNet: 8)
     refine: bool = True          # depth-residual refinement network
     refine_channels: int = 16    # MVSNet: 32
+    refine_resolution: str = "full"   # "full": on the upsampled depth | "cost": at the cost volume's (MVSNet: 1/4)
     feature_scale: int = 4       # cost volume at 1/feature_scale resolution (MVSNet: 4; 1 = full, for the benchmark)
 
     def __post_init__(self) -> None:
         if self.num_depth < 2:
             raise ValueError(f"num_depth must be >= 2, got {self.num_depth}")
+        if self.refine_resolution not in ("full", "cost"):
+            raise ValueError(f"refine_resolution must be 'full' or 'cost', got {self.refine_resolution!r}")
         if self.feature_scale not in (1, 2, 4):
             raise ValueError(f"feature_scale must be 1, 2 or 4, got {self.feature_scale}")
 
 
+REFINEMENTS = ("none", "learned", "variational")
+
+
 @dataclass
 class RMVSNetOptions:
+    """R-MVSNet (Yao et al. 2019). The defaults are this project's variant (MVSNet features, no conv
+    before the GRUs, the cost not negated, a learned refinement, two-hot labels and a sub-hypothesis
+    expectation); `paper` below lists the options of the published network."""
+
     num_depth: int = 48
     feat_base: int = 8
     feat_out: int = 16
     gru_channels: list[int] = field(default_factory=lambda: [16, 4, 2])   # R-MVSNet: 16, 4, 2
-    refine: bool = True
+    features: str = "mvsnet"     # "mvsnet": MVSNet's 8-layer tower | "unet": the paper's 2D U-Net (UNetDS2GN)
+    pre_conv: bool = False       # a 2D conv (feat_out -> gru_channels[0]) before the stacked GRUs (paper: yes)
+    negate_cost: bool = False    # regularise -C, the paper's sign (a good match is a large input)
+    sampling: str = "depth"      # hypotheses uniform in "depth" | "inverse_depth" (paper, for deep scenes)
+    refine: str = "learned"      # "none" | "learned" (MVSNet's residual net) | "variational" (paper)
     refine_channels: int = 16
-    refine_weight: float = 1.0   # weight of the L1 loss on the refined depth beside cross-entropy
+    refine_weight: float = 1.0   # weight of the L1 loss on the learned refined depth beside cross-entropy
     subhypothesis_window: int = 1   # depth = expectation over the WTA hypothesis +- this many (0 = plain WTA)
     label: str = "two_hot"       # cross-entropy target: "nearest" hypothesis (R-MVSNet) | "two_hot" (sub-interval)
+    variational_iters: int = 20  # Adam steps of the variational refinement (at test time only)
+    variational_lr: float = 0.002          # in units of the depth range
+    variational_smooth: float = 1.0        # smoothness weight against the photometric (1 - ZNCC) term
+    variational_sigma: float = 0.1         # colour scale of the bilateral smoothness weights (images in [0,1])
 
     def __post_init__(self) -> None:
         if self.num_depth < 2:
@@ -79,12 +97,27 @@ class RMVSNetOptions:
             raise ValueError(f"subhypothesis_window must be >= 0, got {self.subhypothesis_window}")
         if not self.gru_channels:
             raise ValueError("gru_channels must list at least one GRU layer")
+        if self.features not in ("mvsnet", "unet"):
+            raise ValueError(f"features must be 'mvsnet' or 'unet', got {self.features!r}")
+        if self.sampling not in ("depth", "inverse_depth"):
+            raise ValueError(f"sampling must be 'depth' or 'inverse_depth', got {self.sampling!r}")
+        if self.refine not in REFINEMENTS:
+            raise ValueError(f"refine must be one of {REFINEMENTS}, got {self.refine!r}")
+        if self.variational_iters < 0 or self.variational_lr <= 0 or self.variational_sigma <= 0:
+            raise ValueError("need variational_iters >= 0, variational_lr > 0 and variational_sigma > 0")
+
+    @classmethod
+    def paper(cls, **overrides) -> "RMVSNetOptions":
+        """The published network's choices (sizes as given, or overridden)."""
+        return cls(**{"features": "unet", "pre_conv": True, "negate_cost": True, "refine": "variational",
+                      "subhypothesis_window": 0, "label": "nearest", **overrides})
 
 
 @dataclass
 class CasMVSNetOptions:
     """A cascade of cost volumes at 1/4, 1/2 and full resolution (CasMVSNet: 48, 32, 8 hypotheses
-    with interval ratios 4, 2, 1 of the finest interval (depth_max - depth_min) / num_depth)."""
+    with interval ratios 4, 2, 1 of the finest interval (depth_max - depth_min) / num_depth, i.e.
+    `num_depth: 192, hypotheses: [48, 32, 8], interval_ratios: [4, 2, 1]`; the defaults are smaller)."""
 
     num_depth: int = 48                                                   # finest-interval count over the range
     hypotheses: list[int] = field(default_factory=lambda: [16, 8, 4])     # per stage, coarse to fine
@@ -92,8 +125,13 @@ class CasMVSNetOptions:
     feat_base: int = 8
     reg_base: int = 8
     stage_weights: list[float] = field(default_factory=lambda: [0.5, 1.0, 2.0])
+    # each stage's L1 against the ground truth at "full" resolution (its depth upsampled) or at the
+    # "stage"'s own resolution (the GT nearest-sampled down to it: the paper)
+    loss_resolution: str = "full"
 
     def __post_init__(self) -> None:
+        if self.loss_resolution not in ("full", "stage"):
+            raise ValueError(f"loss_resolution must be 'full' or 'stage', got {self.loss_resolution!r}")
         n = len(self.hypotheses)
         if n < 1 or n > 3 or len(self.interval_ratios) != n or len(self.stage_weights) != n:
             raise ValueError(f"hypotheses, interval_ratios and stage_weights need the same length 1..3 "
