@@ -457,12 +457,13 @@ class UNetFeatures(nn.Module):
 
 def zncc_cost(a: torch.Tensor, b: torch.Tensor, valid: torch.Tensor, window: int = 3, eps: float = 1e-4) -> torch.Tensor:
     """1 - ZNCC of grey images a, b (B,1,H,W) over `window` x `window` patches -> (B,1,H,W) in [0, 2];
-    pixels where `valid` (B,1,H,W) is 0 cost 0 (the source does not see them)."""
+    pixels where `valid` (B,1,H,W) is 0 (the source does not see them) cost 1, what uncorrelated
+    patches cost, so pushing a pixel out of a source's view gains nothing."""
     pool = lambda t: F.avg_pool2d(t, window, 1, window // 2, count_include_pad=False)
     ma, mb = pool(a), pool(b)
     cov = pool(a * b) - ma * mb
     va, vb = (pool(a * a) - ma ** 2).clamp(min=0), (pool(b * b) - mb ** 2).clamp(min=0)
-    return (1 - cov / torch.sqrt((va + eps) * (vb + eps))) * valid
+    return (1 - cov / torch.sqrt((va + eps) * (vb + eps))) * valid + (1 - valid)
 
 
 def warp_source_image(src: torch.Tensor, K_ref: torch.Tensor, E_ref: torch.Tensor, K_src: torch.Tensor,
@@ -501,7 +502,7 @@ def variational_energy(depth: torch.Tensor, images: torch.Tensor, K: torch.Tenso
 
 def variational_refine(depth: torch.Tensor, images: torch.Tensor, K: torch.Tensor, E: torch.Tensor,
                        depth_min: torch.Tensor, depth_max: torch.Tensor, iters: int = 20, lr: float = 0.002,
-                       smooth_weight: float = 1.0, sigma_color: float = 0.1
+                       smooth_weight: float = 1000.0, sigma_color: float = 1.0
                        ) -> tuple[torch.Tensor, list[float]]:
     """R-MVSNet's variational refinement, simply: the depth map (B,H,W) itself optimised with Adam for
     `iters` steps on `variational_energy` (lr in units of the depth range), clamped to the sample's
@@ -521,6 +522,6 @@ def variational_refine(depth: torch.Tensor, images: torch.Tensor, K: torch.Tenso
             opt.step()
             with torch.no_grad():
                 x.copy_(torch.minimum(torch.maximum(x, lo), hi))
-        energies.append(float(variational_energy(x * span[:, None, None], images, K, E, span, smooth_weight,
+        energies.append(float(variational_energy(x.detach() * span[:, None, None], images, K, E, span, smooth_weight,
                                                  sigma_color).sum()))
     return (x * span[:, None, None]).detach(), energies

@@ -85,8 +85,11 @@ class RMVSNetOptions:
     label: str = "two_hot"       # cross-entropy target: "nearest" hypothesis (R-MVSNet) | "two_hot" (sub-interval)
     variational_iters: int = 20  # Adam steps of the variational refinement (at test time only)
     variational_lr: float = 0.002          # in units of the depth range
-    variational_smooth: float = 1.0        # smoothness weight against the photometric (1 - ZNCC) term
-    variational_sigma: float = 0.1         # colour scale of the bilateral smoothness weights (images in [0,1])
+    # smoothness weight against the photometric (1 - ZNCC) term, on squared depth steps in units of the
+    # depth range: per-pixel depths otherwise chase texture aliasing (measured on the test plane: 10 made
+    # the error worse, 1000 halved it)
+    variational_smooth: float = 1000.0
+    variational_sigma: float = 1.0         # colour scale of the bilateral weights (L1 over RGB in [0,1])
 
     def __post_init__(self) -> None:
         if self.num_depth < 2:
