@@ -242,6 +242,26 @@ mvs:
         refine_weight: 1.0
         subhypothesis_window: 1
         label: two_hot
+    # R-MVSNet as published (registry.RMVSNetOptions.paper): the 2D U-Net features, a 2D conv before the
+    # GRUs, the negated cost, one-hot cross-entropy, plain winner-take-all, variational refinement at test
+    # time; hypotheses uniform in depth as the paper on DTU. Same steps as the variant above.
+    rmvsnet_paper:
+      model: rmvsnet
+      train: {steps: 300, batch_size: 2, lr: 0.001, lr_schedule: cosine, grad_clip: 1.0, checkpoint_every: 100, val_every: 150,
+        log_every: 10, seed: 0, threads: 0}
+      options:
+        num_depth: 48
+        feat_base: 8
+        feat_out: 16
+        gru_channels: [16, 4, 2]
+        features: unet
+        pre_conv: true
+        negate_cost: true
+        sampling: depth
+        refine: variational
+        subhypothesis_window: 0
+        label: nearest
+        variational_iters: 20
     casmvsnet:
       model: casmvsnet
       train: {steps: 500, batch_size: 2, lr: 0.001, lr_schedule: cosine, grad_clip: 1.0, checkpoint_every: 100, val_every: 250,
@@ -480,6 +500,9 @@ profiles:
             feat_out: 8
             gru_channels: [8, 4, 2]
             refine_channels: 8
+        rmvsnet_paper:
+          train: {steps: 4, batch_size: 1, checkpoint_every: 2, val_every: 4, log_every: 1}
+          options: {num_depth: 16, feat_base: 4, feat_out: 8, gru_channels: [8, 4, 2], variational_iters: 3}
         casmvsnet:
           train: {steps: 4, batch_size: 1, checkpoint_every: 2, val_every: 4, log_every: 1}
           options:
@@ -636,6 +659,10 @@ profiles:
             feat_out: 32
             gru_channels: [16, 4, 2]
             refine_channels: 32
+        rmvsnet_paper:
+          device: auto      # CUDA when torch sees one (the large profile is for a GPU box)
+          train: {steps: 20000, batch_size: 4, checkpoint_every: 1000, val_every: 1000, log_every: 50, threads: 0}
+          options: {num_depth: 192, feat_base: 8, feat_out: 32, gru_channels: [16, 4, 2]}
         casmvsnet:
           device: auto      # CUDA when torch sees one (the large profile is for a GPU box)
           train: {steps: 20000, batch_size: 4, checkpoint_every: 1000, val_every: 1000, log_every: 50, threads: 0}

@@ -461,7 +461,13 @@ def test_repo_params_parse(profile):
 
     models = resolve(load_raw(REPO_ROOT / "params.yaml"), profile)["mvs"]["models"]
     runs = {k: from_dict(ModelRunConfig, v, f"mvs.models.{k}") for k, v in models.items() if k != "plane_sweep"}
-    assert set(runs) == {"mvsnet", "rmvsnet", "casmvsnet"} and all(r.learned for r in runs.values())
+    assert set(runs) == {"mvsnet", "rmvsnet", "rmvsnet_paper", "casmvsnet"} and all(r.learned for r in runs.values())
+    # the paper-faithful R-MVSNet: the published options, the variant's budget
+    paper, variant = runs["rmvsnet_paper"], runs["rmvsnet"]
+    assert paper.model == "rmvsnet" and paper.train.steps == variant.train.steps
+    o = paper.options
+    assert (o.features, o.pre_conv, o.negate_cost, o.refine, o.label, o.subhypothesis_window) == (
+        "unet", True, True, "variational", "nearest", 0)
 
 
 def test_cascade_confidence_is_informative():

@@ -185,3 +185,36 @@ def test_mvsnet_refinement_at_the_cost_resolution():
 def test_bad_paper_options_raise(cls, kw, match):
     with pytest.raises(ValueError, match=match):
         cls(**kw)
+
+
+def test_report_lists_the_departures_each_run_keeps():
+    import dataclasses
+
+    from reconbench.families.mvs import report as R
+
+    opts = lambda o: dataclasses.asdict(o)
+    metrics = {"rmvsnet": {"model": "rmvsnet", "options": opts(RMVSNetOptions())},
+               "rmvsnet_paper": {"model": "rmvsnet", "options": opts(RMVSNetOptions.paper(feat_out=32))},
+               "casmvsnet": {"model": "casmvsnet", "options": opts(CasMVSNetOptions(
+                   num_depth=192, hypotheses=[48, 32, 8], interval_ratios=[4.0, 2.0, 1.0], loss_resolution="stage"))},
+               "mvsnet": {"model": "mvsnet", "options": opts(MVSNetOptions())}}
+    lines = {ln.split(" (")[0][2:]: ln for ln in R.departures(metrics) if ln.startswith("- ") and "(" in ln[:40]}
+    variant, paper = lines["rmvsnet"], lines[r"rmvsnet\_paper"]          # run names are markdown-escaped
+    for text in ("U-Net", "no 2D conv", "not negated", "two-hot", "sub-hypothesis", "refinement learned"):
+        assert text in variant and text not in paper, text
+    assert "variational refinement simplified" in paper and "D = 48" in paper
+    assert "casmvsnet" not in lines            # at the paper's hypotheses with per-stage losses: nothing left
+    assert "at 1/4" in lines["mvsnet"] and "D = 48" in lines["mvsnet"]
+
+
+def test_claims_compare_the_first_run_of_a_model():
+    from reconbench.families.mvs import report as R
+
+    metrics = {"plane_sweep": {"model": "plane_sweep", "overall": 0.004},
+               "mvsnet": {"model": "mvsnet", "overall": 0.0039, "peak_mem_mb": 300.0},
+               "rmvsnet": {"model": "rmvsnet", "overall": 0.005, "peak_mem_mb": 200.0},
+               "rmvsnet_paper": {"model": "rmvsnet", "overall": 0.0035, "peak_mem_mb": 400.0}}
+    text = "\n".join(R.claims(metrics))
+    assert r"rmvsnet\_paper beats the plane-sweep baseline in overall error: **holds**" in text
+    assert "rmvsnet beats the plane-sweep baseline in overall error: **does not hold**" in text
+    assert "R-MVSNet uses less peak memory (MB) than MVSNet: **holds** (200.000 vs 300.000)" in text

@@ -234,7 +234,7 @@ def evaluate_all(cfg: MVSConfig, ctx, progress: bool = True, bench: bool = True)
     predictions: dict[str, dict[str, tuple[np.ndarray, np.ndarray]]] = {}
     for run_name, run in tqdm(list(cfg.models.items()), desc="evaluate mvs runs", disable=not progress):
         model = model_for_eval(run, Path(ctx.models) / run_name)
-        res: dict = {"model": run.model, "scenes": {}}
+        res: dict = {"model": run.model, "options": dataclasses.asdict(run.options), "scenes": {}}
         predictions[run_name] = {}
         for split, arrays in loaded.items():
             kind = splits[split]["kind"]

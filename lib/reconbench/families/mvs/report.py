@@ -41,14 +41,15 @@ def published_rows(root: Path) -> list[list]:
 
 def claims(metrics: dict) -> list[str]:
     """The issue's claims, checked on these metrics; each line says holds / does not hold, with numbers."""
-    by_model = {m["model"]: (run, m) for run, m in metrics.items()}
+    by_model: dict[str, tuple[str, dict]] = {}
+    for run, m in metrics.items():          # the first run of a model stands for it in the comparisons
+        by_model.setdefault(m["model"], (run, m))
     out = []
     base = by_model.get("plane_sweep")
     if base:
         b = base[1].get("overall")
-        for name in LEARNED:
-            if name in by_model:
-                run, m = by_model[name]
+        for run, m in metrics.items():
+            if m.get("model") in LEARNED:
                 o = m.get("overall")
                 ok = o is not None and b is not None and o < b
                 out.append(f"- {esc(run)} beats the plane-sweep baseline in overall error: **{'holds' if ok else 'does not hold'}** "
@@ -86,6 +87,56 @@ def claims(metrics: dict) -> list[str]:
                 out.append(f"- At equal final resolution (MVSNet with its cost volume at full resolution, as "
                            f"CasMVSNet's last stage; same D, benchmark only): CasMVSNet uses less {text}: "
                            f"**{'holds' if x < y else 'does not hold'}** ({_f(x, 1, 3)} vs {_f(y, 1, 3)}).")
+    return out
+
+
+def departures(metrics: dict) -> list[str]:
+    """Every remaining departure from the papers, per run, from its options (as evaluated) and the shared
+    setting. A run's line names only what its options still change."""
+    out = ["- All models: trained on procedural tabletops at the profile's `mvs.data` size (default 96 x 128 px, 2 "
+           "source views; papers: DTU at 640 x 512, 2-4 source views), a few hundred to 2,500 steps of Adam with a cosine schedule on the CPU "
+           "(papers: ~100k steps, RMSProp / Adam on GPUs); group norm instead of batch norm; our depth-"
+           "consistency fusion (fusion.py) instead of fusibile / the authors' filters.",
+           "- 3D U-Nets (MVSNet, CasMVSNet): the decoder upsamples trilinearly and convolves instead of "
+           "transposed 3D convolutions."]
+    for run, m in metrics.items():
+        o, model = m.get("options") or {}, m.get("model")
+        d: list[str] = []
+        if model == "mvsnet":
+            if o.get("feat_out") != 32 or o.get("refine_channels") != 32:
+                d.append(f"feature / refinement channels {o.get('feat_out')} / {o.get('refine_channels')} (paper 32 / 32)")
+            if o.get("num_depth") != 192:
+                d.append(f"D = {o.get('num_depth')} (paper 192)")
+            if o.get("refine") and o.get("refine_resolution") == "full":
+                d.append("refinement on the upsampled full-resolution depth (paper: at 1/4)")
+        elif model == "rmvsnet":
+            if o.get("features") != "unet":
+                d.append("MVSNet's feature tower (paper: a 2D U-Net)")
+            if not o.get("pre_conv"):
+                d.append("no 2D conv before the GRUs")
+            if not o.get("negate_cost"):
+                d.append("the cost not negated")
+            if o.get("label") != "nearest":
+                d.append("two-hot cross-entropy target (paper: one-hot)")
+            if o.get("subhypothesis_window"):
+                d.append(f"sub-hypothesis expectation over +-{o.get('subhypothesis_window')} (paper: plain WTA)")
+            if o.get("refine") != "variational":
+                d.append(f"refinement {o.get('refine')} (paper: variational)")
+            else:
+                d.append(f"variational refinement simplified: {o.get('variational_iters')} Adam steps on the "
+                         f"full-resolution depth map, 3x3 ZNCC to each source + bilateral smoothness")
+            if o.get("feat_out") != 32:
+                d.append(f"{o.get('feat_out')} feature channels (paper 32)")
+            d.append(f"D = {o.get('num_depth')}, hypotheses uniform in {o.get('sampling', 'depth').replace('_', ' ')} "
+                     f"(paper: D = 256 on DTU, inverse depth on deep scenes)")
+        elif model == "casmvsnet":
+            if (o.get("hypotheses"), o.get("interval_ratios")) != ([48, 32, 8], [4.0, 2.0, 1.0]):
+                d.append(f"hypotheses {o.get('hypotheses')} at interval ratios {o.get('interval_ratios')} "
+                         f"(paper 48/32/8 at 4/2/1)")
+            if o.get("loss_resolution") != "stage":
+                d.append("stage losses on depths upsampled to full resolution (paper: at each stage's resolution)")
+        if d:
+            out.append(f"- {esc(run)} ({esc(model)}): " + "; ".join(d) + ".")
     return out
 
 
@@ -265,6 +316,7 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
     c = claims(metrics)
     if c:
         lines += ["", "### Claims tested on our runs", "", *c]
+    lines += ["", "### Departures from the papers", "", *departures(metrics)]
     # depth-map metrics
     thr = sorted({k for m in metrics.values() for k in m if k.startswith("within_")}, key=lambda k: float(k[7:-2]))
     lines += ["", "### Depth maps (synthetic test views)", ""]
