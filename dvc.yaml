@@ -273,6 +273,7 @@ stages:
       - lib/reconbench/render
       - ../shared/reference/published.yaml       # the seeds' published numbers (labelled reference rows)
       - benchmarks/results/mvs_steps            # the measured training-budget curves (benchmarks/bench_mvs_steps.py)
+      - benchmarks/results/mvs_memory_d         # memory against D (benchmarks/bench_mvs_memory_d.py)
       - data/scenes                             # the Scenes table
       - data/poses
       - reports/metrics/poses.json

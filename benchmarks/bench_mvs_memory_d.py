@@ -11,10 +11,12 @@ options otherwise, R-MVSNet with its default learned refinement); CasMVSNet span
 range at the same finest interval (`num_depth = D`) with hypotheses [D/4, D/8, D/16] (at least 2)
 at interval ratios 4/2/1, the paper's proportions for the first stage (48 at ratio 4 for D = 192).
 
-    .venv/bin/python benchmarks/bench_mvs_memory_d.py                        # 96x128, V=3, D 16..128
-    .venv/bin/python benchmarks/bench_mvs_memory_d.py --depths 32,64,128,256 --height 192 --width 256
+    .venv/bin/python benchmarks/bench_mvs_memory_d.py --json benchmarks/results/mvs_memory_d/96x128.json
+    .venv/bin/python benchmarks/bench_mvs_memory_d.py --depths 32,64,128,256 --height 192 --width 256 \
+        --json benchmarks/results/mvs_memory_d/192x256.json
 
-Prints a Markdown table; --json PATH also writes the raw results.
+Prints a Markdown table; --json PATH also writes the raw results (the report's MVS section reads
+benchmarks/results/mvs_memory_d/*.json).
 """
 
 from __future__ import annotations

@@ -218,3 +218,19 @@ def test_claims_compare_the_first_run_of_a_model():
     assert r"rmvsnet\_paper beats the plane-sweep baseline in overall error: **holds**" in text
     assert "rmvsnet beats the plane-sweep baseline in overall error: **does not hold**" in text
     assert "R-MVSNet uses less peak memory (MB) than MVSNet: **holds** (200.000 vs 300.000)" in text
+
+
+def test_report_reads_the_memory_against_d_results(tmp_path):
+    import json
+
+    from reconbench.families.mvs import report as R
+
+    rows = [{"model": m, "D": d, "forward_mem_mb": mb} for m, d, mb in
+            [("mvsnet", 32, 50.0), ("mvsnet", 256, 250.0), ("rmvsnet", 32, 40.0), ("rmvsnet", 256, 42.0)]]
+    (tmp_path / R.MEMORY_D).mkdir(parents=True)
+    (tmp_path / R.MEMORY_D / "192x256.json").write_text(json.dumps({"height": 192, "width": 256, "views": 3,
+                                                                    "threads": 1, "rows": rows}))
+    text = "\n".join(R.memory_d_lines(tmp_path))
+    assert "| mvsnet | 50.0 | 250.0 | x5.00 |" in text and "| rmvsnet | 40.0 | 42.0 | x1.05 |" in text
+    assert "**holds** (x1.05 vs x5.00)" in text
+    assert R.memory_d_lines(tmp_path / "nothing") == []

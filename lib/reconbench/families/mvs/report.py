@@ -17,6 +17,7 @@ log = logging.getLogger("reconbench.mvs.report")
 PUBLISHED = "mvs_dtu_tanks"
 LEARNED = ("mvsnet", "rmvsnet", "casmvsnet")
 CURVES = Path("benchmarks") / "results" / "mvs_steps"   # written by benchmarks/bench_mvs_steps.py
+MEMORY_D = Path("benchmarks") / "results" / "mvs_memory_d"   # written by benchmarks/bench_mvs_memory_d.py
 
 
 def _f(x: Any, scale: float = 1.0, nd: int = 2) -> str:
@@ -197,6 +198,36 @@ def load_curves(root: Path) -> dict[str, dict]:
     return out
 
 
+def memory_d_lines(root: Path) -> list[str]:
+    """Seed 002's claim "recurrent regularisation scales better with D", from the memory-vs-D benchmark
+    results (one table per measured resolution and a verdict line each); [] if none was measured."""
+    out = []
+    for p in sorted((Path(root) / MEMORY_D).glob("*.json")):
+        try:
+            rec = json.loads(p.read_text())
+            rows = rec["rows"]
+        except (OSError, ValueError, KeyError) as e:
+            log.warning("%s: unreadable memory-vs-D result (%s); rerun benchmarks/bench_mvs_memory_d.py", p, e)
+            continue
+        depths = sorted({r["D"] for r in rows})
+        models = list(dict.fromkeys(r["model"] for r in rows))
+        mem = {(r["model"], r["D"]): r["forward_mem_mb"] for r in rows}
+        out += ["", f"{rec['height']} x {rec['width']} px, V = {rec['views']}, {rec['threads']} thread(s): memory the "
+                    "forward pass adds (MB) against D", ""]
+        out += md_table(["Model", *(f"D = {d}" for d in depths), "growth"],
+                        [[m, *(_f(mem.get((m, d)), 1, 1) for d in depths),
+                          f"x{mem[(m, depths[-1])] / mem[(m, depths[0])]:.2f}"
+                          if mem.get((m, depths[0])) and mem.get((m, depths[-1])) is not None else "n/a"]
+                         for m in models])
+        g = {m: mem[(m, depths[-1])] / mem[(m, depths[0])] for m in ("mvsnet", "rmvsnet")
+             if mem.get((m, depths[0])) and mem.get((m, depths[-1])) is not None}
+        if len(g) == 2:
+            out += ["", f"- R-MVSNet's memory grows less with D than MVSNet's (D = {depths[0]} -> {depths[-1]}): "
+                        f"**{'holds' if g['rmvsnet'] < g['mvsnet'] else 'does not hold'}** "
+                        f"(x{g['rmvsnet']:.2f} vs x{g['mvsnet']:.2f})."]
+    return out
+
+
 def current_curve_hashes(root: Path) -> dict[str, str]:
     """curve_config_hash of every learned run in the params' active profile ({} if params do not parse)."""
     from reconbench.config import section as load_section
@@ -363,6 +394,12 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
                   f"with this section's fusion and metrics ({how}).", "",
                   *budget_lines(curves, metrics, current_curve_hashes(Path(ctx.root))), "",
                   f"![training budget]({rel}/budget_curves.png)"]
+    mem_d = memory_d_lines(Path(ctx.root))
+    if mem_d:
+        lines += ["", "### Memory against the number of hypotheses D", "",
+                  "Measured once by `benchmarks/bench_mvs_memory_d.py` (a fresh process per model and D, freshly "
+                  "initialised weights; CasMVSNet at the same finest interval with [D/4, D/8, D/16] hypotheses at "
+                  "ratios 4/2/1).", *mem_d]
     depth_figs = [p.name for p in figs if p.name.startswith("depth_")]
     if depth_figs:
         lines += ["", "### Depth maps", "", "Reference image, ground-truth depth, predicted depth, absolute error "
