@@ -261,7 +261,7 @@ mvs:
         refine: variational
         subhypothesis_window: 0
         label: nearest
-        variational_iters: 20
+        variational_iters: 10
     casmvsnet:
       model: casmvsnet
       train: {steps: 500, batch_size: 2, lr: 0.001, lr_schedule: cosine, grad_clip: 1.0, checkpoint_every: 100, val_every: 250,

@@ -501,7 +501,7 @@ def variational_energy(depth: torch.Tensor, images: torch.Tensor, K: torch.Tenso
 
 
 def variational_refine(depth: torch.Tensor, images: torch.Tensor, K: torch.Tensor, E: torch.Tensor,
-                       depth_min: torch.Tensor, depth_max: torch.Tensor, iters: int = 20, lr: float = 0.002,
+                       depth_min: torch.Tensor, depth_max: torch.Tensor, iters: int = 10, lr: float = 0.001,
                        smooth_weight: float = 1000.0, sigma_color: float = 1.0
                        ) -> tuple[torch.Tensor, list[float]]:
     """R-MVSNet's variational refinement, simply: the depth map (B,H,W) itself optimised with Adam for

@@ -83,8 +83,11 @@ class RMVSNetOptions:
     refine_weight: float = 1.0   # weight of the L1 loss on the learned refined depth beside cross-entropy
     subhypothesis_window: int = 1   # depth = expectation over the WTA hypothesis +- this many (0 = plain WTA)
     label: str = "two_hot"       # cross-entropy target: "nearest" hypothesis (R-MVSNet) | "two_hot" (sub-interval)
-    variational_iters: int = 20  # Adam steps of the variational refinement (at test time only)
-    variational_lr: float = 0.002          # in units of the depth range
+    # Adam steps of the variational refinement (at test time only) and their size in units of the depth
+    # range: benchmarks/bench_mvs_variational.py measured WTA-quantised toy depth 3.12 mm -> 1.23 mm MAE at
+    # 10 steps of 0.001, and a drift back past the start by 50 (the energy's minimum is not the truth)
+    variational_iters: int = 10
+    variational_lr: float = 0.001
     # smoothness weight against the photometric (1 - ZNCC) term, on squared depth steps in units of the
     # depth range: per-pixel depths otherwise chase texture aliasing (measured on the test plane: 10 made
     # the error worse, 1000 halved it)
