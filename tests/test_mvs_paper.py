@@ -121,6 +121,11 @@ def test_rmvsnet_paper_refines_at_test_time_only():
         out_eval = model(*tensors(s))
     assert out_eval["depth"] is not out_eval["depth_init"]
     assert not torch.allclose(out_eval["depth"], out_eval["depth_init"])
+    # the variational depth is not trained: the loss stays the cross-entropy (a learned refinement adds its L1)
+    loss_eval, m_eval = L.loss_for("rmvsnet", model.opt)(out_eval, batch)
+    assert float(loss_eval) == pytest.approx(m_eval["ce"], rel=1e-6)
+    learned = {**out_eval, "depth_learned": out_eval["depth_init"] + 0.01}
+    assert float(L.rmvsnet_loss(learned, batch, 1.0, "nearest")[0]) > m_eval["ce"] + 1e-3
 
 
 def test_cascade_stage_losses_at_each_stage_resolution():

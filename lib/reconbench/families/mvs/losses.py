@@ -110,7 +110,8 @@ def rmvsnet_loss(out: dict[str, torch.Tensor], batch: Batch, refine_weight: floa
     ce = torch.where(valid, ce, torch.zeros_like(ce)).sum() / valid.sum().clamp(min=1)
     mask = valid_mask(batch["depth_gt"], batch["depth_min"], batch["depth_max"])
     loss = ce
-    if out["depth"] is not out["depth_init"] and refine_weight > 0:
+    # only a learned refinement has a loss: the variational one (test time, no weights) is not trained
+    if "depth_learned" in out and refine_weight > 0:
         # the refined depth is in scene units; divide by the range so both terms are O(1)
         span = (batch["depth_max"] - batch["depth_min"]).mean()
         loss = loss + refine_weight * masked_l1(out["depth"], batch["depth_gt"], mask) / span

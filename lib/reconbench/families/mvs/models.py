@@ -133,7 +133,7 @@ class RMVSNet(_Padded):
                "confidence": M.upsample(conf_lo, H, W).clamp(0, 1)}
         if self.refiner is not None:
             # WTA is not differentiable: the refinement learns from its own L1 loss on a detached input
-            out["depth"] = self.refiner(images[:, 0], depth0.detach(), depth_min, depth_max)
+            out["depth"] = out["depth_learned"] = self.refiner(images[:, 0], depth0.detach(), depth_min, depth_max)
         elif self.opt.refine == "variational" and not self.training and self.opt.variational_iters > 0:
             # the paper refines at test time; training sees the cross-entropy only
             o = self.opt
