@@ -239,3 +239,20 @@ def test_report_reads_the_memory_against_d_results(tmp_path):
     assert "| mvsnet | 50.0 | 250.0 | x5.00 |" in text and "| rmvsnet | 40.0 | 42.0 | x1.05 |" in text
     assert "**holds** (x1.05 vs x5.00)" in text
     assert R.memory_d_lines(tmp_path / "nothing") == []
+
+
+def test_rmvsnet_paper_prediction_does_not_depend_on_batch():
+    """The variational refinement optimises each sample's depth map on its own energy (Adam is per
+    element), so batching samples together changes nothing."""
+    from reconbench.families.base import build_model
+    from reconbench.families.mvs.models import predict
+    from reconbench.families.mvs.registry import ModelRunConfig
+
+    s = toy_samples(3, V=3, H=32, W=32, seed=13)
+    run = ModelRunConfig(model="rmvsnet", options={**TINY_R, "features": "unet", "pre_conv": True, "negate_cost": True,
+                                                   "refine": "variational", "label": "nearest",
+                                                   "subhypothesis_window": 0, "variational_iters": 4})
+    model = build_model(run, None)
+    d1, c1 = predict(model, s, batch_size=1)
+    d3, c3 = predict(model, s, batch_size=3)
+    assert np.allclose(d1, d3, atol=1e-4) and np.allclose(c1, c3, atol=1e-5)
