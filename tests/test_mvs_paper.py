@@ -146,7 +146,7 @@ def test_cascade_stage_losses_at_each_stage_resolution():
     ok = torch.isfinite(gt) & (gt >= batch["depth_min"][:, None, None]) & (gt <= batch["depth_max"][:, None, None])
     want = float((d - torch.nan_to_num(gt)).abs()[ok].mean())
     assert parts["l1_stage1"] == pytest.approx(want, rel=1e-5)
-    assert float(loss) == pytest.approx(0.5 * parts["l1_stage1"] + parts["l1_stage2"] + 2 * parts["l1_stage3"],
+    assert float(loss.detach()) == pytest.approx(0.5 * parts["l1_stage1"] + parts["l1_stage2"] + 2 * parts["l1_stage3"],
                                         rel=1e-5)
     loss.backward()
     full = L.casmvsnet_loss(out, batch, (0.5, 1.0, 2.0), "full")[1]
