@@ -176,7 +176,8 @@ def test_mvsnet_refinement_at_the_cost_resolution():
     assert torch.allclose(out["depth"], out["depth_init"], atol=1e-6)
     batch = {k: torch.as_tensor(s[k]) for k in ("depth_gt", "depth_min", "depth_max")}
     loss, m = L.mvsnet_loss(out, batch)
-    assert float(loss) == pytest.approx(m["l1_init"] + float(L.stage_l1(out["depth_refined_lo"], batch)), rel=1e-5)
+    assert float(loss.detach()) == pytest.approx(m["l1_init"] + float(L.stage_l1(out["depth_refined_lo"], batch).detach()),
+                                                 rel=1e-5)
 
 
 @pytest.mark.parametrize("cls,kw,match", [
