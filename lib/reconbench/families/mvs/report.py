@@ -17,6 +17,7 @@ log = logging.getLogger("reconbench.mvs.report")
 PUBLISHED = "mvs_dtu_tanks"
 LEARNED = ("mvsnet", "rmvsnet", "casmvsnet")
 CURVES = Path("benchmarks") / "results" / "mvs_steps"   # written by benchmarks/bench_mvs_steps.py
+MEMORY_D = Path("benchmarks") / "results" / "mvs_memory_d"   # written by benchmarks/bench_mvs_memory_d.py
 
 
 def _f(x: Any, scale: float = 1.0, nd: int = 2) -> str:
@@ -41,14 +42,15 @@ def published_rows(root: Path) -> list[list]:
 
 def claims(metrics: dict) -> list[str]:
     """The issue's claims, checked on these metrics; each line says holds / does not hold, with numbers."""
-    by_model = {m["model"]: (run, m) for run, m in metrics.items()}
+    by_model: dict[str, tuple[str, dict]] = {}
+    for run, m in metrics.items():          # the first run of a model stands for it in the comparisons
+        by_model.setdefault(m["model"], (run, m))
     out = []
     base = by_model.get("plane_sweep")
     if base:
         b = base[1].get("overall")
-        for name in LEARNED:
-            if name in by_model:
-                run, m = by_model[name]
+        for run, m in metrics.items():
+            if m.get("model") in LEARNED:
                 o = m.get("overall")
                 ok = o is not None and b is not None and o < b
                 out.append(f"- {esc(run)} beats the plane-sweep baseline in overall error: **{'holds' if ok else 'does not hold'}** "
@@ -86,6 +88,56 @@ def claims(metrics: dict) -> list[str]:
                 out.append(f"- At equal final resolution (MVSNet with its cost volume at full resolution, as "
                            f"CasMVSNet's last stage; same D, benchmark only): CasMVSNet uses less {text}: "
                            f"**{'holds' if x < y else 'does not hold'}** ({_f(x, 1, 3)} vs {_f(y, 1, 3)}).")
+    return out
+
+
+def departures(metrics: dict) -> list[str]:
+    """Every remaining departure from the papers, per run, from its options (as evaluated) and the shared
+    setting. A run's line names only what its options still change."""
+    out = ["- All models: trained on procedural tabletops at the profile's `mvs.data` size (default 96 x 128 px, 2 "
+           "source views; papers: DTU at 640 x 512, 2-4 source views), a few hundred to 2,500 steps of Adam with a cosine schedule on the CPU "
+           "(papers: ~100k steps, RMSProp / Adam on GPUs); group norm instead of batch norm; our depth-"
+           "consistency fusion (fusion.py) instead of fusibile / the authors' filters.",
+           "- 3D U-Nets (MVSNet, CasMVSNet): the decoder upsamples trilinearly and convolves instead of "
+           "transposed 3D convolutions."]
+    for run, m in metrics.items():
+        o, model = m.get("options") or {}, m.get("model")
+        d: list[str] = []
+        if model == "mvsnet":
+            if o.get("feat_out") != 32 or o.get("refine_channels") != 32:
+                d.append(f"feature / refinement channels {o.get('feat_out')} / {o.get('refine_channels')} (paper 32 / 32)")
+            if o.get("num_depth") != 192:
+                d.append(f"D = {o.get('num_depth')} (paper 192)")
+            if o.get("refine") and o.get("refine_resolution") == "full":
+                d.append("refinement on the upsampled full-resolution depth (paper: at 1/4)")
+        elif model == "rmvsnet":
+            if o.get("features") != "unet":
+                d.append("MVSNet's feature tower (paper: a 2D U-Net)")
+            if not o.get("pre_conv"):
+                d.append("no 2D conv before the GRUs")
+            if not o.get("negate_cost"):
+                d.append("the cost not negated")
+            if o.get("label") != "nearest":
+                d.append("two-hot cross-entropy target (paper: one-hot)")
+            if o.get("subhypothesis_window"):
+                d.append(f"sub-hypothesis expectation over +-{o.get('subhypothesis_window')} (paper: plain WTA)")
+            if o.get("refine") != "variational":
+                d.append(f"refinement {o.get('refine')} (paper: variational)")
+            else:
+                d.append(f"variational refinement simplified: {o.get('variational_iters')} Adam steps on the "
+                         f"full-resolution depth map, 3x3 ZNCC to each source + bilateral smoothness")
+            if o.get("feat_out") != 32:
+                d.append(f"{o.get('feat_out')} feature channels (paper 32)")
+            d.append(f"D = {o.get('num_depth')}, hypotheses uniform in {o.get('sampling', 'depth').replace('_', ' ')} "
+                     f"(paper: D = 256 on DTU, inverse depth on deep scenes)")
+        elif model == "casmvsnet":
+            if (o.get("hypotheses"), o.get("interval_ratios")) != ([48, 32, 8], [4.0, 2.0, 1.0]):
+                d.append(f"hypotheses {o.get('hypotheses')} at interval ratios {o.get('interval_ratios')} "
+                         f"(paper 48/32/8 at 4/2/1)")
+            if o.get("loss_resolution") != "stage":
+                d.append("stage losses on depths upsampled to full resolution (paper: at each stage's resolution)")
+        if d:
+            out.append(f"- {esc(run)} ({esc(model)}): " + "; ".join(d) + ".")
     return out
 
 
@@ -143,6 +195,36 @@ def load_curves(root: Path) -> dict[str, dict]:
             out[rec["run"]] = rec
         except (OSError, ValueError, KeyError) as e:
             log.warning("%s: unreadable training-budget curve (%s); rerun benchmarks/bench_mvs_steps.py", p, e)
+    return out
+
+
+def memory_d_lines(root: Path) -> list[str]:
+    """Seed 002's claim "recurrent regularisation scales better with D", from the memory-vs-D benchmark
+    results (one table per measured resolution and a verdict line each); [] if none was measured."""
+    out = []
+    for p in sorted((Path(root) / MEMORY_D).glob("*.json")):
+        try:
+            rec = json.loads(p.read_text())
+            rows = rec["rows"]
+        except (OSError, ValueError, KeyError) as e:
+            log.warning("%s: unreadable memory-vs-D result (%s); rerun benchmarks/bench_mvs_memory_d.py", p, e)
+            continue
+        depths = sorted({r["D"] for r in rows})
+        models = list(dict.fromkeys(r["model"] for r in rows))
+        mem = {(r["model"], r["D"]): r["forward_mem_mb"] for r in rows}
+        out += ["", f"{rec['height']} x {rec['width']} px, V = {rec['views']}, {rec['threads']} thread(s): memory the "
+                    "forward pass adds (MB) against D", ""]
+        out += md_table(["Model", *(f"D = {d}" for d in depths), "growth"],
+                        [[m, *(_f(mem.get((m, d)), 1, 1) for d in depths),
+                          f"x{mem[(m, depths[-1])] / mem[(m, depths[0])]:.2f}"
+                          if mem.get((m, depths[0])) and mem.get((m, depths[-1])) is not None else "n/a"]
+                         for m in models])
+        g = {m: mem[(m, depths[-1])] / mem[(m, depths[0])] for m in ("mvsnet", "rmvsnet")
+             if mem.get((m, depths[0])) and mem.get((m, depths[-1])) is not None}
+        if len(g) == 2:
+            out += ["", f"- R-MVSNet's memory grows less with D than MVSNet's (D = {depths[0]} -> {depths[-1]}): "
+                        f"**{'holds' if g['rmvsnet'] < g['mvsnet'] else 'does not hold'}** "
+                        f"(x{g['rmvsnet']:.2f} vs x{g['mvsnet']:.2f})."]
     return out
 
 
@@ -241,8 +323,8 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
     runs = sorted(metrics, key=lambda r: (order.get(metrics[r].get("model"), 99), r))  # baseline first
     lines = ["## Multi-view stereo (seed 002)", "",
              "Synthetic tabletop test scenes (scene units metres; numbers in mm). Accuracy / completeness / overall "
-             "as DTU computes them (both clouds thinned to a common spacing, distances beyond the outlier cut "
-             "excluded) against ground-truth mesh points seen by at least one view; F-score at the eval tau. "
+             "by DTU's procedure (jzhangbs/DTUeval-python: the fused cloud thinned greedily by radius, the "
+             "ground truth as is, distances at or beyond the outlier cut excluded) against ground-truth mesh points seen by at least one view; F-score at the eval tau. "
              "Peak memory is the benchmark process's resident-set high-water mark on the CPU (not GPU memory); "
              "run time is seconds per depth map on the CPU at the benchmark resolution. Published rows are DTU "
              "numbers on GPUs from the seed's Table 1: context, not comparable values. Steps: each learned run's "
@@ -265,6 +347,7 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
     c = claims(metrics)
     if c:
         lines += ["", "### Claims tested on our runs", "", *c]
+    lines += ["", "### Departures from the papers", "", *departures(metrics)]
     # depth-map metrics
     thr = sorted({k for m in metrics.values() for k in m if k.startswith("within_")}, key=lambda k: float(k[7:-2]))
     lines += ["", "### Depth maps (synthetic test views)", ""]
@@ -282,7 +365,7 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
         lines += ["", "### Real scenes (ground-truth cameras; no ground-truth geometry)", "",
                   "Against points triangulated from the ground-truth cameras (SIFT matches, DLT, reprojection error "
                   "< 1 px): acc = fused -> triangulated, comp = triangulated -> fused, F-score at 2 pixel footprints; "
-                  "spacing 1 and outlier cut 10 pixel footprints of the scene.", ""]
+                  "thinning radius 1 and outlier cut 10 pixel footprints of the scene.", ""]
         lines += md_table(["Method", "steps", "scene", "acc (mm)", "comp (mm)", "F-score", "fused points",
                            "footprint (mm/px)"],
                           [[r, steps.get(r, "-"), sc, _f(v.get("acc"), 1000), _f(v.get("comp"), 1000),
@@ -311,6 +394,12 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
                   f"with this section's fusion and metrics ({how}).", "",
                   *budget_lines(curves, metrics, current_curve_hashes(Path(ctx.root))), "",
                   f"![training budget]({rel}/budget_curves.png)"]
+    mem_d = memory_d_lines(Path(ctx.root))
+    if mem_d:
+        lines += ["", "### Memory against the number of hypotheses D", "",
+                  "Measured once by `benchmarks/bench_mvs_memory_d.py` (a fresh process per model and D, freshly "
+                  "initialised weights; CasMVSNet at the same finest interval with [D/4, D/8, D/16] hypotheses at "
+                  "ratios 4/2/1).", *mem_d]
     depth_figs = [p.name for p in figs if p.name.startswith("depth_")]
     if depth_figs:
         lines += ["", "### Depth maps", "", "Reference image, ground-truth depth, predicted depth, absolute error "
