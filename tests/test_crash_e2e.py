@@ -27,12 +27,18 @@ def start_repro(root: Path) -> subprocess.Popen:
 def stage_processes(repro: subprocess.Popen, script_args: str) -> list[psutil.Process]:
     """The running stage: every descendant of `repro` whose command line contains `script_args`, deepest
     first (the shell DVC starts, the `scripts/python` launcher until it execs, and the Python itself)."""
+    found = []
     try:
-        found = [p for p in psutil.Process(repro.pid).children(recursive=True)
-                 if script_args in " ".join(p.cmdline())]
+        children = psutil.Process(repro.pid).children(recursive=True)
     except psutil.NoSuchProcess:
         return []
-    return sorted(found, key=lambda p: len(p.parents()), reverse=True)
+    for p in children:
+        try:  # a process may end (the launcher execs, a shell exits) while it is looked at
+            if script_args in " ".join(p.cmdline()):
+                found.append((len(p.parents()), p))
+        except psutil.Error:
+            pass
+    return [p for _, p in sorted(found, key=lambda dp: dp[0], reverse=True)]
 
 
 def stage_run_running(root: Path, stage: str) -> bool:
