@@ -85,12 +85,34 @@ volumetric:
     depth_size: 160
     shard_size: 256
     export_binvox: false
+    # scan-like D3D inputs (simulated laser scans; ranges drawn per sample; measured on the real scans, README)
+    scan:
+      enabled: true
+      positions: [2, 4]
+      distance: [1.2, 2.0]
+      height: [0.05, 0.35]
+      angular_step_deg: 0.1
+      points: [7000, 29000]
+      noise: [0.0, 0.002]
+      leaf_keep: [0.0, 1.0]
+      hpr_factor: 100.0
   # M3D-S + WBCE is the main run and gets the largest share of the training budget; the study runs
   # (losses, variants, M2D) share a smaller equal budget, so they are fair among themselves.
   models:
     m3d_s_wbce:
       model: m3d_s
       loss: wbce
+      options:
+        widths: [16, 32, 64]
+        convs_per_level: 2
+        batch_norm: true
+        one_hot: true
+      loss_options: {weight_power: 0.5}
+      train: {steps: 100, batch_size: 8, lr: 0.002, checkpoint_every: 50, val_every: 50, log_every: 10}
+    m3d_s_scan_wbce:          # the same run on the scan-like inputs (sim-to-real)
+      model: m3d_s
+      loss: wbce
+      input: scan
       options:
         widths: [16, 32, 64]
         convs_per_level: 2
@@ -197,7 +219,7 @@ volumetric:
     dcd_alpha: 40.0         # density-aware Chamfer metric (Wu et al. 2021), plain distances in grid-cube units
     n_figure_trees: 4
     batch_size: 16
-    real_trees: {enabled: true, source: trees_real, run: m3d_s_wbce, hpr_factor: 100.0}
+    real_trees: {enabled: true, source: trees_real, runs: [m3d_s_wbce, m3d_s_scan_wbce]}
 
 mvs:
   tabletop: *mvs_tabletop   # = the ingest source `tabletop` (one definition, YAML anchor)

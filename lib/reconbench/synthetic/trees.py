@@ -475,6 +475,17 @@ class TreeRenderer:
                                            o3d.core.Tensor(np.asarray(mesh[1], np.uint32)))
             self.ids[gid] = label
 
+    def cast_rays(self, rays: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Arbitrary rays (R, 6) (origin, direction) -> hit distance t (R,) float64 (inf = nothing hit,
+        in units of the direction's length) and label (R,) int8 (-1 nothing, 0 bark, 1 leaf)."""
+        out = self.scene.cast_rays(self._o3d.core.Tensor(np.ascontiguousarray(rays, np.float32)))
+        t = out["t_hit"].numpy().astype(np.float64)
+        gid = out["geometry_ids"].numpy().astype(np.int64)
+        label = np.full(t.shape, -1, np.int8)
+        for g, lab in self.ids.items():
+            label[np.isfinite(t) & (gid == g)] = lab
+        return t, label
+
     def cast(self, cam: Camera) -> dict[str, np.ndarray]:
         """Render `cam`: depth (H, W) float32 z-depth (NaN = nothing hit), label (H, W) int8
         (-1 nothing, 0 bark, 1 leaf), normal (H, W, 3) float32 facing the camera."""
@@ -499,6 +510,103 @@ def shade(render: dict[str, np.ndarray], bark_rgb, leaf_rgb, light: np.ndarray) 
     albedo = np.where(render["label"][..., None] == LEAF, np.asarray(leaf_rgb), np.asarray(bark_rgb))
     rgb = albedo * (0.35 + 0.65 * lam)
     return np.where(render["label"][..., None] >= 0, rgb, BACKGROUND_RGB).astype(np.float32)
+
+
+# ----------------------------------------------------------------------------- laser-scan simulation
+
+@dataclass
+class ScanSimConfig:
+    """Terrestrial laser scans of a synthetic tree, made to look like the real scans (params
+    `volumetric.data.scan`). Every [lo, hi] range is drawn uniformly per sample, so densities, noise and
+    coverage vary the way they do between real scans. Lengths in unit-cube units (tree ~ 0.6).
+
+    Measured on the 6 AdTree scans, normalised like a synthetic tree, at the 32^3 grid (README
+    "Sim to real"): 7k-29k points, 790-2170 occupied voxels (5-19 points per voxel; the synthetic bark
+    target has 200-520), the azimuthal octants holding 1-6% to 21-41% of the points (a few scanner
+    positions, not a ring).
+
+    enabled:          build the scan-like inputs (`code_scan`, `target_scan`) beside the rendered ones
+    positions:        [min, max] scanner positions per scan, each at an independent random azimuth
+    distance:         [min, max] horizontal distance of a scanner from the trunk axis
+    height:           [min, max] height of the scanner (the tree's base is at z ~ 0.2)
+    angular_step_deg: angle between neighbouring laser rays (density falls with distance, as on a scanner)
+    points:           [min, max] points kept per scan (random subsample of the hits)
+    noise:            [min, max] standard deviation of the range noise along each ray
+    leaf_keep:        [min, max] share of the rays that hit a leaf and return from it; the others pass the
+                      foliage and return from the bark behind (0 = a leaf-off scan)
+    hpr_factor:       open3d hidden-point-removal radius = hpr_factor * camera distance, used for the view of a
+                      scan (synthetic here and real in evaluate); larger keeps more points
+    """
+
+    enabled: bool = False
+    positions: list[int] = field(default_factory=lambda: [2, 4])
+    distance: list[float] = field(default_factory=lambda: [1.2, 2.0])
+    height: list[float] = field(default_factory=lambda: [0.05, 0.35])
+    angular_step_deg: float = 0.1
+    points: list[int] = field(default_factory=lambda: [7000, 29000])
+    noise: list[float] = field(default_factory=lambda: [0.0, 0.002])
+    leaf_keep: list[float] = field(default_factory=lambda: [0.0, 1.0])
+    hpr_factor: float = 100.0
+
+    def __post_init__(self) -> None:
+        for key in ("positions", "distance", "height", "points", "noise", "leaf_keep"):
+            v = getattr(self, key)
+            if len(v) != 2 or not v[0] <= v[1]:
+                raise ValueError(f"data.scan.{key} must be [min, max] with min <= max, got {v}")
+        if self.positions[0] < 1 or self.points[0] < 100 or self.noise[0] < 0:
+            raise ValueError("data.scan: positions >= 1, points >= 100 and noise >= 0 are required")
+        if not (0 <= self.leaf_keep[0] and self.leaf_keep[1] <= 1):
+            raise ValueError(f"data.scan.leaf_keep must lie in [0, 1], got {self.leaf_keep}")
+        if self.distance[0] <= 0.6 or not 0.01 <= self.angular_step_deg <= 2 or self.hpr_factor <= 0:
+            raise ValueError("data.scan: distance must be > 0.6 (outside the tree), angular_step_deg in "
+                             "[0.01, 2] and hpr_factor > 0")
+
+
+def scanner_rays(eye: np.ndarray, box_lo: np.ndarray, box_hi: np.ndarray, step: float) -> np.ndarray:
+    """(R, 6) float32 rays (origin, unit direction) from `eye` (3,) on a regular azimuth/elevation grid
+    of `step` radians that covers the box [box_lo, box_hi] (3,) as seen from `eye`."""
+    corners = np.array([[x, y, z] for x in (box_lo[0], box_hi[0]) for y in (box_lo[1], box_hi[1])
+                        for z in (box_lo[2], box_hi[2])]) - eye
+    az0 = math.atan2(-eye[1], -eye[0])                        # towards the trunk axis
+    az = (np.arctan2(corners[:, 1], corners[:, 0]) - az0 + math.pi) % (2 * math.pi) - math.pi
+    el = np.arctan2(corners[:, 2], np.hypot(corners[:, 0], corners[:, 1]))
+    a = az0 + np.arange(az.min(), az.max() + step, step)
+    e = np.arange(el.min(), el.max() + step, step)
+    A, E = np.meshgrid(a, e, indexing="ij")
+    d = np.stack([np.cos(E) * np.cos(A), np.cos(E) * np.sin(A), np.sin(E)], -1).reshape(-1, 3)
+    return np.concatenate([np.broadcast_to(eye, d.shape), d], 1).astype(np.float32)
+
+
+def simulate_scan(leafy: TreeRenderer, leafless: TreeRenderer, box_lo: np.ndarray, box_hi: np.ndarray,
+                  cfg: ScanSimConfig, rng: np.random.Generator) -> np.ndarray:
+    """One simulated terrestrial laser scan of a tree -> (M, 3) float64 points, M <= cfg.points[1].
+
+    A few scanners at random azimuths cast rays on an angular grid at the tree's bounding box [box_lo,
+    box_hi]; a ray that hits a leaf returns from it with probability leaf_keep, otherwise from the bark
+    behind (the leafless tree). Range noise, then a random subsample to the drawn point count.
+    """
+    n_pos = int(rng.integers(cfg.positions[0], cfg.positions[1] + 1))
+    keep_leaf = rng.uniform(*cfg.leaf_keep)
+    sigma = rng.uniform(*cfg.noise)
+    n_keep = int(rng.integers(cfg.points[0], cfg.points[1] + 1))
+    step = math.radians(cfg.angular_step_deg)
+    pts = []
+    for _ in range(n_pos):
+        a, dist, h = rng.uniform(0, 2 * math.pi), rng.uniform(*cfg.distance), rng.uniform(*cfg.height)
+        rays = scanner_rays(np.array([dist * math.cos(a), dist * math.sin(a), h]), box_lo, box_hi, step)
+        t_leafy, lab = leafy.cast_rays(rays)
+        t_bare, _ = leafless.cast_rays(rays)
+        through = (lab == LEAF) & (rng.random(len(rays)) >= keep_leaf)
+        t = np.where(through, t_bare, t_leafy)
+        hit = np.isfinite(t)
+        t = t[hit] + rng.normal(0, sigma, int(hit.sum())) if sigma > 0 else t[hit]
+        pts.append(rays[hit, :3] + t[:, None] * rays[hit, 3:])
+    p = np.concatenate(pts).astype(np.float64)
+    if len(p) > n_keep:
+        p = p[np.sort(rng.choice(len(p), n_keep, replace=False))]
+    if len(p) < 100:
+        raise TreeError(f"simulated scan has only {len(p)} points; lower data.scan.distance or angular_step_deg")
+    return p
 
 
 # ----------------------------------------------------------------------------- files

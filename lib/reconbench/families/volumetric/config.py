@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 from reconbench.families.base import check_run_names
 from reconbench.families.volumetric.registry import ModelRunConfig
-from reconbench.synthetic.trees import SPECIES, RenderConfig, TreeGenConfig  # noqa: F401 (the generator's own configs)
+from reconbench.synthetic.trees import SPECIES, RenderConfig, ScanSimConfig, TreeGenConfig  # noqa: F401 (the generator's own configs)
 from reconbench.training import TrainConfig
 
 @dataclass
@@ -33,6 +33,8 @@ class DataConfig:
                     the seed's 90 degree camera; ~5 rays per voxel side at 32^3 so thin twigs are hit)
     shard_size:     samples per .npz array shard
     export_binvox:  also write each sample's grids as .binvox (an export format, not read back)
+    scan:           the scan-like D3D inputs (simulated laser scans, ScanSimConfig); runs read them with
+                    `input: scan`
     """
 
     grid: int = 32
@@ -47,6 +49,7 @@ class DataConfig:
     depth_size: int = 160
     shard_size: int = 256
     export_binvox: bool = False
+    scan: ScanSimConfig = field(default_factory=ScanSimConfig)
 
     def __post_init__(self) -> None:
         if self.grid < 8:
@@ -74,17 +77,16 @@ class DataConfig:
 
 @dataclass
 class RealTreesConfig:
-    """Sim-to-real row: laser scans completed by the synthetic-trained M3D model.
+    """Sim-to-real rows: laser scans completed by the synthetic-trained M3D runs.
 
-    source:     the ingest source (kind `pointcloud`) whose scenes hold the scans (data/scenes/<source>_*)
-    run:        the model run (a key of `models`) that completes the scans
-    hpr_factor: open3d hidden-point-removal radius = hpr_factor * camera distance (larger keeps more)
+    source: the ingest source (kind `pointcloud`) whose scenes hold the scans (data/scenes/<source>_*)
+    runs:   the model runs (keys of `models`, partial-grid input) that complete the scans, one row each
+    (the scans are viewed with data.scan.hpr_factor, as the simulated scans are)
     """
 
     enabled: bool = True
     source: str = "trees_real"
-    run: str = "m3d_s_wbce"
-    hpr_factor: float = 100.0
+    runs: list[str] = field(default_factory=lambda: ["m3d_s_wbce"])
 
 
 @dataclass
@@ -164,6 +166,19 @@ class VolumetricConfig:
     def __post_init__(self) -> None:
         check_run_names(self.models, "models")
         check_equal_budgets(self.models)
-        if self.eval.real_trees.enabled and self.eval.real_trees.run not in self.models:
-            raise ValueError(f"eval.real_trees.run {self.eval.real_trees.run!r} is not a configured run; "
-                             f"configured runs: {sorted(self.models)}")
+        rt = self.eval.real_trees
+        if rt.enabled:
+            if not rt.runs:
+                raise ValueError("eval.real_trees.runs is empty; list the runs that complete the scans or set "
+                                 "eval.real_trees.enabled: false")
+            for name in rt.runs:
+                if name not in self.models:
+                    raise ValueError(f"eval.real_trees.runs: {name!r} is not a configured run; configured runs: "
+                                     f"{sorted(self.models)}")
+                if self.models[name].spec.input_kind != "partial":
+                    raise ValueError(f"eval.real_trees.runs: {name!r} is an image model; scans need a partial-grid "
+                                     f"(M3D) run")
+        scan_runs = sorted(n for n, r in self.models.items() if r.input == "scan")
+        if scan_runs and not self.data.scan.enabled:
+            raise ValueError(f"models {scan_runs} read input: scan but data.scan.enabled is false; enable it or "
+                             f"give them input: render")

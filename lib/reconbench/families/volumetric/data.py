@@ -6,6 +6,7 @@ the view-aligned object frame (grids indexed [z, y, x]), as written by `dataset.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,6 +32,9 @@ class VoxelSplit:
     image_leafless: (N, C, S, S) float32: the same view of the leafless tree
     points:         (N, P, 3) float32: surface points of the leafless tree in [0, 1]^3 (grid cube)
     tree_id, species, view: (N,) arrays; sample: (N,) sample names
+    partial_scan, unknown_mask_scan, target_scan: the scan-like D3D input (a simulated laser scan seen
+                    from the same view, data.scan) and its target (the voxelised full scan); None when the
+                    dataset was built without data.scan.enabled. `for_input("scan")` swaps them in.
     """
 
     partial: np.ndarray
@@ -43,6 +47,9 @@ class VoxelSplit:
     species: np.ndarray
     view: np.ndarray
     sample: np.ndarray
+    partial_scan: np.ndarray | None = None
+    unknown_mask_scan: np.ndarray | None = None
+    target_scan: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.target)
@@ -53,7 +60,21 @@ class VoxelSplit:
 
     def subset(self, idx) -> "VoxelSplit":
         """The samples at `idx` (index array, slice or boolean mask) as a new VoxelSplit."""
-        return VoxelSplit(**{k: getattr(self, k)[idx] for k in self.__dataclass_fields__})
+        return VoxelSplit(**{k: None if getattr(self, k) is None else getattr(self, k)[idx]
+                             for k in self.__dataclass_fields__})
+
+    def for_input(self, kind: str) -> "VoxelSplit":
+        """The split a run with D3D input `kind` reads: "render" (self) or "scan" (partial, unknown_mask and
+        target replaced by their scan-like versions)."""
+        if kind == "render":
+            return self
+        if kind != "scan":
+            raise DataError(f"unknown D3D input kind {kind!r}; use 'render' or 'scan'")
+        if self.partial_scan is None:
+            raise DataError("the dataset has no scan-like inputs; set volumetric.data.scan.enabled: true and rebuild "
+                            "it (dvc repro dataset@volumetric), or give the run input: render")
+        return dataclasses.replace(self, partial=self.partial_scan, unknown_mask=self.unknown_mask_scan,
+                                   target=self.target_scan)
 
 
 def _meta_path(dataset_dir: Path) -> Path:
@@ -90,7 +111,9 @@ def load_split(dataset_dir: str | Path, split: str) -> VoxelSplit:
     man = man[man.split == split]
     if man.empty:
         raise DataError(f"{dataset_dir}: split {split!r} has no samples; raise trees.n_trees or data.splits.{split}")
-    parts: dict[str, list[np.ndarray]] = {k: [] for k in ("code", "target", "points", "image_leafy", "image_leafless")}
+    scan = bool(read_meta(dataset_dir).get("scan_like"))
+    keys = ("code", "target", "points", "image_leafy", "image_leafless") + (("code_scan", "target_scan") if scan else ())
+    parts: dict[str, list[np.ndarray]] = {k: [] for k in keys}
     for shard, rows in man.groupby("shard", sort=False):
         p = dataset_dir / "shards" / shard
         if not p.is_file():
@@ -110,4 +133,6 @@ def load_split(dataset_dir: str | Path, split: str) -> VoxelSplit:
         partial=(code.astype(np.float32) / 2.0), unknown_mask=code == 1, target=cat["target"].astype(np.uint8),
         image_leafy=cat["image_leafy"].astype(np.float32), image_leafless=cat["image_leafless"].astype(np.float32),
         points=cat["points"].astype(np.float32), tree_id=man.tree_id.to_numpy(), species=man.species.to_numpy(),
-        view=man.view.to_numpy(), sample=man["sample"].to_numpy())
+        view=man.view.to_numpy(), sample=man["sample"].to_numpy(),
+        **({"partial_scan": cat["code_scan"].astype(np.float32) / 2.0, "unknown_mask_scan": cat["code_scan"] == 1,
+            "target_scan": cat["target_scan"].astype(np.uint8)} if scan else {}))

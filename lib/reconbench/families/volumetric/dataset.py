@@ -171,6 +171,58 @@ def d2d_image(render: dict, rgb: np.ndarray, mode: str, near: float, far: float,
     return resize_channels(img, size)
 
 
+# ----------------------------------------------------------------------------- laser scans (real and simulated)
+
+def normalize_scan(pts: np.ndarray, scale: float) -> np.ndarray:
+    """Place a scan like a synthetic tree: trunk base (mean x, y of the lowest 2% of points) on the
+    z axis, largest extent (height or crown diameter) = `scale`, bounding cylinder centred on CUBE_CENTER."""
+    z = pts[:, 2]
+    base = pts[z <= np.quantile(z, 0.02)]
+    p = pts - np.array([base[:, 0].mean(), base[:, 1].mean(), z.min()])
+    height = p[:, 2].max()
+    radius = np.hypot(p[:, 0], p[:, 1]).max()
+    s = scale / max(height, 2 * radius)
+    return p * s + np.array([0.0, 0.0, T.CUBE_CENTER[2] - 0.5 * height * s])
+
+
+def splat_depth(points: np.ndarray, cam: Camera, radius_px: int) -> np.ndarray:
+    """z-buffer of world `points` (M, 3) in `cam`, each a square splat of `radius_px` -> (H, W) depth, NaN empty."""
+    pc = points @ cam.R.T + cam.t
+    pc = pc[pc[:, 2] > 0]
+    u = np.round(pc[:, 0] / pc[:, 2] * cam.fx + cam.cx).astype(np.int64)
+    v = np.round(pc[:, 1] / pc[:, 2] * cam.fy + cam.cy).astype(np.int64)
+    depth = np.full((cam.height, cam.width), np.inf)
+    for du in range(-radius_px, radius_px + 1):
+        for dv in range(-radius_px, radius_px + 1):
+            uu, vv = u + du, v + dv
+            ok = (uu >= 0) & (uu < cam.width) & (vv >= 0) & (vv < cam.height)
+            np.minimum.at(depth, (vv[ok], uu[ok]), pc[ok, 2])
+    return np.where(np.isfinite(depth), depth, np.nan).astype(np.float32)
+
+
+def scan_view(pts_view: np.ndarray, cam: Camera, origin: np.ndarray, pitch: float, G: int, hpr_radius: float
+              ) -> tuple[np.ndarray, np.ndarray, int]:
+    """One view of a scan, as both the real and the simulated scans are turned into D3D samples.
+
+    `pts_view` (M, 3): the normalised scan in the view-aligned frame; `cam` the reference depth camera.
+    The points visible from the camera (open3d hidden-point removal, radius `hpr_radius`) are splatted
+    into a depth image and carved with `partial_grid`. Returns code (G, G, G) uint8, target (G, G, G)
+    uint8 (the voxelised full scan, itself incomplete) and the number of visible points.
+    """
+    import open3d as o3d
+
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts_view))
+    _, vis = pcd.hidden_point_removal(cam.center, hpr_radius)
+    seen = pts_view[np.asarray(vis, np.int64)]
+    nn = np.asarray(o3d.geometry.PointCloud(o3d.utility.Vector3dVector(seen)).compute_nearest_neighbor_distance())
+    distance = float(np.linalg.norm(cam.center - T.CUBE_CENTER))
+    radius_px = int(min(4, math.ceil(cam.fx * float(np.median(nn)) / distance)))
+    depth = splat_depth(seen, cam, radius_px)
+    code, _ = partial_grid(depth, np.zeros(depth.shape, np.int8), cam, origin, pitch, G, points=seen)
+    target = (voxelize_points(pts_view, origin, pitch, G) > 0).astype(np.uint8)
+    return code, target, len(seen)
+
+
 # ----------------------------------------------------------------------------- samples
 
 def view_indices(n_views: int, per_tree: int, tree_index: int) -> list[int]:
@@ -219,6 +271,8 @@ class TreeSampler:
         self.bark_surface = sample_surface_dense(*bark, spacing)
         self.leaf_surface = sample_surface_dense(*leaves, spacing) if len(tree.leaf_faces) else np.zeros((0, 3))
         self.preset = T.PRESETS[tree.species]
+        allv = np.concatenate([tree.bark_vertices, tree.leaf_vertices])
+        self.box = (allv.min(0), allv.max(0))
 
     def _as_view(self, cam: Camera, ref: Camera) -> Camera:
         """`ref`'s window intrinsics with `cam`'s pose: renders the world tree as `ref` sees the rotated one."""
@@ -251,7 +305,8 @@ class TreeSampler:
             rgb = T.shade(r, self.preset.bark_rgb, self.preset.leaf_rgb, T.rot_z(angle) @ light_view)
             images[name] = d2d_image(r, rgb, d.d2d_input, self.near, self.far, d.image_size)
         occupied = code == OCCUPIED
-        return {
+        scan = self.scan_sample(view, to_view, rng) if d.scan.enabled else {}
+        return {**scan,
             "code": code, "target": target, "points": pts,
             "image_leafy": images["leafy"], "image_leafless": images["leafless"],
             "n_target": int(target.sum()), "n_occupied": int(occupied.sum()),
@@ -262,6 +317,21 @@ class TreeSampler:
             "n_target_unknown": int(((code == UNKNOWN) & (target > 0)).sum()),
             "view_angle": float(angle),
         }
+
+
+    def scan_sample(self, view: int, to_view: np.ndarray, rng: np.random.Generator) -> dict[str, np.ndarray]:
+        """The scan-like D3D input of one view: a simulated laser scan of the leafy tree (data.scan), normalised
+        and viewed exactly as a real scan is in evaluate (`scan_view`); its target is the voxelised full scan."""
+        sc = self.cfg.data.scan
+        try:
+            pts = T.simulate_scan(self.leafy, self.leafless, *self.box, sc, rng)
+        except T.TreeError as e:
+            raise DatasetError(f"{self.tree.name} view {view}: {e}") from e
+        pv = normalize_scan(pts, self.cfg.trees.scale) @ to_view.T
+        code, target, n_vis = scan_view(pv, self.depth_cam, self.origin, self.pitch, self.G,
+                                        sc.hpr_factor * self.cfg.render.distance)
+        return {"code_scan": code, "target_scan": target, "n_scan_points": len(pts), "n_scan_visible": n_vis,
+                "n_scan_occupied": int((code == OCCUPIED).sum()), "n_scan_target": int(target.sum())}
 
 
 def write_binvox(path: Path, grid: np.ndarray, origin: np.ndarray, extent: float) -> None:
@@ -320,7 +390,9 @@ def build(cfg, ctx) -> None:
                      code=np.stack([b["code"] for b in buf]), target=np.stack([b["target"] for b in buf]),
                      points=np.stack([b["points"] for b in buf]),
                      image_leafy=np.stack([b["image_leafy"] for b in buf]).astype(np.float16),
-                     image_leafless=np.stack([b["image_leafless"] for b in buf]).astype(np.float16))
+                     image_leafless=np.stack([b["image_leafless"] for b in buf]).astype(np.float16),
+                     **({k: np.stack([b[k] for b in buf]) for k in ("code_scan", "target_scan")}
+                        if cfg.data.scan.enabled else {}))
             shard_count[split] += 1
             buffers[split] = []
 
@@ -349,7 +421,9 @@ def build(cfg, ctx) -> None:
                              "species": tree.species, "flushes": tree.flushes, "view": view,
                              "mesh": str(scene.root / "geometry" / "leafy.ply"),
                              **{k: smp[k] for k in ("view_angle", "n_target", "n_occupied", "n_seen", "n_foliage",
-                                                    "n_unknown", "n_target_free", "n_target_unknown")}})
+                                                    "n_unknown", "n_target_free", "n_target_unknown")},
+                             **{k: smp[k] for k in ("n_scan_points", "n_scan_visible", "n_scan_occupied",
+                                                    "n_scan_target") if k in smp}})
                 if cfg.data.export_binvox:
                     write_binvox(out / "binvox" / f"{sid}_input.binvox", smp["code"] == OCCUPIED,
                                  sampler.origin, cfg.data.grid_extent)
@@ -371,7 +445,7 @@ def build(cfg, ctx) -> None:
                          "camera (on -y, looking +y); points are (xyz - origin) / extent in [0, 1]^3",
                 "partial_encoding": {"free": 0.0, "unknown": 0.5, "occupied": 1.0},
                 "d2d_input": cfg.data.d2d_input, "d3d_input": cfg.data.d3d_input, "target": cfg.data.target,
-                "image_channels": cfg.data.image_channels, "n_samples": len(rows),
+                "image_channels": cfg.data.image_channels, "n_samples": len(rows), "scan_like": cfg.data.scan.enabled,
                 "splits": {s: int((manifest.split == s).sum()) for s in ("train", "val", "test")},
                 "difficulty": summary, "skipped": skipped, "data_config": asdict(cfg.data)}
         (out / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
@@ -392,7 +466,11 @@ def difficulty(manifest: pd.DataFrame, G: int) -> dict[str, float]:
     m = manifest
     n_target = max(1, int(m.n_target.sum()))
     n_vox = len(m) * G ** 3
-    return {"skeleton_seen_share": float(m.n_seen.sum() / n_target),
+    scan = {}
+    if "n_scan_target" in m:
+        scan = {"scan_points_mean": float(m.n_scan_points.mean()), "scan_occupied_target_voxels_mean":
+                float(m.n_scan_target.mean()), "scan_seen_share": float(m.n_scan_occupied.sum() / max(1, m.n_scan_target.sum()))}
+    return {**scan, "skeleton_seen_share": float(m.n_seen.sum() / n_target),
             "foliage_share_of_input": float(m.n_foliage.sum() / max(1, m.n_occupied.sum())),
             "unknown_share": float(m.n_unknown.sum() / n_vox),
             "target_unknown_share": float(m.n_target_unknown.sum() / n_target),

@@ -12,16 +12,17 @@ returns the content of reports/metrics/volumetric.json, keyed by run name::
     {"runs": {"<run name>": {"model": .., "loss": .., "image": .., "output": .., "steps": .., "batch_size": ..,
                              "seconds": .., "f1@0.3": .., "iou@0.3": .., ..., "f1@calibrated": ..,
                              "threshold_calibrated": .., "f1_unknown@0.3": .., ...}},
-     "baselines": {"copy": {...}, "copy_dilated": {...}},
+     "baselines": {"copy": {...}, "copy_dilated": {...}}, "baselines_scan": {same, on the scan-like test inputs},
      "difficulty": {"skeleton_seen_share": .., "foliage_share_of_input": .., ...},
-     "real_trees": {same keys, "run": .., "n_samples": .., "baselines": {...}}}
+     "real_trees": {"runs": {"<run>": {same keys}}, "best_run": .., "best_f1@calibrated": .., "n_samples": ..,
+                    "baselines": {...}}}
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
-import math
 from pathlib import Path
 
 import numpy as np
@@ -153,33 +154,6 @@ def read_scan(scene_dir: Path) -> np.ndarray:
     return pts
 
 
-def normalize_scan(pts: np.ndarray, scale: float) -> np.ndarray:
-    """Place a scan like a synthetic tree: trunk base (mean x, y of the lowest 2% of points) on the
-    z axis, largest extent (height or crown diameter) = `scale`, bounding cylinder centred on CUBE_CENTER."""
-    z = pts[:, 2]
-    base = pts[z <= np.quantile(z, 0.02)]
-    p = pts - np.array([base[:, 0].mean(), base[:, 1].mean(), z.min()])
-    height = p[:, 2].max()
-    radius = np.hypot(p[:, 0], p[:, 1]).max()
-    s = scale / max(height, 2 * radius)
-    return p * s + np.array([0.0, 0.0, T.CUBE_CENTER[2] - 0.5 * height * s])
-
-
-def splat_depth(points: np.ndarray, cam, radius_px: int) -> np.ndarray:
-    """z-buffer of world `points` (M, 3) in `cam`, each a square splat of `radius_px` -> (H, W) depth, NaN empty."""
-    pc = points @ cam.R.T + cam.t
-    pc = pc[pc[:, 2] > 0]
-    u = np.round(pc[:, 0] / pc[:, 2] * cam.fx + cam.cx).astype(np.int64)
-    v = np.round(pc[:, 1] / pc[:, 2] * cam.fy + cam.cy).astype(np.int64)
-    depth = np.full((cam.height, cam.width), np.inf)
-    for du in range(-radius_px, radius_px + 1):
-        for dv in range(-radius_px, radius_px + 1):
-            uu, vv = u + du, v + dv
-            ok = (uu >= 0) & (uu < cam.width) & (vv >= 0) & (vv < cam.height)
-            np.minimum.at(depth, (vv[ok], uu[ok]), pc[ok, 2])
-    return np.where(np.isfinite(depth), depth, np.nan).astype(np.float32)
-
-
 def real_tree_samples(cfg, scenes: list[Path], views: tuple[int, ...] = (0, 6, 12, 18)
                       ) -> tuple[VoxelSplit, list[dict]]:
     """Partial grids of the laser scans seen from ring views `views`, built like the synthetic D3D inputs.
@@ -189,33 +163,23 @@ def real_tree_samples(cfg, scenes: list[Path], views: tuple[int, ...] = (0, 6, 1
     same camera crop as the synthetic samples, and carved with the same `partial_grid`. The target is
     the voxelised *full* scan, which is itself incomplete (a scanner misses self-occluded parts).
     """
-    import open3d as o3d
-
     files = list(scenes)
     d, r = cfg.data, cfg.render
     G, extent = d.grid, d.grid_extent
     pitch, origin = extent / G, D.grid_origin(extent)
     cams = T.ring_cameras(r.n_views, r.view_step_deg, r.distance, r.fov_deg, r.image_size)
     ref = T.window_camera(cams[0], extent, d.depth_size)
-    eye = ref.center
     codes, targets, rows = [], [], []
     for f in files:
-        pts = normalize_scan(read_scan(f), cfg.trees.scale)
+        pts = D.normalize_scan(read_scan(f), cfg.trees.scale)
         for view in views:
             angle = T.view_angle(cams[view % len(cams)])
             pv = pts @ T.rot_z(-angle).T                              # view-aligned frame
-            pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pv))
-            _, vis = pcd.hidden_point_removal(eye, cfg.eval.real_trees.hpr_factor * r.distance)
-            seen = pv[np.asarray(vis, np.int64)]
-            nn = np.asarray(o3d.geometry.PointCloud(o3d.utility.Vector3dVector(seen)).compute_nearest_neighbor_distance())
-            radius_px = int(min(4, math.ceil(ref.fx * float(np.median(nn)) / r.distance)))
-            depth = splat_depth(seen, ref, radius_px)
-            code, _ = D.partial_grid(depth, np.zeros(depth.shape, np.int8), ref, origin, pitch, G, points=seen)
-            target = (D.voxelize_points(pv, origin, pitch, G) > 0).astype(np.uint8)
+            code, target, n_seen = D.scan_view(pv, ref, origin, pitch, G, d.scan.hpr_factor * r.distance)
             codes.append(code)
             targets.append(target)
             occ = code == D.OCCUPIED
-            rows.append({"scan": f.name.removeprefix(f"{cfg.eval.real_trees.source}_"), "view": view, "n_points": len(pts), "n_visible": len(seen),
+            rows.append({"scan": f.name.removeprefix(f"{cfg.eval.real_trees.source}_"), "view": view, "n_points": len(pts), "n_visible": n_seen,
                          "n_target": int(target.sum()), "n_seen": int((occ & (target > 0)).sum())})
     code = np.stack(codes)
     n = len(code)
@@ -225,6 +189,9 @@ def real_tree_samples(cfg, scenes: list[Path], views: tuple[int, ...] = (0, 6, 1
                        points=np.zeros((n, d.n_points, 3), np.float32), tree_id=np.arange(n),
                        species=np.array(["real"] * n, object), view=np.array([r_["view"] for r_ in rows]),
                        sample=np.array([f"{r_['scan']}_v{r_['view']:02d}" for r_ in rows], object))
+    # a real scan is the scan-like input: runs of either input kind read the same grids
+    split = dataclasses.replace(split, partial_scan=split.partial, unknown_mask_scan=split.unknown_mask,
+                                target_scan=split.target)
     return split, rows
 
 
@@ -244,30 +211,37 @@ def evaluate_all(cfg, ctx, progress: bool = True) -> dict:
     per_sample = pd.DataFrame({"sample": test.sample, "tree_id": test.tree_id, "species": test.species,
                                "view": test.view, "n_target": test.target.reshape(len(test), -1).sum(1)})
     preds_for_figure: dict[str, np.ndarray] = {}
-    for name, pred in baselines(test).items():
-        m, cv, ps = score_binary(pred, test, thresholds, sweep)
-        metrics["baselines"][name] = m
-        curves["baselines"][name] = cv
-        per_sample[f"{name}_f1"] = ps[:, -1]
+    scan_test = test.for_input("scan") if test.partial_scan is not None else None
+    # the scan-like input has its own target (the voxelised full scan), so its baselines are kept apart
+    for key, suffix, split in (("baselines", "", test), ("baselines_scan", "_scan", scan_test)):
+        if split is None:
+            continue
+        for name, pred in baselines(split).items():
+            m, cv, ps = score_binary(pred, split, thresholds, sweep)
+            metrics.setdefault(key, {})[name] = m
+            curves.setdefault(key, {})[name] = cv
+            per_sample[f"{name}{suffix}_f1"] = ps[:, -1]
     for run_name, run in cfg.models.items():
         model = load_model(Path(ctx.models) / run_name, run)
         kind = run.spec.output_kind
-        info = {"model": run.model, "loss": run.loss, "image": run.image, "output": kind,
+        info = {"model": run.model, "loss": run.loss, "image": run.image, "input": run.input, "output": kind,
                 "steps": run.train.steps, "batch_size": run.train.batch_size}
+        test_r, val_r = test.for_input(run.input), val.for_input(run.input)
         train_json = Path(ctx.models) / run_name / "train.json"
         if train_json.is_file():
             tj = json.loads(train_json.read_text())
             info.update({k: tj[k] for k in ("seconds", "samples_per_sec", "final_loss") if k in tj})
-        pred = predict(run_name, model, test, cfg.eval.batch_size, run=run, progress=progress)
+        pred = predict(run_name, model, test_r, cfg.eval.batch_size, run=run, progress=progress)
         if kind == "voxel":
-            pv = predict(run_name, model, val, cfg.eval.batch_size, run=run, progress=progress)
-            t_cal, f1_val = V.calibrate_threshold(pv, val.target > 0, sweep)
-            m, cv, ps = score_voxels(pred, test, thresholds, sweep, t_cal)
+            pv = predict(run_name, model, val_r, cfg.eval.batch_size, run=run, progress=progress)
+            t_cal, f1_val = V.calibrate_threshold(pv, val_r.target > 0, sweep)
+            m, cv, ps = score_voxels(pred, test_r, thresholds, sweep, t_cal)
             m["f1_val@calibrated"] = f1_val
             for j, t in enumerate(thresholds):
                 per_sample[f"{run_name}_f1@{_tkey(t)}"] = ps[:, j]
             per_sample[f"{run_name}_f1@calibrated"] = ps[:, -1]
-            preds_for_figure[run_name] = pred
+            if run.input == "render":
+                preds_for_figure[run_name] = pred
         else:
             m_pts, a = score_points(pred, test, cfg.eval.fscore_tau, cfg.eval.emd_points, cfg.eval.dcd_alpha, ctx.seed)
             m, cv, ps = score_binary(points_to_grid(pred, G), test, thresholds, sweep)
@@ -304,26 +278,34 @@ def evaluate_all(cfg, ctx, progress: bool = True) -> dict:
 
 
 def evaluate_real_trees(cfg, ctx, metrics: dict, scans: list[Path], progress: bool = True) -> dict:
-    """The sim-to-real row: the synthetic-trained run `eval.real_trees.run` completing the laser scans."""
+    """The sim-to-real rows: each run of `eval.real_trees.runs` (trained on synthetic trees only) completing the
+    laser scans at its threshold calibrated on the synthetic validation split; the trivial baselines; and
+    `best_run`, the run with the highest F1 at its calibrated threshold."""
     from reconbench.families.base import load_model
     from reconbench.families.volumetric.train import predict
 
     rt = cfg.eval.real_trees
     split, rows = real_tree_samples(cfg, scans)
-    run = cfg.models[rt.run]
-    model = load_model(Path(ctx.models) / rt.run, run)
-    t_cal = metrics["runs"][rt.run]["threshold_calibrated"]
-    pred = predict(rt.run, model, split, cfg.eval.batch_size, run=run, progress=progress)
     thresholds, sweep = list(cfg.eval.thresholds), sweep_grid(cfg)
-    m, _, ps = score_voxels(pred, split, thresholds, sweep, t_cal)
-    base = {name: score_binary(p, split, thresholds, sweep)[0] for name, p in baselines(split).items()}
     df = pd.DataFrame(rows)
-    df["f1@calibrated"] = ps[:, -1]
+    runs = {}
+    for name in rt.runs:
+        run = cfg.models[name]
+        model = load_model(Path(ctx.models) / name, run)
+        t_cal = metrics["runs"][name]["threshold_calibrated"]
+        pred = predict(name, model, split, cfg.eval.batch_size, run=run, progress=progress)
+        m, _, ps = score_voxels(pred, split, thresholds, sweep, t_cal)
+        runs[name] = {"model": run.model, "loss": run.loss, "input": run.input, "steps": run.train.steps, **m}
+        df[f"{name}_f1@calibrated"] = ps[:, -1]
+    base = {name: score_binary(p, split, thresholds, sweep)[0] for name, p in baselines(split).items()}
     with atomic_path(ctx.eval / "real_trees.parquet") as tmp:
         df.to_parquet(tmp, index=False)
     gt = split.target > 0
-    m.update({"run": rt.run, "n_samples": len(split), "n_scans": int(df.scan.nunique()),
-              "skeleton_seen_share": float(((split.partial >= 0.75) & gt).sum() / max(1, gt.sum())),
-              "threshold_from": "synthetic validation split", "baselines": base,
-              "note": "target = the voxelised full scan, itself incomplete (self-occluded parts are missing)"})
-    return m
+    best = max(runs, key=lambda n: runs[n]["f1@calibrated"])
+    best_base = max(base, key=lambda n: base[n]["f1@calibrated"])
+    return {"runs": runs, "best_run": best, "best_f1@calibrated": runs[best]["f1@calibrated"],
+            "best_baseline": best_base, "best_baseline_f1": base[best_base]["f1@calibrated"],
+            "n_samples": len(split), "n_scans": int(df.scan.nunique()),
+            "skeleton_seen_share": float(((split.partial >= 0.75) & gt).sum() / max(1, gt.sum())),
+            "threshold_from": "synthetic validation split", "baselines": base,
+            "note": "target = the voxelised full scan, itself incomplete (self-occluded parts are missing)"}

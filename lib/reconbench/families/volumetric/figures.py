@@ -98,7 +98,7 @@ def qualitative_figure(metrics: dict, test, preds: dict, cfg, path: Path) -> Non
     """A few test trees: input view, partial grid, main-run prediction (calibrated t), ground truth."""
     import matplotlib.pyplot as plt
 
-    main = cfg.eval.real_trees.run if cfg.eval.real_trees.run in preds else next(iter(preds), None)
+    main = "m3d_s_wbce" if "m3d_s_wbce" in preds else next(iter(preds), None)
     n = min(cfg.eval.n_figure_trees, len(test))
     if main is None or n == 0:
         return

@@ -137,6 +137,9 @@ class ModelRunConfig(RunConfig):
     model:   a key of MODELS
     loss:    one of the model's losses (VOXEL_LOSSES for voxel outputs, POINT_LOSSES for points/meshes)
     image:   which view the M2D models see: "leafy" or "leafless" (ignored by M3D, which reads `partial`)
+    input:   which D3D input an M3D model reads: "render" (carved from the rendered depth image, the seed's
+             setting) or "scan" (a simulated laser scan seen from the view, data.scan; its target is the
+             voxelised full scan, as on the real scans)
     train:   the generic training loop's config
     options: the model's options (M3DOptions or M2DOptions), typed when params load
     loss_options: LossOptions, typed when params load
@@ -146,6 +149,7 @@ class ModelRunConfig(RunConfig):
     model: str = "m3d_s"
     loss: str = "wbce"
     image: str = "leafy"
+    input: str = "render"
     loss_options: LossOptions = field(default_factory=LossOptions)
     device: str = "auto"
 
@@ -158,6 +162,10 @@ class ModelRunConfig(RunConfig):
         if self.image not in ("leafy", "leafless"):
             raise ValueError(f"image must be 'leafy' or 'leafless', got {self.image!r}")
         spec = MODELS[self.model]
+        if self.input not in ("render", "scan"):
+            raise ValueError(f"input must be 'render' or 'scan', got {self.input!r}")
+        if self.input == "scan" and spec.input_kind != "partial":
+            raise ValueError(f"input: scan is a partial-grid input; {self.model} reads images (use input: render)")
         if self.loss not in spec.losses:
             raise ValueError(f"loss {self.loss!r} does not fit {self.model} ({spec.output_kind} output); "
                              f"use one of {list(spec.losses)}")

@@ -169,10 +169,12 @@ def hooks(name: str, run: ModelRunConfig, model: torch.nn.Module, data: TrainDat
           val_samples: int = 32) -> RunHooks:
     """Loss, batches and validation of one volumetric run."""
     opts = run.loss_options
-    pos_weight = opts.pos_weight or occupancy_pos_weight(data.train.target, opts.weight_power)
-    return RunHooks(make_loss_fn(model, run, opts, pos_weight), make_sample_batch(model, run, data.train, device),
-                    make_validate(model, run, data.val, opts, pos_weight, val_samples),
-                    summary={"loss": run.loss, "image": run.image, "pos_weight": pos_weight,
+    train = data.train.for_input(run.input)
+    val = data.val.for_input(run.input) if data.val is not None else None
+    pos_weight = opts.pos_weight or occupancy_pos_weight(train.target, opts.weight_power)
+    return RunHooks(make_loss_fn(model, run, opts, pos_weight), make_sample_batch(model, run, train, device),
+                    make_validate(model, run, val, opts, pos_weight, val_samples),
+                    summary={"loss": run.loss, "image": run.image, "input": run.input, "pos_weight": pos_weight,
                              "dims": jsonable(data.dims)},
                     fingerprint={"pos_weight": pos_weight})
 
