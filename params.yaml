@@ -180,6 +180,15 @@ volumetric:
         hidden: [512, 1024]
       loss_options: {weight_power: 0.5}
       train: {steps: 100, batch_size: 8, lr: 0.001, checkpoint_every: 50, val_every: 50, log_every: 10}
+    m2d_voxel_leafy_bce:      # study 1 of the seed trains M2D with BCE too
+      model: m2d_voxel
+      loss: bce
+      image: leafy
+      options:
+        base_width: 32
+        latent: 512
+        hidden: [512, 1024]
+      train: {steps: 100, batch_size: 8, lr: 0.001, checkpoint_every: 50, val_every: 50, log_every: 10}
     m2d_voxel_leafless:
       model: m2d_voxel
       loss: wbce
@@ -414,9 +423,15 @@ profiles:
     volumetric:
       trees: *tiny_trees
       render: *tiny_render
-      data: {grid: 16, views_per_tree: 2, depth_size: 80, image_size: 32, n_points: 128, shard_size: 64}
+      data: {grid: 16, views_per_tree: 2, depth_size: 80, image_size: 32, n_points: 128, shard_size: 64,
+             scan: {points: [2000, 6000], angular_step_deg: 0.2}}
       models:
         m3d_s_wbce:
+          options:
+            widths: [16, 16]
+            convs_per_level: 1
+          train: {steps: 2, batch_size: 2, checkpoint_every: 2, val_every: 2, log_every: 1}
+        m3d_s_scan_wbce:
           options:
             widths: [16, 16]
             convs_per_level: 1
@@ -447,6 +462,12 @@ profiles:
             convs_per_level: 1
           train: {steps: 2, batch_size: 2, checkpoint_every: 2, val_every: 2, log_every: 1}
         m2d_voxel_leafy:
+          options:
+            base_width: 16
+            latent: 64
+            hidden: [64]
+          train: {steps: 2, batch_size: 2, checkpoint_every: 2, val_every: 2, log_every: 1}
+        m2d_voxel_leafy_bce:
           options:
             base_width: 16
             latent: 64
@@ -571,6 +592,11 @@ profiles:
             widths: [64, 128, 256]
           train: {steps: 10000, batch_size: 16, lr: 5.0e-05, weight_decay: 1.0e-05, checkpoint_every: 1000, val_every: 100,
             log_every: 50}
+        m3d_s_scan_wbce:
+          options:
+            widths: [64, 128, 256]
+          train: {steps: 10000, batch_size: 16, lr: 5.0e-05, weight_decay: 1.0e-05, checkpoint_every: 1000, val_every: 100,
+            log_every: 50}
         m3d_s_bce:
           options:
             widths: [64, 128, 256]
@@ -597,6 +623,13 @@ profiles:
           train: {steps: 10000, batch_size: 16, lr: 5.0e-05, weight_decay: 1.0e-05, checkpoint_every: 1000, val_every: 100,
             log_every: 50}
         m2d_voxel_leafy:
+          options:
+            base_width: 64
+            latent: 512
+            hidden: [1024, 2048, 4096, 4096, 8096]
+          train: {steps: 10000, batch_size: 16, lr: 5.0e-05, weight_decay: 1.0e-05, checkpoint_every: 1000, val_every: 100,
+            log_every: 50}
+        m2d_voxel_leafy_bce:
           options:
             base_width: 64
             latent: 512

@@ -112,7 +112,8 @@ def tiny_cfg(**data) -> VolumetricConfig:
         "trees": {"n_trees": 5, "flushes": [4, 5]},
         "render": {"n_views": 8, "view_step_deg": 45, "image_size": 48},
         "data": {"grid": 16, "views_per_tree": 2, "depth_size": 96, "image_size": 16, "n_points": 64,
-                 "shard_size": 3, **data}}, "volumetric")
+                 "shard_size": 3, "scan": {"enabled": True, "points": [2000, 4000], "angular_step_deg": 0.2},
+                 **data}}, "volumetric")
 
 
 def build_tiny(root: Path, cfg: VolumetricConfig, seed: int = 0) -> StageContext:
@@ -197,7 +198,7 @@ def test_build_is_deterministic(tiny, tmp_path):
     ctx2 = StageContext(root=root2, family="volumetric", seed=ctx.seed)
     D.build(cfg, ctx2)
     a, b = Dt.load_split(ctx.dataset, "train"), Dt.load_split(ctx2.dataset, "train")
-    for k in ("partial", "target", "points", "image_leafy"):
+    for k in ("partial", "target", "points", "image_leafy", "partial_scan", "target_scan"):
         assert np.array_equal(getattr(a, k), getattr(b, k))
 
 
@@ -268,9 +269,21 @@ def test_evaluate_all_with_an_oracle(tiny, monkeypatch):
 
     cfg, ctx = tiny
     oracle(monkeypatch)
-    cfg = dataclasses.replace(cfg, eval=dataclasses.replace(cfg.eval, real_trees=dataclasses.replace(
-        cfg.eval.real_trees, enabled=False)))
+    scan_run = dataclasses.replace(cfg.models["m3d_s_wbce"], input="scan")
+    cfg = dataclasses.replace(cfg, models={**cfg.models, "m3d_s_scan_wbce": scan_run},
+                              eval=dataclasses.replace(cfg.eval, real_trees=dataclasses.replace(
+                                  cfg.eval.real_trees, enabled=False)))
     m = E.evaluate_all(cfg, ctx, progress=False)
+    # the scan-input run is scored against its own target (the oracle returns it): perfect, and its
+    # copy baseline is the scan-like input's, kept apart from the studies' baselines
+    assert m["runs"]["m3d_s_scan_wbce"]["f1@calibrated"] == pytest.approx(1.0)
+    assert m["runs"]["m3d_s_scan_wbce"]["input"] == "scan"
+    scan_test = Dt.load_split(ctx.dataset, "test").for_input("scan")
+    from reconbench.metrics.voxels import f1 as f1_of
+
+    expect_scan = np.mean([f1_of(p >= 0.75, t > 0) for p, t in zip(scan_test.partial, scan_test.target)])
+    assert m["baselines_scan"]["copy"]["f1@0.3"] == pytest.approx(expect_scan)
+    assert set(m["baselines"]) == {"copy", "copy_dilated"}
     runs = m["runs"]
     assert set(runs) == set(cfg.models)                                  # keyed by run name, every run
     assert all(runs[n]["steps"] == cfg.models[n].train.steps for n in runs)
@@ -303,7 +316,7 @@ def test_evaluate_all_with_an_oracle(tiny, monkeypatch):
 
 
 def test_normalize_scan_places_the_tree_like_a_synthetic_one():
-    from reconbench.families.volumetric.evaluate import normalize_scan
+    from reconbench.families.volumetric.dataset import normalize_scan
 
     rng = np.random.default_rng(0)
     trunk = np.c_[rng.normal(10, 0.01, 200), rng.normal(-5, 0.01, 200), rng.uniform(100, 104, 200)]

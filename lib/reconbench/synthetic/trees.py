@@ -577,33 +577,43 @@ def scanner_rays(eye: np.ndarray, box_lo: np.ndarray, box_hi: np.ndarray, step: 
     return np.concatenate([np.broadcast_to(eye, d.shape), d], 1).astype(np.float32)
 
 
+def scan_points(leafy: TreeRenderer, leafless: TreeRenderer, eyes: np.ndarray, box_lo: np.ndarray,
+                box_hi: np.ndarray, step: float, leaf_keep: float, sigma: float, n_keep: int,
+                rng: np.random.Generator) -> np.ndarray:
+    """Laser returns of scanners at `eyes` (K, 3) on rays `step` radians apart at the box [box_lo, box_hi]
+    -> (M, 3) float64, M <= n_keep. A beam that hits a leaf returns from it with probability `leaf_keep`,
+    otherwise from the bark behind (the leafless tree); Gaussian range noise `sigma` along the beam."""
+    pts = []
+    for eye in np.asarray(eyes, float):
+        rays = scanner_rays(eye, box_lo, box_hi, step)
+        t_leafy, lab = leafy.cast_rays(rays)
+        t_bare, _ = leafless.cast_rays(rays)
+        through = (lab == LEAF) & (rng.random(len(rays)) >= leaf_keep)
+        t = np.where(through, t_bare, t_leafy)
+        hit = np.isfinite(t)
+        t = t[hit] + (rng.normal(0, sigma, int(hit.sum())) if sigma > 0 else 0.0)
+        pts.append(rays[hit, :3].astype(np.float64) + t[:, None] * rays[hit, 3:])
+    p = np.concatenate(pts) if pts else np.zeros((0, 3))
+    if len(p) > n_keep:
+        p = p[np.sort(rng.choice(len(p), n_keep, replace=False))]
+    return p
+
+
 def simulate_scan(leafy: TreeRenderer, leafless: TreeRenderer, box_lo: np.ndarray, box_hi: np.ndarray,
                   cfg: ScanSimConfig, rng: np.random.Generator) -> np.ndarray:
     """One simulated terrestrial laser scan of a tree -> (M, 3) float64 points, M <= cfg.points[1].
 
-    A few scanners at random azimuths cast rays on an angular grid at the tree's bounding box [box_lo,
-    box_hi]; a ray that hits a leaf returns from it with probability leaf_keep, otherwise from the bark
-    behind (the leafless tree). Range noise, then a random subsample to the drawn point count.
+    Draws from `cfg`'s ranges the number of scanners (each at a random azimuth, distance and height), the
+    share of beams returning from leaves, the range noise and the point count, then `scan_points`.
     """
     n_pos = int(rng.integers(cfg.positions[0], cfg.positions[1] + 1))
-    keep_leaf = rng.uniform(*cfg.leaf_keep)
-    sigma = rng.uniform(*cfg.noise)
+    leaf_keep, sigma = rng.uniform(*cfg.leaf_keep), rng.uniform(*cfg.noise)
     n_keep = int(rng.integers(cfg.points[0], cfg.points[1] + 1))
-    step = math.radians(cfg.angular_step_deg)
-    pts = []
-    for _ in range(n_pos):
-        a, dist, h = rng.uniform(0, 2 * math.pi), rng.uniform(*cfg.distance), rng.uniform(*cfg.height)
-        rays = scanner_rays(np.array([dist * math.cos(a), dist * math.sin(a), h]), box_lo, box_hi, step)
-        t_leafy, lab = leafy.cast_rays(rays)
-        t_bare, _ = leafless.cast_rays(rays)
-        through = (lab == LEAF) & (rng.random(len(rays)) >= keep_leaf)
-        t = np.where(through, t_bare, t_leafy)
-        hit = np.isfinite(t)
-        t = t[hit] + rng.normal(0, sigma, int(hit.sum())) if sigma > 0 else t[hit]
-        pts.append(rays[hit, :3] + t[:, None] * rays[hit, 3:])
-    p = np.concatenate(pts).astype(np.float64)
-    if len(p) > n_keep:
-        p = p[np.sort(rng.choice(len(p), n_keep, replace=False))]
+    a = rng.uniform(0, 2 * math.pi, n_pos)
+    dist, h = rng.uniform(*cfg.distance, n_pos), rng.uniform(*cfg.height, n_pos)
+    eyes = np.stack([dist * np.cos(a), dist * np.sin(a), h], 1)
+    p = scan_points(leafy, leafless, eyes, box_lo, box_hi, math.radians(cfg.angular_step_deg), leaf_keep, sigma,
+                    n_keep, rng)
     if len(p) < 100:
         raise TreeError(f"simulated scan has only {len(p)} points; lower data.scan.distance or angular_step_deg")
     return p

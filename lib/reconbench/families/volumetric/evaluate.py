@@ -226,6 +226,9 @@ def evaluate_all(cfg, ctx, progress: bool = True) -> dict:
         kind = run.spec.output_kind
         info = {"model": run.model, "loss": run.loss, "image": run.image, "input": run.input, "output": kind,
                 "steps": run.train.steps, "batch_size": run.train.batch_size}
+        if run.spec.input_kind == "image":   # what the report lists as the encoder's departures from the seed
+            info["encoder"] = {"pretrained": False, "base_width": run.options.base_width,
+                               "hidden": list(run.options.hidden), "image_size": int(test.image_leafy.shape[-1])}
         test_r, val_r = test.for_input(run.input), val.for_input(run.input)
         train_json = Path(ctx.models) / run_name / "train.json"
         if train_json.is_file():

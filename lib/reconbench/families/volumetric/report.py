@@ -20,17 +20,50 @@ def _fmt(x) -> str:
     return fmt(x, 1.0, 3)
 
 
+def _rendered(m: dict) -> bool:
+    """A run on the seed's rendered inputs (the studies); scan-input runs have another target."""
+    return m.get("input", "render") == "render"
+
+
 def _get(metrics: dict, model: str, loss: str, image: str | None = None) -> dict | None:
-    """The metrics of the first run (in params order) of `model` trained with `loss` (and `image`)."""
+    """The metrics of the first rendered-input run (in params order) of `model` trained with `loss` (and `image`)."""
     for m in metrics.get("runs", {}).values():
-        if m.get("model") == model and m.get("loss") == loss and (image is None or m.get("image") == image):
+        if m.get("model") == model and m.get("loss") == loss and (image is None or m.get("image") == image) \
+                and _rendered(m):
             return m
     return None
 
 
 def _runs(metrics: dict, model: str, loss: str | None = None, image: str | None = None) -> list[tuple[str, dict]]:
-    return [(n, m) for n, m in metrics.get("runs", {}).items() if m.get("model") == model
+    return [(n, m) for n, m in metrics.get("runs", {}).items() if m.get("model") == model and _rendered(m)
             and (loss is None or m.get("loss") == loss) and (image is None or m.get("image") == image)]
+
+
+M2D_DEPARTURES = ("The M2D encoder departs from the seed: a ResNet18 randomly initialised (seed: ImageNet-pretrained), "
+                  "at half width (first stage {w} channels, seed 64), on {s} px images (seed 256 px), with fully "
+                  "connected decoder layers {h} after the latent (seed: 1024, 2048, 4096, 4096, 8096). All of it is "
+                  "for the CPU budget; no pretrained weights ship here.")
+
+
+def real_trees_lines(rt: dict) -> list[str]:
+    """The sim-to-real verdict: the best run on the real scans against the best trivial baseline, with numbers."""
+    runs, base = rt.get("runs", {}), rt.get("baselines", {})
+    if not runs or not base:
+        return []
+    best = max(runs, key=lambda n: runs[n]["f1@calibrated"])
+    bb = max(base, key=lambda n: base[n]["f1@calibrated"])
+    f, b = runs[best]["f1@calibrated"], base[bb]["f1@calibrated"]
+    out = [f"Sim to real: best run on the real scans `{best}` (input {runs[best].get('input')}) F1@cal {f:.3f} vs "
+           f"{b:.3f} for the better copy baseline ({bb}): {'above' if f > b else 'NOT above'} it ({f - b:+.3f})."]
+    render = [n for n in runs if runs[n].get("input") == "render"]
+    scan = [n for n in runs if runs[n].get("input") == "scan"]
+    if render and scan:
+        r, c = render[0], scan[0]
+        d = runs[c]["f1@calibrated"] - runs[r]["f1@calibrated"]
+        out.append(f"Scan-like training inputs vs rendered ones on the real scans (same model and budget): "
+                   f"`{c}` {runs[c]['f1@calibrated']:.3f} vs `{r}` {runs[r]['f1@calibrated']:.3f} ({d:+.3f}): "
+                   f"{'the scan-like inputs transfer better' if d > 0 else 'no gain from the scan-like inputs'}.")
+    return out
 
 
 def _cells(m: dict, ts: list[float], baseline: bool = False) -> list:
@@ -145,6 +178,10 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
     seeds = [seed_row(f"{SEED_REF}: M2D voxel", [ref.get("m2d_voxel")]), seed_row(f"{SEED_REF}: M3D", [ref.get("m3d")])] \
         if ref else []
     L += study_table(metrics, s1, ts, base, seeds)
+    enc = next((m["encoder"] for _, m in _runs(metrics, "m2d_voxel") if m.get("encoder")), None)
+    if enc:
+        L += ["", M2D_DEPARTURES.format(w=enc["base_width"], s=enc["image_size"],
+                                        h=", ".join(str(h) for h in enc["hidden"]))]
     L += ["", f"![study 1](figures/volumetric/{FIGURES[0]})", ""]
     # study 2
     L += ["### Study 2: M3D architectures (WBCE)", ""]
@@ -185,18 +222,30 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
         L.append("")
     # real trees
     rt = metrics.get("real_trees")
-    if rt:
+    if rt and rt.get("runs"):
+        names = ", ".join(f"`{esc_code(n)}`" for n in rt["runs"])
         L += ["### Sim to real: laser-scanned trees", "",
               f"{esc(rt.get('n_scans'))} AdTree scans (Du et al., Remote Sensing 2019, GPL-3.0), normalised into the unit cube, "
               f"seen from {rt.get('n_samples', 0) // max(1, rt.get('n_scans', 1))} ring views each (open3d hidden-point removal), "
-              f"turned into partial grids the same way as the synthetic inputs and completed by `{esc_code(rt.get('run'))}` trained "
-              f"on synthetic trees only (threshold calibrated on the synthetic validation split). The target is the "
+              f"turned into partial grids the same way as the synthetic inputs and completed by {names}, trained on "
+              f"synthetic trees only (thresholds calibrated on the synthetic validation split). The target is the "
               f"voxelised full scan, which is itself incomplete: a scanner misses self-occluded parts, so some correct "
-              f"completions count as false positives. The input shows {_pct(rt.get('skeleton_seen_share'))} of the scan's voxels.", ""]
-        run_m = metrics.get("runs", {}).get(rt.get("run"), {})
-        L += study_table(metrics, [(rt.get("run"), "sim-to-real", {**rt, "steps": run_m.get("steps")})], ts,
-                         rt.get("baselines", {}))
+              f"completions count as false positives. The input shows {_pct(rt.get('skeleton_seen_share'))} of the scan's voxels.", "",
+              "Input kinds: *render* = today's synthetic input (carved from the rendered depth image of the leafy tree, "
+              "target = bark voxels); *scan* = a simulated laser scan of the leafy tree (2-4 scanners at random azimuths, "
+              "an angular ray grid, range noise, 7k-29k points kept, a random share of the beams passing the foliage; "
+              "data.scan) seen from the view exactly as a real scan is, target = the voxelised full simulated scan.", ""]
+        rows = [(n, f"sim-to-real, input {m.get('input', 'render')}", m) for n, m in rt["runs"].items()]
+        L += study_table(metrics, rows, ts, rt.get("baselines", {}))
         L.append("")
+        scan_runs = [(n, "synthetic test, scan-like input", m) for n, m in metrics.get("runs", {}).items()
+                     if not _rendered(m)]
+        if scan_runs:
+            L += ["On the synthetic test split the scan-input runs are scored against their own target (the voxelised "
+                  "full simulated scan), beside the copy baselines of the same inputs:", ""]
+            L += study_table(metrics, scan_runs, ts, metrics.get("baselines_scan", {}))
+            L.append("")
+        L += [f"- {s}" for s in real_trees_lines(rt)] + [""]
     L += ["### Findings", ""] + [f"- {s}" for s in findings(metrics)] + [""]
     L += [f"![qualitative](figures/volumetric/{FIGURES[3]})", "",
           "Qualitative test trees: the leafy input view, the partial grid (green occupied, grey a sample of the unknown "

@@ -1,0 +1,142 @@
+"""Scan-like synthetic inputs (simulated laser scans) and the sim-to-real plumbing: known-geometry
+answers for the scanner, the data option's validation, the `input: scan` runs and the verdict line."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from reconbench import config
+from reconbench.families.volumetric import data as Dt
+from reconbench.families.volumetric import dataset as D
+from reconbench.families.volumetric.config import VolumetricConfig
+from reconbench.families.volumetric.report import real_trees_lines
+from reconbench.synthetic import trees as T
+
+
+def quad(x: float, half: float = 0.4) -> tuple[np.ndarray, np.ndarray]:
+    """A square in the plane x = `x`, |y|, |z - 0.5| <= half, as two triangles."""
+    v = np.array([[x, -half, 0.5 - half], [x, half, 0.5 - half], [x, half, 0.5 + half], [x, -half, 0.5 + half]])
+    return v, np.array([[0, 1, 2], [0, 2, 3]], np.int32)
+
+
+def scanner_facing_quads(leaf_keep: float, noise: float = 0.0, n_keep: int = 100000) -> np.ndarray:
+    """Scan of a 'leaf' quad at x = -0.1 in front of a larger 'bark' quad at x = +0.1 by a scanner at x = -1.5."""
+    leaf, bark = quad(-0.1, 0.2), quad(0.1, 0.4)
+    leafy, leafless = T.TreeRenderer(bark, leaf), T.TreeRenderer(bark, None)
+    return T.scan_points(leafy, leafless, np.array([[-1.5, 0.0, 0.5]]), np.array([-0.1, -0.4, 0.1]),
+                         np.array([0.1, 0.4, 0.9]), math.radians(0.5), leaf_keep, noise, n_keep,
+                         np.random.default_rng(0))
+
+
+def test_scanner_rays_cover_the_box_on_a_regular_grid():
+    eye = np.array([0.0, -2.0, 0.5])
+    rays = T.scanner_rays(eye, np.array([-0.2, -0.2, 0.2]), np.array([0.2, 0.2, 0.8]), math.radians(1.0))
+    d = rays[:, 3:]
+    assert np.allclose(np.linalg.norm(d, axis=1), 1, atol=1e-6) and np.allclose(rays[:, :3], eye)
+    # the box's nearest corners are at atan(0.2 / 1.8) ~ 6.3 deg azimuth and atan(0.3 / 1.8) ~ 9.5 deg elevation
+    az = np.degrees(np.arctan2(d[:, 0], d[:, 1]))
+    el = np.degrees(np.arcsin(d[:, 2]))
+    assert az.min() <= -6.3 and az.max() >= 6.3 and el.min() <= -9.4 and el.max() >= 9.4
+    assert az.max() - az.min() < 2 * 6.4 + 1.01 and el.max() - el.min() < 2 * 9.5 + 1.01
+
+
+def test_scan_of_a_wall_lies_on_the_wall_and_leaf_keep_chooses_the_surface():
+    all_leaf = scanner_facing_quads(leaf_keep=1.0)
+    on_leaf = np.isclose(all_leaf[:, 0], -0.1, atol=1e-5)
+    on_bark = np.isclose(all_leaf[:, 0], 0.1, atol=1e-5)
+    assert (on_leaf | on_bark).all()                          # no noise: every return lies on a surface
+    # the leaf quad (|y|, |z-0.5| <= 0.2) hides the bark behind it; bark returns only around it
+    assert on_leaf.any() and not (on_bark & (np.abs(all_leaf[:, 1]) < 0.15) & (np.abs(all_leaf[:, 2] - 0.5) < 0.15)).any()
+    leaf_off = scanner_facing_quads(leaf_keep=0.0)
+    assert np.isclose(leaf_off[:, 0], 0.1, atol=1e-5).all()  # every beam passes the foliage
+    noisy = scanner_facing_quads(leaf_keep=0.0, noise=0.01)
+    # range noise along rays nearly parallel to x: the x spread is the noise's standard deviation
+    assert np.std(noisy[:, 0]) == pytest.approx(0.01, rel=0.15)
+
+
+def test_scan_is_subsampled_to_the_drawn_point_count():
+    full = scanner_facing_quads(leaf_keep=1.0)
+    few = scanner_facing_quads(leaf_keep=1.0, n_keep=300)
+    assert len(full) > 300 and len(few) == 300
+
+
+def test_simulated_scan_of_a_tree_is_like_the_real_scans():
+    """A drawn scan of a generated tree: its point count in the drawn range, inside the tree's box (plus noise)."""
+    tree = T.make_tree(0, "maple", 4, 0)
+    leafy = T.TreeRenderer((tree.bark_vertices, tree.bark_faces), (tree.leaf_vertices, tree.leaf_faces))
+    leafless = T.TreeRenderer((tree.bark_vertices, tree.bark_faces), None)
+    v = np.concatenate([tree.bark_vertices, tree.leaf_vertices])
+    cfg = T.ScanSimConfig(enabled=True, points=[3000, 4000], angular_step_deg=0.2)
+    p = T.simulate_scan(leafy, leafless, v.min(0), v.max(0), cfg, np.random.default_rng(1))
+    assert 3000 <= len(p) <= 4000
+    assert (p >= v.min(0) - 0.01).all() and (p <= v.max(0) + 0.01).all()
+    again = T.simulate_scan(leafy, leafless, v.min(0), v.max(0), cfg, np.random.default_rng(1))
+    assert np.array_equal(p, again)                             # deterministic for the same seed
+
+
+def test_scan_config_is_validated():
+    with pytest.raises(ValueError, match=r"data.scan.points must be \[min, max\]"):
+        T.ScanSimConfig(points=[5000, 100])
+    with pytest.raises(ValueError, match="leaf_keep"):
+        T.ScanSimConfig(leaf_keep=[0.0, 1.5])
+
+
+def test_scan_runs_need_the_scan_inputs_and_a_partial_grid_model():
+    base = {"data": {"scan": {"enabled": False}}, "eval": {"real_trees": {"runs": ["m3d_s_wbce"]}}}
+    with pytest.raises(ValueError, match="data.scan.enabled is false"):
+        config.from_dict(VolumetricConfig, {**base, "models": {
+            "s": {"model": "m3d_s", "loss": "wbce", "input": "scan"}},
+            "eval": {"real_trees": {"runs": ["s"]}}}, "volumetric")
+    with pytest.raises(ValueError, match="partial-grid input"):
+        config.from_dict(VolumetricConfig, {**base, "models": {
+            "m3d_s_wbce": {"model": "m3d_s", "loss": "wbce"},
+            "v": {"model": "m2d_voxel", "loss": "wbce", "input": "scan"}}}, "volumetric")
+    with pytest.raises(ValueError, match="image model"):
+        config.from_dict(VolumetricConfig, {"models": {"v": {"model": "m2d_voxel", "loss": "wbce"}},
+                                            "eval": {"real_trees": {"runs": ["v"]}}}, "volumetric")
+
+
+def test_for_input_swaps_the_scan_grids_and_says_when_they_are_missing():
+    n, G = 2, 8
+    z = np.zeros((n, G, G, G), np.float32)
+    s = Dt.VoxelSplit(partial=z, unknown_mask=z > 0, target=z.astype(np.uint8), image_leafy=np.zeros((n, 3, 4, 4)),
+                      image_leafless=np.zeros((n, 3, 4, 4)), points=np.zeros((n, 5, 3)), tree_id=np.arange(n),
+                      species=np.array(["a", "b"]), view=np.zeros(n), sample=np.array(["x", "y"]))
+    assert s.for_input("render") is s
+    with pytest.raises(Dt.DataError, match="data.scan.enabled: true"):
+        s.for_input("scan")
+    s2 = dataclasses.replace(s, partial_scan=z + 1, unknown_mask_scan=z == 0, target_scan=np.ones_like(s.target))
+    sc = s2.for_input("scan")
+    assert (sc.partial == 1).all() and sc.unknown_mask.all() and (sc.target == 1).all()
+    assert s2.subset([1]).partial_scan.shape == (1, G, G, G) and s.subset([0]).partial_scan is None
+
+
+def test_scan_view_marks_the_visible_points_occupied_and_keeps_the_full_scan_as_target():
+    cams = T.ring_cameras(24, 15, 1.5, 90, 128)
+    extent, G = 0.66, 16
+    ref = T.window_camera(cams[0], extent, 96)
+    rng = np.random.default_rng(0)
+    # a vertical cylinder shell of points (radius 0.15) around the cube centre: the far half is hidden
+    a, zz = rng.uniform(0, 2 * np.pi, 20000), rng.uniform(0.3, 0.7, 20000)
+    pts = np.c_[0.15 * np.cos(a), 0.15 * np.sin(a), zz]
+    code, target, n_vis = D.scan_view(pts, ref, D.grid_origin(extent), extent / G, G, 150.0)
+    assert 0.3 * len(pts) < n_vis < 0.7 * len(pts)           # about the near half is visible
+    occ = code == D.OCCUPIED
+    assert (occ & (target > 0)).sum() == occ.sum()             # every occupied voxel is a scan voxel
+    # the camera is on -y: occupied voxels are on the near (low y) side of the shell, the far side unknown
+    zi, yi, xi = np.nonzero(occ)
+    assert yi.mean() < G / 2
+    assert (code[target > 0] != D.FREE).mean() > 0.97         # carving keeps the scan
+
+
+def test_real_trees_verdict_is_computed_from_the_numbers():
+    rt = {"runs": {"a": {"input": "render", "f1@calibrated": 0.21}, "b": {"input": "scan", "f1@calibrated": 0.45}},
+          "baselines": {"copy": {"f1@calibrated": 0.37}, "copy_dilated": {"f1@calibrated": 0.35}}}
+    lines = real_trees_lines(rt)
+    assert "`b`" in lines[0] and "0.450 vs 0.370" in lines[0] and "above it (+0.080)" in lines[0]
+    assert "transfer better" in lines[1]
+    rt["runs"]["b"]["f1@calibrated"] = 0.30
+    lines = real_trees_lines(rt)
+    assert "NOT above" in lines[0] and "`b`" in lines[0] and "(-0.070)" in lines[0]
