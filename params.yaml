@@ -108,7 +108,7 @@ volumetric:
         batch_norm: true
         one_hot: true
       loss_options: {weight_power: 0.5}
-      train: {steps: 100, batch_size: 8, lr: 0.002, checkpoint_every: 50, val_every: 50, log_every: 10}
+      train: {steps: 100, batch_size: 8, lr: 0.002, checkpoint_every: 50, val_every: 20, log_every: 10}
     m3d_s_scan_wbce:          # the same run on the scan-like inputs (sim-to-real)
       model: m3d_s
       loss: wbce
@@ -157,7 +157,7 @@ volumetric:
         batch_norm: true
         one_hot: true
       loss_options: {weight_power: 0.5}
-      train: {steps: 100, batch_size: 8, lr: 0.002, checkpoint_every: 50, val_every: 50, log_every: 10}
+      train: {steps: 100, batch_size: 8, lr: 0.002, checkpoint_every: 50, val_every: 20, log_every: 10}
     m3d_d_wbce:
       model: m3d_d
       loss: wbce
@@ -169,7 +169,7 @@ volumetric:
         deep_extra_levels: 1
         deep_extra_convs: 1
       loss_options: {weight_power: 0.5}
-      train: {steps: 100, batch_size: 8, lr: 0.002, checkpoint_every: 50, val_every: 50, log_every: 10}
+      train: {steps: 100, batch_size: 8, lr: 0.002, checkpoint_every: 50, val_every: 20, log_every: 10}
     m2d_voxel_leafy:
       model: m2d_voxel
       loss: wbce
@@ -202,6 +202,24 @@ volumetric:
     m2d_points:
       model: m2d_points
       loss: chamfer
+      image: leafless
+      options:
+        base_width: 32
+        latent: 512
+        hidden: [512, 1024]
+      train: {steps: 100, batch_size: 8, lr: 0.001, checkpoint_every: 50, val_every: 50, log_every: 10}
+    m2d_points_emd:           # the seed's section 5.1 loss study: Chamfer vs EMD vs density-aware Chamfer
+      model: m2d_points
+      loss: emd
+      image: leafless
+      options:
+        base_width: 32
+        latent: 512
+        hidden: [512, 1024]
+      train: {steps: 100, batch_size: 8, lr: 0.001, checkpoint_every: 50, val_every: 50, log_every: 10}
+    m2d_points_dcd:
+      model: m2d_points
+      loss: dcd
       image: leafless
       options:
         base_width: 32
@@ -485,6 +503,18 @@ profiles:
             latent: 64
             hidden: [64]
           train: {steps: 2, batch_size: 2, checkpoint_every: 2, val_every: 2, log_every: 1}
+        m2d_points_emd:
+          options:
+            base_width: 16
+            latent: 64
+            hidden: [64]
+          train: {steps: 2, batch_size: 2, checkpoint_every: 2, val_every: 2, log_every: 1}
+        m2d_points_dcd:
+          options:
+            base_width: 16
+            latent: 64
+            hidden: [64]
+          train: {steps: 2, batch_size: 2, checkpoint_every: 2, val_every: 2, log_every: 1}
         m2d_mesh:
           options:
             base_width: 16
@@ -644,7 +674,20 @@ profiles:
           train: {steps: 10000, batch_size: 16, lr: 5.0e-05, weight_decay: 1.0e-05, checkpoint_every: 1000, val_every: 100,
             log_every: 50}
         m2d_points:
-          loss: emd
+          options:
+            base_width: 64
+            latent: 512
+            hidden: [1024, 2048, 4096, 4096, 8096]
+          train: {steps: 10000, batch_size: 16, lr: 5.0e-05, weight_decay: 1.0e-05, checkpoint_every: 1000, val_every: 100,
+            log_every: 50}
+        m2d_points_emd:
+          options:
+            base_width: 64
+            latent: 512
+            hidden: [1024, 2048, 4096, 4096, 8096]
+          train: {steps: 10000, batch_size: 16, lr: 5.0e-05, weight_decay: 1.0e-05, checkpoint_every: 1000, val_every: 100,
+            log_every: 50}
+        m2d_points_dcd:
           options:
             base_width: 64
             latent: 512

@@ -140,3 +140,37 @@ def test_real_trees_verdict_is_computed_from_the_numbers():
     rt["runs"]["b"]["f1@calibrated"] = 0.30
     lines = real_trees_lines(rt)
     assert "NOT above" in lines[0] and "`b`" in lines[0] and "(-0.070)" in lines[0]
+
+
+def _voxel_run(model, loss, f1s, image="leafy", **extra):
+    return {"model": model, "loss": loss, "image": image, "input": "render", "output": "voxel",
+            **{f"f1@{t:g}": v for t, v in zip((0.3, 0.4, 0.5, 0.55), f1s)}, "f1@calibrated": f1s[0], **extra}
+
+
+def test_seed_claim_verdicts_follow_the_numbers():
+    from reconbench.families.volumetric.report import f1_range, seed_claims
+
+    curve = lambda tr, va: [{"step": 50, "train_f1_best": 0.5, "val_f1_best": 0.5},  # noqa: E731
+                            {"step": 100, "train_f1_best": tr, "val_f1_best": va}]
+    metrics = {"runs": {
+        "s_wbce": _voxel_run("m3d_s", "wbce", [0.80, 0.70, 0.40, 0.02], train_vs_val=curve(0.80, 0.70)),
+        "s_f1": _voxel_run("m3d_s", "f1", [0.70, 0.70, 0.69, 0.68]),
+        "s_bce": _voxel_run("m3d_s", "bce", [0.60, 0.50, 0.40, 0.30]),
+        "d_wbce": _voxel_run("m3d_d", "wbce", [0.60, 0.50, 0.40, 0.30], train_vs_val=curve(0.90, 0.50)),
+        "v_wbce": _voxel_run("m2d_voxel", "wbce", [0.50, 0.30, 0.10, 0.00]),
+        "v_bce": _voxel_run("m2d_voxel", "bce", [0.45, 0.44, 0.43, 0.42]),
+        "scan": {**_voxel_run("m3d_s", "f1", [0.99] * 4), "input": "scan"},     # never in the studies
+    }, "occlusion": {"edges": [0, 0.3, 0.6, 1], "n": [3, 3, 3], "runs": {
+        "s_wbce": [0.8, 0.7, 0.5], "s_f1": [0.7, 0.7, 0.65], "s_bce": [0.6, 0.5, 0.2], "v_wbce": [0.6, 0.4, 0.1]}}}
+    assert f1_range(metrics["runs"]["s_wbce"]) == pytest.approx(0.78)
+    text = "\n".join(seed_claims(metrics))
+    assert "M3D-S BCE 0.600 vs M2D voxel BCE 0.450" in text and "holds." in text
+    assert "F1 loss 0.020" in text and "most stable: F1 loss: holds" in text
+    assert "WBCE F1@0.55 0.020 vs F1@0.3 0.800: holds" in text
+    assert "(WBCE) F1 range over t = 0.3-0.55: M2D 0.500 vs M3D-S 0.780: does not hold" in text
+    assert "(BCE) F1 range over t = 0.3-0.55: M2D 0.030 vs M3D-S 0.300: does not hold" in text
+    assert "F1 loss +0.050" in text and "most stable: F1 loss: holds" in text
+    assert "M3D-S +0.300" in text and "M2D +0.500" in text
+    assert "M3D-D 0.900 vs 0.500 (gap +0.400), M3D-S 0.800 vs 0.700 (gap +0.100): holds" in text
+    metrics["runs"]["d_wbce"]["train_vs_val"] = curve(0.6, 0.6)
+    assert "does not hold (no larger gap" in "\n".join(seed_claims(metrics))

@@ -234,6 +234,10 @@ def evaluate_all(cfg, ctx, progress: bool = True) -> dict:
         if train_json.is_file():
             tj = json.loads(train_json.read_text())
             info.update({k: tj[k] for k in ("seconds", "samples_per_sec", "final_loss") if k in tj})
+            curve = [{"step": h["step"], "val_f1_best": h["f1_best"], "train_f1_best": h["train_f1_best"]}
+                     for h in tj.get("val_history") or [] if "train_f1_best" in h and "f1_best" in h]
+            if curve:
+                info["train_vs_val"] = curve
         pred = predict(run_name, model, test_r, cfg.eval.batch_size, run=run, progress=progress)
         if kind == "voxel":
             pv = predict(run_name, model, val_r, cfg.eval.batch_size, run=run, progress=progress)
@@ -255,6 +259,7 @@ def evaluate_all(cfg, ctx, progress: bool = True) -> dict:
             per_sample[f"{run_name}_dcd"] = a[:, 3]
         metrics["runs"][run_name] = {**info, **m}
         curves["runs"][run_name] = {**cv, **info}
+    metrics["occlusion"] = f1_by_occlusion(per_sample, test, cfg)
     diff = dict(meta.get("difficulty", {}))
     occ = test.partial >= 0.75
     gt = test.target > 0
@@ -278,6 +283,30 @@ def evaluate_all(cfg, ctx, progress: bool = True) -> dict:
 
     figures.make_figures(metrics, curves, test, preds_for_figure, cfg, ctx.eval / "figures")
     return metrics
+
+
+def occlusion_of(split: VoxelSplit) -> np.ndarray:
+    """(N,) share of each sample's ground-truth voxels that the input does not show as occupied."""
+    gt = split.target > 0
+    seen = (split.partial >= 0.75) & gt
+    return 1.0 - seen.reshape(len(split), -1).sum(1) / np.maximum(1, gt.reshape(len(split), -1).sum(1))
+
+
+def f1_by_occlusion(per_sample: pd.DataFrame, test: VoxelSplit, cfg, n_bins: int = 3) -> dict:
+    """Mean per-sample F1 at the calibrated threshold of each rendered-input voxel run (and the copy
+    baseline) in `n_bins` occlusion bins of equal sample count (quantiles of `occlusion_of`).
+
+    -> {"edges": bin edges (n_bins + 1), "n": samples per bin, "runs": {name: [F1 per bin]}}
+    """
+    occ = occlusion_of(test)
+    edges = np.quantile(occ, np.linspace(0, 1, n_bins + 1))
+    b = np.clip(np.searchsorted(edges, occ, side="right") - 1, 0, n_bins - 1)
+    cols = {name: f"{name}_f1@calibrated" for name, run in cfg.models.items()
+            if run.input == "render" and f"{name}_f1@calibrated" in per_sample}
+    cols["baseline: copy"] = "copy_f1"
+    return {"edges": edges.tolist(), "n": np.bincount(b, minlength=n_bins).tolist(),
+            "runs": {name: [float(per_sample[c].to_numpy()[b == k].mean()) if (b == k).any() else None
+                            for k in range(n_bins)] for name, c in cols.items()}}
 
 
 def evaluate_real_trees(cfg, ctx, metrics: dict, scans: list[Path], progress: bool = True) -> dict:

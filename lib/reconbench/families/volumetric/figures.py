@@ -10,7 +10,8 @@ import numpy as np
 from reconbench.config import REPO_ROOT
 from reconbench.report.tables import published
 
-FIGURES = ("study1_m2d_vs_m3d.png", "study2_architectures.png", "study3_losses.png", "qualitative.png")
+FIGURES = ("study1_m2d_vs_m3d.png", "study2_architectures.png", "study3_losses.png", "qualitative.png",
+           "threshold_stability.png", "train_vs_val.png")
 STUDY2 = (("m3d_s", "M3D-S (skips)"), ("m3d_ns", "M3D-NS (no skips)"), ("m3d_d", "M3D-D (deeper)"))
 STUDY3 = (("f1", "F1 loss"), ("wbce", "WBCE"), ("bce", "BCE"), ("hybrid", "hybrid WBCE+F1"))
 
@@ -33,7 +34,56 @@ def _finish(fig, axes, path: Path, title: str) -> None:
 
 
 def _runs_where(curves: dict, **match) -> list[tuple[str, dict]]:
-    return [(n, c) for n, c in curves["runs"].items() if all(c.get(k) == v for k, v in match.items())]
+    """Rendered-input runs (the studies) whose curve info matches every key of `match`."""
+    match = {"input": "render", **match}
+    return [(n, c) for n, c in curves["runs"].items() if all(c.get(k, "render" if k == "input" else None) == v
+                                                            for k, v in match.items())]
+
+
+def threshold_stability_figure(curves: dict, path: Path) -> None:
+    """F1 vs threshold of every rendered-input voxel run on one axis: M3D solid, M2D dashed, the seed's
+    threshold band [0.3, 0.55] shaded (the stability claims are read off this band)."""
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    ax.axvspan(0.3, 0.55, color="0.9", label="seed thresholds 0.3-0.55")
+    for n, c in _runs_where(curves, output="voxel"):
+        ax.plot(c["thresholds"], c["f1"], "--" if c.get("model", "").startswith("m2d") else "-",
+                label=f"{n} ({c.get('loss')})")
+    ax.set_xlabel("threshold t")
+    ax.set_ylabel("F1 (test split)")
+    ax.set_ylim(0, 1)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=6, ncol=2)
+    ax.set_title("Threshold stability per model and loss (M2D dashed)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def train_vs_val_figure(metrics: dict, path: Path) -> None:
+    """Best-threshold F1 on a fixed spread of training samples (dashed) and on the validation trees (solid)
+    over the training steps, per M3D architecture run that logged both."""
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for k, (n, m) in enumerate((n, m) for n, m in metrics.get("runs", {}).items() if m.get("train_vs_val")):
+        h = m["train_vs_val"]
+        steps = [r["step"] for r in h]
+        ax.plot(steps, [r["train_f1_best"] for r in h], "--", color=f"C{k}", label=f"{n} train")
+        ax.plot(steps, [r["val_f1_best"] for r in h], "-", color=f"C{k}", label=f"{n} validation")
+    ax.set_xlabel("training step")
+    ax.set_ylabel("F1 at the best of 6 thresholds")
+    ax.set_ylim(0, 1)
+    ax.grid(alpha=0.3)
+    if ax.get_lines():
+        ax.legend(fontsize=6, ncol=2)
+    else:
+        ax.text(0.5, 0.5, "no run logged train and validation F1", ha="center", transform=ax.transAxes)
+    ax.set_title("Train vs held-out F1 over training")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def make_figures(metrics: dict, curves: dict, test, preds: dict, cfg, fig_dir: Path) -> None:
@@ -86,6 +136,8 @@ def make_figures(metrics: dict, curves: dict, test, preds: dict, cfg, fig_dir: P
     _finish(fig, (a, b), fig_dir / FIGURES[2], "Study 3: loss functions for M3D-S (dashed: seed Table 5.2)")
     plt.close(fig)
     qualitative_figure(metrics, test, preds, cfg, fig_dir / FIGURES[3])
+    threshold_stability_figure(curves, fig_dir / FIGURES[4])
+    train_vs_val_figure(metrics, fig_dir / FIGURES[5])
 
 
 def _voxel_scatter(ax, grid: np.ndarray, color, alpha=1.0, size=None) -> None:

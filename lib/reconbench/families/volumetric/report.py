@@ -131,6 +131,100 @@ def findings(metrics: dict) -> list[str]:
     return out
 
 
+SEED_TS = (0.3, 0.4, 0.5, 0.55)
+
+
+def f1_range(m: dict) -> float:
+    """max - min of F1 over the seed's thresholds 0.3-0.55 (0 = perfectly threshold-stable)."""
+    v = [m[f"f1@{t:g}"] for t in SEED_TS]
+    return max(v) - min(v)
+
+
+def seed_claims(metrics: dict) -> list[str]:
+    """A verdict per seed-003 claim of issue 12, each computed from the numbers it quotes."""
+    out = []
+    runs = metrics.get("runs", {})
+    m3d_bce, m2d_bce = _get(metrics, "m3d_s", "bce"), _get(metrics, "m2d_voxel", "bce", "leafy")
+    if m3d_bce and m2d_bce:
+        a, b = m3d_bce["f1@0.3"], m2d_bce["f1@0.3"]
+        out.append(f"Seed study 1 (both with BCE): M3D > M2D. Here F1@0.3 M3D-S BCE {a:.3f} vs M2D voxel BCE {b:.3f} "
+                   f"(seed 0.87 vs 0.55 at 0.3): {'holds' if a > b else 'does not hold'}.")
+    losses = {lab: _get(metrics, "m3d_s", k) for k, lab in (("f1", "F1 loss"), ("wbce", "WBCE"), ("bce", "BCE"),
+                                                             ("hybrid", "hybrid"))}
+    losses = {k: v for k, v in losses.items() if v}
+    if "F1 loss" in losses and len(losses) > 1:
+        rng = {k: f1_range(v) for k, v in losses.items()}
+        best = min(rng, key=rng.get)
+        out.append("Seed: the F1 loss is the most stable across thresholds. Here F1 range over t = 0.3-0.55 (M3D-S): "
+                   + ", ".join(f"{k} {v:.3f}" for k, v in rng.items())
+                   + f"; most stable: {best}: {'holds' if best == 'F1 loss' else 'does not hold'}.")
+    if "WBCE" in losses:
+        w = losses["WBCE"]
+        out.append(f"Seed: WBCE collapses at t = 0.55 (F1 0.00 there). Here WBCE F1@0.55 {w['f1@0.55']:.3f} vs "
+                   f"F1@0.3 {w['f1@0.3']:.3f}: {'holds' if w['f1@0.55'] < 0.1 else 'does not hold'} "
+                   f"(collapse = F1 below 0.1).")
+    pairs = [(_get(metrics, "m2d_voxel", loss, "leafy"), _get(metrics, "m3d_s", loss), loss) for loss in ("wbce", "bce")]
+    for m2, m3, loss in pairs:
+        if m2 and m3:
+            r2, r3 = f1_range(m2), f1_range(m3)
+            out.append(f"Seed: M2D is more threshold-sensitive than M3D. Here ({loss.upper()}) F1 range over t = 0.3-0.55: "
+                       f"M2D {r2:.3f} vs M3D-S {r3:.3f}: {'holds' if r2 > r3 else 'does not hold'}.")
+    occ = metrics.get("occlusion", {}).get("runs", {})
+    loss_occ = {}
+    for k, lab in (("f1", "F1 loss"), ("wbce", "WBCE"), ("bce", "BCE"), ("hybrid", "hybrid")):
+        found = _runs(metrics, "m3d_s", k)
+        if found and occ.get(found[0][0]) and None not in occ[found[0][0]]:
+            loss_occ[lab] = occ[found[0][0]][0] - occ[found[0][0]][-1]
+    if "F1 loss" in loss_occ and len(loss_occ) > 1:
+        best = min(loss_occ, key=lambda k: abs(loss_occ[k]))
+        out.append("Seed: the F1 loss is the most stable across occlusion levels. Here the F1@cal drop from the least to "
+                   "the most occluded third of the test samples (M3D-S): "
+                   + ", ".join(f"{k} {v:+.3f}" for k, v in loss_occ.items())
+                   + f"; most stable: {best}: {'holds' if best == 'F1 loss' else 'does not hold'}.")
+    m2o = next((occ[n] for n, _ in _runs(metrics, "m2d_voxel", "wbce", "leafy") if occ.get(n)), None)
+    m3o = next((occ[n] for n, _ in _runs(metrics, "m3d_s", "wbce") if occ.get(n)), None)
+    if m2o and m3o and None not in m2o + m3o:
+        d2, d3 = m2o[0] - m2o[-1], m3o[0] - m3o[-1]
+        out.append(f"Seed: M3D is more robust to occlusion than M2D. Here the F1@cal drop from the least to the most "
+                   f"occluded third: M3D-S {d3:+.3f} (F1 {m3o[0]:.3f} -> {m3o[-1]:.3f}) vs M2D {d2:+.3f} "
+                   f"({m2o[0]:.3f} -> {m2o[-1]:.3f}): {'holds' if d3 < d2 else 'does not hold'}.")
+    gaps = {}
+    for model in ("m3d_s", "m3d_d"):
+        found = [(n, m) for n, m in _runs(metrics, model, "wbce") if m.get("train_vs_val")]
+        if found:
+            last = found[0][1]["train_vs_val"][-1]
+            gaps[model] = (last["train_f1_best"], last["val_f1_best"])
+    if len(gaps) == 2:
+        (ts_, vs_), (td, vd) = gaps["m3d_s"], gaps["m3d_d"]
+        out.append(f"Seed: the deep model overfits. Here at the last step, train vs validation F1 (best threshold): "
+                   f"M3D-D {td:.3f} vs {vd:.3f} (gap {td - vd:+.3f}), M3D-S {ts_:.3f} vs {vs_:.3f} (gap {ts_ - vs_:+.3f}): "
+                   f"{'holds (a larger gap than M3D-S)' if td - vd > ts_ - vs_ else 'does not hold (no larger gap than M3D-S)'}.")
+    pts = {m.get("loss"): m for m in runs.values() if m.get("model") == "m2d_points"}
+    if len(pts) >= 2:
+        tau = next((k for k in next(iter(pts.values())) if k.startswith("fscore@")), None)
+        if tau:
+            by = {k: v[tau] for k, v in pts.items()}
+            best, worst = max(by, key=by.get), min(by, key=by.get)
+            out.append(f"Seed 5.1: EMD-trained point decoders look best, DCD-trained worst. Here {tau}: "
+                       + ", ".join(f"{k} {v:.3f}" for k, v in by.items())
+                       + f"; best {best}, worst {worst}: {'holds' if best == 'emd' and worst == 'dcd' else 'does not hold'}.")
+        dk = next((k for k in next(iter(pts.values())) if k.startswith("dcd@")), None)
+        if dk and "dcd" in pts and "chamfer" in pts:
+            a, b = pts["dcd"][dk], pts["chamfer"][dk]
+            out.append(f"DCD trains: the DCD-trained decoder's density-aware Chamfer {a:.3f} vs {b:.3f} for the "
+                       f"Chamfer-trained one ({'lower: the loss optimises its metric' if a < b else 'not lower'}).")
+    return out
+
+
+def occlusion_table(metrics: dict) -> list[str]:
+    occ = metrics.get("occlusion")
+    if not occ or not occ.get("runs"):
+        return []
+    e = occ["edges"]
+    header = ["run"] + [f"occlusion {100 * e[k]:.0f}-{100 * e[k + 1]:.0f}% (n={occ['n'][k]})" for k in range(len(e) - 1)]
+    return md_table(header, [[n, *v] for n, v in occ["runs"].items()])
+
+
 def section(metrics: dict, ctx, fig_dir: Path) -> str:
     """Markdown section of the report; copies the figures into `fig_dir` (referenced as figures/volumetric/...)."""
     fig_dir = Path(fig_dir)
@@ -246,6 +340,15 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
             L += study_table(metrics, scan_runs, ts, metrics.get("baselines_scan", {}))
             L.append("")
         L += [f"- {s}" for s in real_trees_lines(rt)] + [""]
+    L += ["### Seed claims: thresholds, occlusion, overfitting, point losses", "",
+          "F1 at the calibrated threshold by occlusion level (share of the skeleton the input does not show; "
+          "thirds of the test samples):", ""]
+    L += occlusion_table(metrics)
+    L += ["", f"![threshold stability](figures/volumetric/{FIGURES[4]})", "",
+          f"![train vs held-out](figures/volumetric/{FIGURES[5]})", "",
+          "Train vs held-out: the training-time check scores a fixed spread of up to 32 training samples and the "
+          "validation trees (held out like the test trees) at the best of 6 thresholds.", ""]
+    L += [f"- {s}" for s in seed_claims(metrics)] + [""]
     L += ["### Findings", ""] + [f"- {s}" for s in findings(metrics)] + [""]
     L += [f"![qualitative](figures/volumetric/{FIGURES[3]})", "",
           "Qualitative test trees: the leafy input view, the partial grid (green occupied, grey a sample of the unknown "

@@ -109,14 +109,32 @@ def make_loss_fn(model: torch.nn.Module, run: ModelRunConfig, opts: LossOptions,
     return loss_fn
 
 
+VAL_THRESHOLDS = (0.2, 0.3, 0.4, 0.5, 0.6, 0.7)
+
+
+def _best_f1(net: torch.nn.Module, x: np.ndarray, target: np.ndarray) -> float:
+    """Best pooled F1 over VAL_THRESHOLDS of a voxel model on inputs x (n, ...) against target (n, G, G, G)."""
+    dev = next(net.parameters()).device
+    p = np.concatenate([torch.sigmoid(net(torch.from_numpy(np.asarray(x[s:s + 8], np.float32)).to(dev))).cpu().numpy()
+                        for s in range(0, len(x), 8)])
+    return max(voxel_metrics.f1(p >= t, target > 0) for t in VAL_THRESHOLDS)
+
+
 def make_validate(model: torch.nn.Module, run: ModelRunConfig, split: Any | None, opts: LossOptions,
-                  pos_weight: float, max_samples: int) -> Callable[[torch.nn.Module], dict[str, float]] | None:
-    """validate(model) -> {"loss", and for voxel models "f1@0.5" and "f1_best" over a small threshold sweep}."""
+                  pos_weight: float, max_samples: int, train_split: Any | None = None
+                  ) -> Callable[[torch.nn.Module], dict[str, float]] | None:
+    """validate(model) -> {"loss", and for voxel models "f1@0.5" and "f1_best" over a small threshold sweep,
+    and with `train_split` "train_f1_best", the same on a fixed spread of up to `max_samples` training
+    samples (the train-vs-held-out curves of the overfitting claim)}."""
     if split is None or split.partial.shape[0] == 0:
         return None
     n = min(split.partial.shape[0], max_samples)
     loss_fn = make_loss_fn(model, run, opts, pos_weight)
     x_all = model_input(model, run, split)[:n]
+    train_idx = None
+    if train_split is not None and model.output_kind == "voxel" and len(train_split) > 0:
+        train_idx = np.unique(np.linspace(0, len(train_split) - 1, min(len(train_split), max_samples)).astype(int))
+        x_train, t_train = model_input(model, run, train_split)[train_idx], train_split.target[train_idx]
 
     def validate(net: torch.nn.Module) -> dict[str, float]:
         total, probs = 0.0, []
@@ -139,7 +157,9 @@ def make_validate(model: torch.nn.Module, run: ModelRunConfig, split: Any | None
             p, g = np.concatenate(probs), split.target[:n]
             # pooled over the validation samples (the reported scores are per-sample means, evaluate.py)
             out["f1@0.5"] = voxel_metrics.f1(p >= 0.5, g > 0)
-            out["f1_best"] = max(voxel_metrics.f1(p >= t, g > 0) for t in (0.2, 0.3, 0.4, 0.5, 0.6, 0.7))
+            out["f1_best"] = max(voxel_metrics.f1(p >= t, g > 0) for t in VAL_THRESHOLDS)
+        if train_idx is not None:
+            out["train_f1_best"] = _best_f1(net, x_train, t_train)
         return out
 
     return validate
@@ -173,7 +193,7 @@ def hooks(name: str, run: ModelRunConfig, model: torch.nn.Module, data: TrainDat
     val = data.val.for_input(run.input) if data.val is not None else None
     pos_weight = opts.pos_weight or occupancy_pos_weight(train.target, opts.weight_power)
     return RunHooks(make_loss_fn(model, run, opts, pos_weight), make_sample_batch(model, run, train, device),
-                    make_validate(model, run, val, opts, pos_weight, val_samples),
+                    make_validate(model, run, val, opts, pos_weight, val_samples, train),
                     summary={"loss": run.loss, "image": run.image, "input": run.input, "pos_weight": pos_weight,
                              "dims": jsonable(data.dims)},
                     fingerprint={"pos_weight": pos_weight})
