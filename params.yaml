@@ -225,6 +225,10 @@ volumetric:
         base_width: 32
         latent: 512
         hidden: [512, 1024]
+      # alpha 10 (the eval metric uses 40): at 40 the untrained decoder's points are so far from the tree that
+      # exp(-alpha d) vanishes; measured on the tiny fixture, 100 steps at 40 only took DCD@40 from 0.98 to
+      # 0.82, 30 steps at 10 reached 0.83
+      loss_options: {dcd_alpha: 10.0}
       train: {steps: 100, batch_size: 8, lr: 0.001, checkpoint_every: 50, val_every: 50, log_every: 10}
     m2d_mesh:
       model: m2d_mesh

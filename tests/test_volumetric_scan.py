@@ -174,3 +174,40 @@ def test_seed_claim_verdicts_follow_the_numbers():
     assert "M3D-D 0.900 vs 0.500 (gap +0.400), M3D-S 0.800 vs 0.700 (gap +0.100): holds" in text
     metrics["runs"]["d_wbce"]["train_vs_val"] = curve(0.6, 0.6)
     assert "does not hold (no larger gap" in "\n".join(seed_claims(metrics))
+
+
+# measured (seed 0): DCD at alpha 10 0.890 -> 0.651 (x0.73), EMD 0.0209 -> 0.0073 (x0.35) in 30 steps; DCD is
+# bounded by 1 and starts near it, so its bar is the looser one
+RATIO = {"dcd": 0.8, "emd": 0.5}
+
+
+@pytest.mark.parametrize("loss", ["dcd", "emd"])
+def test_point_losses_of_the_section_5_1_study_train(tmp_path, loss):
+    """The M2D point decoder trained with DCD (at params' training alpha 10) and with EMD on the every-model
+    harness's tiny data: the loss's own value of the predictions falls below RATIO of the untrained model's
+    (30 steps, one batch)."""
+    import torch
+
+    from family_fixtures import _train, _vol_data, VOL_OPTIONS
+    from reconbench.families.base import load_model
+    from reconbench.families.volumetric import losses as L
+    from reconbench.families.volumetric.registry import ModelRunConfig
+    from reconbench.families.volumetric.train import predict, train_run
+
+    torch.set_num_threads(1)
+    torch.manual_seed(0)
+    data = _vol_data()
+    run = config.from_dict(ModelRunConfig, {"model": "m2d_points", "loss": loss, "image": "leafy",
+                                            "options": VOL_OPTIONS["M2DOptions"], "device": "cpu",
+                                            "loss_options": {"dcd_alpha": 10.0},
+                                            "train": _train(30, 2, 1e-2)}, "run")
+    value = lambda pred: float(L.LOSSES[loss](torch.from_numpy(pred), torch.from_numpy(data.train.points),  # noqa: E731
+                                              None, run.loss_options, 1.0))
+    torch.manual_seed(0)
+    fresh = run.spec.options and __import__("reconbench.families.base", fromlist=["build_model"]).build_model(
+        run, data.dims)
+    before = value(predict("fresh", fresh, data.train, 2, run=run, progress=False))
+    torch.manual_seed(0)
+    train_run("p", run, data.train, None, tmp_path / "p", progress=False)
+    after = value(predict("p", load_model(tmp_path / "p", run), data.train, 2, run=run, progress=False))
+    assert after < RATIO[loss] * before, (loss, before, after)
