@@ -108,7 +108,7 @@ volumetric:
         batch_norm: true
         one_hot: true
       loss_options: {weight_power: 0.5}
-      train: {steps: 100, batch_size: 8, lr: 0.002, checkpoint_every: 50, val_every: 20, log_every: 10}
+      train: {steps: 100, batch_size: 8, lr: 0.002, checkpoint_every: 50, val_every: 25, log_every: 10}
     m3d_s_scan_wbce:          # the same run on the scan-like inputs (sim-to-real)
       model: m3d_s
       loss: wbce
@@ -157,7 +157,7 @@ volumetric:
         batch_norm: true
         one_hot: true
       loss_options: {weight_power: 0.5}
-      train: {steps: 100, batch_size: 8, lr: 0.002, checkpoint_every: 50, val_every: 20, log_every: 10}
+      train: {steps: 100, batch_size: 8, lr: 0.002, checkpoint_every: 50, val_every: 25, log_every: 10}
     m3d_d_wbce:
       model: m3d_d
       loss: wbce
@@ -169,7 +169,7 @@ volumetric:
         deep_extra_levels: 1
         deep_extra_convs: 1
       loss_options: {weight_power: 0.5}
-      train: {steps: 100, batch_size: 8, lr: 0.002, checkpoint_every: 50, val_every: 20, log_every: 10}
+      train: {steps: 100, batch_size: 8, lr: 0.002, checkpoint_every: 50, val_every: 25, log_every: 10}
     m2d_voxel_leafy:
       model: m2d_voxel
       loss: wbce

@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from reconbench.families.base import check_run_names
-from reconbench.families.volumetric.registry import ModelRunConfig
+from reconbench.families.volumetric.registry import LossOptions, ModelRunConfig
 from reconbench.synthetic.trees import SPECIES, RenderConfig, ScanSimConfig, TreeGenConfig  # noqa: F401 (the generator's own configs)
 from reconbench.training import TrainConfig
 
@@ -117,15 +117,16 @@ class EvalConfig:
             raise ValueError(f"volumetric.eval.dcd_alpha must be > 0, got {self.dcd_alpha}")
 
 
-def _run(model: str, loss: str, steps: int, image: str = "leafy", lr: float = 2e-3) -> ModelRunConfig:
-    return ModelRunConfig(model=model, loss=loss, image=image,
+def _run(model: str, loss: str, steps: int, image: str = "leafy", lr: float = 2e-3, **kw) -> ModelRunConfig:
+    return ModelRunConfig(model=model, loss=loss, image=image, **kw,
                           train=TrainConfig(steps=steps, batch_size=8, lr=lr, checkpoint_every=50,
                                             val_every=50, log_every=10))
 
 
 def default_runs() -> dict[str, ModelRunConfig]:
-    """Every run the seed's three studies need, keyed by run name, with the equal budget of params.yaml's
-    default profile (100 steps of batch 8 each)."""
+    """Every rendered-input run the seed's studies need, keyed by run name, with the equal budget of params.yaml's
+    default profile (100 steps of batch 8 each); the scan-input run needs data.scan.enabled, so it is in
+    params.yaml only."""
     return {
         "m3d_s_wbce": _run("m3d_s", "wbce", 100),
         "m3d_s_bce": _run("m3d_s", "bce", 100),
@@ -134,8 +135,11 @@ def default_runs() -> dict[str, ModelRunConfig]:
         "m3d_ns_wbce": _run("m3d_ns", "wbce", 100),
         "m3d_d_wbce": _run("m3d_d", "wbce", 100),
         "m2d_voxel_leafy": _run("m2d_voxel", "wbce", 100, "leafy", 1e-3),
+        "m2d_voxel_leafy_bce": _run("m2d_voxel", "bce", 100, "leafy", 1e-3),
         "m2d_voxel_leafless": _run("m2d_voxel", "wbce", 100, "leafless", 1e-3),
         "m2d_points": _run("m2d_points", "chamfer", 100, "leafless", 1e-3),
+        "m2d_points_emd": _run("m2d_points", "emd", 100, "leafless", 1e-3),
+        "m2d_points_dcd": _run("m2d_points", "dcd", 100, "leafless", 1e-3, loss_options=LossOptions(dcd_alpha=10.0)),
         "m2d_mesh": _run("m2d_mesh", "chamfer", 100, "leafless", 1e-3),
     }
 

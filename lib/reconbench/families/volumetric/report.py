@@ -346,7 +346,7 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
     L += occlusion_table(metrics)
     L += ["", f"![threshold stability](figures/volumetric/{FIGURES[4]})", "",
           f"![train vs held-out](figures/volumetric/{FIGURES[5]})", "",
-          "Train vs held-out: the training-time check scores a fixed spread of up to 32 training samples and the "
+          "Train vs held-out: the training-time check scores a fixed spread of up to 16 training samples and the "
           "validation trees (held out like the test trees) at the best of 6 thresholds.", ""]
     L += [f"- {s}" for s in seed_claims(metrics)] + [""]
     L += ["### Findings", ""] + [f"- {s}" for s in findings(metrics)] + [""]

@@ -124,7 +124,7 @@ def make_validate(model: torch.nn.Module, run: ModelRunConfig, split: Any | None
                   pos_weight: float, max_samples: int, train_split: Any | None = None
                   ) -> Callable[[torch.nn.Module], dict[str, float]] | None:
     """validate(model) -> {"loss", and for voxel models "f1@0.5" and "f1_best" over a small threshold sweep,
-    and with `train_split` "train_f1_best", the same on a fixed spread of up to `max_samples` training
+    and with `train_split` "train_f1_best", the same on a fixed spread of up to `max_samples // 2` training
     samples (the train-vs-held-out curves of the overfitting claim)}."""
     if split is None or split.partial.shape[0] == 0:
         return None
@@ -133,7 +133,9 @@ def make_validate(model: torch.nn.Module, run: ModelRunConfig, split: Any | None
     x_all = model_input(model, run, split)[:n]
     train_idx = None
     if train_split is not None and model.output_kind == "voxel" and len(train_split) > 0:
-        train_idx = np.unique(np.linspace(0, len(train_split) - 1, min(len(train_split), max_samples)).astype(int))
+        # half as many as validated: the curve only needs the level, and this runs at every validation
+        n_train = min(len(train_split), max(1, max_samples // 2))
+        train_idx = np.unique(np.linspace(0, len(train_split) - 1, n_train).astype(int))
         x_train, t_train = model_input(model, run, train_split)[train_idx], train_split.target[train_idx]
 
     def validate(net: torch.nn.Module) -> dict[str, float]:
