@@ -174,6 +174,9 @@ def test_seed_claim_verdicts_follow_the_numbers():
     assert "M3D-D 0.900 vs 0.500 (gap +0.400), M3D-S 0.800 vs 0.700 (gap +0.100): holds" in text
     metrics["runs"]["d_wbce"]["train_vs_val"] = curve(0.6, 0.6)
     assert "does not hold (no larger gap" in "\n".join(seed_claims(metrics))
+    for name in ("s_wbce", "s_f1", "s_bce"):                     # equal ranges: a tie is not "most stable"
+        metrics["runs"][name].update({f"f1@{t:g}": 0.5 for t in (0.3, 0.4, 0.5, 0.55)})
+    assert "F1 loss ties for the most stable (0.000): does not hold strictly" in "\n".join(seed_claims(metrics))
 
 
 # measured (seed 0): DCD at alpha 10 0.890 -> 0.651 (x0.73), EMD 0.0209 -> 0.0073 (x0.35) in 30 steps; DCD is

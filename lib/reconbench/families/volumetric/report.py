@@ -140,6 +140,17 @@ def f1_range(m: dict) -> float:
     return max(v) - min(v)
 
 
+def _strictly_least(values: dict[str, float], claimed: str) -> str:
+    """'most stable: <k>: holds' when `claimed` has the strictly smallest value, else says who / that it ties."""
+    others = [v for k, v in values.items() if k != claimed]
+    best = min(values, key=values.get)
+    if all(values[claimed] < v for v in others):
+        return f"most stable: {claimed}: holds"
+    if values[claimed] == values[best]:
+        return f"{claimed} ties for the most stable ({values[best]:.3f}): does not hold strictly"
+    return f"most stable: {best}: does not hold"
+
+
 def seed_claims(metrics: dict) -> list[str]:
     """A verdict per seed-003 claim of issue 12, each computed from the numbers it quotes."""
     out = []
@@ -154,10 +165,8 @@ def seed_claims(metrics: dict) -> list[str]:
     losses = {k: v for k, v in losses.items() if v}
     if "F1 loss" in losses and len(losses) > 1:
         rng = {k: f1_range(v) for k, v in losses.items()}
-        best = min(rng, key=rng.get)
         out.append("Seed: the F1 loss is the most stable across thresholds. Here F1 range over t = 0.3-0.55 (M3D-S): "
-                   + ", ".join(f"{k} {v:.3f}" for k, v in rng.items())
-                   + f"; most stable: {best}: {'holds' if best == 'F1 loss' else 'does not hold'}.")
+                   + ", ".join(f"{k} {v:.3f}" for k, v in rng.items()) + f"; {_strictly_least(rng, 'F1 loss')}.")
     if "WBCE" in losses:
         w = losses["WBCE"]
         out.append(f"Seed: WBCE collapses at t = 0.55 (F1 0.00 there). Here WBCE F1@0.55 {w['f1@0.55']:.3f} vs "
@@ -176,11 +185,10 @@ def seed_claims(metrics: dict) -> list[str]:
         if found and occ.get(found[0][0]) and None not in occ[found[0][0]]:
             loss_occ[lab] = occ[found[0][0]][0] - occ[found[0][0]][-1]
     if "F1 loss" in loss_occ and len(loss_occ) > 1:
-        best = min(loss_occ, key=lambda k: abs(loss_occ[k]))
         out.append("Seed: the F1 loss is the most stable across occlusion levels. Here the F1@cal drop from the least to "
                    "the most occluded third of the test samples (M3D-S): "
                    + ", ".join(f"{k} {v:+.3f}" for k, v in loss_occ.items())
-                   + f"; most stable: {best}: {'holds' if best == 'F1 loss' else 'does not hold'}.")
+                   + f"; {_strictly_least({k: abs(v) for k, v in loss_occ.items()}, 'F1 loss')}.")
     m2o = next((occ[n] for n, _ in _runs(metrics, "m2d_voxel", "wbce", "leafy") if occ.get(n)), None)
     m3o = next((occ[n] for n, _ in _runs(metrics, "m3d_s", "wbce") if occ.get(n)), None)
     if m2o and m3o and None not in m2o + m3o:
