@@ -351,3 +351,21 @@ def test_real_scans_become_partial_grids(tmp_path):
     # the visible points are part of the scan, so occupied input voxels are (almost) all target voxels
     occ = split.partial == 1.0
     assert (occ & (split.target > 0)).sum() / occ.sum() > 0.97
+
+
+def test_a_scan_input_run_trains_on_the_scan_grids(tiny, tmp_path):
+    """An `input: scan` run reads partial_scan / target_scan: its WBCE weight comes from the scan targets'
+    occupancy, and it trains through the real hooks (2 steps)."""
+    from reconbench.families.volumetric.losses import occupancy_pos_weight
+    from reconbench.families.volumetric.train import train_run
+
+    cfg, ctx = tiny
+    train, val = Dt.load_split(ctx.dataset, "train"), Dt.load_split(ctx.dataset, "val")
+    run = config.from_dict(type(cfg.models["m3d_s_wbce"]), {
+        "model": "m3d_s", "loss": "wbce", "input": "scan", "options": {"widths": [16, 16], "convs_per_level": 1},
+        "device": "cpu", "train": {"steps": 2, "batch_size": 2, "checkpoint_every": 2, "val_every": 2}}, "run")
+    summary = train_run("scan", run, train, val, tmp_path / "scan", progress=False)
+    assert summary["input"] == "scan"
+    assert summary["pos_weight"] == pytest.approx(occupancy_pos_weight(train.target_scan, 0.5))
+    assert summary["pos_weight"] != pytest.approx(occupancy_pos_weight(train.target, 0.5))
+    assert "train_f1_best" in summary["final_val"]
