@@ -85,12 +85,34 @@ volumetric:
     depth_size: 160
     shard_size: 256
     export_binvox: false
+    # scan-like D3D inputs (simulated laser scans; ranges drawn per sample; measured on the real scans, README)
+    scan:
+      enabled: true
+      positions: [2, 4]
+      distance: [1.2, 2.0]
+      height: [0.05, 0.35]
+      angular_step_deg: 0.1
+      points: [7000, 29000]
+      noise: [0.0, 0.002]
+      leaf_keep: [0.0, 1.0]
+      hpr_factor: 100.0
   # M3D-S + WBCE is the main run and gets the largest share of the training budget; the study runs
   # (losses, variants, M2D) share a smaller equal budget, so they are fair among themselves.
   models:
     m3d_s_wbce:
       model: m3d_s
       loss: wbce
+      options:
+        widths: [16, 32, 64]
+        convs_per_level: 2
+        batch_norm: true
+        one_hot: true
+      loss_options: {weight_power: 0.5}
+      train: {steps: 100, batch_size: 8, lr: 0.002, checkpoint_every: 50, val_every: 25, log_every: 10}
+    m3d_s_scan_wbce:          # the same run on the scan-like inputs (sim-to-real)
+      model: m3d_s
+      loss: wbce
+      input: scan
       options:
         widths: [16, 32, 64]
         convs_per_level: 2
@@ -135,7 +157,7 @@ volumetric:
         batch_norm: true
         one_hot: true
       loss_options: {weight_power: 0.5}
-      train: {steps: 100, batch_size: 8, lr: 0.002, checkpoint_every: 50, val_every: 50, log_every: 10}
+      train: {steps: 100, batch_size: 8, lr: 0.002, checkpoint_every: 50, val_every: 25, log_every: 10}
     m3d_d_wbce:
       model: m3d_d
       loss: wbce
@@ -147,7 +169,7 @@ volumetric:
         deep_extra_levels: 1
         deep_extra_convs: 1
       loss_options: {weight_power: 0.5}
-      train: {steps: 100, batch_size: 8, lr: 0.002, checkpoint_every: 50, val_every: 50, log_every: 10}
+      train: {steps: 100, batch_size: 8, lr: 0.002, checkpoint_every: 50, val_every: 25, log_every: 10}
     m2d_voxel_leafy:
       model: m2d_voxel
       loss: wbce
@@ -157,6 +179,15 @@ volumetric:
         latent: 512
         hidden: [512, 1024]
       loss_options: {weight_power: 0.5}
+      train: {steps: 100, batch_size: 8, lr: 0.001, checkpoint_every: 50, val_every: 50, log_every: 10}
+    m2d_voxel_leafy_bce:      # study 1 of the seed trains M2D with BCE too
+      model: m2d_voxel
+      loss: bce
+      image: leafy
+      options:
+        base_width: 32
+        latent: 512
+        hidden: [512, 1024]
       train: {steps: 100, batch_size: 8, lr: 0.001, checkpoint_every: 50, val_every: 50, log_every: 10}
     m2d_voxel_leafless:
       model: m2d_voxel
@@ -176,6 +207,28 @@ volumetric:
         base_width: 32
         latent: 512
         hidden: [512, 1024]
+      train: {steps: 100, batch_size: 8, lr: 0.001, checkpoint_every: 50, val_every: 50, log_every: 10}
+    m2d_points_emd:           # the seed's section 5.1 loss study: Chamfer vs EMD vs density-aware Chamfer
+      model: m2d_points
+      loss: emd
+      image: leafless
+      options:
+        base_width: 32
+        latent: 512
+        hidden: [512, 1024]
+      train: {steps: 100, batch_size: 8, lr: 0.001, checkpoint_every: 50, val_every: 50, log_every: 10}
+    m2d_points_dcd:
+      model: m2d_points
+      loss: dcd
+      image: leafless
+      options:
+        base_width: 32
+        latent: 512
+        hidden: [512, 1024]
+      # alpha 10 (the eval metric uses 40): at 40 the untrained decoder's points are so far from the tree that
+      # exp(-alpha d) vanishes; measured on the tiny fixture, 100 steps at 40 only took DCD@40 from 0.98 to
+      # 0.82, 30 steps at 10 reached 0.83
+      loss_options: {dcd_alpha: 10.0}
       train: {steps: 100, batch_size: 8, lr: 0.001, checkpoint_every: 50, val_every: 50, log_every: 10}
     m2d_mesh:
       model: m2d_mesh
@@ -197,7 +250,7 @@ volumetric:
     dcd_alpha: 40.0         # density-aware Chamfer metric (Wu et al. 2021), plain distances in grid-cube units
     n_figure_trees: 4
     batch_size: 16
-    real_trees: {enabled: true, source: trees_real, run: m3d_s_wbce, hpr_factor: 100.0}
+    real_trees: {enabled: true, source: trees_real, runs: [m3d_s_wbce, m3d_s_scan_wbce]}
 
 mvs:
   tabletop: *mvs_tabletop   # = the ingest source `tabletop` (one definition, YAML anchor)
@@ -413,9 +466,15 @@ profiles:
     volumetric:
       trees: *tiny_trees
       render: *tiny_render
-      data: {grid: 16, views_per_tree: 2, depth_size: 80, image_size: 32, n_points: 128, shard_size: 64}
+      data: {grid: 16, views_per_tree: 2, depth_size: 80, image_size: 32, n_points: 128, shard_size: 64,
+             scan: {points: [2000, 6000], angular_step_deg: 0.2}}
       models:
         m3d_s_wbce:
+          options:
+            widths: [16, 16]
+            convs_per_level: 1
+          train: {steps: 2, batch_size: 2, checkpoint_every: 2, val_every: 2, log_every: 1}
+        m3d_s_scan_wbce:
           options:
             widths: [16, 16]
             convs_per_level: 1
@@ -451,6 +510,12 @@ profiles:
             latent: 64
             hidden: [64]
           train: {steps: 2, batch_size: 2, checkpoint_every: 2, val_every: 2, log_every: 1}
+        m2d_voxel_leafy_bce:
+          options:
+            base_width: 16
+            latent: 64
+            hidden: [64]
+          train: {steps: 2, batch_size: 2, checkpoint_every: 2, val_every: 2, log_every: 1}
         m2d_voxel_leafless:
           options:
             base_width: 16
@@ -458,6 +523,18 @@ profiles:
             hidden: [64]
           train: {steps: 2, batch_size: 2, checkpoint_every: 2, val_every: 2, log_every: 1}
         m2d_points:
+          options:
+            base_width: 16
+            latent: 64
+            hidden: [64]
+          train: {steps: 2, batch_size: 2, checkpoint_every: 2, val_every: 2, log_every: 1}
+        m2d_points_emd:
+          options:
+            base_width: 16
+            latent: 64
+            hidden: [64]
+          train: {steps: 2, batch_size: 2, checkpoint_every: 2, val_every: 2, log_every: 1}
+        m2d_points_dcd:
           options:
             base_width: 16
             latent: 64
@@ -573,6 +650,11 @@ profiles:
             widths: [64, 128, 256]
           train: {steps: 10000, batch_size: 16, lr: 5.0e-05, weight_decay: 1.0e-05, checkpoint_every: 1000, val_every: 100,
             log_every: 50}
+        m3d_s_scan_wbce:
+          options:
+            widths: [64, 128, 256]
+          train: {steps: 10000, batch_size: 16, lr: 5.0e-05, weight_decay: 1.0e-05, checkpoint_every: 1000, val_every: 100,
+            log_every: 50}
         m3d_s_bce:
           options:
             widths: [64, 128, 256]
@@ -605,6 +687,13 @@ profiles:
             hidden: [1024, 2048, 4096, 4096, 8096]
           train: {steps: 10000, batch_size: 16, lr: 5.0e-05, weight_decay: 1.0e-05, checkpoint_every: 1000, val_every: 100,
             log_every: 50}
+        m2d_voxel_leafy_bce:
+          options:
+            base_width: 64
+            latent: 512
+            hidden: [1024, 2048, 4096, 4096, 8096]
+          train: {steps: 10000, batch_size: 16, lr: 5.0e-05, weight_decay: 1.0e-05, checkpoint_every: 1000, val_every: 100,
+            log_every: 50}
         m2d_voxel_leafless:
           options:
             base_width: 64
@@ -613,7 +702,20 @@ profiles:
           train: {steps: 10000, batch_size: 16, lr: 5.0e-05, weight_decay: 1.0e-05, checkpoint_every: 1000, val_every: 100,
             log_every: 50}
         m2d_points:
-          loss: emd
+          options:
+            base_width: 64
+            latent: 512
+            hidden: [1024, 2048, 4096, 4096, 8096]
+          train: {steps: 10000, batch_size: 16, lr: 5.0e-05, weight_decay: 1.0e-05, checkpoint_every: 1000, val_every: 100,
+            log_every: 50}
+        m2d_points_emd:
+          options:
+            base_width: 64
+            latent: 512
+            hidden: [1024, 2048, 4096, 4096, 8096]
+          train: {steps: 10000, batch_size: 16, lr: 5.0e-05, weight_decay: 1.0e-05, checkpoint_every: 1000, val_every: 100,
+            log_every: 50}
+        m2d_points_dcd:
           options:
             base_width: 64
             latent: 512

@@ -10,8 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from reconbench.families.base import check_run_names
-from reconbench.families.volumetric.registry import ModelRunConfig
-from reconbench.synthetic.trees import SPECIES, RenderConfig, TreeGenConfig  # noqa: F401 (the generator's own configs)
+from reconbench.families.volumetric.registry import LossOptions, ModelRunConfig
+from reconbench.synthetic.trees import SPECIES, RenderConfig, ScanSimConfig, TreeGenConfig  # noqa: F401 (the generator's own configs)
 from reconbench.training import TrainConfig
 
 @dataclass
@@ -33,6 +33,8 @@ class DataConfig:
                     the seed's 90 degree camera; ~5 rays per voxel side at 32^3 so thin twigs are hit)
     shard_size:     samples per .npz array shard
     export_binvox:  also write each sample's grids as .binvox (an export format, not read back)
+    scan:           the scan-like D3D inputs (simulated laser scans, ScanSimConfig); runs read them with
+                    `input: scan`
     """
 
     grid: int = 32
@@ -47,6 +49,7 @@ class DataConfig:
     depth_size: int = 160
     shard_size: int = 256
     export_binvox: bool = False
+    scan: ScanSimConfig = field(default_factory=ScanSimConfig)
 
     def __post_init__(self) -> None:
         if self.grid < 8:
@@ -74,17 +77,16 @@ class DataConfig:
 
 @dataclass
 class RealTreesConfig:
-    """Sim-to-real row: laser scans completed by the synthetic-trained M3D model.
+    """Sim-to-real rows: laser scans completed by the synthetic-trained M3D runs.
 
-    source:     the ingest source (kind `pointcloud`) whose scenes hold the scans (data/scenes/<source>_*)
-    run:        the model run (a key of `models`) that completes the scans
-    hpr_factor: open3d hidden-point-removal radius = hpr_factor * camera distance (larger keeps more)
+    source: the ingest source (kind `pointcloud`) whose scenes hold the scans (data/scenes/<source>_*)
+    runs:   the model runs (keys of `models`, partial-grid input) that complete the scans, one row each
+    (the scans are viewed with data.scan.hpr_factor, as the simulated scans are)
     """
 
     enabled: bool = True
     source: str = "trees_real"
-    run: str = "m3d_s_wbce"
-    hpr_factor: float = 100.0
+    runs: list[str] = field(default_factory=lambda: ["m3d_s_wbce"])
 
 
 @dataclass
@@ -115,15 +117,16 @@ class EvalConfig:
             raise ValueError(f"volumetric.eval.dcd_alpha must be > 0, got {self.dcd_alpha}")
 
 
-def _run(model: str, loss: str, steps: int, image: str = "leafy", lr: float = 2e-3) -> ModelRunConfig:
-    return ModelRunConfig(model=model, loss=loss, image=image,
+def _run(model: str, loss: str, steps: int, image: str = "leafy", lr: float = 2e-3, **kw) -> ModelRunConfig:
+    return ModelRunConfig(model=model, loss=loss, image=image, **kw,
                           train=TrainConfig(steps=steps, batch_size=8, lr=lr, checkpoint_every=50,
                                             val_every=50, log_every=10))
 
 
 def default_runs() -> dict[str, ModelRunConfig]:
-    """Every run the seed's three studies need, keyed by run name, with the equal budget of params.yaml's
-    default profile (100 steps of batch 8 each)."""
+    """Every rendered-input run the seed's studies need, keyed by run name, with the equal budget of params.yaml's
+    default profile (100 steps of batch 8 each); the scan-input run needs data.scan.enabled, so it is in
+    params.yaml only."""
     return {
         "m3d_s_wbce": _run("m3d_s", "wbce", 100),
         "m3d_s_bce": _run("m3d_s", "bce", 100),
@@ -132,8 +135,11 @@ def default_runs() -> dict[str, ModelRunConfig]:
         "m3d_ns_wbce": _run("m3d_ns", "wbce", 100),
         "m3d_d_wbce": _run("m3d_d", "wbce", 100),
         "m2d_voxel_leafy": _run("m2d_voxel", "wbce", 100, "leafy", 1e-3),
+        "m2d_voxel_leafy_bce": _run("m2d_voxel", "bce", 100, "leafy", 1e-3),
         "m2d_voxel_leafless": _run("m2d_voxel", "wbce", 100, "leafless", 1e-3),
         "m2d_points": _run("m2d_points", "chamfer", 100, "leafless", 1e-3),
+        "m2d_points_emd": _run("m2d_points", "emd", 100, "leafless", 1e-3),
+        "m2d_points_dcd": _run("m2d_points", "dcd", 100, "leafless", 1e-3, loss_options=LossOptions(dcd_alpha=10.0)),
         "m2d_mesh": _run("m2d_mesh", "chamfer", 100, "leafless", 1e-3),
     }
 
@@ -164,6 +170,19 @@ class VolumetricConfig:
     def __post_init__(self) -> None:
         check_run_names(self.models, "models")
         check_equal_budgets(self.models)
-        if self.eval.real_trees.enabled and self.eval.real_trees.run not in self.models:
-            raise ValueError(f"eval.real_trees.run {self.eval.real_trees.run!r} is not a configured run; "
-                             f"configured runs: {sorted(self.models)}")
+        rt = self.eval.real_trees
+        if rt.enabled:
+            if not rt.runs:
+                raise ValueError("eval.real_trees.runs is empty; list the runs that complete the scans or set "
+                                 "eval.real_trees.enabled: false")
+            for name in rt.runs:
+                if name not in self.models:
+                    raise ValueError(f"eval.real_trees.runs: {name!r} is not a configured run; configured runs: "
+                                     f"{sorted(self.models)}")
+                if self.models[name].spec.input_kind != "partial":
+                    raise ValueError(f"eval.real_trees.runs: {name!r} is an image model; scans need a partial-grid "
+                                     f"(M3D) run")
+        scan_runs = sorted(n for n, r in self.models.items() if r.input == "scan")
+        if scan_runs and not self.data.scan.enabled:
+            raise ValueError(f"models {scan_runs} read input: scan but data.scan.enabled is false; enable it or "
+                             f"give them input: render")

@@ -20,17 +20,50 @@ def _fmt(x) -> str:
     return fmt(x, 1.0, 3)
 
 
+def _rendered(m: dict) -> bool:
+    """A run on the seed's rendered inputs (the studies); scan-input runs have another target."""
+    return m.get("input", "render") == "render"
+
+
 def _get(metrics: dict, model: str, loss: str, image: str | None = None) -> dict | None:
-    """The metrics of the first run (in params order) of `model` trained with `loss` (and `image`)."""
+    """The metrics of the first rendered-input run (in params order) of `model` trained with `loss` (and `image`)."""
     for m in metrics.get("runs", {}).values():
-        if m.get("model") == model and m.get("loss") == loss and (image is None or m.get("image") == image):
+        if m.get("model") == model and m.get("loss") == loss and (image is None or m.get("image") == image) \
+                and _rendered(m):
             return m
     return None
 
 
 def _runs(metrics: dict, model: str, loss: str | None = None, image: str | None = None) -> list[tuple[str, dict]]:
-    return [(n, m) for n, m in metrics.get("runs", {}).items() if m.get("model") == model
+    return [(n, m) for n, m in metrics.get("runs", {}).items() if m.get("model") == model and _rendered(m)
             and (loss is None or m.get("loss") == loss) and (image is None or m.get("image") == image)]
+
+
+M2D_DEPARTURES = ("The M2D encoder departs from the seed: a ResNet18 randomly initialised (seed: ImageNet-pretrained), "
+                  "at half width (first stage {w} channels, seed 64), on {s} px images (seed 256 px), with fully "
+                  "connected decoder layers {h} after the latent (seed: 1024, 2048, 4096, 4096, 8096). All of it is "
+                  "for the CPU budget; no pretrained weights ship here.")
+
+
+def real_trees_lines(rt: dict) -> list[str]:
+    """The sim-to-real verdict: the best run on the real scans against the best trivial baseline, with numbers."""
+    runs, base = rt.get("runs", {}), rt.get("baselines", {})
+    if not runs or not base:
+        return []
+    best = max(runs, key=lambda n: runs[n]["f1@calibrated"])
+    bb = max(base, key=lambda n: base[n]["f1@calibrated"])
+    f, b = runs[best]["f1@calibrated"], base[bb]["f1@calibrated"]
+    out = [f"Sim to real: best run on the real scans `{best}` (input {runs[best].get('input')}) F1@cal {f:.3f} vs "
+           f"{b:.3f} for the better copy baseline ({bb}): {'above' if f > b else 'NOT above'} it ({f - b:+.3f})."]
+    render = [n for n in runs if runs[n].get("input") == "render"]
+    scan = [n for n in runs if runs[n].get("input") == "scan"]
+    if render and scan:
+        r, c = render[0], scan[0]
+        d = runs[c]["f1@calibrated"] - runs[r]["f1@calibrated"]
+        out.append(f"Scan-like training inputs vs rendered ones on the real scans (same model and budget): "
+                   f"`{c}` {runs[c]['f1@calibrated']:.3f} vs `{r}` {runs[r]['f1@calibrated']:.3f} ({d:+.3f}): "
+                   f"{'the scan-like inputs transfer better' if d > 0 else 'no gain from the scan-like inputs'}.")
+    return out
 
 
 def _cells(m: dict, ts: list[float], baseline: bool = False) -> list:
@@ -98,6 +131,108 @@ def findings(metrics: dict) -> list[str]:
     return out
 
 
+SEED_TS = (0.3, 0.4, 0.5, 0.55)
+
+
+def f1_range(m: dict) -> float:
+    """max - min of F1 over the seed's thresholds 0.3-0.55 (0 = perfectly threshold-stable)."""
+    v = [m[f"f1@{t:g}"] for t in SEED_TS]
+    return max(v) - min(v)
+
+
+def _strictly_least(values: dict[str, float], claimed: str) -> str:
+    """'most stable: <k>: holds' when `claimed` has the strictly smallest value, else says who / that it ties."""
+    others = [v for k, v in values.items() if k != claimed]
+    best = min(values, key=values.get)
+    if all(values[claimed] < v for v in others):
+        return f"most stable: {claimed}: holds"
+    if values[claimed] == values[best]:
+        return f"{claimed} ties for the most stable ({values[best]:.3f}): does not hold strictly"
+    return f"most stable: {best}: does not hold"
+
+
+def seed_claims(metrics: dict) -> list[str]:
+    """A verdict per seed-003 claim of issue 12, each computed from the numbers it quotes."""
+    out = []
+    runs = metrics.get("runs", {})
+    m3d_bce, m2d_bce = _get(metrics, "m3d_s", "bce"), _get(metrics, "m2d_voxel", "bce", "leafy")
+    if m3d_bce and m2d_bce:
+        a, b = m3d_bce["f1@0.3"], m2d_bce["f1@0.3"]
+        out.append(f"Seed study 1 (both with BCE): M3D > M2D. Here F1@0.3 M3D-S BCE {a:.3f} vs M2D voxel BCE {b:.3f} "
+                   f"(seed 0.87 vs 0.55 at 0.3): {'holds' if a > b else 'does not hold'}.")
+    losses = {lab: _get(metrics, "m3d_s", k) for k, lab in (("f1", "F1 loss"), ("wbce", "WBCE"), ("bce", "BCE"),
+                                                             ("hybrid", "hybrid"))}
+    losses = {k: v for k, v in losses.items() if v}
+    if "F1 loss" in losses and len(losses) > 1:
+        rng = {k: f1_range(v) for k, v in losses.items()}
+        out.append("Seed: the F1 loss is the most stable across thresholds. Here F1 range over t = 0.3-0.55 (M3D-S): "
+                   + ", ".join(f"{k} {v:.3f}" for k, v in rng.items()) + f"; {_strictly_least(rng, 'F1 loss')}.")
+    if "WBCE" in losses:
+        w = losses["WBCE"]
+        out.append(f"Seed: WBCE collapses at t = 0.55 (F1 0.00 there). Here WBCE F1@0.55 {w['f1@0.55']:.3f} vs "
+                   f"F1@0.3 {w['f1@0.3']:.3f}: {'holds' if w['f1@0.55'] < 0.1 else 'does not hold'} "
+                   f"(collapse = F1 below 0.1).")
+    pairs = [(_get(metrics, "m2d_voxel", loss, "leafy"), _get(metrics, "m3d_s", loss), loss) for loss in ("wbce", "bce")]
+    for m2, m3, loss in pairs:
+        if m2 and m3:
+            r2, r3 = f1_range(m2), f1_range(m3)
+            out.append(f"Seed: M2D is more threshold-sensitive than M3D. Here ({loss.upper()}) F1 range over t = 0.3-0.55: "
+                       f"M2D {r2:.3f} vs M3D-S {r3:.3f}: {'holds' if r2 > r3 else 'does not hold'}.")
+    occ = metrics.get("occlusion", {}).get("runs", {})
+    loss_occ = {}
+    for k, lab in (("f1", "F1 loss"), ("wbce", "WBCE"), ("bce", "BCE"), ("hybrid", "hybrid")):
+        found = _runs(metrics, "m3d_s", k)
+        if found and occ.get(found[0][0]) and None not in occ[found[0][0]]:
+            loss_occ[lab] = occ[found[0][0]][0] - occ[found[0][0]][-1]
+    if "F1 loss" in loss_occ and len(loss_occ) > 1:
+        out.append("Seed: the F1 loss is the most stable across occlusion levels. Here the F1@cal drop from the least to "
+                   "the most occluded third of the test samples (M3D-S): "
+                   + ", ".join(f"{k} {v:+.3f}" for k, v in loss_occ.items())
+                   + f"; {_strictly_least({k: abs(v) for k, v in loss_occ.items()}, 'F1 loss')}.")
+    m2o = next((occ[n] for n, _ in _runs(metrics, "m2d_voxel", "wbce", "leafy") if occ.get(n)), None)
+    m3o = next((occ[n] for n, _ in _runs(metrics, "m3d_s", "wbce") if occ.get(n)), None)
+    if m2o and m3o and None not in m2o + m3o:
+        d2, d3 = m2o[0] - m2o[-1], m3o[0] - m3o[-1]
+        out.append(f"Seed: M3D is more robust to occlusion than M2D. Here the F1@cal drop from the least to the most "
+                   f"occluded third: M3D-S {d3:+.3f} (F1 {m3o[0]:.3f} -> {m3o[-1]:.3f}) vs M2D {d2:+.3f} "
+                   f"({m2o[0]:.3f} -> {m2o[-1]:.3f}): {'holds' if d3 < d2 else 'does not hold'}.")
+    gaps = {}
+    for model in ("m3d_s", "m3d_d"):
+        found = [(n, m) for n, m in _runs(metrics, model, "wbce") if m.get("train_vs_val")]
+        if found:
+            last = found[0][1]["train_vs_val"][-1]
+            gaps[model] = (last["train_f1_best"], last["val_f1_best"])
+    if len(gaps) == 2:
+        (ts_, vs_), (td, vd) = gaps["m3d_s"], gaps["m3d_d"]
+        out.append(f"Seed: the deep model overfits. Here at the last step, train vs validation F1 (best threshold): "
+                   f"M3D-D {td:.3f} vs {vd:.3f} (gap {td - vd:+.3f}), M3D-S {ts_:.3f} vs {vs_:.3f} (gap {ts_ - vs_:+.3f}): "
+                   f"{'holds (a larger gap than M3D-S)' if td - vd > ts_ - vs_ else 'does not hold (no larger gap than M3D-S)'}.")
+    pts = {m.get("loss"): m for m in runs.values() if m.get("model") == "m2d_points"}
+    if len(pts) >= 2:
+        tau = next((k for k in next(iter(pts.values())) if k.startswith("fscore@")), None)
+        if tau:
+            by = {k: v[tau] for k, v in pts.items()}
+            best, worst = max(by, key=by.get), min(by, key=by.get)
+            out.append(f"Seed 5.1: EMD-trained point decoders look best, DCD-trained worst. Here {tau}: "
+                       + ", ".join(f"{k} {v:.3f}" for k, v in by.items())
+                       + f"; best {best}, worst {worst}: {'holds' if best == 'emd' and worst == 'dcd' else 'does not hold'}.")
+        dk = next((k for k in next(iter(pts.values())) if k.startswith("dcd@")), None)
+        if dk and "dcd" in pts and "chamfer" in pts:
+            a, b = pts["dcd"][dk], pts["chamfer"][dk]
+            out.append(f"DCD trains: the DCD-trained decoder's density-aware Chamfer {a:.3f} vs {b:.3f} for the "
+                       f"Chamfer-trained one ({'lower: the loss optimises its metric' if a < b else 'not lower'}).")
+    return out
+
+
+def occlusion_table(metrics: dict) -> list[str]:
+    occ = metrics.get("occlusion")
+    if not occ or not occ.get("runs"):
+        return []
+    e = occ["edges"]
+    header = ["run"] + [f"occlusion {100 * e[k]:.0f}-{100 * e[k + 1]:.0f}% (n={occ['n'][k]})" for k in range(len(e) - 1)]
+    return md_table(header, [[n, *v] for n, v in occ["runs"].items()])
+
+
 def section(metrics: dict, ctx, fig_dir: Path) -> str:
     """Markdown section of the report; copies the figures into `fig_dir` (referenced as figures/volumetric/...)."""
     fig_dir = Path(fig_dir)
@@ -145,6 +280,10 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
     seeds = [seed_row(f"{SEED_REF}: M2D voxel", [ref.get("m2d_voxel")]), seed_row(f"{SEED_REF}: M3D", [ref.get("m3d")])] \
         if ref else []
     L += study_table(metrics, s1, ts, base, seeds)
+    enc = next((m["encoder"] for _, m in _runs(metrics, "m2d_voxel") if m.get("encoder")), None)
+    if enc:
+        L += ["", M2D_DEPARTURES.format(w=enc["base_width"], s=enc["image_size"],
+                                        h=", ".join(str(h) for h in enc["hidden"]))]
     L += ["", f"![study 1](figures/volumetric/{FIGURES[0]})", ""]
     # study 2
     L += ["### Study 2: M3D architectures (WBCE)", ""]
@@ -185,18 +324,39 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
         L.append("")
     # real trees
     rt = metrics.get("real_trees")
-    if rt:
+    if rt and rt.get("runs"):
+        names = ", ".join(f"`{esc_code(n)}`" for n in rt["runs"])
         L += ["### Sim to real: laser-scanned trees", "",
               f"{esc(rt.get('n_scans'))} AdTree scans (Du et al., Remote Sensing 2019, GPL-3.0), normalised into the unit cube, "
               f"seen from {rt.get('n_samples', 0) // max(1, rt.get('n_scans', 1))} ring views each (open3d hidden-point removal), "
-              f"turned into partial grids the same way as the synthetic inputs and completed by `{esc_code(rt.get('run'))}` trained "
-              f"on synthetic trees only (threshold calibrated on the synthetic validation split). The target is the "
+              f"turned into partial grids the same way as the synthetic inputs and completed by {names}, trained on "
+              f"synthetic trees only (thresholds calibrated on the synthetic validation split). The target is the "
               f"voxelised full scan, which is itself incomplete: a scanner misses self-occluded parts, so some correct "
-              f"completions count as false positives. The input shows {_pct(rt.get('skeleton_seen_share'))} of the scan's voxels.", ""]
-        run_m = metrics.get("runs", {}).get(rt.get("run"), {})
-        L += study_table(metrics, [(rt.get("run"), "sim-to-real", {**rt, "steps": run_m.get("steps")})], ts,
-                         rt.get("baselines", {}))
+              f"completions count as false positives. The input shows {_pct(rt.get('skeleton_seen_share'))} of the scan's voxels.", "",
+              "Input kinds: *render* = today's synthetic input (carved from the rendered depth image of the leafy tree, "
+              "target = bark voxels); *scan* = a simulated laser scan of the leafy tree (2-4 scanners at random azimuths, "
+              "an angular ray grid, range noise, 7k-29k points kept, a random share of the beams passing the foliage; "
+              "data.scan) seen from the view exactly as a real scan is, target = the voxelised full simulated scan.", ""]
+        rows = [(n, f"sim-to-real, input {m.get('input', 'render')}", m) for n, m in rt["runs"].items()]
+        L += study_table(metrics, rows, ts, rt.get("baselines", {}))
         L.append("")
+        scan_runs = [(n, "synthetic test, scan-like input", m) for n, m in metrics.get("runs", {}).items()
+                     if not _rendered(m)]
+        if scan_runs:
+            L += ["On the synthetic test split the scan-input runs are scored against their own target (the voxelised "
+                  "full simulated scan), beside the copy baselines of the same inputs:", ""]
+            L += study_table(metrics, scan_runs, ts, metrics.get("baselines_scan", {}))
+            L.append("")
+        L += [f"- {s}" for s in real_trees_lines(rt)] + [""]
+    L += ["### Seed claims: thresholds, occlusion, overfitting, point losses", "",
+          "F1 at the calibrated threshold by occlusion level (share of the skeleton the input does not show; "
+          "thirds of the test samples):", ""]
+    L += occlusion_table(metrics)
+    L += ["", f"![threshold stability](figures/volumetric/{FIGURES[4]})", "",
+          f"![train vs held-out](figures/volumetric/{FIGURES[5]})", "",
+          "Train vs held-out: the training-time check scores a fixed spread of up to 16 training samples and the "
+          "validation trees (held out like the test trees) at the best of 6 thresholds.", ""]
+    L += [f"- {s}" for s in seed_claims(metrics)] + [""]
     L += ["### Findings", ""] + [f"- {s}" for s in findings(metrics)] + [""]
     L += [f"![qualitative](figures/volumetric/{FIGURES[3]})", "",
           "Qualitative test trees: the leafy input view, the partial grid (green occupied, grey a sample of the unknown "
