@@ -204,13 +204,101 @@ def _as_run(pos: list[int], border: int) -> tuple[int, int, int, int]:
     return s, s + hi - lo, lo, len(pos) - hi
 
 
-def _shifted(prev: torch.Tensor, run: list[tuple[int, int, int, int]], n: int) -> torch.Tensor:
-    """States of each cell's predecessors: prev (n_prev, B, S, C) -> (n, B, S, C), zero at the border."""
-    _, B, S, C = prev.shape
-    parts = []
-    for k, (a, b, lo, hi) in enumerate(run):
-        parts.append(F.pad(prev[a:b, :, k], (0, 0, 0, 0, lo, hi)) if b > a else prev.new_zeros(n, B, C))
-    return torch.stack(parts, 2)
+@lru_cache(maxsize=256)
+def _step_layout(grid: tuple[int, ...], flip: tuple[int, ...]) -> tuple[tuple[int, int, tuple], ...]:
+    """Per wavefront step: (offset of its first cell in wavefront order, cell count, its runs, offset of the
+    previous step): the plain-int plan the fused scan loops over."""
+    cells, _, _, runs = wavefront_plan(grid, flip)
+    out, off, prev = [], 0, 0
+    for t, c in enumerate(cells):
+        out.append((off, len(c), tuple(runs[t]), prev))
+        prev, off = off, off + len(c)
+    return tuple(out)
+
+
+class SpatialScan(torch.autograd.Function):
+    """The spatial recurrence of one wavefront layer as one autograd node with a hand-written
+    backward (back-propagation through the wavefront steps in reverse).
+
+    forward(z_in (G, B, S*4*C): the non-recurrent share of the spatial gates (bias + h_d part), cells in
+    wavefront order; w_h (S*4*C, S*C): the recurrent weights; layout: `_step_layout`; priority;
+    seed_output) -> seen (G, B, S, C): per cell the spatial h it received (priority: produced).
+
+    Why one node: per step, autograd would record a dozen small ops (slices, pads, gates) and replay
+    each in backward; here a step costs a few in-place ops on preallocated buffers, and the weight
+    gradient is one matmul over all cells after the reverse scan instead of one per step.
+    """
+
+    @staticmethod
+    def forward(ctx, z_in: torch.Tensor, w_h: torch.Tensor, layout: tuple, priority: bool, seed_output: bool):
+        G, B, F = z_in.shape
+        S = len(layout[0][2])
+        C = F // (4 * S)
+        h_in, m_in = z_in.new_zeros(G, B, S, C), z_in.new_zeros(G, B, S, C)   # zero rows = the border
+        h_out, m_out = z_in.new_empty(G, B, S, C), z_in.new_empty(G, B, S, C)
+        gates = z_in.new_empty(G, B, S, 4, C)            # after the nonlinearity: sigmoid u, f, o; tanh c
+        tanh_out = h_out if seed_output else z_in.new_empty(G, B, S, C)   # tanh(g_o m') resp. tanh(m')
+        w_t = w_h.t()
+        for o, n, run, p in layout:
+            for k, (a, b, lo, hi) in enumerate(run):
+                if b > a:
+                    h_in[o + lo:o + n - hi, :, k] = h_out[p + a:p + b, :, k]
+                    m_in[o + lo:o + n - hi, :, k] = m_out[p + a:p + b, :, k]
+            z = gates[o:o + n]
+            torch.addmm(z_in[o:o + n].view(n * B, F), h_in[o:o + n].view(n * B, S * C), w_t, out=z.view(n * B, F))
+            z[..., :3, :].sigmoid_()
+            z[..., 3, :].tanh_()
+            m2 = m_out[o:o + n]
+            torch.mul(z[..., 1, :], m_in[o:o + n], out=m2)
+            m2.addcmul_(z[..., 0, :], z[..., 3, :])
+            if seed_output:
+                torch.mul(z[..., 2, :], m2, out=h_out[o:o + n]).tanh_()
+            else:
+                torch.tanh(m2, out=tanh_out[o:o + n])
+                torch.mul(z[..., 2, :], tanh_out[o:o + n], out=h_out[o:o + n])
+        ctx.layout, ctx.priority, ctx.seed_output = layout, priority, seed_output
+        ctx.save_for_backward(w_h, h_in, m_in, m_out, gates, tanh_out)
+        return h_out if priority else h_in
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, d_seen: torch.Tensor):
+        w_h, h_in, m_in, m_out, gates, tanh_out = ctx.saved_tensors
+        layout, priority = ctx.layout, ctx.priority
+        G, B, S, C = h_in.shape
+        F = 4 * S * C
+        # every factor that depends on forward values only, for all cells at once:
+        # dm' += dh' * a;  dz_{u,f,c} = dm' * p_{u,f,c};  dz_o = dh' * q   (pre-activation gradients)
+        sig = gates[..., :3, :]
+        dsig = sig * (1 - sig)
+        g_u, g_f, g_o, g_c = gates.unbind(-2)
+        one_t2 = 1 - tanh_out * tanh_out
+        a = g_o * one_t2
+        q = (m_out * one_t2 if ctx.seed_output else tanh_out) * dsig[..., 2, :]
+        p = torch.stack([g_c * dsig[..., 0, :], m_in * dsig[..., 1, :], torch.zeros_like(g_c), g_u * (1 - g_c * g_c)], -2)
+        d_h = d_seen.clone() if priority else torch.zeros_like(h_in)      # gradients of the produced h', m'
+        d_m = torch.zeros_like(m_in)
+        dz = torch.empty_like(gates)
+        d_in_extra = None if priority else d_seen
+        for o, n, run, prev in reversed(layout):
+            dh, dm = d_h[o:o + n], d_m[o:o + n]
+            dm.addcmul_(dh, a[o:o + n])
+            z = dz[o:o + n]
+            torch.mul(dm.unsqueeze(-2), p[o:o + n], out=z)
+            torch.mul(dh, q[o:o + n], out=z[..., 2, :])
+            if o == 0:
+                continue
+            zf = z.view(n * B, F)
+            dh_in = (torch.addmm(d_in_extra[o:o + n].reshape(n * B, S * C), zf, w_h) if d_in_extra is not None
+                     else zf @ w_h).view(n, B, S, C)
+            gf = g_f[o:o + n]
+            for k, (a0, b0, lo, hi) in enumerate(run):
+                if b0 > a0:
+                    d_h[prev + a0:prev + b0, :, k] += dh_in[lo:n - hi, :, k]
+                    d_m[prev + a0:prev + b0, :, k].addcmul_(dm[lo:n - hi, :, k], gf[lo:n - hi, :, k])
+        dzf = dz.view(G * B, F)
+        d_w = dzf.t() @ h_in.view(G * B, S * C)
+        return dz.view(G, B, F), d_w, None, None, None
 
 
 def scan_wavefront(block: GridBlock, h_d: torch.Tensor, m_d: torch.Tensor, flip: tuple[int, ...] = ()
@@ -219,30 +307,23 @@ def scan_wavefront(block: GridBlock, h_d: torch.Tensor, m_d: torch.Tensor, flip:
 
     Same contract as `scan_cells`: h_d, m_d (B, *grid, C) -> (h_d', m_d') (B, *grid, C), scanned
     from the corner given by `flip` (grid dims, 0-based). Internally cell-major, (cells, B, ...), so
-    that each step's slices are contiguous and its gates one fused addmm.
+    that each step's slices are contiguous and its gates one fused addmm (`SpatialScan`).
     """
     B, *grid, C = h_d.shape
     S = len(grid)
     G = int(math.prod(grid))
-    cells, preds, inverse, runs = wavefront_plan(tuple(grid), tuple(flip))
+    cells, _, inverse, _ = wavefront_plan(tuple(grid), tuple(flip))
+    layout = _step_layout(tuple(grid), tuple(flip))
     hd_cm = h_d.reshape(B, G, C).transpose(0, 1)                                  # (G, B, C) views
     md_cm = m_d.reshape(B, G, C).transpose(0, 1)
     # (S, 4C, N*C) -> one matrix per input part: rows k-major over (S, 4, C)
     w_sp_h = block.w_sp[:, :, : S * C].reshape(S * 4 * C, S * C)
     w_sp_d = block.w_sp[:, :, S * C:].reshape(S * 4 * C, C)
-    # the h_d share of the spatial gates, for every cell at once, in wavefront order, split per step
+    # the h_d share of the spatial gates, for every cell at once, in wavefront order
     order = torch.cat(cells)
     z_in = torch.addmm(block.b_sp.reshape(-1), hd_cm[order].reshape(G * B, C), w_sp_d.T).reshape(G, B, S * 4 * C)
-    z_in = torch.split(z_in, [len(c) for c in cells], dim=0)
-    h_prev = m_prev = h_d.new_zeros(0, B, S, C)
-    seen_h = []  # per step: the spatial h each cell received (priority: produced)
-    for t, run in enumerate(runs):
-        n = len(cells[t])
-        h_in, m_in = _shifted(h_prev, run, n), _shifted(m_prev, run, n)             # (n, B, S, C)
-        z = torch.addmm(z_in[t].reshape(n * B, S * 4 * C), h_in.reshape(n * B, S * C), w_sp_h.T)
-        h_prev, m_prev = FusedLSTMUpdate.apply(z.reshape(n, B, S, 4, C), m_in, block.cell_output == "seed")
-        seen_h.append(h_prev if block.priority else h_in)
-    sp = torch.cat(seen_h, 0)[inverse]                                             # (G, B, S, C) raster order
+    seen = SpatialScan.apply(z_in, w_sp_h, layout, block.priority, block.cell_output == "seed")
+    sp = seen[inverse]                                                            # (G, B, S, C) raster order
     Hd = torch.cat([sp.reshape(G, B, S * C), hd_cm], -1).reshape(G * B, (S + 1) * C)
     zd = torch.addmm(block.b_d.reshape(-1), Hd, block.w_d.T).reshape(G, B, 4, C)
     hd2, md2 = FusedLSTMUpdate.apply(zd, md_cm, block.cell_output == "seed")              # (G, B, C)

@@ -73,7 +73,10 @@ class Refine(nn.Module):
         nn.init.zeros_(self.net[-1].bias)
 
     def forward(self, logd: torch.Tensor, rgb: torch.Tensor) -> torch.Tensor:
-        return logd + self.net(torch.cat([logd, rgb], 1))
+        # channels-last: oneDNN's convolutions with so few channels are 2-3x faster in NHWC (forward
+        # and backward; benchmarks/bench_mono_depth.py), the same function up to float rounding
+        x = torch.cat([logd, rgb], 1).contiguous(memory_format=torch.channels_last)
+        return logd + self.net(x).contiguous()
 
 
 class GridLSTMDepth(nn.Module):
