@@ -36,8 +36,11 @@ class DataConfig:
     real_kind: str = "rgbd"             # ingested real RGB-D frames: a test set, never trained on
     min_valid_share: float = 0.05       # a frame with less valid depth than this is skipped (logged)
     max_depth: float = 10.0             # depth above this (m) counts as unknown
+    color_jitter: float = 0.0           # training frames: brightness x exp(U(-j, j)), each channel x exp(U(-j/4, j/4))
 
     def __post_init__(self) -> None:
+        if not 0.0 <= self.color_jitter <= 1.0:
+            raise ValueError(f"mono_depth.data.color_jitter must be in [0, 1], got {self.color_jitter}")
         if self.height < 8 or self.width < 8:
             raise ValueError(f"depth samples must be >= 8 px per side, got {self.width}x{self.height}")
         if min(self.room_test, self.room_val, self.tabletop_test, self.tabletop_val) < 0:

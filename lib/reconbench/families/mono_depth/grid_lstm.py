@@ -32,6 +32,7 @@ Two kernels compute the same function:
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from functools import lru_cache
 
 import torch
@@ -57,32 +58,35 @@ def lstm_update(z: torch.Tensor, m: torch.Tensor, cell_output: str = "paper") ->
 
 class FusedLSTMUpdate(torch.autograd.Function):
     """`lstm_update` as one autograd node with a hand-written backward (the wavefront kernel's hot
-    path: fewer full-size temporaries than autograd's graph of slices, unbinds and products)."""
+    path: fewer full-size temporaries than autograd's graph of slices, unbinds and products).
+    apply(z, m, seed_output, gate_dim): the gates [u, f, o, c] along `gate_dim` of z (-2 as in
+    `lstm_update`, or 0 in the feature-major layout: z (4, C, N), m (C, N))."""
 
     @staticmethod
-    def forward(ctx, z: torch.Tensor, m: torch.Tensor, seed_output: bool):
-        sig = torch.sigmoid(z[..., :3, :])
-        g_c = torch.tanh(z[..., 3, :])
-        g_u, g_f, g_o = sig.unbind(-2)
+    def forward(ctx, z: torch.Tensor, m: torch.Tensor, seed_output: bool, gate_dim: int = -2):
+        sig = torch.sigmoid(z.narrow(gate_dim, 0, 3))
+        g_c = torch.tanh(z.select(gate_dim, 3))
+        g_u, g_f, g_o = sig.unbind(gate_dim)
         m2 = torch.addcmul(g_f * m, g_u, g_c)
         t = torch.tanh(g_o * m2) if seed_output else torch.tanh(m2)
         h2 = t if seed_output else g_o * t
-        ctx.seed_output = seed_output
+        ctx.seed_output, ctx.gate_dim = seed_output, gate_dim
         ctx.save_for_backward(sig, g_c, m, m2, t)
         return h2, m2
 
     @staticmethod
     def backward(ctx, dh: torch.Tensor, dm2: torch.Tensor):
         sig, g_c, m, m2, t = ctx.saved_tensors
-        g_u, g_f, g_o = sig.unbind(-2)
+        gd = ctx.gate_dim
+        g_u, g_f, g_o = sig.unbind(gd)
         dt = dh * (1 - t * t)
         if ctx.seed_output:   # h' = tanh(g_o m')
             d_go, dm2 = dt * m2, dm2 + dt * g_o
         else:                 # h' = g_o tanh(m')
             d_go, dm2 = dh * t, dm2 + dt * g_o
-        d_sig = torch.stack([dm2 * g_c, dm2 * m, d_go], -2) * sig * (1 - sig)
-        dz = torch.cat([d_sig, (dm2 * g_u * (1 - g_c * g_c)).unsqueeze(-2)], -2)
-        return dz, dm2 * g_f, None
+        d_sig = torch.stack([dm2 * g_c, dm2 * m, d_go], gd) * sig * (1 - sig)
+        dz = torch.cat([d_sig, (dm2 * g_u * (1 - g_c * g_c)).unsqueeze(gd)], gd)
+        return dz, dm2 * g_f, None, None
 
 
 class GridBlock(nn.Module):
@@ -204,101 +208,180 @@ def _as_run(pos: list[int], border: int) -> tuple[int, int, int, int]:
     return s, s + hi - lo, lo, len(pos) - hi
 
 
-@lru_cache(maxsize=256)
-def _step_layout(grid: tuple[int, ...], flip: tuple[int, ...]) -> tuple[tuple[int, int, tuple], ...]:
-    """Per wavefront step: (offset of its first cell in wavefront order, cell count, its runs, offset of the
-    previous step): the plain-int plan the fused scan loops over."""
-    cells, _, _, runs = wavefront_plan(grid, flip)
-    out, off, prev = [], 0, 0
-    for t, c in enumerate(cells):
-        out.append((off, len(c), tuple(runs[t]), prev))
-        prev, off = off, off + len(c)
-    return tuple(out)
+@dataclass(frozen=True)
+class SlotLayout:
+    """Where the fused scan keeps the states of a wavefront scan over `grid` (in scan coordinates).
+
+    Cell (i, j) of step t = i + j (a 1-D grid is the 2-D grid (1, L)) owns slot (t + 1) * R + i + 1,
+    R = rows + 1, of zero-initialised (features, slots * B) buffers. Its successor along spatial dim k
+    owns the slot `-shift[k]` after it (R + 1 along rows, R along columns). A cell writes its h'_k and
+    m'_k into its successor's slot (rows of dim k), so every cell finds what it receives, for all k,
+    in its own slot: a step's inputs are one slice (one matmul), its outputs one strided view with
+    positive strides. A border cell's own slot is never written (it reads zeros); the outputs of
+    cells without a successor land on slots no cell owns.
+
+    steps: per step (offset of its first cell in wavefront order, cell count, its first slot);
+    own (G,): the slot of every cell in wavefront order; shift (S,); slots: the buffers' length.
+    """
+
+    steps: tuple[tuple[int, int, int], ...]
+    own: torch.Tensor
+    shift: tuple[int, ...]
+    slots: int
+
+    @staticmethod
+    @lru_cache(maxsize=64)
+    def of(grid: tuple[int, ...]) -> "SlotLayout":
+        rows, cols = (1, grid[0]) if len(grid) == 1 else grid
+        R = rows + 1
+        steps, own, off = [], [], 0
+        for t in range(rows + cols - 1):
+            lo, hi = max(0, t - cols + 1), min(t, rows - 1) + 1
+            first = (t + 1) * R + lo + 1
+            steps.append((off, hi - lo, first))
+            own += range(first, first + hi - lo)
+            off += hi - lo
+        shift = (-R,) if len(grid) == 1 else (-(R + 1), -R)
+        return SlotLayout(tuple(steps), torch.tensor(own, dtype=torch.long), shift, (rows + cols + 2) * R)
+
+
+@lru_cache(maxsize=64)
+def _slot_columns(grid: tuple[int, ...], B: int) -> tuple[torch.Tensor, list[torch.Tensor]]:
+    """Buffer columns (slot * B + b): own (G*B,) of every cell in wavefront order, then batch, and
+    succ[k] (G*B,) of its successor along dim k (where its h'_k, m'_k are kept)."""
+    lay = SlotLayout.of(grid)
+    b = torch.arange(B)
+    own = (lay.own[:, None] * B + b).reshape(-1)
+    return own, [((lay.own - d)[:, None] * B + b).reshape(-1) for d in lay.shift]
+
+
+def _to_successors(buf: torch.Tensor, s: int, n: int, B: int, S: int, C: int, d0: int) -> torch.Tensor:
+    """The view of a (>= S*C, slots*B) buffer where the n cells from slot s keep their outputs:
+    (S, C, n*B), dim k's rows shifted to the successor along k (one slot further per k)."""
+    SB = buf.shape[1]
+    return buf.as_strided((S, C, n * B), (C * SB - B, SB, 1), buf.storage_offset() + (s - d0) * B)
 
 
 class SpatialScan(torch.autograd.Function):
-    """The spatial recurrence of one wavefront layer as one autograd node with a hand-written
-    backward (back-propagation through the wavefront steps in reverse).
+    """The spatial recurrence of one wavefront layer as one autograd node with a hand-written backward
+    (back-propagation through the wavefront steps in reverse).
 
-    forward(z_in (G, B, S*4*C): the non-recurrent share of the spatial gates (bias + h_d part), cells in
-    wavefront order; w_h (S*4*C, S*C): the recurrent weights; layout: `_step_layout`; priority;
-    seed_output) -> seen (G, B, S, C): per cell the spatial h it received (priority: produced).
+    forward(h_d (C, G*B): the depth input of every cell (columns: cells in wavefront order, then batch);
+    w (F, K): [recurrent weights (S*C) | h_d weights (C) | bias (1)] of the spatial gates, F = 4*S*C rows
+    gate-major (4, S, C), gates u, f, o, c, K = (S+1)*C + 1; grid; priority; seed_output)
+    -> (K, G*B): per cell [the spatial h it received (priority: produced), h_d, 1], the depth LSTM's input.
 
-    Why one node: per step, autograd would record a dozen small ops (slices, pads, gates) and replay
-    each in backward; here a step costs a few in-place ops on preallocated buffers, and the weight
-    gradient is one matmul over all cells after the reverse scan instead of one per step.
+    Feature-major layout: a step's cells and batch are the last, contiguous axis (n*B values in a row),
+    so the gate ops run over long contiguous rows, and a step's gates are one (F, K) @ (K, n*B) matmul
+    of a slice of the state buffer (`SlotLayout`: received h, h_d and a row of ones in each cell's slot).
+    Why one node: per step, autograd would record a dozen small ops and replay each in backward; here a
+    step is a few ops on preallocated buffers, the backward's factors that depend on forward values only
+    are computed for all cells at once, and the weight gradient is one matmul after the reverse scan.
     """
 
     @staticmethod
-    def forward(ctx, z_in: torch.Tensor, w_h: torch.Tensor, layout: tuple, priority: bool, seed_output: bool):
-        G, B, F = z_in.shape
-        S = len(layout[0][2])
-        C = F // (4 * S)
-        h_in, m_in = z_in.new_zeros(G, B, S, C), z_in.new_zeros(G, B, S, C)   # zero rows = the border
-        h_out, m_out = z_in.new_empty(G, B, S, C), z_in.new_empty(G, B, S, C)
-        gates = z_in.new_empty(G, B, S, 4, C)            # after the nonlinearity: sigmoid u, f, o; tanh c
-        tanh_out = h_out if seed_output else z_in.new_empty(G, B, S, C)   # tanh(g_o m') resp. tanh(m')
-        w_t = w_h.t()
-        for o, n, run, p in layout:
-            for k, (a, b, lo, hi) in enumerate(run):
-                if b > a:
-                    h_in[o + lo:o + n - hi, :, k] = h_out[p + a:p + b, :, k]
-                    m_in[o + lo:o + n - hi, :, k] = m_out[p + a:p + b, :, k]
-            z = gates[o:o + n]
-            torch.addmm(z_in[o:o + n].view(n * B, F), h_in[o:o + n].view(n * B, S * C), w_t, out=z.view(n * B, F))
-            z[..., :3, :].sigmoid_()
-            z[..., 3, :].tanh_()
-            m2 = m_out[o:o + n]
-            torch.mul(z[..., 1, :], m_in[o:o + n], out=m2)
-            m2.addcmul_(z[..., 0, :], z[..., 3, :])
+    def forward(ctx, h_d: torch.Tensor, w: torch.Tensor, grid: tuple, priority: bool, seed_output: bool):
+        lay = SlotLayout.of(tuple(grid))
+        S, d0 = len(lay.shift), lay.shift[0]
+        C, GB = h_d.shape
+        F, K = w.shape
+        B = GB // len(lay.own)
+        own, succ = _slot_columns(tuple(grid), B)
+        x = h_d.new_zeros(K, lay.slots * B)      # per slot: received h (S*C rows), h_d (C), 1
+        x[S * C:S * C + C].index_copy_(1, own, h_d)
+        x[K - 1] = 1.0
+        m = h_d.new_zeros(S * C, lay.slots * B)  # received m
+        gates = h_d.new_empty(4, S, C, GB)       # after the nonlinearity: sigmoid u, f, o; tanh c
+        gates_f = gates.view(F, GB)
+        tanh_m = None if seed_output else h_d.new_empty(S, C, GB)
+        for o, n, s in lay.steps:
+            cols = slice(o * B, (o + n) * B)
+            torch.mm(w, x[:, s * B:(s + n) * B], out=gates_f[:, cols])
+            g = gates[:, :, :, cols]
+            g[:3].sigmoid_()
+            g[3].tanh_()
+            m2 = _to_successors(m, s, n, B, S, C, d0)
+            h2 = _to_successors(x, s, n, B, S, C, d0)
+            torch.mul(g[1], m[:, s * B:(s + n) * B].view(S, C, n * B), out=m2)
+            m2.addcmul_(g[0], g[3])
             if seed_output:
-                torch.mul(z[..., 2, :], m2, out=h_out[o:o + n]).tanh_()
+                torch.mul(g[2], m2, out=h2).tanh_()
             else:
-                torch.tanh(m2, out=tanh_out[o:o + n])
-                torch.mul(z[..., 2, :], tanh_out[o:o + n], out=h_out[o:o + n])
-        ctx.layout, ctx.priority, ctx.seed_output = layout, priority, seed_output
-        ctx.save_for_backward(w_h, h_in, m_in, m_out, gates, tanh_out)
-        return h_out if priority else h_in
+                torch.tanh(m2, out=tanh_m[:, :, cols])
+                torch.mul(g[2], tanh_m[:, :, cols], out=h2)
+        x_own = x.index_select(1, own)                                          # (K, G*B) what each cell used
+        h_out = (torch.stack([x[k * C:(k + 1) * C].index_select(1, succ[k]) for k in range(S)])
+                 if (priority or seed_output) else None)                         # (S, C, G*B) produced h'
+        if any(ctx.needs_input_grad):
+            m_out = torch.stack([m[k * C:(k + 1) * C].index_select(1, succ[k]) for k in range(S)])
+            ctx.grid, ctx.priority, ctx.seed_output = tuple(grid), priority, seed_output
+            ctx.save_for_backward(w, x_own, m.index_select(1, own), m_out, gates, h_out if seed_output else tanh_m)
+        if priority:
+            return torch.cat([h_out.view(S * C, GB), x_own[S * C:]])
+        return x_own
 
     @staticmethod
     @torch.autograd.function.once_differentiable
-    def backward(ctx, d_seen: torch.Tensor):
-        w_h, h_in, m_in, m_out, gates, tanh_out = ctx.saved_tensors
-        layout, priority = ctx.layout, ctx.priority
-        G, B, S, C = h_in.shape
-        F = 4 * S * C
-        # every factor that depends on forward values only, for all cells at once:
+    def backward(ctx, d_out: torch.Tensor):
+        w, x_own, m_in, m_out, gates, tanh_out = ctx.saved_tensors
+        lay = SlotLayout.of(ctx.grid)
+        S, d0 = len(lay.shift), lay.shift[0]
+        F, K = w.shape
+        _, C, GB = gates.shape[0], gates.shape[2], gates.shape[3]
+        B = GB // len(lay.own)
+        own, succ = _slot_columns(ctx.grid, B)
+        # factors of forward values only, for all cells at once; per cell then
         # dm' += dh' * a;  dz_{u,f,c} = dm' * p_{u,f,c};  dz_o = dh' * q   (pre-activation gradients)
-        sig = gates[..., :3, :]
-        dsig = sig * (1 - sig)
-        g_u, g_f, g_o, g_c = gates.unbind(-2)
+        dsig = gates[:3] * (1 - gates[:3])
+        g_u, g_f, g_o, g_c = gates.unbind(0)
         one_t2 = 1 - tanh_out * tanh_out
         a = g_o * one_t2
-        q = (m_out * one_t2 if ctx.seed_output else tanh_out) * dsig[..., 2, :]
-        p = torch.stack([g_c * dsig[..., 0, :], m_in * dsig[..., 1, :], torch.zeros_like(g_c), g_u * (1 - g_c * g_c)], -2)
-        d_h = d_seen.clone() if priority else torch.zeros_like(h_in)      # gradients of the produced h', m'
-        d_m = torch.zeros_like(m_in)
+        q = (m_out * one_t2 if ctx.seed_output else tanh_out) * dsig[2]
+        p = torch.stack([g_c * dsig[0], m_in.view(S, C, GB) * dsig[1], torch.zeros_like(g_c),
+                         g_u * (1 - g_c * g_c)])
+        d_x = x_own.new_zeros(K - 1, lay.slots * B)    # gradients of what the slots hold (h, h_d)
+        d_m = x_own.new_zeros(S * C, lay.slots * B)
+        d_seen = d_out[:S * C]
+        if ctx.priority:     # of the produced h', kept at the successors' slots
+            for k in range(S):
+                d_x[k * C:(k + 1) * C].index_add_(1, succ[k], d_seen[k * C:(k + 1) * C])
+        else:                # of the received h, in each cell's own slot
+            d_x[:S * C].index_copy_(1, own, d_seen)
         dz = torch.empty_like(gates)
-        d_in_extra = None if priority else d_seen
-        for o, n, run, prev in reversed(layout):
-            dh, dm = d_h[o:o + n], d_m[o:o + n]
-            dm.addcmul_(dh, a[o:o + n])
-            z = dz[o:o + n]
-            torch.mul(dm.unsqueeze(-2), p[o:o + n], out=z)
-            torch.mul(dh, q[o:o + n], out=z[..., 2, :])
-            if o == 0:
-                continue
-            zf = z.view(n * B, F)
-            dh_in = (torch.addmm(d_in_extra[o:o + n].reshape(n * B, S * C), zf, w_h) if d_in_extra is not None
-                     else zf @ w_h).view(n, B, S, C)
-            gf = g_f[o:o + n]
-            for k, (a0, b0, lo, hi) in enumerate(run):
-                if b0 > a0:
-                    d_h[prev + a0:prev + b0, :, k] += dh_in[lo:n - hi, :, k]
-                    d_m[prev + a0:prev + b0, :, k].addcmul_(dm[lo:n - hi, :, k], gf[lo:n - hi, :, k])
-        dzf = dz.view(G * B, F)
-        d_w = dzf.t() @ h_in.view(G * B, S * C)
-        return dz.view(G, B, F), d_w, None, None, None
+        dz_f = dz.view(F, GB)
+        w_t = w[:, :K - 1].t()
+        for o, n, s in reversed(lay.steps):
+            cols, here = slice(o * B, (o + n) * B), slice(s * B, (s + n) * B)
+            dh = _to_successors(d_x, s, n, B, S, C, d0)
+            dm = _to_successors(d_m, s, n, B, S, C, d0)
+            dm.addcmul_(dh, a[:, :, cols])
+            torch.mul(dm.unsqueeze(0), p[:, :, :, cols], out=dz[:, :, :, cols])
+            torch.mul(dh, q[:, :, cols], out=dz[2, :, :, cols])
+            d_x[:, here].addmm_(w_t, dz_f[:, cols])
+            d_m[:, here].view(S, C, n * B).addcmul_(dm, g_f[:, :, cols])
+        d_hd = d_out[S * C:S * C + C] + d_x[S * C:].index_select(1, own)
+        return d_hd, dz_f @ x_own.t(), None, None, None
+
+
+def layer_wavefront(block: GridBlock, h: torch.Tensor, m: torch.Tensor, grid: tuple[int, ...],
+                    flip: tuple[int, ...] = ()) -> tuple[torch.Tensor, torch.Tensor]:
+    """One wavefront layer in the feature-major layout: h, m (C, G, B), cells in raster order ->
+    (h_d', m_d') (C, G, B), scanned from the corner given by `flip` (grid dims, 0-based). The spatial
+    recurrence is `SpatialScan`; the depth LSTM, which only goes up, runs for all cells at once after it."""
+    C, G, B = h.shape
+    S = len(grid)
+    cells, _, inverse, _ = wavefront_plan(tuple(grid), tuple(flip))
+    order = torch.cat(cells)
+    hd = h.index_select(1, order).view(C, G * B)
+    md = m.index_select(1, order).view(C, G * B)
+    # spatial weights with gate-major rows (4, S, C), then the bias column
+    w = block.w_sp.reshape(S, 4, C, (S + 1) * C).transpose(0, 1).reshape(4 * S * C, (S + 1) * C)
+    w = torch.cat([w, block.b_sp.transpose(0, 1).reshape(4 * S * C, 1)], 1)
+    x = SpatialScan.apply(hd, w, tuple(grid), block.priority, block.cell_output == "seed")    # (K, G*B)
+    zd = torch.cat([block.w_d, block.b_d.reshape(4 * C, 1)], 1) @ x                     # depth gates (4C, G*B)
+    hd2, md2 = FusedLSTMUpdate.apply(zd.view(4, C, G * B), md, block.cell_output == "seed", 0)
+    out = torch.stack([hd2, md2]).view(2, C, G, B).index_select(2, inverse)
+    return out[0], out[1]
 
 
 def scan_wavefront(block: GridBlock, h_d: torch.Tensor, m_d: torch.Tensor, flip: tuple[int, ...] = ()
@@ -306,28 +389,23 @@ def scan_wavefront(block: GridBlock, h_d: torch.Tensor, m_d: torch.Tensor, flip:
     """Wavefront kernel: all cells with the same index sum in one batched op (sum(grid) - S + 1 steps).
 
     Same contract as `scan_cells`: h_d, m_d (B, *grid, C) -> (h_d', m_d') (B, *grid, C), scanned
-    from the corner given by `flip` (grid dims, 0-based). Internally cell-major, (cells, B, ...), so
-    that each step's slices are contiguous and its gates one fused addmm (`SpatialScan`).
+    from the corner given by `flip` (grid dims, 0-based); `layer_wavefront` in the (C, G, B) layout.
     """
     B, *grid, C = h_d.shape
-    S = len(grid)
-    G = int(math.prod(grid))
-    cells, _, inverse, _ = wavefront_plan(tuple(grid), tuple(flip))
-    layout = _step_layout(tuple(grid), tuple(flip))
-    hd_cm = h_d.reshape(B, G, C).transpose(0, 1)                                  # (G, B, C) views
-    md_cm = m_d.reshape(B, G, C).transpose(0, 1)
-    # (S, 4C, N*C) -> one matrix per input part: rows k-major over (S, 4, C)
-    w_sp_h = block.w_sp[:, :, : S * C].reshape(S * 4 * C, S * C)
-    w_sp_d = block.w_sp[:, :, S * C:].reshape(S * 4 * C, C)
-    # the h_d share of the spatial gates, for every cell at once, in wavefront order
-    order = torch.cat(cells)
-    z_in = torch.addmm(block.b_sp.reshape(-1), hd_cm[order].reshape(G * B, C), w_sp_d.T).reshape(G, B, S * 4 * C)
-    seen = SpatialScan.apply(z_in, w_sp_h, layout, block.priority, block.cell_output == "seed")
-    sp = seen[inverse]                                                            # (G, B, S, C) raster order
-    Hd = torch.cat([sp.reshape(G, B, S * C), hd_cm], -1).reshape(G * B, (S + 1) * C)
-    zd = torch.addmm(block.b_d.reshape(-1), Hd, block.w_d.T).reshape(G, B, 4, C)
-    hd2, md2 = FusedLSTMUpdate.apply(zd, md_cm, block.cell_output == "seed")              # (G, B, C)
-    return hd2.transpose(0, 1).reshape(B, *grid, C), md2.transpose(0, 1).reshape(B, *grid, C)
+    h, m = layer_wavefront(block, to_feature_major(h_d), to_feature_major(m_d), tuple(grid), flip)
+    return from_feature_major(h, grid), from_feature_major(m, grid)
+
+
+def to_feature_major(x: torch.Tensor) -> torch.Tensor:
+    """(B, *grid, C) -> (C, G, B) contiguous."""
+    B, C = x.shape[0], x.shape[-1]
+    return x.reshape(B, -1, C).permute(2, 1, 0).contiguous()
+
+
+def from_feature_major(x: torch.Tensor, grid) -> torch.Tensor:
+    """(C, G, B) -> (B, *grid, C)."""
+    C, G, B = x.shape
+    return x.permute(2, 1, 0).reshape(B, *grid, C)
 
 
 def corner_flips(spatial: int, directions: int) -> list[tuple[int, ...]]:
@@ -392,6 +470,8 @@ class GridLSTM(nn.Module):
                              f"grid dims, got shape {tuple(x.shape)}")
         cfg = self.cfg
         h = self.inp(x)
+        if cfg.kernel == "wavefront" and cfg.multidir == "sequential":
+            return self._sequential_wavefront(h)
         m = torch.zeros_like(h)
         for layer in range(cfg.layers):
             if cfg.multidir == "sequential":
@@ -404,6 +484,16 @@ class GridLSTM(nn.Module):
             merged = self.merge[0 if cfg.tie_depth else layer](cat)
             h, m = merged.chunk(2, -1)
         return torch.cat([h, m], -1)
+
+    def _sequential_wavefront(self, h: torch.Tensor) -> torch.Tensor:
+        """The sequential layers in the feature-major (C, G, B) layout throughout (one conversion each way)."""
+        grid = tuple(h.shape[1:-1])
+        h = to_feature_major(h)
+        m = torch.zeros_like(h)
+        for layer in range(self.cfg.layers):
+            flip = tuple(d - 1 for d in self.flips[layer % len(self.flips)])
+            h, m = layer_wavefront(self._block(layer, 0), h, m, grid, flip)
+        return from_feature_major(torch.cat([h, m]), grid)
 
 
 # ----------------------------------------------------------------------------- patches

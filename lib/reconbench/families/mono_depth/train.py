@@ -33,13 +33,21 @@ def rgb_tensor(rgb: np.ndarray, device: Any = "cpu") -> torch.Tensor:
     return torch.from_numpy(np.ascontiguousarray(rgb)).to(device).permute(0, 3, 1, 2).float() / 255.0
 
 
-def depth_batch(arrays: DepthArrays, rng: np.random.Generator, batch_size: int, device: Any = "cpu"):
-    """Random frames, each flipped left-right with probability 1/2 -> (rgb (B,3,H,W), depth (B,1,H,W))."""
+def depth_batch(arrays: DepthArrays, rng: np.random.Generator, batch_size: int, device: Any = "cpu",
+                color_jitter: float = 0.0):
+    """Random frames, each flipped left-right with probability 1/2 and (color_jitter > 0) its brightness
+    scaled by exp(U(-j, j)) and each channel by exp(U(-j/4, j/4)), clipped to [0, 1]
+    -> (rgb (B,3,H,W), depth (B,1,H,W))."""
     idx = rng.integers(0, len(arrays), batch_size)
     flip = rng.random(batch_size) < 0.5
     rgb, depth = arrays.rgb[idx].copy(), arrays.depth[idx].copy()
     rgb[flip], depth[flip] = rgb[flip][:, :, ::-1], depth[flip][:, :, ::-1]
-    return rgb_tensor(rgb, device), torch.from_numpy(np.ascontiguousarray(depth)).to(device)[:, None]
+    x = rgb_tensor(rgb, device)
+    if color_jitter > 0:
+        j = color_jitter
+        gain = np.exp(rng.uniform(-j, j, (batch_size, 1)) + rng.uniform(-j / 4, j / 4, (batch_size, 3)))
+        x = (x * torch.from_numpy(gain.astype(np.float32)).to(device)[:, :, None, None]).clamp_(0.0, 1.0)
+    return x, torch.from_numpy(np.ascontiguousarray(depth)).to(device)[:, None]
 
 
 @torch.no_grad()
@@ -124,7 +132,8 @@ def hooks(name: str, run: MonoRunConfig, model: torch.nn.Module, data: TrainData
             vals = [v for v in vals if np.isfinite(v)]
             return {"abs_rel_median_scaled": float(np.mean(vals)) if vals else float("nan")}
 
-    return RunHooks(loss_fn, lambda rng, bs: depth_batch(train, rng, bs, device), validate,
+    jitter = data.train["cfg"].data.color_jitter
+    return RunHooks(loss_fn, lambda rng, bs: depth_batch(train, rng, bs, device, jitter), validate,
                     summary={"loss": run.loss, "init_depth": data.dims.init_depth})
 
 
