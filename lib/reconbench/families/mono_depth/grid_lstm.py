@@ -245,14 +245,9 @@ class SlotLayout:
         return SlotLayout(tuple(steps), torch.tensor(own, dtype=torch.long), shift, (rows + cols + 2) * R)
 
 
-@lru_cache(maxsize=64)
-def _slot_columns(grid: tuple[int, ...], B: int) -> tuple[torch.Tensor, list[torch.Tensor]]:
-    """Buffer columns (slot * B + b): own (G*B,) of every cell in wavefront order, then batch, and
-    succ[k] (G*B,) of its successor along dim k (where its h'_k, m'_k are kept)."""
-    lay = SlotLayout.of(grid)
-    b = torch.arange(B)
-    own = (lay.own[:, None] * B + b).reshape(-1)
-    return own, [((lay.own - d)[:, None] * B + b).reshape(-1) for d in lay.shift]
+def _cells(buf: torch.Tensor, slots: torch.Tensor, B: int) -> torch.Tensor:
+    """The columns of the given slots of a (rows, slots * B) buffer: (rows, len(slots) * B)."""
+    return buf.reshape(buf.shape[0], -1, B).index_select(1, slots).view(buf.shape[0], -1)
 
 
 def _to_successors(buf: torch.Tensor, s: int, n: int, B: int, S: int, C: int, d0: int) -> torch.Tensor:
@@ -286,9 +281,9 @@ class SpatialScan(torch.autograd.Function):
         C, GB = h_d.shape
         F, K = w.shape
         B = GB // len(lay.own)
-        own, succ = _slot_columns(tuple(grid), B)
+        own, succ = lay.own, [lay.own - d for d in lay.shift]                    # slots (G,) each
         x = h_d.new_zeros(K, lay.slots * B)      # per slot: received h (S*C rows), h_d (C), 1
-        x[S * C:S * C + C].index_copy_(1, own, h_d)
+        x.view(K, lay.slots, B)[S * C:S * C + C].index_copy_(1, own, h_d.view(C, -1, B))
         x[K - 1] = 1.0
         m = h_d.new_zeros(S * C, lay.slots * B)  # received m
         gates = h_d.new_empty(4, S, C, GB)       # after the nonlinearity: sigmoid u, f, o; tanh c
@@ -309,13 +304,13 @@ class SpatialScan(torch.autograd.Function):
             else:
                 torch.tanh(m2, out=tanh_m[:, :, cols])
                 torch.mul(g[2], tanh_m[:, :, cols], out=h2)
-        x_own = x.index_select(1, own)                                          # (K, G*B) what each cell used
-        h_out = (torch.stack([x[k * C:(k + 1) * C].index_select(1, succ[k]) for k in range(S)])
+        x_own = _cells(x, own, B)                                               # (K, G*B) what each cell used
+        h_out = (torch.stack([_cells(x[k * C:(k + 1) * C], succ[k], B) for k in range(S)])
                  if (priority or seed_output) else None)                         # (S, C, G*B) produced h'
         if any(ctx.needs_input_grad):
-            m_out = torch.stack([m[k * C:(k + 1) * C].index_select(1, succ[k]) for k in range(S)])
+            m_out = torch.stack([_cells(m[k * C:(k + 1) * C], succ[k], B) for k in range(S)])
             ctx.grid, ctx.priority, ctx.seed_output = tuple(grid), priority, seed_output
-            ctx.save_for_backward(w, x_own, m.index_select(1, own), m_out, gates, h_out if seed_output else tanh_m)
+            ctx.save_for_backward(w, x_own, _cells(m, own, B), m_out, gates, h_out if seed_output else tanh_m)
         if priority:
             return torch.cat([h_out.view(S * C, GB), x_own[S * C:]])
         return x_own
@@ -329,7 +324,7 @@ class SpatialScan(torch.autograd.Function):
         F, K = w.shape
         _, C, GB = gates.shape[0], gates.shape[2], gates.shape[3]
         B = GB // len(lay.own)
-        own, succ = _slot_columns(ctx.grid, B)
+        own, succ = lay.own, [lay.own - d for d in lay.shift]
         # factors of forward values only, for all cells at once; per cell then
         # dm' += dh' * a;  dz_{u,f,c} = dm' * p_{u,f,c};  dz_o = dh' * q   (pre-activation gradients)
         dsig = gates[:3] * (1 - gates[:3])
@@ -342,11 +337,12 @@ class SpatialScan(torch.autograd.Function):
         d_x = x_own.new_zeros(K - 1, lay.slots * B)    # gradients of what the slots hold (h, h_d)
         d_m = x_own.new_zeros(S * C, lay.slots * B)
         d_seen = d_out[:S * C]
+        d_x3, d_seen3 = d_x.view(K - 1, lay.slots, B), d_seen.reshape(S * C, -1, B)
         if ctx.priority:     # of the produced h', kept at the successors' slots
             for k in range(S):
-                d_x[k * C:(k + 1) * C].index_add_(1, succ[k], d_seen[k * C:(k + 1) * C])
+                d_x3[k * C:(k + 1) * C].index_add_(1, succ[k], d_seen3[k * C:(k + 1) * C])
         else:                # of the received h, in each cell's own slot
-            d_x[:S * C].index_copy_(1, own, d_seen)
+            d_x3[:S * C].index_copy_(1, own, d_seen3)
         dz = torch.empty_like(gates)
         dz_f = dz.view(F, GB)
         w_t = w[:, :K - 1].t()
@@ -359,7 +355,7 @@ class SpatialScan(torch.autograd.Function):
             torch.mul(dh, q[:, :, cols], out=dz[2, :, :, cols])
             d_x[:, here].addmm_(w_t, dz_f[:, cols])
             d_m[:, here].view(S, C, n * B).addcmul_(dm, g_f[:, :, cols])
-        d_hd = d_out[S * C:S * C + C] + d_x[S * C:].index_select(1, own)
+        d_hd = d_out[S * C:S * C + C] + _cells(d_x[S * C:], own, B)
         return d_hd, dz_f @ x_own.t(), None, None, None
 
 
