@@ -250,13 +250,6 @@ def _cells(buf: torch.Tensor, slots: torch.Tensor, B: int) -> torch.Tensor:
     return buf.reshape(buf.shape[0], -1, B).index_select(1, slots).view(buf.shape[0], -1)
 
 
-def _to_successors(buf: torch.Tensor, s: int, n: int, B: int, S: int, C: int, d0: int) -> torch.Tensor:
-    """The view of a (>= S*C, slots*B) buffer where the n cells from slot s keep their outputs:
-    (S, C, n*B), dim k's rows shifted to the successor along k (one slot further per k)."""
-    SB = buf.shape[1]
-    return buf.as_strided((S, C, n * B), (C * SB - B, SB, 1), buf.storage_offset() + (s - d0) * B)
-
-
 class SpatialScan(torch.autograd.Function):
     """The spatial recurrence of one wavefront layer as one autograd node with a hand-written backward
     (back-propagation through the wavefront steps in reverse).
@@ -266,6 +259,8 @@ class SpatialScan(torch.autograd.Function):
     gate-major (4, S, C), gates u, f, o, c, K = (S+1)*C + 1; grid; priority; seed_output)
     -> (K, G*B): per cell [the spatial h it received (priority: produced), h_d, 1], the depth LSTM's input.
 
+    A step's outputs go to its cells' successors through one strided view of a (rows, slots*B) buffer,
+    shape (S, C, n*B), strides (C*slots*B - B, slots*B, 1): dim k's rows one slot further per k.
     Feature-major layout: a step's cells and batch are the last, contiguous axis (n*B values in a row),
     so the gate ops run over long contiguous rows, and a step's gates are one (F, K) @ (K, n*B) matmul
     of a slice of the state buffer (`SlotLayout`: received h, h_d and a row of ones in each cell's slot).
@@ -288,26 +283,34 @@ class SpatialScan(torch.autograd.Function):
         m = h_d.new_zeros(S * C, lay.slots * B)  # received m
         gates = h_d.new_empty(4, S, C, GB)       # after the nonlinearity: sigmoid u, f, o; tanh c
         gates_f = gates.view(F, GB)
-        tanh_m = None if seed_output else h_d.new_empty(S, C, GB)
+        tanh_m = h_d.new_empty(S, C, GB) if not seed_output and any(ctx.needs_input_grad) else None
+        SB = lay.slots * B
+        keep = any(ctx.needs_input_grad)
+        # (the loops are written for few Python-level ops per step: their overhead is most of a step's cost)
         for o, n, s in lay.steps:
-            cols = slice(o * B, (o + n) * B)
-            torch.mm(w, x[:, s * B:(s + n) * B], out=gates_f[:, cols])
-            g = gates[:, :, :, cols]
+            c0, c1 = o * B, (o + n) * B
+            shape, at = (S, C, n * B), (s - d0) * B
+            torch.mm(w, x[:, s * B:(s + n) * B], out=gates_f[:, c0:c1])
+            g = gates[:, :, :, c0:c1]
+            g_u, g_f, g_o, g_c = g.unbind(0)
             g[:3].sigmoid_()
-            g[3].tanh_()
-            m2 = _to_successors(m, s, n, B, S, C, d0)
-            h2 = _to_successors(x, s, n, B, S, C, d0)
-            torch.mul(g[1], m[:, s * B:(s + n) * B].view(S, C, n * B), out=m2)
-            m2.addcmul_(g[0], g[3])
+            g_c.tanh_()
+            m2 = m.as_strided(shape, (C * SB - B, SB, 1), at)                    # to the successors' slots
+            h2 = x.as_strided(shape, (C * SB - B, SB, 1), at)
+            torch.mul(g_f, m.as_strided(shape, (C * SB, SB, 1), s * B), out=m2)  # received m
+            m2.addcmul_(g_u, g_c)
             if seed_output:
-                torch.mul(g[2], m2, out=h2).tanh_()
+                torch.mul(g_o, m2, out=h2).tanh_()
+            elif keep:
+                t = tanh_m[:, :, c0:c1]
+                torch.tanh(m2, out=t)
+                torch.mul(g_o, t, out=h2)
             else:
-                torch.tanh(m2, out=tanh_m[:, :, cols])
-                torch.mul(g[2], tanh_m[:, :, cols], out=h2)
+                torch.tanh(m2, out=h2).mul_(g_o)
         x_own = _cells(x, own, B)                                               # (K, G*B) what each cell used
         h_out = (torch.stack([_cells(x[k * C:(k + 1) * C], succ[k], B) for k in range(S)])
                  if (priority or seed_output) else None)                         # (S, C, G*B) produced h'
-        if any(ctx.needs_input_grad):
+        if keep:
             m_out = torch.stack([_cells(m[k * C:(k + 1) * C], succ[k], B) for k in range(S)])
             ctx.grid, ctx.priority, ctx.seed_output = tuple(grid), priority, seed_output
             ctx.save_for_backward(w, x_own, _cells(m, own, B), m_out, gates, h_out if seed_output else tanh_m)
@@ -346,15 +349,18 @@ class SpatialScan(torch.autograd.Function):
         dz = torch.empty_like(gates)
         dz_f = dz.view(F, GB)
         w_t = w[:, :K - 1].t()
+        SB = lay.slots * B
         for o, n, s in reversed(lay.steps):
-            cols, here = slice(o * B, (o + n) * B), slice(s * B, (s + n) * B)
-            dh = _to_successors(d_x, s, n, B, S, C, d0)
-            dm = _to_successors(d_m, s, n, B, S, C, d0)
-            dm.addcmul_(dh, a[:, :, cols])
-            torch.mul(dm.unsqueeze(0), p[:, :, :, cols], out=dz[:, :, :, cols])
-            torch.mul(dh, q[:, :, cols], out=dz[2, :, :, cols])
-            d_x[:, here].addmm_(w_t, dz_f[:, cols])
-            d_m[:, here].view(S, C, n * B).addcmul_(dm, g_f[:, :, cols])
+            c0, c1 = o * B, (o + n) * B
+            shape, at = (S, C, n * B), (s - d0) * B
+            dh = d_x.as_strided(shape, (C * SB - B, SB, 1), at)                 # of the produced h', m'
+            dm = d_m.as_strided(shape, (C * SB - B, SB, 1), at)
+            dm.addcmul_(dh, a[:, :, c0:c1])
+            z = dz[:, :, :, c0:c1]
+            torch.mul(dm.unsqueeze(0), p[:, :, :, c0:c1], out=z)
+            torch.mul(dh, q[:, :, c0:c1], out=z[2])
+            d_x[:, s * B:(s + n) * B].addmm_(w_t, dz_f[:, c0:c1])
+            d_m.as_strided(shape, (C * SB, SB, 1), s * B).addcmul_(dm, g_f[:, :, c0:c1])
         d_hd = d_out[S * C:S * C + C] + _cells(d_x[S * C:], own, B)
         return d_hd, dz_f @ x_own.t(), None, None, None
 
