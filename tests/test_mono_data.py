@@ -119,6 +119,24 @@ def test_room_writes_a_canonical_scene(tmp_path, tiny_room):
     assert (d / "geometry" / "mesh.ply").is_file()
 
 
+def test_rooms_come_through_ingest(tmp_path, tiny_room):
+    """Kind `synthetic_room` is a registered procedural source: run_ingest writes `<name>_NN` rooms that
+    equal write_room's (no path needed; the run seed 0 leaves the options' seed as is)."""
+    from reconbench.ingest import IngestConfig, SourceConfig, run_ingest
+    from reconbench.ingest.registry import PROCEDURAL_KINDS
+    from reconbench.scene import Scene
+
+    cfg, sc = tiny_room
+    assert "synthetic_room" in PROCEDURAL_KINDS
+    src = SourceConfig(name="rooms", kind="synthetic_room",
+                       options={"n_scenes": 2, "views": 2, "width": 24, "height": 16, "supersample": 1, "seed": 5})
+    names = run_ingest(IngestConfig(sources=[src]), tmp_path / "scenes", seed=0, reuse=False)
+    assert names == ["rooms_00", "rooms_01"]
+    scene = Scene.open(tmp_path / "scenes" / "rooms_00")
+    assert scene.info.kind == "synthetic_room" and len(scene.cameras()) == 2
+    np.testing.assert_array_equal(scene.load_depth(1), sc["renderer"].depth(sc["cameras"][1]))
+
+
 def test_room_config_rejects_bad_values():
     with pytest.raises(ValueError, match="room_size"):
         RoomConfig(room_size=(1.0, 3.0))

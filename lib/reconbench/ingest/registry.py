@@ -22,11 +22,12 @@ READERS: dict[str, str] = {
     "synthetic_trees": "reconbench.synthetic.trees:ingest",
     "synthetic_tabletop": "reconbench.synthetic.tabletop:ingest",
     "synthetic_dark_ring": "reconbench.synthetic.dark_ring:ingest",
+    "synthetic_room": "reconbench.synthetic.room:ingest",
 }
 
 # Procedural kinds generate their scene from options alone; every other kind reads `path`.
 PROCEDURAL_KINDS: frozenset[str] = frozenset({"synthetic_ring", "synthetic_trees", "synthetic_tabletop",
-                                              "synthetic_dark_ring"})
+                                              "synthetic_dark_ring", "synthetic_room"})
 
 
 def get_reader(kind: str) -> Callable:
