@@ -142,3 +142,29 @@ def test_room_config_rejects_bad_values():
         RoomConfig(room_size=(1.0, 3.0))
     with pytest.raises(ValueError, match="too small"):
         RoomConfig(width=4)
+
+
+def test_depth_batch_color_jitter():
+    """color_jitter 0 gives the frames as they are (up to the flip); j > 0 scales each frame by a gain
+    within exp(+-1.25 j) per channel (brightness +-j, channel +-j/4), clipped to [0, 1]; depth untouched."""
+    from reconbench.families.mono_depth.data import DepthArrays
+    from reconbench.families.mono_depth.train import depth_batch, rgb_tensor
+
+    rng = np.random.default_rng(0)
+    rgb = rng.integers(20, 120, (3, 8, 8, 3)).astype(np.uint8)
+    arrays = DepthArrays(rgb, rng.uniform(1, 3, (3, 8, 8)).astype(np.float32), np.array(["a", "b", "c"]),
+                         np.arange(3))
+    x0, d0 = depth_batch(arrays, np.random.default_rng(1), 6)
+    x1, d1 = depth_batch(arrays, np.random.default_rng(1), 6, color_jitter=0.4)
+    torch.testing.assert_close(d0, d1)
+    ref = rgb_tensor(rgb)
+    for img in x0:   # each is one of the frames, maybe flipped
+        assert any(torch.equal(img, f) or torch.equal(img, f.flip(-1)) for f in ref)
+    gain = (x1 / x0).reshape(6, 3, -1)
+    assert torch.allclose(gain, gain[..., :1], atol=1e-5)               # one gain per frame and channel
+    assert (gain > np.exp(-0.5) - 1e-6).all() and (gain < np.exp(0.5) + 1e-6).all()
+    assert not torch.allclose(gain, torch.ones_like(gain))
+    assert float(x1.min()) >= 0.0 and float(x1.max()) <= 1.0
+    with pytest.raises(ValueError, match="color_jitter"):
+        from reconbench.families.mono_depth.config import DataConfig
+        DataConfig(color_jitter=2.0)

@@ -307,7 +307,7 @@ class SpatialScan(torch.autograd.Function):
                 torch.mul(g_o, t, out=h2)
             else:
                 torch.tanh(m2, out=h2).mul_(g_o)
-        x_own = _cells(x, own, B)                                               # (K, G*B) what each cell used
+        x_own = _cells(x, own, B)                                               # (K, G*B): received h, h_d, 1
         h_out = (torch.stack([_cells(x[k * C:(k + 1) * C], succ[k], B) for k in range(S)])
                  if (priority or seed_output) else None)                         # (S, C, G*B) produced h'
         if keep:
