@@ -320,12 +320,12 @@ mono_depth:
     grid_lstm_depth:
       model: grid_lstm_depth
       loss: si_log
-      train: {steps: 1000, batch_size: 8, lr: 0.001, lr_schedule: cosine, checkpoint_every: 250, val_every: 250, log_every: 10, seed: 0, threads: 1}
+      train: {steps: 1000, batch_size: 8, lr: 0.002, lr_schedule: cosine, checkpoint_every: 250, val_every: 250, log_every: 10, seed: 0, threads: 1}
       options: {grid: {hidden: 32, layers: 4, directions: 4, multidir: sequential, priority: false, cell_output: paper}, patch: 4, refine_channels: 8}
     eigen:
       model: eigen
       loss: si_log
-      train: {steps: 1000, batch_size: 8, lr: 0.001, lr_schedule: cosine, checkpoint_every: 250, val_every: 250, log_every: 10, seed: 0, threads: 1}
+      train: {steps: 1000, batch_size: 8, lr: 0.002, lr_schedule: cosine, checkpoint_every: 250, val_every: 250, log_every: 10, seed: 0, threads: 1}
       options: {coarse_channels: [16, 32, 32], coarse_fc: 48, fine_channels: 32}
   eval: {min_depth: 0.05, max_depth: 10.0, bench_batch: 16, bench_runs: 3, bench_threads: 1, figure_views: 3}
 splat:
