@@ -25,7 +25,13 @@ def _outputs_and_grads(net: GridLSTM, x: torch.Tensor, g: torch.Tensor, kernel: 
     return y, grads
 
 
-@pytest.mark.parametrize("spatial,grid,combo", [(2, (3, 4), c) for c in COMBOS_2D] + [(1, (5,), c) for c in COMBOS_1D])
+# the wavefront kernel's slot layout depends on the grid's shape: taller than wide and one-row /
+# one-column grids too (a subset of the combinations, for time)
+OTHER_GRIDS = [(2, g, c) for g in [(4, 3), (1, 4), (4, 1)] for c in COMBOS_2D[::7]]
+
+
+@pytest.mark.parametrize("spatial,grid,combo", [(2, (3, 4), c) for c in COMBOS_2D] + [(1, (5,), c) for c in COMBOS_1D]
+                         + OTHER_GRIDS)
 def test_wavefront_equals_cell_by_cell(spatial, grid, combo):
     """Same outputs and same gradients (input and every weight) to 1e-5, every option combination.
 
