@@ -479,8 +479,15 @@ class GridLSTM(nn.Module):
             if cfg.multidir == "sequential":
                 h, m = directed_scan(self._block(layer, 0), h, m, self.flips[layer % len(self.flips)], cfg.kernel)
                 continue
-            outs = [directed_scan(self._block(layer, d), h, m, flip, cfg.kernel) for d, flip in enumerate(self.flips)]
-            cat = torch.cat([torch.cat([o[0] for o in outs], -1), torch.cat([o[1] for o in outs], -1)], -1)
+            if cfg.kernel == "wavefront":   # the input converted to the feature-major layout once for all scans
+                grid = tuple(h.shape[1:-1])
+                hf, mf = to_feature_major(h), to_feature_major(m)
+                outs = [layer_wavefront(self._block(layer, d), hf, mf, grid, tuple(a - 1 for a in flip))
+                        for d, flip in enumerate(self.flips)]
+                cat = from_feature_major(torch.cat([o[0] for o in outs] + [o[1] for o in outs]), grid)
+            else:
+                outs = [directed_scan(self._block(layer, d), h, m, flip, cfg.kernel) for d, flip in enumerate(self.flips)]
+                cat = torch.cat([torch.cat([o[0] for o in outs], -1), torch.cat([o[1] for o in outs], -1)], -1)
             if layer == cfg.layers - 1:
                 return cat
             merged = self.merge[0 if cfg.tie_depth else layer](cat)
