@@ -168,8 +168,9 @@ def wavefront_plan(grid: tuple[int, ...], flip: tuple[int, ...] = ()
                  n_{t-1} (a zero row) at the border;
         inverse: (prod(grid),) position of every flat cell in the concatenation of cells[0..T-1];
         runs[t][k]: (start, stop, pad_before, pad_after): pred[t][:, k] as a slice of step t-1
-                 padded with zero rows, which it is on 1-D and 2-D grids in raster order; slicing is
-                 much cheaper than a gather, above all in the backward pass).
+                 padded with zero rows, which it is on 1-D and 2-D grids in raster order).
+    The kernel uses cells and inverse; pred and runs state the same neighbourhood per step (checked
+    by the tests) that `SlotLayout` turns into fixed slot offsets.
     """
     S = len(grid)
     strides = [int(math.prod(grid[k + 1:])) for k in range(S)]
