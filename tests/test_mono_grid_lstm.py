@@ -143,3 +143,24 @@ def test_config_rejects_bad_options(bad):
 def test_sequence_grid_rejects_four_directions():
     with pytest.raises(ValueError, match="corners"):
         GridLSTM(3, GridLSTMConfig(directions=4), spatial=1)
+
+
+@pytest.mark.parametrize("grid", [(3, 5), (5, 3), (1, 4), (4, 1), (6,)])
+def test_slot_layout_matches_the_plan(grid):
+    """Each cell's slot minus shift[k] is its predecessor's slot along k (per wavefront_plan), or a slot
+    that no cell owns at the border; the steps list the plan's cells in order."""
+    from reconbench.families.mono_depth.grid_lstm import SlotLayout
+
+    cells, preds, _, _ = wavefront_plan(grid)
+    lay = SlotLayout.of(grid)
+    assert [n for _, n, _ in lay.steps] == [len(c) for c in cells]
+    own = lay.own.tolist()
+    assert len(set(own)) == len(own) and max(own) - min(lay.shift) < lay.slots
+    for t, (o, n, _) in enumerate(lay.steps):
+        for p in range(n):
+            for k, d in enumerate(lay.shift):
+                pred_slot = own[o + p] + d
+                if t > 0 and preds[t][p, k] < len(cells[t - 1]):
+                    assert pred_slot == own[lay.steps[t - 1][0] + int(preds[t][p, k])]
+                else:
+                    assert pred_slot not in own and pred_slot >= 0
