@@ -349,10 +349,12 @@ mvs:
 
 mono_depth:
   # procedural indoor rooms, rendered by dataset@mono_depth (RoomConfig, lib/reconbench/synthetic/room.py)
-  rooms: {n_scenes: 8, views: 6, width: 128, height: 96, fov_deg: 58.0, room_size: [3.0, 7.0], room_height: [2.4, 3.1],
+  # 64 rooms (8 test): with 8 (5 training rooms) the depth models barely beat the constant baseline
+  rooms: {n_scenes: 64, views: 6, width: 128, height: 96, fov_deg: 58.0, room_size: [3.0, 7.0], room_height: [2.4, 3.1],
     furniture: [3, 8], lights: [1, 3], supersample: 2, seed: 0}
-  data: {height: 48, width: 64, room_test: 2, room_val: 1, tabletop_kind: synthetic_tabletop, tabletop_test: 2,
-    tabletop_val: 1, train_kinds: [synthetic_ring], real_kind: rgbd, min_valid_share: 0.05, max_depth: 10.0}
+  data: {height: 48, width: 64, room_test: 8, room_val: 1, tabletop_kind: synthetic_tabletop, tabletop_test: 2,
+    tabletop_val: 1, train_kinds: [synthetic_ring], real_kind: rgbd, min_valid_share: 0.05, max_depth: 10.0,
+    color_jitter: 0.4}
   digits: {test_fraction: 0.2, seed: 0, max_shift: -1}     # -1: the seed's 0-4 px on 28 px, scaled (1 px)
   addition: {digits: 15, n_test: 100, seed: 0}
   # digits: the seed's 3-LSTM (4 sequential corner layers) and its ablations; depth: Grid LSTM vs Eigen CNN
@@ -392,12 +394,12 @@ mono_depth:
     grid_lstm_depth:
       model: grid_lstm_depth
       loss: si_log
-      train: {steps: 1000, batch_size: 8, lr: 0.001, lr_schedule: cosine, checkpoint_every: 250, val_every: 250, log_every: 10, seed: 0, threads: 1}
+      train: {steps: 1000, batch_size: 8, lr: 0.002, lr_schedule: cosine, checkpoint_every: 250, val_every: 250, log_every: 10, seed: 0, threads: 1}
       options: {grid: {hidden: 32, layers: 4, directions: 4, multidir: sequential, priority: false, cell_output: paper}, patch: 4, refine_channels: 8}
     eigen:
       model: eigen
       loss: si_log
-      train: {steps: 1000, batch_size: 8, lr: 0.001, lr_schedule: cosine, checkpoint_every: 250, val_every: 250, log_every: 10, seed: 0, threads: 1}
+      train: {steps: 1000, batch_size: 8, lr: 0.002, lr_schedule: cosine, checkpoint_every: 250, val_every: 250, log_every: 10, seed: 0, threads: 1}
       options: {coarse_channels: [16, 32, 32], coarse_fc: 48, fine_channels: 32}
   eval: {min_depth: 0.05, max_depth: 10.0, bench_batch: 16, bench_runs: 3, bench_threads: 1, figure_views: 3}
 splat:

@@ -119,8 +119,52 @@ def test_room_writes_a_canonical_scene(tmp_path, tiny_room):
     assert (d / "geometry" / "mesh.ply").is_file()
 
 
+def test_rooms_come_through_ingest(tmp_path, tiny_room):
+    """Kind `synthetic_room` is a registered procedural source: run_ingest writes `<name>_NN` rooms that
+    equal write_room's (no path needed; the run seed 0 leaves the options' seed as is)."""
+    from reconbench.ingest import IngestConfig, SourceConfig, run_ingest
+    from reconbench.ingest.registry import PROCEDURAL_KINDS
+    from reconbench.scene import Scene
+
+    cfg, sc = tiny_room
+    assert "synthetic_room" in PROCEDURAL_KINDS
+    src = SourceConfig(name="rooms", kind="synthetic_room",
+                       options={"n_scenes": 2, "views": 2, "width": 24, "height": 16, "supersample": 1, "seed": 5})
+    names = run_ingest(IngestConfig(sources=[src]), tmp_path / "scenes", seed=0, reuse=False)
+    assert names == ["rooms_00", "rooms_01"]
+    scene = Scene.open(tmp_path / "scenes" / "rooms_00")
+    assert scene.info.kind == "synthetic_room" and len(scene.cameras()) == 2
+    np.testing.assert_array_equal(scene.load_depth(1), sc["renderer"].depth(sc["cameras"][1]))
+
+
 def test_room_config_rejects_bad_values():
     with pytest.raises(ValueError, match="room_size"):
         RoomConfig(room_size=(1.0, 3.0))
     with pytest.raises(ValueError, match="too small"):
         RoomConfig(width=4)
+
+
+def test_depth_batch_color_jitter():
+    """color_jitter 0 gives the frames as they are (up to the flip); j > 0 scales each frame by a gain
+    within exp(+-1.25 j) per channel (brightness +-j, channel +-j/4), clipped to [0, 1]; depth untouched."""
+    from reconbench.families.mono_depth.data import DepthArrays
+    from reconbench.families.mono_depth.train import depth_batch, rgb_tensor
+
+    rng = np.random.default_rng(0)
+    rgb = rng.integers(20, 120, (3, 8, 8, 3)).astype(np.uint8)
+    arrays = DepthArrays(rgb, rng.uniform(1, 3, (3, 8, 8)).astype(np.float32), np.array(["a", "b", "c"]),
+                         np.arange(3))
+    x0, d0 = depth_batch(arrays, np.random.default_rng(1), 6)
+    x1, d1 = depth_batch(arrays, np.random.default_rng(1), 6, color_jitter=0.4)
+    torch.testing.assert_close(d0, d1)
+    ref = rgb_tensor(rgb)
+    for img in x0:   # each is one of the frames, maybe flipped
+        assert any(torch.equal(img, f) or torch.equal(img, f.flip(-1)) for f in ref)
+    gain = (x1 / x0).reshape(6, 3, -1)
+    assert torch.allclose(gain, gain[..., :1], atol=1e-5)               # one gain per frame and channel
+    assert (gain > np.exp(-0.5) - 1e-6).all() and (gain < np.exp(0.5) + 1e-6).all()
+    assert not torch.allclose(gain, torch.ones_like(gain))
+    assert float(x1.min()) >= 0.0 and float(x1.max()) <= 1.0
+    with pytest.raises(ValueError, match="color_jitter"):
+        from reconbench.families.mono_depth.config import DataConfig
+        DataConfig(color_jitter=2.0)

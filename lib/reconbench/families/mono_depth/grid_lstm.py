@@ -32,6 +32,7 @@ Two kernels compute the same function:
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from functools import lru_cache
 
 import torch
@@ -57,32 +58,35 @@ def lstm_update(z: torch.Tensor, m: torch.Tensor, cell_output: str = "paper") ->
 
 class FusedLSTMUpdate(torch.autograd.Function):
     """`lstm_update` as one autograd node with a hand-written backward (the wavefront kernel's hot
-    path: fewer full-size temporaries than autograd's graph of slices, unbinds and products)."""
+    path: fewer full-size temporaries than autograd's graph of slices, unbinds and products).
+    apply(z, m, seed_output, gate_dim): the gates [u, f, o, c] along `gate_dim` of z (-2 as in
+    `lstm_update`, or 0 in the feature-major layout: z (4, C, N), m (C, N))."""
 
     @staticmethod
-    def forward(ctx, z: torch.Tensor, m: torch.Tensor, seed_output: bool):
-        sig = torch.sigmoid(z[..., :3, :])
-        g_c = torch.tanh(z[..., 3, :])
-        g_u, g_f, g_o = sig.unbind(-2)
+    def forward(ctx, z: torch.Tensor, m: torch.Tensor, seed_output: bool, gate_dim: int = -2):
+        sig = torch.sigmoid(z.narrow(gate_dim, 0, 3))
+        g_c = torch.tanh(z.select(gate_dim, 3))
+        g_u, g_f, g_o = sig.unbind(gate_dim)
         m2 = torch.addcmul(g_f * m, g_u, g_c)
         t = torch.tanh(g_o * m2) if seed_output else torch.tanh(m2)
         h2 = t if seed_output else g_o * t
-        ctx.seed_output = seed_output
+        ctx.seed_output, ctx.gate_dim = seed_output, gate_dim
         ctx.save_for_backward(sig, g_c, m, m2, t)
         return h2, m2
 
     @staticmethod
     def backward(ctx, dh: torch.Tensor, dm2: torch.Tensor):
         sig, g_c, m, m2, t = ctx.saved_tensors
-        g_u, g_f, g_o = sig.unbind(-2)
+        gd = ctx.gate_dim
+        g_u, g_f, g_o = sig.unbind(gd)
         dt = dh * (1 - t * t)
         if ctx.seed_output:   # h' = tanh(g_o m')
             d_go, dm2 = dt * m2, dm2 + dt * g_o
         else:                 # h' = g_o tanh(m')
             d_go, dm2 = dh * t, dm2 + dt * g_o
-        d_sig = torch.stack([dm2 * g_c, dm2 * m, d_go], -2) * sig * (1 - sig)
-        dz = torch.cat([d_sig, (dm2 * g_u * (1 - g_c * g_c)).unsqueeze(-2)], -2)
-        return dz, dm2 * g_f, None
+        d_sig = torch.stack([dm2 * g_c, dm2 * m, d_go], gd) * sig * (1 - sig)
+        dz = torch.cat([d_sig, (dm2 * g_u * (1 - g_c * g_c)).unsqueeze(gd)], gd)
+        return dz, dm2 * g_f, None, None
 
 
 class GridBlock(nn.Module):
@@ -164,8 +168,9 @@ def wavefront_plan(grid: tuple[int, ...], flip: tuple[int, ...] = ()
                  n_{t-1} (a zero row) at the border;
         inverse: (prod(grid),) position of every flat cell in the concatenation of cells[0..T-1];
         runs[t][k]: (start, stop, pad_before, pad_after): pred[t][:, k] as a slice of step t-1
-                 padded with zero rows, which it is on 1-D and 2-D grids in raster order; slicing is
-                 much cheaper than a gather, above all in the backward pass).
+                 padded with zero rows, which it is on 1-D and 2-D grids in raster order).
+    The kernel uses cells and inverse; pred and runs state the same neighbourhood per step (checked
+    by the tests) that `SlotLayout` turns into fixed slot offsets.
     """
     S = len(grid)
     strides = [int(math.prod(grid[k + 1:])) for k in range(S)]
@@ -204,13 +209,182 @@ def _as_run(pos: list[int], border: int) -> tuple[int, int, int, int]:
     return s, s + hi - lo, lo, len(pos) - hi
 
 
-def _shifted(prev: torch.Tensor, run: list[tuple[int, int, int, int]], n: int) -> torch.Tensor:
-    """States of each cell's predecessors: prev (n_prev, B, S, C) -> (n, B, S, C), zero at the border."""
-    _, B, S, C = prev.shape
-    parts = []
-    for k, (a, b, lo, hi) in enumerate(run):
-        parts.append(F.pad(prev[a:b, :, k], (0, 0, 0, 0, lo, hi)) if b > a else prev.new_zeros(n, B, C))
-    return torch.stack(parts, 2)
+@dataclass(frozen=True)
+class SlotLayout:
+    """Where the fused scan keeps the states of a wavefront scan over `grid` (in scan coordinates).
+
+    Cell (i, j) of step t = i + j (a 1-D grid is the 2-D grid (1, L)) owns slot (t + 1) * R + i + 1,
+    R = rows + 1, of zero-initialised (features, slots * B) buffers. Its successor along spatial dim k
+    owns the slot `-shift[k]` after it (R + 1 along rows, R along columns). A cell writes its h'_k and
+    m'_k into its successor's slot (rows of dim k), so every cell finds what it receives, for all k,
+    in its own slot: a step's inputs are one slice (one matmul), its outputs one strided view with
+    positive strides. A border cell's own slot is never written (it reads zeros); the outputs of
+    cells without a successor land on slots no cell owns.
+
+    steps: per step (offset of its first cell in wavefront order, cell count, its first slot);
+    own (G,): the slot of every cell in wavefront order; shift (S,); slots: the buffers' length.
+    """
+
+    steps: tuple[tuple[int, int, int], ...]
+    own: torch.Tensor
+    shift: tuple[int, ...]
+    slots: int
+
+    @staticmethod
+    @lru_cache(maxsize=64)
+    def of(grid: tuple[int, ...]) -> "SlotLayout":
+        rows, cols = (1, grid[0]) if len(grid) == 1 else grid
+        R = rows + 1
+        steps, own, off = [], [], 0
+        for t in range(rows + cols - 1):
+            lo, hi = max(0, t - cols + 1), min(t, rows - 1) + 1
+            first = (t + 1) * R + lo + 1
+            steps.append((off, hi - lo, first))
+            own += range(first, first + hi - lo)
+            off += hi - lo
+        shift = (-R,) if len(grid) == 1 else (-(R + 1), -R)
+        return SlotLayout(tuple(steps), torch.tensor(own, dtype=torch.long), shift, (rows + cols + 2) * R)
+
+
+def _cells(buf: torch.Tensor, slots: torch.Tensor, B: int) -> torch.Tensor:
+    """The columns of the given slots of a (rows, slots * B) buffer: (rows, len(slots) * B)."""
+    return buf.reshape(buf.shape[0], -1, B).index_select(1, slots).view(buf.shape[0], -1)
+
+
+class SpatialScan(torch.autograd.Function):
+    """The spatial recurrence of one wavefront layer as one autograd node with a hand-written backward
+    (back-propagation through the wavefront steps in reverse).
+
+    forward(h_d (C, G*B): the depth input of every cell (columns: cells in wavefront order, then batch);
+    w (F, K): [recurrent weights (S*C) | h_d weights (C) | bias (1)] of the spatial gates, F = 4*S*C rows
+    gate-major (4, S, C), gates u, f, o, c, K = (S+1)*C + 1; grid; priority; seed_output)
+    -> (K, G*B): per cell [the spatial h it received (priority: produced), h_d, 1], the depth LSTM's input.
+
+    A step's outputs go to its cells' successors through one strided view of a (rows, slots*B) buffer,
+    shape (S, C, n*B), strides (C*slots*B - B, slots*B, 1): dim k's rows one slot further per k.
+    Feature-major layout: a step's cells and batch are the last, contiguous axis (n*B values in a row),
+    so the gate ops run over long contiguous rows, and a step's gates are one (F, K) @ (K, n*B) matmul
+    of a slice of the state buffer (`SlotLayout`: received h, h_d and a row of ones in each cell's slot).
+    Why one node: per step, autograd would record a dozen small ops and replay each in backward; here a
+    step is a few ops on preallocated buffers, the backward's factors that depend on forward values only
+    are computed for all cells at once, and the weight gradient is one matmul after the reverse scan.
+    """
+
+    @staticmethod
+    def forward(ctx, h_d: torch.Tensor, w: torch.Tensor, grid: tuple, priority: bool, seed_output: bool):
+        lay = SlotLayout.of(tuple(grid))
+        S, d0 = len(lay.shift), lay.shift[0]
+        C, GB = h_d.shape
+        F, K = w.shape
+        B = GB // len(lay.own)
+        own, succ = lay.own, [lay.own - d for d in lay.shift]                    # slots (G,) each
+        x = h_d.new_zeros(K, lay.slots * B)      # per slot: received h (S*C rows), h_d (C), 1
+        x.view(K, lay.slots, B)[S * C:S * C + C].index_copy_(1, own, h_d.view(C, -1, B))
+        x[K - 1] = 1.0
+        m = h_d.new_zeros(S * C, lay.slots * B)  # received m
+        gates = h_d.new_empty(4, S, C, GB)       # after the nonlinearity: sigmoid u, f, o; tanh c
+        gates_f = gates.view(F, GB)
+        tanh_m = h_d.new_empty(S, C, GB) if not seed_output and any(ctx.needs_input_grad) else None
+        SB = lay.slots * B
+        keep = any(ctx.needs_input_grad)
+        # (the loops are written for few Python-level ops per step: their overhead is most of a step's cost)
+        for o, n, s in lay.steps:
+            c0, c1 = o * B, (o + n) * B
+            shape, at = (S, C, n * B), (s - d0) * B
+            torch.mm(w, x[:, s * B:(s + n) * B], out=gates_f[:, c0:c1])
+            g = gates[:, :, :, c0:c1]
+            g_u, g_f, g_o, g_c = g.unbind(0)
+            g[:3].sigmoid_()
+            g_c.tanh_()
+            m2 = m.as_strided(shape, (C * SB - B, SB, 1), at)                    # to the successors' slots
+            h2 = x.as_strided(shape, (C * SB - B, SB, 1), at)
+            torch.mul(g_f, m.as_strided(shape, (C * SB, SB, 1), s * B), out=m2)  # received m
+            m2.addcmul_(g_u, g_c)
+            if seed_output:
+                torch.mul(g_o, m2, out=h2).tanh_()
+            elif keep:
+                t = tanh_m[:, :, c0:c1]
+                torch.tanh(m2, out=t)
+                torch.mul(g_o, t, out=h2)
+            else:
+                torch.tanh(m2, out=h2).mul_(g_o)
+        x_own = _cells(x, own, B)                                               # (K, G*B): received h, h_d, 1
+        h_out = (torch.stack([_cells(x[k * C:(k + 1) * C], succ[k], B) for k in range(S)])
+                 if (priority or seed_output) else None)                         # (S, C, G*B) produced h'
+        if keep:
+            m_out = torch.stack([_cells(m[k * C:(k + 1) * C], succ[k], B) for k in range(S)])
+            ctx.grid, ctx.priority, ctx.seed_output = tuple(grid), priority, seed_output
+            ctx.save_for_backward(w, x_own, _cells(m, own, B), m_out, gates, h_out if seed_output else tanh_m)
+        if priority:
+            return torch.cat([h_out.view(S * C, GB), x_own[S * C:]])
+        return x_own
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, d_out: torch.Tensor):
+        w, x_own, m_in, m_out, gates, tanh_out = ctx.saved_tensors
+        lay = SlotLayout.of(ctx.grid)
+        S, d0 = len(lay.shift), lay.shift[0]
+        F, K = w.shape
+        _, C, GB = gates.shape[0], gates.shape[2], gates.shape[3]
+        B = GB // len(lay.own)
+        own, succ = lay.own, [lay.own - d for d in lay.shift]
+        # factors of forward values only, for all cells at once; per cell then
+        # dm' += dh' * a;  dz_{u,f,c} = dm' * p_{u,f,c};  dz_o = dh' * q   (pre-activation gradients)
+        dsig = gates[:3] * (1 - gates[:3])
+        g_u, g_f, g_o, g_c = gates.unbind(0)
+        one_t2 = 1 - tanh_out * tanh_out
+        a = g_o * one_t2
+        q = (m_out * one_t2 if ctx.seed_output else tanh_out) * dsig[2]
+        p = torch.stack([g_c * dsig[0], m_in.view(S, C, GB) * dsig[1], torch.zeros_like(g_c),
+                         g_u * (1 - g_c * g_c)])
+        d_x = x_own.new_zeros(K - 1, lay.slots * B)    # gradients of what the slots hold (h, h_d)
+        d_m = x_own.new_zeros(S * C, lay.slots * B)
+        d_seen = d_out[:S * C]
+        d_x3, d_seen3 = d_x.view(K - 1, lay.slots, B), d_seen.reshape(S * C, -1, B)
+        if ctx.priority:     # of the produced h', kept at the successors' slots
+            for k in range(S):
+                d_x3[k * C:(k + 1) * C].index_add_(1, succ[k], d_seen3[k * C:(k + 1) * C])
+        else:                # of the received h, in each cell's own slot
+            d_x3[:S * C].index_copy_(1, own, d_seen3)
+        dz = torch.empty_like(gates)
+        dz_f = dz.view(F, GB)
+        w_t = w[:, :K - 1].t()
+        SB = lay.slots * B
+        for o, n, s in reversed(lay.steps):
+            c0, c1 = o * B, (o + n) * B
+            shape, at = (S, C, n * B), (s - d0) * B
+            dh = d_x.as_strided(shape, (C * SB - B, SB, 1), at)                 # of the produced h', m'
+            dm = d_m.as_strided(shape, (C * SB - B, SB, 1), at)
+            dm.addcmul_(dh, a[:, :, c0:c1])
+            z = dz[:, :, :, c0:c1]
+            torch.mul(dm.unsqueeze(0), p[:, :, :, c0:c1], out=z)
+            torch.mul(dh, q[:, :, c0:c1], out=z[2])
+            d_x[:, s * B:(s + n) * B].addmm_(w_t, dz_f[:, c0:c1])
+            d_m.as_strided(shape, (C * SB, SB, 1), s * B).addcmul_(dm, g_f[:, :, c0:c1])
+        d_hd = d_out[S * C:S * C + C] + _cells(d_x[S * C:], own, B)
+        return d_hd, dz_f @ x_own.t(), None, None, None
+
+
+def layer_wavefront(block: GridBlock, h: torch.Tensor, m: torch.Tensor, grid: tuple[int, ...],
+                    flip: tuple[int, ...] = ()) -> tuple[torch.Tensor, torch.Tensor]:
+    """One wavefront layer in the feature-major layout: h, m (C, G, B), cells in raster order ->
+    (h_d', m_d') (C, G, B), scanned from the corner given by `flip` (grid dims, 0-based). The spatial
+    recurrence is `SpatialScan`; the depth LSTM, which only goes up, runs for all cells at once after it."""
+    C, G, B = h.shape
+    S = len(grid)
+    cells, _, inverse, _ = wavefront_plan(tuple(grid), tuple(flip))
+    order = torch.cat(cells)
+    hd = h.index_select(1, order).view(C, G * B)
+    md = m.index_select(1, order).view(C, G * B)
+    # spatial weights with gate-major rows (4, S, C), then the bias column
+    w = block.w_sp.reshape(S, 4, C, (S + 1) * C).transpose(0, 1).reshape(4 * S * C, (S + 1) * C)
+    w = torch.cat([w, block.b_sp.transpose(0, 1).reshape(4 * S * C, 1)], 1)
+    x = SpatialScan.apply(hd, w, tuple(grid), block.priority, block.cell_output == "seed")    # (K, G*B)
+    zd = torch.cat([block.w_d, block.b_d.reshape(4 * C, 1)], 1) @ x                     # depth gates (4C, G*B)
+    hd2, md2 = FusedLSTMUpdate.apply(zd.view(4, C, G * B), md, block.cell_output == "seed", 0)
+    out = torch.stack([hd2, md2]).view(2, C, G, B).index_select(2, inverse)
+    return out[0], out[1]
 
 
 def scan_wavefront(block: GridBlock, h_d: torch.Tensor, m_d: torch.Tensor, flip: tuple[int, ...] = ()
@@ -218,35 +392,23 @@ def scan_wavefront(block: GridBlock, h_d: torch.Tensor, m_d: torch.Tensor, flip:
     """Wavefront kernel: all cells with the same index sum in one batched op (sum(grid) - S + 1 steps).
 
     Same contract as `scan_cells`: h_d, m_d (B, *grid, C) -> (h_d', m_d') (B, *grid, C), scanned
-    from the corner given by `flip` (grid dims, 0-based). Internally cell-major, (cells, B, ...), so
-    that each step's slices are contiguous and its gates one fused addmm.
+    from the corner given by `flip` (grid dims, 0-based); `layer_wavefront` in the (C, G, B) layout.
     """
     B, *grid, C = h_d.shape
-    S = len(grid)
-    G = int(math.prod(grid))
-    cells, preds, inverse, runs = wavefront_plan(tuple(grid), tuple(flip))
-    hd_cm = h_d.reshape(B, G, C).transpose(0, 1)                                  # (G, B, C) views
-    md_cm = m_d.reshape(B, G, C).transpose(0, 1)
-    # (S, 4C, N*C) -> one matrix per input part: rows k-major over (S, 4, C)
-    w_sp_h = block.w_sp[:, :, : S * C].reshape(S * 4 * C, S * C)
-    w_sp_d = block.w_sp[:, :, S * C:].reshape(S * 4 * C, C)
-    # the h_d share of the spatial gates, for every cell at once, in wavefront order, split per step
-    order = torch.cat(cells)
-    z_in = torch.addmm(block.b_sp.reshape(-1), hd_cm[order].reshape(G * B, C), w_sp_d.T).reshape(G, B, S * 4 * C)
-    z_in = torch.split(z_in, [len(c) for c in cells], dim=0)
-    h_prev = m_prev = h_d.new_zeros(0, B, S, C)
-    seen_h = []  # per step: the spatial h each cell received (priority: produced)
-    for t, run in enumerate(runs):
-        n = len(cells[t])
-        h_in, m_in = _shifted(h_prev, run, n), _shifted(m_prev, run, n)             # (n, B, S, C)
-        z = torch.addmm(z_in[t].reshape(n * B, S * 4 * C), h_in.reshape(n * B, S * C), w_sp_h.T)
-        h_prev, m_prev = FusedLSTMUpdate.apply(z.reshape(n, B, S, 4, C), m_in, block.cell_output == "seed")
-        seen_h.append(h_prev if block.priority else h_in)
-    sp = torch.cat(seen_h, 0)[inverse]                                             # (G, B, S, C) raster order
-    Hd = torch.cat([sp.reshape(G, B, S * C), hd_cm], -1).reshape(G * B, (S + 1) * C)
-    zd = torch.addmm(block.b_d.reshape(-1), Hd, block.w_d.T).reshape(G, B, 4, C)
-    hd2, md2 = FusedLSTMUpdate.apply(zd, md_cm, block.cell_output == "seed")              # (G, B, C)
-    return hd2.transpose(0, 1).reshape(B, *grid, C), md2.transpose(0, 1).reshape(B, *grid, C)
+    h, m = layer_wavefront(block, to_feature_major(h_d), to_feature_major(m_d), tuple(grid), flip)
+    return from_feature_major(h, grid), from_feature_major(m, grid)
+
+
+def to_feature_major(x: torch.Tensor) -> torch.Tensor:
+    """(B, *grid, C) -> (C, G, B) contiguous."""
+    B, C = x.shape[0], x.shape[-1]
+    return x.reshape(B, -1, C).permute(2, 1, 0).contiguous()
+
+
+def from_feature_major(x: torch.Tensor, grid) -> torch.Tensor:
+    """(C, G, B) -> (B, *grid, C)."""
+    C, G, B = x.shape
+    return x.permute(2, 1, 0).reshape(B, *grid, C)
 
 
 def corner_flips(spatial: int, directions: int) -> list[tuple[int, ...]]:
@@ -311,18 +473,37 @@ class GridLSTM(nn.Module):
                              f"grid dims, got shape {tuple(x.shape)}")
         cfg = self.cfg
         h = self.inp(x)
+        if cfg.kernel == "wavefront" and cfg.multidir == "sequential":
+            return self._sequential_wavefront(h)
         m = torch.zeros_like(h)
         for layer in range(cfg.layers):
             if cfg.multidir == "sequential":
                 h, m = directed_scan(self._block(layer, 0), h, m, self.flips[layer % len(self.flips)], cfg.kernel)
                 continue
-            outs = [directed_scan(self._block(layer, d), h, m, flip, cfg.kernel) for d, flip in enumerate(self.flips)]
-            cat = torch.cat([torch.cat([o[0] for o in outs], -1), torch.cat([o[1] for o in outs], -1)], -1)
+            if cfg.kernel == "wavefront":   # the input converted to the feature-major layout once for all scans
+                grid = tuple(h.shape[1:-1])
+                hf, mf = to_feature_major(h), to_feature_major(m)
+                outs = [layer_wavefront(self._block(layer, d), hf, mf, grid, tuple(a - 1 for a in flip))
+                        for d, flip in enumerate(self.flips)]
+                cat = from_feature_major(torch.cat([o[0] for o in outs] + [o[1] for o in outs]), grid)
+            else:
+                outs = [directed_scan(self._block(layer, d), h, m, flip, cfg.kernel) for d, flip in enumerate(self.flips)]
+                cat = torch.cat([torch.cat([o[0] for o in outs], -1), torch.cat([o[1] for o in outs], -1)], -1)
             if layer == cfg.layers - 1:
                 return cat
             merged = self.merge[0 if cfg.tie_depth else layer](cat)
             h, m = merged.chunk(2, -1)
         return torch.cat([h, m], -1)
+
+    def _sequential_wavefront(self, h: torch.Tensor) -> torch.Tensor:
+        """The sequential layers in the feature-major (C, G, B) layout throughout (one conversion each way)."""
+        grid = tuple(h.shape[1:-1])
+        h = to_feature_major(h)
+        m = torch.zeros_like(h)
+        for layer in range(self.cfg.layers):
+            flip = tuple(d - 1 for d in self.flips[layer % len(self.flips)])
+            h, m = layer_wavefront(self._block(layer, 0), h, m, grid, flip)
+        return from_feature_major(torch.cat([h, m]), grid)
 
 
 # ----------------------------------------------------------------------------- patches
