@@ -87,7 +87,7 @@ stages:
       - lib/reconbench/poses
       - lib/reconbench/metrics/__init__.py
       - lib/reconbench/metrics/poses.py
-      - data/scenes
+      - data/scenes/.contents.json             # stands for the whole folder (ingest/cache.py CONTENTS)
     params:
       - profile
       - poses
@@ -131,7 +131,7 @@ stages:
         - lib/reconbench/synthetic/ring_scene.py
         - lib/reconbench/synthetic/tabletop.py
         - lib/reconbench/geometry.py
-        - data/scenes
+        - data/scenes/.contents.json
         - data/poses
       params:
         - profile
@@ -232,7 +232,7 @@ stages:
         - lib/reconbench/training/loop.py
         - data/datasets/${key}
         - data/models/${key}
-        - data/scenes
+        - data/scenes/.contents.json
       params:
         - profile
         - seed
@@ -274,7 +274,7 @@ stages:
       - ../shared/reference/published.yaml       # the seeds' published numbers (labelled reference rows)
       - benchmarks/results/mvs_steps            # the measured training-budget curves (benchmarks/bench_mvs_steps.py)
       - benchmarks/results/mvs_memory_d         # memory against D (benchmarks/bench_mvs_memory_d.py)
-      - data/scenes                             # the Scenes table
+      - data/scenes/.contents.json              # the Scenes table
       - data/poses
       - reports/metrics/poses.json
       - data/eval/volumetric

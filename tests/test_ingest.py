@@ -313,7 +313,7 @@ def test_optional_missing_skipped_required_missing_fails(tmp_path, caplog):
                   {"name": "gone", "kind": "strecha", "path": "nowhere/strecha", "optional": True}])
     with caplog.at_level(logging.INFO, logger="reconbench.ingest"):
         names = run_ingest(cfg, tmp_path / "scenes", seed=0, repo_root=tmp_path)
-    assert names == ["ring"] and sorted(p.name for p in (tmp_path / "scenes").iterdir()) == [".ingest_sources.json", "ring"]
+    assert names == ["ring"] and sorted(p.name for p in (tmp_path / "scenes").iterdir()) == [".contents.json", ".ingest_sources.json", "ring"]
     skips = [r for r in caplog.records if "gone" in r.getMessage()]
     assert len(skips) == 1 and "nowhere/strecha" in skips[0].getMessage()
     cfg = cfg_of([{"name": "gone", "kind": "strecha", "path": "nowhere/strecha"}])

@@ -10,7 +10,7 @@ from PIL import Image
 
 from reconbench.config import from_dict
 from reconbench.ingest import IngestConfig, run_ingest
-from reconbench.ingest.cache import MANIFEST
+from reconbench.ingest.cache import CONTENTS, MANIFEST
 
 RING = {"n_views": 3, "width": 48, "height": 36, "n_objects": 2}
 
@@ -61,8 +61,8 @@ def test_second_ingest_reads_only_the_added_or_changed_source(tmp_path, monkeypa
     assert run_ingest(cfg_of(added), scenes, 0, tmp_path) == ["ring", "a", "b"]
     assert calls == ["b"]
     second = snapshot(scenes)
-    assert {k: v for k, v in second.items() if not k.startswith(("b/", MANIFEST))} == \
-        {k: v for k, v in first.items() if k != MANIFEST}
+    assert {k: v for k, v in second.items() if not k.startswith(("b/", MANIFEST, CONTENTS))} == \
+        {k: v for k, v in first.items() if k not in (MANIFEST, CONTENTS)}
 
     # nothing changed: nothing read, and the output equals a fresh ingest without the cache
     calls.clear()
@@ -111,3 +111,29 @@ def test_reuse_keeps_the_previous_output_intact_on_failure(tmp_path, monkeypatch
         raise AssertionError("fake .jpg files must fail")
     assert snapshot(scenes) == before  # reused folders were linked, not moved out of the old output
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a", "bad", "scenes"]
+
+
+def test_contents_file_changes_exactly_when_a_scene_file_does(tmp_path):
+    """`data/scenes/.contents.json` stands for the whole folder in the later stages' DVC deps: it must
+    be rewritten by every ingest, equal for equal scenes and different after any change of a scene file."""
+    import json
+
+    from reconbench.ingest.cache import scene_contents
+
+    photos(tmp_path / "a")
+    scenes = tmp_path / "scenes"
+    src = [{"name": "ring", "kind": "synthetic_ring", "options": RING}, {"name": "a", "kind": "images", "path": "a"}]
+    run_ingest(cfg_of(src), scenes, 0, tmp_path)
+    written = json.loads((scenes / CONTENTS).read_text())
+    assert sorted(written) == ["a", "ring"] and written == scene_contents(scenes)
+    run_ingest(cfg_of(src), scenes, 0, tmp_path, reuse=False)  # re-read from scratch: same bytes, same digests
+    assert json.loads((scenes / CONTENTS).read_text()) == written
+
+    img = next((scenes / "a" / "images").iterdir())
+    data = bytearray(img.read_bytes())
+    data[-1] ^= 1
+    img.write_bytes(bytes(data))
+    edited = scene_contents(scenes)
+    assert edited["a"] != written["a"] and edited["ring"] == written["ring"]
+    img.rename(img.with_name("renamed" + img.suffix))
+    assert scene_contents(scenes)["a"] not in (written["a"], edited["a"])

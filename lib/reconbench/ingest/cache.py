@@ -21,6 +21,10 @@ from reconbench.ingest.common import IngestContext
 from reconbench.ingest.registry import PROCEDURAL_KINDS, READERS
 
 MANIFEST = ".ingest_sources.json"
+# What the stages after ingest declare as their DVC dependency instead of the whole data/scenes folder:
+# one small file whose bytes change exactly when any scene file does, so that `dvc status` hashes one file
+# per stage instead of walking ~10k scene files per stage (issue 8, no-op `dvc repro`).
+CONTENTS = ".contents.json"
 # Bump when a change outside the hashed code alters what a reader writes.
 CACHE_VERSION = 1
 _CHUNK = 1 << 20
@@ -33,6 +37,18 @@ def file_digest(path: Path) -> str:
         while chunk := f.read(_CHUNK):
             h.update(chunk)
     return h.hexdigest()
+
+
+def scene_contents(scenes_root: Path) -> dict[str, str]:
+    """{scene name: digest of its files (relative paths and contents)} for every scene folder of
+    `scenes_root`, in name order. Renaming, adding, removing or editing a file changes the digest."""
+    out: dict[str, str] = {}
+    for d in sorted(p for p in Path(scenes_root).iterdir() if p.is_dir()):
+        h = hashlib.blake2b(digest_size=16)
+        for f in sorted(q for q in d.rglob("*") if q.is_file()):
+            h.update(f"{f.relative_to(d).as_posix()}\0{file_digest(f)}\0".encode())
+        out[d.name] = h.hexdigest()
+    return out
 
 
 def input_files(path: Path) -> list[Path]:

@@ -65,5 +65,6 @@ def run_ingest(cfg: IngestConfig, scenes_root: Path, seed: int, repo_root: Path 
             names.extend(produced)
             entries[src.name] = {"key": key, "scenes": list(produced)}
         (tmp / cache.MANIFEST).write_text(json.dumps(entries, indent=1, sort_keys=True) + "\n")
+        (tmp / cache.CONTENTS).write_text(json.dumps(cache.scene_contents(tmp), indent=1) + "\n")
     log.info("ingest: %d source(s) reused unchanged, %d read", n_reused, len(entries) - n_reused)
     return names
