@@ -271,7 +271,7 @@ def _mono_data() -> TrainData:
     gray = (depth - 1.0) / 3.0 + 0.02 * rng.standard_normal(depth.shape)
     rgb = np.clip(255 * np.repeat(gray[..., None], 3, -1), 0, 255).astype(np.uint8)
     frames = DepthArrays(rgb, depth, np.array(["toy"] * 4), np.arange(4))
-    cfg = SimpleNamespace(digits=SimpleNamespace(max_shift=0))
+    cfg = SimpleNamespace(digits=SimpleNamespace(max_shift=0), data=SimpleNamespace(color_jitter=0.0))
     dims = MonoDims(h, w, float(np.median(depth)))
     return TrainData({"digits": digits, "addition": addition, "depth": frames, "cfg": cfg}, None, dims,
                      array_digest({"x": digits.x_train, "rgb": rgb, "depth": depth}))
