@@ -367,6 +367,10 @@ flow:
   retry_delay_s: 10
   cron: "0 3 * * *"       # schedule of `reconbench serve`
   deployment: reconbench-nightly
+  # more than one machine (`reconbench deploy --pool NAME`, README "On more than one machine"):
+  pool_deployment: reconbench-pool   # the pool pipeline deployment's name
+  pipeline_queue: default            # work queue of the pipeline and of the chains not listed below
+  queues: {}                         # family -> work queue, e.g. {mvs: gpu}: workers started with --queue gpu
 
 profiles:
   default:

@@ -5,6 +5,12 @@
     reconbench ingest PATH [--name N] [--kind K] [--no-run]  add a folder as a source, then pose + score it
     reconbench stages                                        list the DVC stages in graph order
     reconbench ui                                            how to open the MLflow and Prefect UIs
+  more than one machine (README "On more than one machine"):
+    reconbench remote add URL [--name N] [--local]           the default DVC remote (directory, ssh://, s3://)
+    reconbench pull                                          fetch the outputs of the committed dvc.lock
+    reconbench deploy --pool NAME [--publish BRANCH] [--run] register the pool pipeline + family chains
+    reconbench worker --pool NAME [--queue Q ...]            a Prefect process worker for this clone
+    reconbench tracking-server --db URI --artifacts DIR      an MLflow server (database + artifact store)
 
 Every user error (bad argument, params, input folder) is one line on stderr and exit code 2.
 """
@@ -279,6 +285,84 @@ def cmd_ui(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_remote(args: argparse.Namespace) -> int:
+    from reconbench.multi import add_remote
+
+    add_remote(Path(args.root), args.url, args.name, args.local)
+    where = ".dvc/config.local" if args.local else ".dvc/config (commit it so every clone shares the remote)"
+    print(f"[reconbench] default DVC remote {args.name!r} = {args.url} in {where}")
+    return 0
+
+
+def cmd_pull(args: argparse.Namespace) -> int:
+    from reconbench.multi import MultiError, default_remote, run_dvc
+
+    root = Path(args.root)
+    if not default_remote(root):
+        raise MultiError(f"{root / '.dvc' / 'config'}: no default DVC remote; `reconbench remote add URL` "
+                         f"(or `dvc remote add -d NAME URL`) first")
+    run_dvc(root, "pull", *args.targets)
+    return 0
+
+
+def cmd_deploy(args: argparse.Namespace) -> int:
+    from reconbench.pool import deploy
+
+    names = deploy(Path(args.root), args.pool, args.type, args.publish)
+    print(f"[reconbench] start a worker in each worker's clone: reconbench worker --pool {args.pool} "
+          f"[--queue QUEUE ...]")
+    if not args.run:
+        print(f"[reconbench] run it: prefect deployment run '{names[0]}'  (or reconbench deploy ... --run)")
+        return 0
+    from prefect.deployments import run_deployment
+
+    print(f"[reconbench] running {names[0]} (waiting for it to finish)", flush=True)
+    fr = run_deployment(names[0], timeout=args.timeout)
+    state = fr.state.type.value if fr.state else "UNKNOWN"
+    print(f"[reconbench] flow run {fr.name} ({fr.id}): {state}")
+    return 0 if fr.state is not None and fr.state.is_completed() else 1
+
+
+def cmd_worker(args: argparse.Namespace) -> int:
+    from reconbench.flows import server_url
+    from reconbench.pool import worker_command, worker_env
+
+    root = Path(args.root).resolve()
+    server_url()
+    cmd = worker_command(args.pool, args.queue or [], args.name, args.limit)
+    print(f"[reconbench] worker for clone {root}: {' '.join(cmd)}", flush=True)
+    os.execve(cmd[0], cmd, worker_env(root))  # the worker takes this process's PID (stop it by PID)
+
+
+def tracking_server_command(db: str, artifacts: str, host: str, port: int) -> list[str]:
+    """`mlflow server` with a database backend store and a proxied artifact store (`--artifacts-destination`:
+    a directory or s3://...), one worker process."""
+    if "://" not in db:
+        raise ConfigError(f"--db {db!r}: pass a database URI, e.g. sqlite:////srv/mlflow/mlflow.db or "
+                          f"postgresql://user@host/mlflow")
+    if db.startswith("file:") or not re.match(r"^[a-z][a-z0-9+]*://", db):
+        raise ConfigError(f"--db {db!r}: a database URI (sqlite:///, postgresql://, mysql://) is needed; "
+                          f"a file store cannot be shared by several workers")
+    if "://" not in artifacts:
+        artifacts = Path(artifacts).expanduser().resolve().as_uri()
+    if not 0 < port < 65536:
+        raise ConfigError(f"--port {port}: not a TCP port")
+    return [str(Path(sys.executable).with_name("mlflow")), "server", "--backend-store-uri", db,
+            "--artifacts-destination", artifacts, "--serve-artifacts", "--host", host, "--port", str(port),
+            "--workers", "1"]
+
+
+def cmd_tracking_server(args: argparse.Namespace) -> int:
+    cmd = tracking_server_command(args.db, args.artifacts, args.host, args.port)
+    if args.host != "127.0.0.1":
+        print(f"[reconbench] warning: --host {args.host} is reachable from other machines; MLflow has no "
+              f"authentication here: keep it behind a firewall or a VPN", file=sys.stderr)
+    env = dict(os.environ, MLFLOW_DISABLE_TELEMETRY="true", DO_NOT_TRACK="true")
+    print(f"[reconbench] MLflow tracking server: {' '.join(cmd)}\n[reconbench] on every worker: "
+          f"export MLFLOW_TRACKING_URI=http://{args.host}:{args.port}", flush=True)
+    os.execve(cmd[0], cmd, env)  # the server takes this process's PID (stop it by PID)
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse with one-line usage errors (its default prints the usage block first)."""
 
@@ -323,9 +407,39 @@ def main(argv: list[str] | None = None) -> int:
     i.set_defaults(fn=cmd_ingest)
     u = sub.add_parser("ui", help="how to open the MLflow and Prefect UIs")
     u.set_defaults(fn=cmd_ui)
+    rm = sub.add_parser("remote", help="the DVC remote that carries the stages' outputs")
+    rm_sub = rm.add_subparsers(dest="remote_cmd", required=True)
+    ra = rm_sub.add_parser("add", help="set the default DVC remote (dvc remote add -d)")
+    ra.add_argument("url", help="a directory, ssh://host/path or s3://bucket/prefix (needs dvc-s3)")
+    ra.add_argument("--name", default="storage", help="remote name (default: storage)")
+    ra.add_argument("--local", action="store_true", help="write .dvc/config.local (this machine only)")
+    ra.set_defaults(fn=cmd_remote)
+    pl = sub.add_parser("pull", help="fetch the outputs of the committed dvc.lock from the DVC remote")
+    pl.add_argument("targets", nargs="*", help="only these stages or outputs (default: all)")
+    pl.set_defaults(fn=cmd_pull)
+    dp = sub.add_parser("deploy", help="register the pipeline on a Prefect work pool (needs a Prefect server)")
+    dp.add_argument("--pool", required=True, help="work pool name (created when missing)")
+    dp.add_argument("--type", default="process", help="work pool type when created (default: process)")
+    dp.add_argument("--publish", default=None, metavar="BRANCH",
+                    help="the pipeline commits dvc.lock and metrics to this branch of origin when done")
+    dp.add_argument("--run", action="store_true", help="then run the pipeline deployment and wait for it")
+    dp.add_argument("--timeout", type=float, default=None, help="with --run: stop waiting after S seconds")
+    dp.set_defaults(fn=cmd_deploy)
+    wk = sub.add_parser("worker", help="start a Prefect process worker for this clone (needs a Prefect server)")
+    wk.add_argument("--pool", required=True)
+    wk.add_argument("--queue", action="append", help="work queue(s) to take runs from (default: all)")
+    wk.add_argument("--name", default=None, help="worker name (shown on its flow runs)")
+    wk.add_argument("--limit", type=int, default=None, help="at most this many flow runs at once")
+    wk.set_defaults(fn=cmd_worker)
+    ts = sub.add_parser("tracking-server", help="start an MLflow tracking server")
+    ts.add_argument("--db", required=True, help="backend store URI, e.g. sqlite:////srv/mlflow/mlflow.db")
+    ts.add_argument("--artifacts", required=True, help="artifact store: a directory or s3://bucket/prefix")
+    ts.add_argument("--host", default="127.0.0.1")
+    ts.add_argument("--port", type=int, default=5000)
+    ts.set_defaults(fn=cmd_tracking_server)
     args = p.parse_args(argv)
     try:
-        if args.cmd != "ui":
+        if args.cmd not in ("ui", "tracking-server"):
             _check_root(Path(args.root))
         return args.fn(args)
     except Exception as e:

@@ -15,7 +15,7 @@ from __future__ import annotations
 import os
 import sys
 import uuid
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from reconbench.config import REPO_ROOT, ConfigError, from_dict, load_raw, resolve
@@ -43,6 +43,12 @@ class FlowConfig:
     retry_delay_s: int = 10
     cron: str = "0 3 * * *"
     deployment: str = "reconbench-nightly"
+    # `reconbench deploy` (more than one machine, see reconbench.multi): the pool pipeline deployment's
+    # name, the work queue it and the unlisted family chains go to, and family -> work queue (e.g.
+    # {mvs: gpu}: the mvs chain runs only on workers started with `--work-queue gpu`)
+    pool_deployment: str = "reconbench-pool"
+    pipeline_queue: str = "default"
+    queues: dict[str, str] = field(default_factory=dict)
 
 
 def flow_config(root: Path = REPO_ROOT) -> FlowConfig:
@@ -58,6 +64,24 @@ def stage_order(root: Path = REPO_ROOT) -> list[str]:
         graph = repo.index.graph  # edges point from a stage to the stages it depends on
         order = list(reversed(list(nx.topological_sort(graph))))
         return [_address(s, root) for s in order if s.addressing not in ("dvc.yaml",) and not s.is_data_source]
+
+
+def pipeline_plan(root: Path = REPO_ROOT):
+    """The DVC pipeline split into stages before the family chains, the chains, and stages after
+    (multi.split_plan over DVC's own graph)."""
+    import networkx as nx
+    from dvc.repo import Repo
+
+    from reconbench.multi import split_plan
+
+    with Repo(str(root)) as repo:
+        graph = repo.index.graph
+        stages = [s for s in graph.nodes if s.addressing != "dvc.yaml" and not s.is_data_source]
+        names = {s: _address(s, root) for s in stages}
+        order = [names[s] for s in reversed(list(nx.topological_sort(graph))) if s in names]
+        # edges point from a stage to its dependencies, so a stage's ancestors are its graph descendants
+        ancestors = {names[s]: {names[d] for d in nx.descendants(graph, s) if d in names} for s in stages}
+    return split_plan(order, ancestors)
 
 
 def _address(stage, root: Path) -> str:

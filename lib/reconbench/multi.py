@@ -1,0 +1,344 @@
+"""More than one machine: what a worker clone does around one DVC stage, and how the pipeline splits.
+
+Each engine keeps its own job (DESIGN.md "Beyond one machine"):
+
+- DVC carries data: a default remote (`reconbench remote add URL`) holds every stage's cached outputs; a
+  worker `dvc pull`s the outputs its stage depends on, runs `dvc repro -s --single-item <stage>` and
+  `dvc push`es the stage's outputs. DVC alone decides whether the stage is stale.
+- Prefect schedules: the pool pipeline flow (flows.py) runs the stages before the family chains, then one
+  deployment run per family chain (dataset -> train -> evaluate), which may land on different workers, then
+  the stages after them.
+- MLflow carries runs: every worker's stages log to the server `MLFLOW_TRACKING_URI` names.
+
+What DVC does not carry between clones is `dvc.lock` and the uncached outputs (the metrics files,
+`cache: false`, which live in git). A stage run on a worker therefore returns a *result*: its `dvc.lock`
+entry and the text of its uncached outputs. The flows pass the results of the upstream stages to the next
+stage, whose worker writes them into its clone before pulling, so `dvc pull` fetches exactly the upstream
+outputs that were just pushed. The pipeline flow merges them all and, when asked, commits `dvc.lock` and the
+metrics files to a git branch, so a fresh clone of that branch `reconbench pull`s everything and `dvc status`
+is clean.
+
+A worker clone belongs to its worker: before each stage it is checked out at the flow's commit, and the
+stages of one clone run one at a time (`clone_lock`; DVC holds a repo lock, and two flow runs on one worker
+must not interleave their checkouts).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import os
+import re
+import subprocess
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterator
+
+import yaml
+
+from reconbench.config import ConfigError
+
+NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]{0,62}$")   # remote, pool, queue and deployment names
+
+
+class MultiError(ConfigError):
+    """A multi-machine operation cannot go on (bad name, no remote, a dirty worker clone); names the fix."""
+
+
+def check_name(value: str, what: str) -> str:
+    """`value` if it is a plain name (letters, digits, `_`, `-`; starts alphanumeric; <= 63 chars)."""
+    if not isinstance(value, str) or not NAME.match(value):
+        raise MultiError(f"{what} {value!r} is not a valid name; use letters, digits, '_' and '-' "
+                         f"(starting with a letter or digit, at most 63 characters)")
+    return value
+
+
+# ---------------------------------------------------------------------------------------------------------
+# The pipeline's split into stages before, family chains, stages after (pure)
+
+@dataclass
+class Plan:
+    """pre: stages the family chains depend on (ingest, poses); chains: family -> its stages in graph order
+    (dataset@f, train@f, evaluate@f); post: every other stage (report), run after the chains."""
+
+    pre: list[str] = field(default_factory=list)
+    chains: dict[str, list[str]] = field(default_factory=dict)
+    post: list[str] = field(default_factory=list)
+
+
+def split_plan(order: list[str], ancestors: dict[str, set[str]]) -> Plan:
+    """Split stages in graph order into a Plan.
+
+    order: stage names, each after its dependencies (flows.stage_order). ancestors: stage -> every stage it
+    depends on, directly or not. A stage named `<step>@<item>` (a dvc.yaml `foreach` item) belongs to the
+    chain of `<item>`; a stage without `@` is `pre` when some chain stage depends on it, else `post`.
+    A `post` stage that a chain depends on cannot exist (it would be `pre`); a `pre` stage that depends on a
+    chain stage would need the chains first, and raises MultiError.
+    """
+    plan = Plan()
+    chain_stages = [s for s in order if "@" in s]
+    needed = set().union(*(ancestors.get(s, set()) for s in chain_stages)) if chain_stages else set()
+    for s in order:
+        if "@" in s:
+            plan.chains.setdefault(s.rsplit("@", 1)[1], []).append(s)
+        elif s in needed:
+            bad = sorted(a for a in ancestors.get(s, set()) if "@" in a)
+            if bad:
+                raise MultiError(f"stage {s!r} is needed by the family chains but depends on {bad}; dvc.yaml "
+                                 f"cannot be split into stages before, family chains and stages after")
+            plan.pre.append(s)
+        else:
+            plan.post.append(s)
+    return plan
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Deployments (pure)
+
+CHAIN_FLOW = "reconbench-family-chain"
+POOL_FLOW = "reconbench-pool-pipeline"
+
+
+@dataclass
+class DeploymentSpec:
+    flow: str               # the flow's name (POOL_FLOW or CHAIN_FLOW)
+    name: str               # the deployment's name
+    queue: str              # the work queue of the pool that runs it
+    parameters: dict
+
+    @property
+    def full_name(self) -> str:
+        return f"{self.flow}/{self.name}"
+
+
+def chain_deployment_name(family: str) -> str:
+    return f"chain-{family}"
+
+
+def deployment_specs(plan: Plan, queues: dict[str, str], pipeline_queue: str, deployment: str,
+                     parameters: dict) -> list[DeploymentSpec]:
+    """The pool pipeline deployment and one deployment per family chain.
+
+    queues: family -> work queue (flow.queues in params.yaml; e.g. {"mvs": "gpu"} puts the mvs chain on the
+    workers started with `--work-queue gpu`); a family not listed goes to `pipeline_queue`. parameters: the
+    pipeline deployment's default parameters (commit, publish). Raises MultiError for a queue of a family
+    the pipeline has no chain for, or an invalid name.
+    """
+    unknown = sorted(set(queues) - set(plan.chains))
+    if unknown:
+        raise MultiError(f"params.yaml flow.queues: no family chain {unknown} in dvc.yaml; chains: "
+                         f"{sorted(plan.chains)}")
+    check_name(pipeline_queue, "params.yaml flow.pipeline_queue")
+    check_name(deployment, "deployment name")
+    specs = [DeploymentSpec(POOL_FLOW, deployment, pipeline_queue, dict(parameters))]
+    for fam, stages in plan.chains.items():
+        queue = check_name(queues.get(fam, pipeline_queue), f"params.yaml flow.queues.{fam}")
+        specs.append(DeploymentSpec(CHAIN_FLOW, chain_deployment_name(check_name(fam, "family")), queue,
+                                    {"family": fam, "stages": list(stages)}))
+    return specs
+
+
+# ---------------------------------------------------------------------------------------------------------
+# What to pull before a stage (pure)
+
+@dataclass
+class StageIO:
+    """A stage's dependency paths and output paths (repo-relative, POSIX); `cached` the outs in the DVC cache
+    (pushed to the remote), the rest (`cache: false`, e.g. metrics files) live in git."""
+
+    deps: list[str]
+    cached: list[str]
+    uncached: list[str] = field(default_factory=list)
+
+
+def _overlaps(a: str, b: str) -> bool:
+    """True when path `a` equals `b` or one is inside the other (POSIX, repo-relative)."""
+    a, b = a.rstrip("/"), b.rstrip("/")
+    return a == b or a.startswith(b + "/") or b.startswith(a + "/")
+
+
+def pull_targets(stage: str, io: dict[str, StageIO]) -> list[str]:
+    """The cached outputs of other stages that `stage` depends on (what `dvc pull` must fetch before it
+    runs): an output counts when a dep of `stage` is that output, inside it, or contains it. Sorted.
+
+    >>> io = {"a": StageIO([], ["data/x"]), "b": StageIO(["data/x", "lib/m.py"], ["data/y"]),
+    ...       "c": StageIO(["data/y/part"], ["out"])}
+    >>> pull_targets("b", io), pull_targets("c", io)
+    (['data/x'], ['data/y'])
+    """
+    if stage not in io:
+        raise MultiError(f"unknown stage {stage!r}; dvc.yaml stages: {sorted(io)}")
+    deps = io[stage].deps
+    return sorted({out for name, other in io.items() if name != stage for out in other.cached
+                   if any(_overlaps(d, out) for d in deps)})
+
+
+def stage_io(root: Path) -> dict[str, StageIO]:
+    """StageIO of every stage of the DVC pipeline at `root`, from DVC's own index."""
+    from dvc.repo import Repo
+
+    def rel(p) -> str:
+        return Path(os.path.relpath(p.fs_path, root)).as_posix()
+
+    out = {}
+    with Repo(str(root)) as repo:
+        for st in repo.index.stages:
+            if st.is_data_source or not getattr(st, "name", None):
+                continue
+            out[st.name] = StageIO([rel(d) for d in st.deps], [rel(o) for o in st.outs if o.use_cache],
+                                   [rel(o) for o in st.outs if not o.use_cache])
+    return out
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Results: dvc.lock entries and uncached outputs passed between clones
+
+def empty_result() -> dict:
+    return {"lock": {}, "files": {}}
+
+
+def merge_results(*results: dict) -> dict:
+    """Later results win per stage and per file: {"lock": {stage: entry}, "files": {path: text}}."""
+    out = empty_result()
+    for r in results:
+        out["lock"].update((r or {}).get("lock", {}))
+        out["files"].update((r or {}).get("files", {}))
+    return out
+
+
+def _safe_rel(root: Path, rel: str) -> Path:
+    p = (root / rel).resolve()
+    if not p.is_relative_to(root.resolve()) or Path(rel).is_absolute():
+        raise MultiError(f"result file {rel!r} is outside the clone {root}; refusing to write it")
+    return p
+
+
+def apply_result(root: Path, result: dict) -> None:
+    """Write a result's dvc.lock entries into `root`/dvc.lock and its files into the clone (atomically)."""
+    from reconbench.atomic import atomic_path
+
+    if not result or not (result.get("lock") or result.get("files")):
+        return
+    lock_path = root / "dvc.lock"
+    lock = (yaml.safe_load(lock_path.read_text()) if lock_path.is_file() else None) or {"schema": "2.0"}
+    lock.setdefault("stages", {}).update(result.get("lock", {}))
+    with atomic_path(lock_path) as tmp:
+        tmp.write_text(yaml.safe_dump(lock, sort_keys=False))
+    for rel, text in result.get("files", {}).items():
+        with atomic_path(_safe_rel(root, rel)) as tmp:
+            tmp.write_text(text)
+
+
+def stage_result(root: Path, stage: str, io: StageIO) -> dict:
+    """The result of `stage` as the clone at `root` holds it after `dvc repro`: its dvc.lock entry and the
+    text of its uncached outputs."""
+    lock = yaml.safe_load((root / "dvc.lock").read_text()) or {}
+    entry = (lock.get("stages") or {}).get(stage)
+    if entry is None:
+        raise MultiError(f"{root / 'dvc.lock'} has no entry for stage {stage!r} after it ran")
+    files = {rel: (root / rel).read_text() for rel in io.uncached if (root / rel).is_file()}
+    return {"lock": {stage: entry}, "files": files}
+
+
+# ---------------------------------------------------------------------------------------------------------
+# The worker clone: lock, git checkout, DVC remote
+
+@contextlib.contextmanager
+def clone_lock(root: Path) -> Iterator[None]:
+    """Hold an exclusive lock on the clone at `root` (one stage at a time per clone, across processes)."""
+    path = root / ".dvc" / "tmp" / "reconbench-clone.lock"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def git(root: Path, *args: str, check: bool = True) -> str:
+    proc = subprocess.run(["git", *args], cwd=root, capture_output=True, text=True, timeout=300)
+    if check and proc.returncode != 0:
+        raise MultiError(f"`git {' '.join(args)}` failed in {root}: {proc.stderr.strip() or proc.stdout.strip()}")
+    return proc.stdout.strip()
+
+
+def head_commit(root: Path) -> str:
+    return git(root, "rev-parse", "HEAD")
+
+
+def dirty_files(status_porcelain: str) -> list[str]:
+    """Paths of the tracked files that `git status --porcelain --untracked-files=no` lists as changed."""
+    return [line[3:].split(" -> ")[-1] for line in status_porcelain.splitlines() if len(line) > 3]
+
+
+def checkout(root: Path, commit: str, generated: set[str]) -> None:
+    """Check the clone at `root` out at `commit` (fetching from `origin` first when it lacks it).
+
+    The files the pipeline itself rewrites (`generated`: dvc.lock and the uncached outputs) are reset; any
+    other local edit raises MultiError, because a worker's clone is its own, not someone's working copy.
+    """
+    if not re.fullmatch(r"[0-9a-fA-F]{7,64}", commit or ""):
+        raise MultiError(f"commit {commit!r} is not a git commit id; pass the full hash (git rev-parse HEAD)")
+    edited = [f for f in dirty_files(git(root, "status", "--porcelain", "--untracked-files=no"))
+              if f not in generated]
+    if edited:
+        raise MultiError(f"worker clone {root} has local edits to {edited[:5]}; a worker needs a clone of its "
+                         f"own (commit or discard them)")
+    have = subprocess.run(["git", "cat-file", "-e", f"{commit}^{{commit}}"], cwd=root, capture_output=True)
+    if have.returncode != 0:
+        if "origin" not in git(root, "remote").split():
+            raise MultiError(f"commit {commit} is not in {root} and it has no `origin` remote to fetch it from")
+        git(root, "fetch", "--quiet", "origin")
+    git(root, "-c", "advice.detachedHead=false", "checkout", "--quiet", "--force", "--detach", commit)
+
+
+def default_remote(root: Path) -> str | None:
+    """The name of the clone's default DVC remote (`core.remote` in .dvc/config or config.local), or None."""
+    from dvc.config import Config
+
+    return Config(dvc_dir=str(root / ".dvc"))["core"].get("remote")
+
+
+def dvc_bin() -> str:
+    cand = Path(sys.executable).with_name("dvc")
+    return str(cand) if cand.exists() else "dvc"
+
+
+def run_dvc(root: Path, *args: str, echo=print) -> None:
+    """`dvc <args>` in `root`, its output passed to `echo` line by line; MultiError on a non-zero exit."""
+    from reconbench.procs import run_group
+
+    lines: list[str] = []
+
+    def emit(line: str) -> None:
+        if line.strip():
+            lines.append(line)
+            echo(f"[dvc {args[0]}] {line.rstrip()}")
+
+    env = dict(os.environ, PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}")
+    rc = run_group([dvc_bin(), *args], cwd=root, env=env, on_line=emit)
+    if rc != 0:
+        tail = " | ".join(x.strip() for x in lines[-3:])
+        raise MultiError(f"`dvc {' '.join(args)}` failed in {root} (exit {rc}): {tail}")
+
+
+def add_remote(root: Path, url: str, name: str = "storage", local: bool = False) -> None:
+    """`dvc remote add -d -f [--local] NAME URL`: the default remote every stage pushes to and pulls from.
+
+    A directory URL is made absolute (DVC would read a relative one from .dvc/). `local` writes
+    .dvc/config.local (not committed: per-machine URLs or credentials) instead of .dvc/config."""
+    check_name(name, "remote name")
+    if not url or url.strip() != url or "\n" in url:
+        raise MultiError(f"remote URL {url!r} is empty or has spaces around it; pass e.g. /srv/dvc-store, "
+                         f"ssh://host/path or s3://bucket/prefix")
+    if "://" not in url:
+        url = str(Path(url).expanduser().resolve())
+    elif url.startswith("s3://"):
+        try:
+            import dvc_s3  # noqa: F401
+        except ImportError as e:
+            raise MultiError("an s3:// remote needs the dvc-s3 plugin: pip install 'reconbench[s3]' "
+                             "(or pip install dvc-s3)") from e
+    run_dvc(root, "remote", "add", "-d", "-f", *(["--local"] if local else []), name, url)
