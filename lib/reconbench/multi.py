@@ -230,6 +230,20 @@ def apply_result(root: Path, result: dict) -> None:
             tmp.write_text(text)
 
 
+def prune_lock(root: Path, keep: set[str]) -> list[str]:
+    """Drop the dvc.lock entries of stages that dvc.yaml no longer has; returns the dropped names."""
+    from reconbench.atomic import atomic_path
+
+    path = root / "dvc.lock"
+    lock = yaml.safe_load(path.read_text()) or {}
+    gone = sorted(set(lock.get("stages") or {}) - keep)
+    if gone:
+        lock["stages"] = {k: v for k, v in lock["stages"].items() if k in keep}
+        with atomic_path(path) as tmp:
+            tmp.write_text(yaml.safe_dump(lock, sort_keys=False))
+    return gone
+
+
 def stage_result(root: Path, stage: str, io: StageIO) -> dict:
     """The result of `stage` as the clone at `root` holds it after `dvc repro`: its dvc.lock entry and the
     text of its uncached outputs."""
@@ -261,7 +275,7 @@ def git(root: Path, *args: str, check: bool = True) -> str:
     proc = subprocess.run(["git", *args], cwd=root, capture_output=True, text=True, timeout=300)
     if check and proc.returncode != 0:
         raise MultiError(f"`git {' '.join(args)}` failed in {root}: {proc.stderr.strip() or proc.stdout.strip()}")
-    return proc.stdout.strip()
+    return proc.stdout.rstrip()
 
 
 def head_commit(root: Path) -> str:

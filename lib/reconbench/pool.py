@@ -32,7 +32,7 @@ from reconbench.config import REPO_ROOT
 from reconbench.flows import flow_config, offline_env, pipeline_plan, run_dvc_stage, server_url
 from reconbench.multi import (CHAIN_FLOW, POOL_FLOW, MultiError, apply_result, check_name, checkout,
                               clone_lock, default_remote, deployment_specs, empty_result, git, head_commit,
-                              merge_results, pull_targets, run_dvc, stage_io, stage_result)
+                              merge_results, prune_lock, pull_targets, run_dvc, stage_io, stage_result)
 
 RESULT_TYPE = "reconbench-result"
 
@@ -82,6 +82,7 @@ def publish(root: Path, result: dict, branch: str, pipeline_id: str) -> str:
     `origin` `branch`; returns the new commit."""
     with clone_lock(root):
         apply_result(root, result)
+        prune_lock(root, set(stage_io(root)))
         git(root, "add", "dvc.lock", *sorted(result["files"]))
         ident = [] if git(root, "config", "user.email", check=False) else \
             ["-c", "user.name=reconbench", "-c", "user.email=reconbench@localhost"]
