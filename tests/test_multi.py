@@ -204,3 +204,23 @@ def test_cli_pull_without_remote_is_one_line(tmp_path):
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
     assert "no default DVC remote" in proc.stderr and "reconbench remote add URL" in proc.stderr
+
+
+def test_remote_add_sets_the_default_remote(tmp_path):
+    import importlib.util
+
+    from reconbench.multi import add_remote, default_remote
+
+    subprocess.run(["git", "init", "-q"], cwd=tmp_path, check=True)
+    subprocess.run([str(Path(__import__("sys").executable).with_name("dvc")), "init", "-q"], cwd=tmp_path, check=True)
+    assert default_remote(tmp_path) is None
+    add_remote(tmp_path, "store", name="lab")   # a relative directory is made absolute (DVC reads it from .dvc/)
+    assert default_remote(tmp_path) == "lab"
+    cfg = (tmp_path / ".dvc" / "config").read_text()
+    assert "remote = lab" in cfg and f"url = {Path.cwd() / 'store'}" in cfg
+    with pytest.raises(MultiError, match="remote name"):
+        add_remote(tmp_path, "store", name="a b")
+    if importlib.util.find_spec("dvc_s3") is None:
+        with pytest.raises(MultiError, match=r"pip install 'reconbench\[s3\]'"):
+            add_remote(tmp_path, "s3://bucket/prefix")
+    assert default_remote(tmp_path) == "lab"

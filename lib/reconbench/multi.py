@@ -338,6 +338,9 @@ def run_dvc(root: Path, *args: str, echo=print) -> None:
         raise MultiError(f"`dvc {' '.join(args)}` failed in {root} (exit {rc}): {tail}")
 
 
+PLUGINS = {"s3": "dvc-s3", "ssh": "dvc-ssh"}   # remote URL scheme -> the DVC plugin it needs
+
+
 def add_remote(root: Path, url: str, name: str = "storage", local: bool = False) -> None:
     """`dvc remote add -d -f [--local] NAME URL`: the default remote every stage pushes to and pulls from.
 
@@ -347,12 +350,13 @@ def add_remote(root: Path, url: str, name: str = "storage", local: bool = False)
     if not url or url.strip() != url or "\n" in url:
         raise MultiError(f"remote URL {url!r} is empty or has spaces around it; pass e.g. /srv/dvc-store, "
                          f"ssh://host/path or s3://bucket/prefix")
-    if "://" not in url:
+    scheme = url.split("://", 1)[0] if "://" in url else None
+    if scheme is None:
         url = str(Path(url).expanduser().resolve())
-    elif url.startswith("s3://"):
-        try:
-            import dvc_s3  # noqa: F401
-        except ImportError as e:
-            raise MultiError("an s3:// remote needs the dvc-s3 plugin: pip install 'reconbench[s3]' "
-                             "(or pip install dvc-s3)") from e
+    elif scheme in PLUGINS:
+        import importlib.util
+
+        if importlib.util.find_spec(PLUGINS[scheme].replace("-", "_")) is None:
+            raise MultiError(f"a {scheme}:// remote needs the {PLUGINS[scheme]} plugin: pip install "
+                             f"'reconbench[{scheme}]' (or pip install {PLUGINS[scheme]})")
     run_dvc(root, "remote", "add", "-d", "-f", *(["--local"] if local else []), name, url)
