@@ -316,8 +316,9 @@ def cmd_deploy(args: argparse.Namespace) -> int:
         return 0
     from prefect.deployments import run_deployment
 
-    print(f"[reconbench] running {names[0]} (waiting for it to finish)", flush=True)
-    fr = run_deployment(names[0], timeout=args.timeout)
+    pid = _env(Path(args.root))["RECONBENCH_PIPELINE_ID"]
+    print(f"[reconbench] running {names[0]} as pipeline_id {pid} (waiting for it to finish)", flush=True)
+    fr = run_deployment(names[0], timeout=args.timeout, parameters={"pipeline_id": pid})
     state = fr.state.type.value if fr.state else "UNKNOWN"
     print(f"[reconbench] flow run {fr.name} ({fr.id}): {state}")
     return 0 if fr.state is not None and fr.state.is_completed() else 1
