@@ -180,6 +180,13 @@ def test_ingest_refuses_a_sources_list_it_cannot_edit_line_by_line(tmp_path, cap
     (["ui", "--bogus"], "unrecognized arguments"),
     (["frobnicate"], "invalid choice"),
     (["ingest"], "required"),
+    (["remote"], "required"),
+    (["remote", "add", "/x", "--name", "a b"], "not a valid name"),
+    (["deploy"], "required"),
+    (["deploy", "--pool", "lab; rm"], "not a valid name"),
+    (["worker", "--pool", "lab", "--limit", "many"], "invalid int"),
+    (["tracking-server", "--db", "mlflow.db", "--artifacts", "a"], "database URI"),
+    (["tracking-server", "--db", "sqlite:///m.db", "--artifacts", "a", "--port", "0"], "not a TCP port"),
 ])
 def test_every_subcommand_reports_a_bad_argument_in_one_line(tmp_path, capsys, argv, needle):
     root = make_repo(tmp_path)

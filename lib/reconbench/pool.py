@@ -107,21 +107,17 @@ def _make_flows():
     offline_env()
     from prefect import flow, get_run_logger, task
 
-    cfg_retries = {}
-
     @task(name="dvc-stage-on-pool", task_run_name="{stage}")
     def pool_stage(stage: str, root: str, pipeline_id: str, commit: str | None, upstream: dict) -> dict:
         return run_pool_stage(stage, Path(root), pipeline_id, commit, upstream, echo=get_run_logger().info)
 
-    def stage_task(root: Path):
-        cfg = cfg_retries.get(root) or flow_config(root)
-        cfg_retries[root] = cfg
-        return pool_stage.with_options(retries=cfg.retries, retry_delay_seconds=cfg.retry_delay_s)
-
     def run_stages(stages: list[str], root: Path, pid: str, commit: str | None, upstream: dict) -> dict:
+        """`stages` one after the other, each given the results of `upstream` and of the ones before it."""
+        cfg = flow_config(root)
+        stage_task = pool_stage.with_options(retries=cfg.retries, retry_delay_seconds=cfg.retry_delay_s)
         done = empty_result()
         for st in stages:
-            done = merge_results(done, stage_task(root)(st, str(root), pid, commit, merge_results(upstream, done)))
+            done = merge_results(done, stage_task(st, str(root), pid, commit, merge_results(upstream, done)))
         return done
 
     @flow(name=CHAIN_FLOW, log_prints=True)
