@@ -58,10 +58,13 @@ def run_pool_stage(stage: str, root: Path, pipeline_id: str, commit: str | None,
         remote = default_remote(root)
         if remote:
             targets = pull_targets(stage, io)
-            if targets:
-                run_dvc(root, "pull", *targets, echo=echo)
-            if io[stage].cached:  # the stage's last outputs: an up-to-date stage is then not re-run
-                run_dvc(root, "pull", "--allow-missing", *io[stage].cached, echo=echo)
+            if targets:  # --force: the deps must be exactly the upstream outputs, whatever this clone held
+                run_dvc(root, "pull", "--force", *targets, echo=echo)
+            if io[stage].cached:  # the stage's last outputs, so an up-to-date stage is not re-run; optional
+                try:
+                    run_dvc(root, "pull", "--allow-missing", *io[stage].cached, echo=echo)
+                except MultiError as e:
+                    echo(f"[{stage}] its earlier outputs could not be pulled ({e}); DVC decides whether it runs")
         else:
             echo(f"[{stage}] no default DVC remote in {root}: outputs stay in this clone "
                  f"(`reconbench remote add URL` to share them)")
