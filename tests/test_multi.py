@@ -224,3 +224,68 @@ def test_remote_add_sets_the_default_remote(tmp_path):
         with pytest.raises(MultiError, match=r"pip install 'reconbench\[s3\]'"):
             add_remote(tmp_path, "s3://bucket/prefix")
     assert default_remote(tmp_path) == "lab"
+
+
+TOY_DVC = """\
+stages:
+  make:
+    cmd: |-
+      echo hello > a.txt && echo '{"n": 1}' > m.json
+    outs: [a.txt]
+    metrics: [{m.json: {cache: false}}]
+  use:
+    cmd: cat a.txt a.txt > b.txt
+    deps: [a.txt]
+    outs: [b.txt]
+"""
+
+
+@pytest.mark.slow   # ~15 dvc/git subprocesses: 20-50 s depending on the machine's load
+def test_worker_stages_in_two_clones_share_outputs_through_the_remote(tmp_path):
+    """run_pool_stage without Prefect: `make` in clone 1, `use` in clone 2 with make's result; then the
+    published lock lets a third clone pull everything with a clean `dvc status`."""
+    import os
+
+    from reconbench.multi import empty_result, merge_results
+    from reconbench.pool import publish, run_pool_stage
+
+    env = dict(os.environ, GIT_AUTHOR_NAME="t", GIT_AUTHOR_EMAIL="t@t", GIT_COMMITTER_NAME="t",
+               GIT_COMMITTER_EMAIL="t@t")
+    dvc = str(Path(__import__("sys").executable).with_name("dvc"))
+
+    def sh(cwd, *cmd):
+        return subprocess.run(list(cmd), cwd=cwd, check=True, capture_output=True, text=True, env=env).stdout
+
+    origin, remote = tmp_path / "origin.git", tmp_path / "remote"
+    sh(tmp_path, "git", "init", "-q", "--bare", str(origin))
+    c1 = tmp_path / "c1"
+    c1.mkdir()
+    sh(c1, "git", "init", "-q")
+    sh(c1, dvc, "init", "-q")
+    (c1 / "dvc.yaml").write_text(TOY_DVC)
+    (c1 / "m.json").write_text("{}\n")       # a committed metrics file, as reports/metrics/*.json
+    sh(c1, dvc, "remote", "add", "-d", "store", str(remote))
+    sh(c1, "git", "add", "-A")
+    sh(c1, "git", "commit", "-qm", "toy")
+    sh(c1, "git", "remote", "add", "origin", str(origin))
+    sh(c1, "git", "push", "-q", "origin", "HEAD:refs/heads/main")
+    commit = sh(c1, "git", "rev-parse", "HEAD").strip()
+    c2 = tmp_path / "c2"
+    sh(tmp_path, "git", "clone", "-q", "--branch", "main", str(origin), str(c2))
+    lines = []
+    r1 = run_pool_stage("make", c1, "toy-pid", commit, empty_result(), echo=lines.append)
+    assert set(r1["lock"]) == {"make"} and r1["files"] == {"m.json": '{"n": 1}\n'}
+    r2 = run_pool_stage("use", c2, "toy-pid", commit, r1, echo=lines.append)
+    assert (c2 / "a.txt").read_text() == "hello\n" and (c2 / "b.txt").read_text() == "hello\nhello\n"
+    assert (c2 / "m.json").read_text() == '{"n": 1}\n'      # the upstream metrics came with the result
+    assert any("[dvc push]" in line for line in lines)
+    publish(c2, merge_results(r1, r2), "results", "toy-pid")
+    c3 = tmp_path / "c3"
+    sh(tmp_path, "git", "clone", "-q", "--branch", "results", str(origin), str(c3))
+    sh(c3, dvc, "pull")
+    assert (c3 / "b.txt").read_text() == "hello\nhello\n"
+    assert "Data and pipelines are up to date" in sh(c3, dvc, "status")
+    (c2 / "b.txt").write_text("local edit\n")   # an output (ignored by git) may differ; a code edit may not
+    (c2 / "dvc.yaml").write_text(TOY_DVC + "# edit\n")
+    with pytest.raises(MultiError, match=r"local edits to \['dvc.yaml'\]"):
+        run_pool_stage("use", c2, "toy-pid", commit, r1)

@@ -238,6 +238,9 @@ def deploy(root: Path, pool: str, pool_type: str = "process", publish_branch: st
     if git(root, "status", "--porcelain", "--untracked-files=no", check=False):
         echo(f"[reconbench] warning: {root} has uncommitted changes; the workers run commit {commit[:12]} "
              f"without them")
+    if not default_remote(root):
+        echo(f"[reconbench] warning: no default DVC remote in {root / '.dvc' / 'config'}: workers in other clones "
+             f"cannot get each other's outputs (`reconbench remote add URL`, commit .dvc/config)")
     if not git(root, "branch", "-r", "--contains", commit, check=False):
         echo(f"[reconbench] warning: commit {commit[:12]} is on no remote branch; workers in other clones can "
              f"fetch it only after `git push`")
