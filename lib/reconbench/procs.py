@@ -73,46 +73,10 @@ def start_time(pid: int) -> int | None:
         return None
 
 
-def run_json_child(cmd: list[str], what: str, threads: int, timeout: float,
-                   extra_env: dict[str, str] | None = None) -> dict[str, Any]:
-    """Run a measuring child process (a benchmark in a fresh interpreter, so its peak memory is its own) and
-    return the JSON object on the last `{...}` line of its stdout; `what` names it in the errors."""
-    import json
-
-    env = {**os.environ, **(extra_env or {})}
-    if threads > 0:
-        env["OMP_NUM_THREADS"] = str(threads)
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
-    if proc.returncode != 0:
-        raise RuntimeError(f"benchmark of {what} failed (exit {proc.returncode}):\n{proc.stderr[-3000:]}")
-    lines = [line for line in proc.stdout.splitlines() if line.startswith("{")]
-    if not lines:
-        raise RuntimeError(f"benchmark of {what} printed no result:\n{proc.stdout[-2000:]}")
-    return json.loads(lines[-1])
-
-
 def process_tag(pid: int | None = None) -> str:
     """`<pid>-<start time>` of this (or the given) process: the writer id carried by temp paths and runs."""
     pid = os.getpid() if pid is None else pid
     return f"{pid}-{start_time(pid) or 0}"
-
-
-def run_json_child(cmd: list[str], what: str, threads: int, timeout: float,
-                   extra_env: dict[str, str] | None = None) -> dict[str, Any]:
-    """Run a measuring child process (a benchmark in a fresh interpreter, so its peak memory is its own) and
-    return the JSON object on the last `{...}` line of its stdout; `what` names it in the errors."""
-    import json
-
-    env = {**os.environ, **(extra_env or {})}
-    if threads > 0:
-        env["OMP_NUM_THREADS"] = str(threads)
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
-    if proc.returncode != 0:
-        raise RuntimeError(f"benchmark of {what} failed (exit {proc.returncode}):\n{proc.stderr[-3000:]}")
-    lines = [line for line in proc.stdout.splitlines() if line.startswith("{")]
-    if not lines:
-        raise RuntimeError(f"benchmark of {what} printed no result:\n{proc.stdout[-2000:]}")
-    return json.loads(lines[-1])
 
 
 def is_alive(pid: int, start: int | None = None) -> bool:
@@ -123,24 +87,6 @@ def is_alive(pid: int, start: int | None = None) -> bool:
     if now is None:
         return False
     return start is None or abs(now - int(start)) <= 1
-
-
-def run_json_child(cmd: list[str], what: str, threads: int, timeout: float,
-                   extra_env: dict[str, str] | None = None) -> dict[str, Any]:
-    """Run a measuring child process (a benchmark in a fresh interpreter, so its peak memory is its own) and
-    return the JSON object on the last `{...}` line of its stdout; `what` names it in the errors."""
-    import json
-
-    env = {**os.environ, **(extra_env or {})}
-    if threads > 0:
-        env["OMP_NUM_THREADS"] = str(threads)
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
-    if proc.returncode != 0:
-        raise RuntimeError(f"benchmark of {what} failed (exit {proc.returncode}):\n{proc.stderr[-3000:]}")
-    lines = [line for line in proc.stdout.splitlines() if line.startswith("{")]
-    if not lines:
-        raise RuntimeError(f"benchmark of {what} printed no result:\n{proc.stdout[-2000:]}")
-    return json.loads(lines[-1])
 
 
 def _send(pgid: int, grace: float, signum: int) -> None:
@@ -155,48 +101,12 @@ def _send(pgid: int, grace: float, signum: int) -> None:
     _killpg(pgid, signum)
 
 
-def run_json_child(cmd: list[str], what: str, threads: int, timeout: float,
-                   extra_env: dict[str, str] | None = None) -> dict[str, Any]:
-    """Run a measuring child process (a benchmark in a fresh interpreter, so its peak memory is its own) and
-    return the JSON object on the last `{...}` line of its stdout; `what` names it in the errors."""
-    import json
-
-    env = {**os.environ, **(extra_env or {})}
-    if threads > 0:
-        env["OMP_NUM_THREADS"] = str(threads)
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
-    if proc.returncode != 0:
-        raise RuntimeError(f"benchmark of {what} failed (exit {proc.returncode}):\n{proc.stderr[-3000:]}")
-    lines = [line for line in proc.stdout.splitlines() if line.startswith("{")]
-    if not lines:
-        raise RuntimeError(f"benchmark of {what} printed no result:\n{proc.stdout[-2000:]}")
-    return json.loads(lines[-1])
-
-
 def _forward(signum: int, frame) -> None:  # noqa: ARG001 (signal handler signature)
     with _lock:
         _received.append(signum)
         groups = dict(_active)
     for pgid, grace in groups.items():
         _send(pgid, grace, signum)
-
-
-def run_json_child(cmd: list[str], what: str, threads: int, timeout: float,
-                   extra_env: dict[str, str] | None = None) -> dict[str, Any]:
-    """Run a measuring child process (a benchmark in a fresh interpreter, so its peak memory is its own) and
-    return the JSON object on the last `{...}` line of its stdout; `what` names it in the errors."""
-    import json
-
-    env = {**os.environ, **(extra_env or {})}
-    if threads > 0:
-        env["OMP_NUM_THREADS"] = str(threads)
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
-    if proc.returncode != 0:
-        raise RuntimeError(f"benchmark of {what} failed (exit {proc.returncode}):\n{proc.stderr[-3000:]}")
-    lines = [line for line in proc.stdout.splitlines() if line.startswith("{")]
-    if not lines:
-        raise RuntimeError(f"benchmark of {what} printed no result:\n{proc.stdout[-2000:]}")
-    return json.loads(lines[-1])
 
 
 def install_forwarding() -> None:
@@ -207,47 +117,11 @@ def install_forwarding() -> None:
     _installed = True
 
 
-def run_json_child(cmd: list[str], what: str, threads: int, timeout: float,
-                   extra_env: dict[str, str] | None = None) -> dict[str, Any]:
-    """Run a measuring child process (a benchmark in a fresh interpreter, so its peak memory is its own) and
-    return the JSON object on the last `{...}` line of its stdout; `what` names it in the errors."""
-    import json
-
-    env = {**os.environ, **(extra_env or {})}
-    if threads > 0:
-        env["OMP_NUM_THREADS"] = str(threads)
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
-    if proc.returncode != 0:
-        raise RuntimeError(f"benchmark of {what} failed (exit {proc.returncode}):\n{proc.stderr[-3000:]}")
-    lines = [line for line in proc.stdout.splitlines() if line.startswith("{")]
-    if not lines:
-        raise RuntimeError(f"benchmark of {what} printed no result:\n{proc.stdout[-2000:]}")
-    return json.loads(lines[-1])
-
-
 def _killpg(pgid: int, sig: int) -> None:
     try:
         os.killpg(pgid, sig)
     except (ProcessLookupError, PermissionError):
         pass
-
-
-def run_json_child(cmd: list[str], what: str, threads: int, timeout: float,
-                   extra_env: dict[str, str] | None = None) -> dict[str, Any]:
-    """Run a measuring child process (a benchmark in a fresh interpreter, so its peak memory is its own) and
-    return the JSON object on the last `{...}` line of its stdout; `what` names it in the errors."""
-    import json
-
-    env = {**os.environ, **(extra_env or {})}
-    if threads > 0:
-        env["OMP_NUM_THREADS"] = str(threads)
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
-    if proc.returncode != 0:
-        raise RuntimeError(f"benchmark of {what} failed (exit {proc.returncode}):\n{proc.stderr[-3000:]}")
-    lines = [line for line in proc.stdout.splitlines() if line.startswith("{")]
-    if not lines:
-        raise RuntimeError(f"benchmark of {what} printed no result:\n{proc.stdout[-2000:]}")
-    return json.loads(lines[-1])
 
 
 def group_members(pgid: int) -> list[int]:
@@ -264,24 +138,6 @@ def group_members(pgid: int) -> list[int]:
     return out
 
 
-def run_json_child(cmd: list[str], what: str, threads: int, timeout: float,
-                   extra_env: dict[str, str] | None = None) -> dict[str, Any]:
-    """Run a measuring child process (a benchmark in a fresh interpreter, so its peak memory is its own) and
-    return the JSON object on the last `{...}` line of its stdout; `what` names it in the errors."""
-    import json
-
-    env = {**os.environ, **(extra_env or {})}
-    if threads > 0:
-        env["OMP_NUM_THREADS"] = str(threads)
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
-    if proc.returncode != 0:
-        raise RuntimeError(f"benchmark of {what} failed (exit {proc.returncode}):\n{proc.stderr[-3000:]}")
-    lines = [line for line in proc.stdout.splitlines() if line.startswith("{")]
-    if not lines:
-        raise RuntimeError(f"benchmark of {what} printed no result:\n{proc.stdout[-2000:]}")
-    return json.loads(lines[-1])
-
-
 def _wait_group(pgid: int, deadline: float) -> bool:
     """Wait until group `pgid` is empty or `deadline` (monotonic) passes; True if it emptied."""
     while group_members(pgid):
@@ -289,24 +145,6 @@ def _wait_group(pgid: int, deadline: float) -> bool:
             return False
         time.sleep(0.1)
     return True
-
-
-def run_json_child(cmd: list[str], what: str, threads: int, timeout: float,
-                   extra_env: dict[str, str] | None = None) -> dict[str, Any]:
-    """Run a measuring child process (a benchmark in a fresh interpreter, so its peak memory is its own) and
-    return the JSON object on the last `{...}` line of its stdout; `what` names it in the errors."""
-    import json
-
-    env = {**os.environ, **(extra_env or {})}
-    if threads > 0:
-        env["OMP_NUM_THREADS"] = str(threads)
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
-    if proc.returncode != 0:
-        raise RuntimeError(f"benchmark of {what} failed (exit {proc.returncode}):\n{proc.stderr[-3000:]}")
-    lines = [line for line in proc.stdout.splitlines() if line.startswith("{")]
-    if not lines:
-        raise RuntimeError(f"benchmark of {what} printed no result:\n{proc.stdout[-2000:]}")
-    return json.loads(lines[-1])
 
 
 def run_group(cmd: Sequence[str], cwd: str | os.PathLike | None = None, env: dict[str, str] | None = None,
