@@ -224,6 +224,9 @@ def test_claims_compare_the_first_run_of_a_model():
     assert r"rmvsnet\_paper beats the plane-sweep baseline in overall error: **holds**" in text
     assert "rmvsnet beats the plane-sweep baseline in overall error: **does not hold**" in text
     assert "R-MVSNet uses less peak memory (MB) than MVSNet: **holds** (200.000 vs 300.000)" in text
+    # a run whose fusion kept no point has no overall error: not a loss, not a win
+    text = "\n".join(R.claims({**metrics, "mvsnet": {"model": "mvsnet", "overall": None}}))
+    assert "mvsnet beats the plane-sweep baseline in overall error: **not measured** (n/a mm" in text
 
 
 def test_report_reads_the_memory_against_d_results(tmp_path):

@@ -52,8 +52,11 @@ def claims(metrics: dict) -> list[str]:
         for run, m in metrics.items():
             if m.get("model") in LEARNED:
                 o = m.get("overall")
-                ok = o is not None and b is not None and o < b
-                out.append(f"- {esc(run)} beats the plane-sweep baseline in overall error: **{'holds' if ok else 'does not hold'}** "
+                if o is None or b is None:  # e.g. fusion kept no point: there is no error to compare
+                    verdict = "not measured"
+                else:
+                    verdict = "holds" if o < b else "does not hold"
+                out.append(f"- {esc(run)} beats the plane-sweep baseline in overall error: **{verdict}** "
                            f"({_f(o, 1000)} mm vs {_f(b, 1000)} mm).")
 
     def cmp(a: str, b: str, key: str, less: bool) -> str | None:
