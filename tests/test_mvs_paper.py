@@ -260,3 +260,28 @@ def test_rmvsnet_paper_prediction_does_not_depend_on_batch():
     d1, c1 = predict(model, s, batch_size=1)
     d3, c3 = predict(model, s, batch_size=3)
     assert np.allclose(d1, d3, atol=1e-4) and np.allclose(c1, c3, atol=1e-5)
+
+
+def test_seed_accuracy_claims_follow_the_numbers():
+    from reconbench.families.mvs import report as R
+
+    opts = {"refine": "learned", "label": "two_hot", "num_depth": 48}
+    metrics = {
+        "plane_sweep": {"model": "plane_sweep", "acc": 0.004, "comp": 0.004, "overall": 0.004},
+        "casmvsnet": {"model": "casmvsnet", "acc": 0.0038, "comp": 0.003, "overall": 0.0034, "options": {}},
+        "rmvsnet": {"model": "rmvsnet", "acc": 0.003, "comp": 0.0039, "overall": 0.00345, "options": opts},
+        "rmvsnet_norefine": {"model": "rmvsnet", "acc": 0.003, "comp": 0.005, "overall": 0.004,
+                             "options": {**opts, "refine": "none"}},
+    }
+    text = "\n".join(R.seed_accuracy_claims(metrics))
+    assert "casmvsnet vs rmvsnet overall **holds** (3.40 vs 3.45 mm)" in text
+    assert "casmvsnet vs rmvsnet\\_norefine overall **holds**" in text
+    # casmvsnet: completeness 25% better, accuracy 5%: holds; rmvsnet: accuracy 25%, completeness 2.5%: not
+    assert "(seed): casmvsnet **holds** (gain over the plane sweep: completeness +25.0%, accuracy +5.0%)" in text
+    assert "(seed): rmvsnet **does not hold** (gain over the plane sweep: completeness +2.5%, accuracy +25.0%)" in text
+    assert "Ablation of `refine` (rmvsnet): rmvsnet (learned) 3.45 mm vs rmvsnet\\_norefine (none) 4.00 mm" in text
+    assert "Ablation of `label` (seed): **not measured**" in text
+    assert R.seed_accuracy_claims({}) == ["- Ablation of `refine` (seed): **not measured** in this profile (no two "
+                                          "runs of one model differ in `refine` alone).",
+                                          "- Ablation of `label` (seed): **not measured** in this profile (no two "
+                                          "runs of one model differ in `label` alone)."]

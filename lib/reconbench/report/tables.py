@@ -100,12 +100,17 @@ def published_path(root: Path) -> Path:
     return Path(root).parent / "shared" / "reference" / "published.yaml"
 
 
+EXTRA = Path(__file__).with_name("published_extra.yaml")
+
+
 def published(root: Path, key: str | None = None) -> dict:
-    """The seeds' published numbers (the whole file, or its block `key`); {} when the file is absent."""
+    """The seeds' published numbers (the whole file, or its block `key`): the shared
+    `reference/published.yaml`, with the tables it lacks from `published_extra.yaml` beside this module
+    (the shared file wins on a key both hold); {} when neither is there."""
     import yaml
 
-    p = published_path(root)
-    if not p.is_file():
-        return {}
-    data = yaml.safe_load(p.read_text()) or {}
+    data: dict = {}
+    for p in (EXTRA, published_path(root)):
+        if p.is_file():
+            data.update(yaml.safe_load(p.read_text()) or {})
     return data if key is None else (data.get(key) or {})

@@ -81,6 +81,7 @@ def claims(metrics: dict) -> list[str]:
         r = cmp(a, b, key, less)
         if r:
             out.append(f"- {text}: {r}.")
+    out += seed_accuracy_claims(metrics)
     full = by_model.get("mvsnet", (None, {}))[1].get("full_res_bench")
     if full and "casmvsnet" in by_model:
         cas = by_model["casmvsnet"][1]
@@ -91,6 +92,54 @@ def claims(metrics: dict) -> list[str]:
                 out.append(f"- At equal final resolution (MVSNet with its cost volume at full resolution, as "
                            f"CasMVSNet's last stage; same D, benchmark only): CasMVSNet uses less {text}: "
                            f"**{'holds' if x < y else 'does not hold'}** ({_f(x, 1, 3)} vs {_f(y, 1, 3)}).")
+    return out
+
+
+ABLATED = ("refine", "label")   # the seed's ablations: refinement, and the cross-entropy label
+
+
+def seed_accuracy_claims(metrics: dict) -> list[str]:
+    """Seed 002's accuracy claims on these metrics: coarse-to-fine (CasMVSNet) beats recurrent (R-MVSNet)
+    in overall error; learned MVS wins "particularly" on completeness (its relative gain over the plane
+    sweep larger in completeness than in accuracy); and the refinement / label ablations, wherever two runs
+    of one model differ in that option alone (otherwise the line says the profile has no such pair)."""
+    def num(m: dict, k: str) -> float | None:
+        v = m.get(k)
+        return v if isinstance(v, (int, float)) and math.isfinite(v) else None
+
+    out = []
+    cas = [(r, m) for r, m in metrics.items() if m.get("model") == "casmvsnet" and num(m, "overall") is not None]
+    rec = [(r, m) for r, m in metrics.items() if m.get("model") == "rmvsnet" and num(m, "overall") is not None]
+    for cr, c in cas[:1]:
+        for rr, r in rec:
+            ok = c["overall"] < r["overall"]
+            out.append(f"- Coarse-to-fine beats recurrent on DTU-like data (seed): {esc(cr)} vs {esc(rr)} overall "
+                       f"**{'holds' if ok else 'does not hold'}** ({_f(c['overall'], 1000)} vs "
+                       f"{_f(r['overall'], 1000)} mm).")
+    base = next((m for m in metrics.values() if m.get("model") == "plane_sweep"), None)
+    if base and num(base, "acc") and num(base, "comp"):
+        for run, m in metrics.items():
+            if m.get("model") not in LEARNED or num(m, "acc") is None or num(m, "comp") is None:
+                continue
+            ga, gc = 1 - m["acc"] / base["acc"], 1 - m["comp"] / base["comp"]
+            out.append(f"- Learned MVS wins particularly on completeness (seed): {esc(run)} "
+                       f"**{'holds' if gc > ga and gc > 0 else 'does not hold'}** (gain over the plane sweep: "
+                       f"completeness {gc:+.1%}, accuracy {ga:+.1%}).")
+    for key in ABLATED:
+        pairs = []
+        runs = [(r, m) for r, m in metrics.items() if m.get("model") in LEARNED and num(m, "overall") is not None]
+        for i, (ra, a) in enumerate(runs):
+            for rb, b in runs[i + 1:]:
+                oa, ob = a.get("options") or {}, b.get("options") or {}
+                diff = {k for k in set(oa) | set(ob) if oa.get(k) != ob.get(k)}
+                if a["model"] == b["model"] and diff == {key}:
+                    pairs.append((ra, a, rb, b))
+        for ra, a, rb, b in pairs:
+            out.append(f"- Ablation of `{key}` ({a['model']}): {esc(ra)} ({esc(a['options'][key])}) "
+                       f"{_f(a['overall'], 1000)} mm vs {esc(rb)} ({esc(b['options'][key])}) {_f(b['overall'], 1000)} mm overall.")
+        if not pairs:
+            out.append(f"- Ablation of `{key}` (seed): **not measured** in this profile (no two runs of one model "
+                       f"differ in `{key}` alone).")
     return out
 
 

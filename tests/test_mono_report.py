@@ -1,0 +1,56 @@
+"""The mono_depth report section on hand-written metrics: verdicts follow the numbers, user-named runs are
+escaped, unequal budgets are bold, and the seed's NYU and Make3D reference tables appear."""
+
+from types import SimpleNamespace
+
+from reconbench.families.mono_depth import report
+
+DEPTH = dict(abs_rel=0.3, sq_rel=0.1, rmse=1.0, rmse_log=0.4, log10=0.1, delta1=0.5, delta2=0.8, delta3=0.9)
+
+
+def _depth(abs_rel_ms: float, real: dict[str, float], model: str, steps: int = 100) -> dict:
+    return {**DEPTH, "model": model, "loss": "si_log", "steps": steps, "parameters": 1000,
+            "ms_per_sample": 2.0 if model == "eigen" else 5.0, "peak_mem_mb": 300.0,
+            "bench": {"width": 64, "height": 48, "batch": 16},
+            "median_scaled": {**DEPTH, "abs_rel": abs_rel_ms},
+            "real": {f: {"median_scaled": {**DEPTH, "abs_rel": v}} for f, v in real.items()},
+            "tabletop": {"abs_rel": 0.2, "median_scaled": {"abs_rel": 0.1}}}
+
+
+def metrics(grid_steps: int = 100) -> dict:
+    return {
+        "grid<b>": _depth(0.25, {"nyu": 0.30, "sun": 0.40}, "grid_lstm_depth", steps=grid_steps),
+        "eigen": _depth(0.20, {"nyu": 0.31, "sun": 0.33}, "eigen"),
+        "digits": {"grid_lstm_digits": {"model": "grid_lstm_digits", "acc": 0.97, "steps": 50},
+                   "grid_lstm_digits_priority": {"model": "grid_lstm_digits", "acc": 0.975, "steps": 50},
+                   "grid_lstm_digits_parallel": {"model": "grid_lstm_digits", "acc": 0.99, "steps": 50},
+                   "lenet": {"model": "lenet", "acc": 0.98, "steps": 50}},
+        "addition": {},
+        "baselines": {"constant_median": {**DEPTH, "depth_m": 2.5, "median_scaled": DEPTH,
+                                          "real": {"nyu": {"median_scaled": {**DEPTH, "abs_rel": 0.35}},
+                                                   "sun": {"median_scaled": {**DEPTH, "abs_rel": 0.35}}}}},
+    }
+
+
+def test_claims_follow_the_numbers():
+    c = "\n".join(report.claims(metrics()))
+    assert "Grid LSTM reaches the CNN's digit accuracy: grid\\_lstm\\_digits 0.970 vs lenet 0.980 (does not hold" in c
+    assert "priority dimensions add nothing (seed): grid\\_lstm\\_digits 0.970 vs grid\\_lstm\\_digits\\_priority 0.975 (holds" in c
+    assert "sequential beats parallel directions (seed): grid\\_lstm\\_digits 0.970 vs grid\\_lstm\\_digits\\_parallel 0.990 (does not hold" in c
+    assert "here 2.5x on the CPU" in c
+    assert "0.250 vs 0.200: the CNN is better" in c
+    # the Grid LSTM wins on nyu (0.30 < 0.35), loses on sun (0.40); the CNN wins on both
+    assert "grid&lt;b&gt; beats the constant baseline on every real frame: does not hold (1 of 2)" in c
+    assert "eigen beats the constant baseline on every real frame: holds (2 of 2)" in c
+    assert "<b>" not in c
+
+
+def test_section_escapes_bolds_unequal_steps_and_shows_reference_tables(tmp_path):
+    ctx = SimpleNamespace(root=tmp_path, eval=tmp_path / "eval")
+    md = report.section(metrics(grid_steps=200), ctx, tmp_path / "figs")
+    assert "<b>" not in md and "grid&lt;b&gt;" in md
+    assert "| **200** |" in md and "| **100** |" in md                  # depth runs with unequal budgets
+    assert "| 50 |" in md and "**50**" not in md                         # equal digit budgets: plain
+    assert "Convolutional Neural Field | 0.314 | 0.119 | 8.600 |" in md   # Make3D, from published_extra.yaml
+    md_equal = report.section(metrics(), ctx, tmp_path / "figs")
+    assert "**100**" not in md_equal
