@@ -331,7 +331,8 @@ mvs:
   eval:
     spacing: 0.002        # DTU procedure: the fused cloud thinned greedily by this radius, the GT as is
     thinning: radius      # radius (DTUeval-python) | grid (both clouds to one point per spacing-sized cell)
-    outlier_cut: 0.02
+    outlier_cut: 0.05     # ~10 pixel footprints at 128 x 96 (DTU's 20 mm is ~100 at its resolution); see the README
+    cut_sensitivity: [0.02, 0.1]   # also scored at these cuts: the report's "outlier cut" table
     fscore_tau: 0.005
     depth_thresholds: [0.002, 0.004, 0.008]
     gt_points: 600000

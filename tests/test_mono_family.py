@@ -100,7 +100,8 @@ def test_constant_baseline_known_answers(tiny):
 
 def test_report_section_renders(tiny):
     md = report.section(tiny.metrics, tiny.ctx, tiny.ctx.root / "figs")
-    assert "## Monocular depth" in md and "grid_lstm_depth" in md and "rgbd_real_nyu" in md
+    # run and frame names are user text: escaped for Markdown (underscores backslashed)
+    assert "## Monocular depth" in md and r"grid\_lstm\_depth" in md and r"rgbd\_real\_nyu" in md
     assert "not MNIST" in md and "nan" not in md.lower().replace("n/a", "")
 
 

@@ -285,3 +285,18 @@ def test_seed_accuracy_claims_follow_the_numbers():
                                           "runs of one model differ in `refine` alone).",
                                           "- Ablation of `label` (seed): **not measured** in this profile (no two "
                                           "runs of one model differ in `label` alone)."]
+
+
+def test_cut_table_shows_each_cut_relative_to_the_plane_sweep():
+    from reconbench.families.mvs import report as R
+
+    metrics = {"plane_sweep": {"model": "plane_sweep", "by_cut": {"20mm": {"comp": 0.005, "overall": 0.004},
+                                                                  "100mm": {"comp": 0.017, "overall": 0.010}}},
+               "mvsnet": {"model": "mvsnet", "by_cut": {"20mm": {"comp": 0.0049, "overall": 0.00396},
+                                                        "100mm": {"comp": 0.009, "overall": 0.006}}}}
+    lines = R.cut_table(metrics, ["plane_sweep", "mvsnet"], {"mvsnet": 100})
+    text = "\n".join(lines)
+    assert "Comp. @20mm cut" in text and text.index("@20mm") < text.index("@100mm")   # cuts in numeric order
+    assert "| mvsnet | 100 | 4.90 | 3.96 (-1%) | 9.00 | 6.00 (-40%) |" in text
+    assert "| plane\\_sweep | - | 5.00 | 4.00 | 17.00 | 10.00 |" in text
+    assert R.cut_table({"x": {"model": "mvsnet"}}, ["x"], {}) == []

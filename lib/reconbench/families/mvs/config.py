@@ -92,7 +92,11 @@ class EvalConfig:
 
     spacing: float = 0.002                # thinning radius (DTU: the fused cloud only) or grid cell (both clouds)
     thinning: str = "radius"              # "radius": DTU's procedure (metrics.points.prepare_clouds) | "grid"
-    outlier_cut: float = 0.02             # distances >= this are excluded from acc/comp (DTU: `< max_dist`)
+    # distances >= this are excluded from acc/comp (DTU: `< max_dist`). DTU's 20 mm is ~100 pixel footprints
+    # at its 1600 x 1200 px; at the default 128 x 96 px one footprint is ~5 mm, so 20 mm (4 footprints) would
+    # drop every hole wider than 4 px from completeness: the default is 50 mm (~10 footprints, as real_outlier_px)
+    outlier_cut: float = 0.05
+    cut_sensitivity: list[float] = field(default_factory=list)   # further cuts scored for the report's table
     fscore_tau: float = 0.005
     depth_thresholds: list[float] = field(default_factory=lambda: [0.002, 0.004, 0.008])
     gt_points: int = 600000               # points sampled from the GT mesh (those seen by a view are kept)
@@ -111,8 +115,8 @@ class EvalConfig:
     render_scale: float = 2.0             # fused clouds are splatted into a reference camera this much larger
 
     def __post_init__(self) -> None:
-        if self.spacing < 0 or self.outlier_cut <= 0 or self.fscore_tau <= 0:
-            raise ValueError("eval: need spacing >= 0, outlier_cut > 0, fscore_tau > 0")
+        if self.spacing < 0 or self.outlier_cut <= 0 or self.fscore_tau <= 0 or any(c <= 0 for c in self.cut_sensitivity):
+            raise ValueError("eval: need spacing >= 0, outlier_cut > 0, fscore_tau > 0, cut_sensitivity > 0")
         if self.thinning not in ("radius", "grid"):
             raise ValueError(f"mvs.eval.thinning must be 'radius' (DTU's procedure) or 'grid', got {self.thinning!r}")
 

@@ -257,6 +257,9 @@ def evaluate_all(cfg: MVSConfig, ctx, progress: bool = True, bench: bool = True)
                 if kind == "synthetic":
                     s = score_cloud(cloud.points, gt_points[scene], ec.spacing, ec.outlier_cut, ec.fscore_tau,
                                     ec.thinning)
+                    s["by_cut"] = {cut_key(c): score_cloud(cloud.points, gt_points[scene], ec.spacing, c,
+                                                           ec.fscore_tau, ec.thinning)
+                                   for c in ec.cut_sensitivity}
                 else:
                     fp = pixel_footprint(views, depth[idx])
                     s = score_cloud(cloud.points, gt_points.get(scene, np.zeros((0, 3))), ec.real_spacing_px * fp,
@@ -271,6 +274,10 @@ def evaluate_all(cfg: MVSConfig, ctx, progress: bool = True, bench: bool = True)
         for k in ("acc", "comp", "overall", "fscore", "precision", "recall"):
             vals = [res["scenes"][sc][k] for sc in test_scenes if np.isfinite(res["scenes"][sc].get(k, np.nan))]
             res[k] = float(np.mean(vals)) if vals else float("nan")
+        res["by_cut"] = {}
+        for c in ec.cut_sensitivity:
+            per = [res["scenes"][sc]["by_cut"][cut_key(c)] for sc in test_scenes if "by_cut" in res["scenes"][sc]]
+            res["by_cut"][cut_key(c)] = {k: _finite_mean([p[k] for p in per]) for k in ("acc", "comp", "overall", "fscore")}
         test_rows = [r for r in per_view if r["run"] == run_name and r["split"] == "test"]
         agg = dm.mean_over_images([_numeric(r) for r in test_rows])
         for k in ("abs_rel", "mae", "coverage", *[f"within_{t * 1000:g}mm" for t in ec.depth_thresholds]):
@@ -302,6 +309,16 @@ def evaluate_all(cfg: MVSConfig, ctx, progress: bool = True, bench: bool = True)
         pd.DataFrame(per_view).to_parquet(tmp)
     write_json(out_dir / "metrics.json", metrics)
     return metrics
+
+
+def cut_key(cut: float) -> str:
+    """The key of an outlier cut in `by_cut` (millimetres): 0.02 -> '20mm'."""
+    return f"{cut * 1000:g}mm"
+
+
+def _finite_mean(vals: list[float]) -> float:
+    vals = [v for v in vals if np.isfinite(v)]
+    return float(np.mean(vals)) if vals else float("nan")
 
 
 def baseline_val_errors(model, dataset_dir: Path, batch_size: int, samples: int = 8) -> dict[str, float]:

@@ -143,6 +143,30 @@ def seed_accuracy_claims(metrics: dict) -> list[str]:
     return out
 
 
+def cut_table(metrics: dict, runs: list[str], steps: dict) -> list[str]:
+    """Overall error (and completeness) of every run at each outlier cut of `eval.cut_sensitivity`: how much
+    of a margin is the choice of cut (a cut of a few pixel footprints hides every larger hole)."""
+    cuts = sorted({c for m in metrics.values() for c in (m.get("by_cut") or {})}, key=lambda c: float(c[:-2]))
+    if not cuts:
+        return []
+    base = next((metrics[r] for r in runs if metrics[r].get("model") == "plane_sweep"), None)
+    rows = []
+    for r in runs:
+        bc = metrics[r].get("by_cut") or {}
+        cells = []
+        for c in cuts:
+            o, b = (bc.get(c) or {}).get("overall"), ((base or {}).get("by_cut") or {}).get(c, {}).get("overall")
+            rel = f" ({o / b - 1:+.0%})" if o is not None and b and math.isfinite(o) and r != "plane_sweep" else ""
+            cells += [_f((bc.get(c) or {}).get("comp"), 1000), Markup(f"{_f(o, 1000)}{esc(rel)}")]
+        rows.append([r, steps.get(r, "-"), *cells])
+    head = [h for c in cuts for h in (f"Comp. @{c} cut", f"Overall @{c} cut (vs plane sweep)")]
+    return ["", "### Completeness and overall error against the outlier cut (mm)", "",
+            "DTU excludes distances at or beyond a cut (20 mm, ~100 pixel footprints at its 1600 x 1200 px) from "
+            "accuracy and completeness. At this profile's resolution a pixel footprint is ~5 mm, so the cut decides "
+            "whether holes in a fused cloud count: the headline numbers above use `eval.outlier_cut`; the same "
+            "clouds at the other cuts:", "", *md_table(["Method", "steps", *head], rows)]
+
+
 def departures(metrics: dict) -> list[str]:
     """Every remaining departure from the papers, per run, from its options (as evaluated) and the shared
     setting. A run's line names only what its options still change."""
@@ -376,7 +400,7 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
     lines = ["## Multi-view stereo (seed 002)", "",
              "Synthetic tabletop test scenes (scene units metres; numbers in mm). Accuracy / completeness / overall "
              "by DTU's procedure (jzhangbs/DTUeval-python: the fused cloud thinned greedily by radius, the "
-             "ground truth as is, distances at or beyond the outlier cut excluded) against ground-truth mesh points seen by at least one view; F-score at the eval tau. "
+             "ground truth as is, distances at or beyond the outlier cut `eval.outlier_cut` excluded) against ground-truth mesh points seen by at least one view; F-score at the eval tau. "
              "Peak memory is the benchmark process's resident-set high-water mark on the CPU (not GPU memory); "
              "run time is seconds per depth map on the CPU at the benchmark resolution. Published rows are DTU "
              "numbers on GPUs from the seed's Table 1: context, not comparable values. Steps: each learned run's "
@@ -396,6 +420,7 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
     if bench:
         lines += ["", f"Benchmark: {bench['height']}x{bench['width']} pixels, {bench['views']} views, "
                       f"{bench['threads']} CPU thread(s), a fresh process per model."]
+    lines += cut_table(metrics, runs, steps)
     c = claims(metrics)
     if c:
         lines += ["", "### Claims tested on our runs", "", *c]

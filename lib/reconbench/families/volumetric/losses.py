@@ -91,13 +91,18 @@ def chamfer(pred: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
     return (d2.min(2).values.mean(1) + d2.min(1).values.mean(1)).mean()
 
 
-def emd(pred: torch.Tensor, gt: torch.Tensor, blur: float = 0.01) -> torch.Tensor:
+def emd(pred: torch.Tensor, gt: torch.Tensor, blur: float = 0.01, scaling: float = 0.5) -> torch.Tensor:
     """Earth mover's distance (seed eq. 4.2) approximated by a debiased Sinkhorn divergence (geomloss)
-    with cost |x - y|^2 / 2 and uniform weights; -> the optimal-transport value as blur -> 0."""
+    with cost |x - y|^2 / 2 and uniform weights; -> the optimal-transport value as blur -> 0.
+
+    `scaling` is geomloss's epsilon-annealing ratio. Measured on 8 x 1000 points in a 0.5 m cube (CPU):
+    0.8 (geomloss's "accurate" end) 10.3 s per forward + backward, 0.5 4.4 s, values -1.8% / -3.7% from the
+    exact transport cost, gradient norms equal to 3 digits; at 0.8 the EMD run alone took 41% of the
+    default volumetric training time, so the loss runs at 0.5."""
     from geomloss import SamplesLoss
 
     _check_points(pred, gt)
-    return SamplesLoss("sinkhorn", p=2, blur=blur, scaling=0.8)(pred.contiguous(), gt.contiguous()).mean()
+    return SamplesLoss("sinkhorn", p=2, blur=blur, scaling=scaling)(pred.contiguous(), gt.contiguous()).mean()
 
 
 def dcd(pred: torch.Tensor, gt: torch.Tensor, alpha: float = 40.0) -> torch.Tensor:
