@@ -81,6 +81,7 @@ def claims(metrics: dict) -> list[str]:
         r = cmp(a, b, key, less)
         if r:
             out.append(f"- {text}: {r}.")
+    out += seed_accuracy_claims(metrics)
     full = by_model.get("mvsnet", (None, {}))[1].get("full_res_bench")
     if full and "casmvsnet" in by_model:
         cas = by_model["casmvsnet"][1]
@@ -92,6 +93,78 @@ def claims(metrics: dict) -> list[str]:
                            f"CasMVSNet's last stage; same D, benchmark only): CasMVSNet uses less {text}: "
                            f"**{'holds' if x < y else 'does not hold'}** ({_f(x, 1, 3)} vs {_f(y, 1, 3)}).")
     return out
+
+
+ABLATED = ("refine", "label")   # the seed's ablations: refinement, and the cross-entropy label
+
+
+def seed_accuracy_claims(metrics: dict) -> list[str]:
+    """Seed 002's accuracy claims on these metrics: coarse-to-fine (CasMVSNet) beats recurrent (R-MVSNet)
+    in overall error; learned MVS wins "particularly" on completeness (its relative gain over the plane
+    sweep larger in completeness than in accuracy); and the refinement / label ablations, wherever two runs
+    of one model differ in that option alone (otherwise the line says the profile has no such pair)."""
+    def num(m: dict, k: str) -> float | None:
+        v = m.get(k)
+        return v if isinstance(v, (int, float)) and math.isfinite(v) else None
+
+    out = []
+    cas = [(r, m) for r, m in metrics.items() if m.get("model") == "casmvsnet" and num(m, "overall") is not None]
+    rec = [(r, m) for r, m in metrics.items() if m.get("model") == "rmvsnet" and num(m, "overall") is not None]
+    for cr, c in cas[:1]:
+        for rr, r in rec:
+            ok = c["overall"] < r["overall"]
+            out.append(f"- Coarse-to-fine beats recurrent on DTU-like data (seed): {esc(cr)} vs {esc(rr)} overall "
+                       f"**{'holds' if ok else 'does not hold'}** ({_f(c['overall'], 1000)} vs "
+                       f"{_f(r['overall'], 1000)} mm).")
+    base = next((m for m in metrics.values() if m.get("model") == "plane_sweep"), None)
+    if base and num(base, "acc") and num(base, "comp"):
+        for run, m in metrics.items():
+            if m.get("model") not in LEARNED or num(m, "acc") is None or num(m, "comp") is None:
+                continue
+            ga, gc = 1 - m["acc"] / base["acc"], 1 - m["comp"] / base["comp"]
+            out.append(f"- Learned MVS wins particularly on completeness (seed): {esc(run)} "
+                       f"**{'holds' if gc > ga and gc > 0 else 'does not hold'}** (gain over the plane sweep: "
+                       f"completeness {gc:+.1%}, accuracy {ga:+.1%}).")
+    for key in ABLATED:
+        pairs = []
+        runs = [(r, m) for r, m in metrics.items() if m.get("model") in LEARNED and num(m, "overall") is not None]
+        for i, (ra, a) in enumerate(runs):
+            for rb, b in runs[i + 1:]:
+                oa, ob = a.get("options") or {}, b.get("options") or {}
+                diff = {k for k in set(oa) | set(ob) if oa.get(k) != ob.get(k)}
+                if a["model"] == b["model"] and diff == {key}:
+                    pairs.append((ra, a, rb, b))
+        for ra, a, rb, b in pairs:
+            out.append(f"- Ablation of `{key}` ({a['model']}): {esc(ra)} ({esc(a['options'][key])}) "
+                       f"{_f(a['overall'], 1000)} mm vs {esc(rb)} ({esc(b['options'][key])}) {_f(b['overall'], 1000)} mm overall.")
+        if not pairs:
+            out.append(f"- Ablation of `{key}` (seed): **not measured** in this profile (no two runs of one model "
+                       f"differ in `{key}` alone).")
+    return out
+
+
+def cut_table(metrics: dict, runs: list[str], steps: dict) -> list[str]:
+    """Overall error (and completeness) of every run at each outlier cut of `eval.cut_sensitivity`: how much
+    of a margin is the choice of cut (a cut of a few pixel footprints hides every larger hole)."""
+    cuts = sorted({c for m in metrics.values() for c in (m.get("by_cut") or {})}, key=lambda c: float(c[:-2]))
+    if not cuts:
+        return []
+    base = next((metrics[r] for r in runs if metrics[r].get("model") == "plane_sweep"), None)
+    rows = []
+    for r in runs:
+        bc = metrics[r].get("by_cut") or {}
+        cells = []
+        for c in cuts:
+            o, b = (bc.get(c) or {}).get("overall"), ((base or {}).get("by_cut") or {}).get(c, {}).get("overall")
+            rel = f" ({o / b - 1:+.0%})" if o is not None and b and math.isfinite(o) and r != "plane_sweep" else ""
+            cells += [_f((bc.get(c) or {}).get("comp"), 1000), Markup(f"{_f(o, 1000)}{esc(rel)}")]
+        rows.append([r, steps.get(r, "-"), *cells])
+    head = [h for c in cuts for h in (f"Comp. @{c} cut", f"Overall @{c} cut (vs plane sweep)")]
+    return ["", "### Completeness and overall error against the outlier cut (mm)", "",
+            "DTU excludes distances at or beyond a cut (20 mm, ~100 pixel footprints at its 1600 x 1200 px) from "
+            "accuracy and completeness. At this profile's resolution a pixel footprint is ~5 mm, so the cut decides "
+            "whether holes in a fused cloud count: the headline numbers above use `eval.outlier_cut`; the same "
+            "clouds at the other cuts:", "", *md_table(["Method", "steps", *head], rows)]
 
 
 def departures(metrics: dict) -> list[str]:
@@ -327,7 +400,7 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
     lines = ["## Multi-view stereo (seed 002)", "",
              "Synthetic tabletop test scenes (scene units metres; numbers in mm). Accuracy / completeness / overall "
              "by DTU's procedure (jzhangbs/DTUeval-python: the fused cloud thinned greedily by radius, the "
-             "ground truth as is, distances at or beyond the outlier cut excluded) against ground-truth mesh points seen by at least one view; F-score at the eval tau. "
+             "ground truth as is, distances at or beyond the outlier cut `eval.outlier_cut` excluded) against ground-truth mesh points seen by at least one view; F-score at the eval tau. "
              "Peak memory is the benchmark process's resident-set high-water mark on the CPU (not GPU memory); "
              "run time is seconds per depth map on the CPU at the benchmark resolution. Published rows are DTU "
              "numbers on GPUs from the seed's Table 1: context, not comparable values. Steps: each learned run's "
@@ -347,6 +420,7 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
     if bench:
         lines += ["", f"Benchmark: {bench['height']}x{bench['width']} pixels, {bench['views']} views, "
                       f"{bench['threads']} CPU thread(s), a fresh process per model."]
+    lines += cut_table(metrics, runs, steps)
     c = claims(metrics)
     if c:
         lines += ["", "### Claims tested on our runs", "", *c]
