@@ -78,9 +78,26 @@ def test_evaluate_and_report(trained, caplog):
     assert set(lora["probe"]) == {"before", "after"} and lora["steps"] == 3 and lora["trainable_params"] > 0
     assert 0 <= lora["views"]["2"]["pose_auc20"] <= 1
     assert math.isfinite(metrics["real"]["tabletop_00"]["psnr"]) and "missing_scene" not in metrics["real"]
+    assert set(metrics["mean_context"]["views"]) == {"2", "4"} and metrics["mean_context"]["model"] == "constant"
     json.dumps(metrics)  # the metrics file is plain JSON
     md = RP.section(metrics, ctx, ctx.root / "figs")
-    assert "| lora | 2 |" in md and "Forgetting" in md
+    assert "| lora | 2 |" in md and "Forgetting" in md and "| mean\\_context | 2 |" in md
+    assert "lora beats the trivial baseline" in md
+
+
+def test_mean_context_baseline_known_answer(trained):
+    """The trivial baseline's PSNR on one episode, from its definition (mean context colour everywhere)."""
+    from reconbench.families.splat.data import load_views
+
+    cfg, ctx, _, _ = trained
+    test = load_views(ctx.dataset, "test")
+    rows = test.scene_views(0)
+    ctx_rows, tgt_rows = rows[:2], rows[2:3]
+    sc = EV.eval_mean_context(test, [(0, ctx_rows, tgt_rows)])
+    img = test.images.astype(np.float64) / 255.0      # stored as 8-bit, as splat.train.image_batch reads them
+    colour = img[ctx_rows].reshape(-1, 3).mean(0)
+    mse = ((img[tgt_rows[0]] - colour) ** 2).mean()
+    assert sc.psnr[0] == pytest.approx(-10 * np.log10(mse), abs=1e-3)
     assert (ctx.eval / "targets.parquet").is_file() and (ctx.eval / "figures" / "renders_2views.png").is_file()
 
 

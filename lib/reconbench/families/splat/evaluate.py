@@ -1,6 +1,7 @@
 """evaluate@splat: held-out target views of the test scenes, real scenes, the 2D probe, poses from rays.
 
-For every splatnet run and the per-scene baseline, and every context-view count of eval.views (the
+For every splatnet run, the per-scene baseline and the trivial `mean_context` baseline (the context views'
+mean colour, median depth and most frequent class everywhere), and every context-view count of eval.views (the
 seed's Table 1), the same episodes (context + target views, drawn with eval.seed) are scored:
 PSNR / SSIM of the rendered targets (metrics/images.py), depth AbsRel and delta<1.25 of the
 rendered target depth where the ground truth is finite (metrics/depth.py), mIoU / mAcc of the
@@ -167,6 +168,26 @@ def eval_per_scene(model, v: Views, eps, seed: int) -> tuple[Scores, float]:
     return sc, 1000 * float(np.mean(times)) if times else float("nan")
 
 
+def eval_mean_context(v: Views, eps) -> Scores:
+    """The trivial baseline: every target pixel gets the context views' mean colour, their median finite
+    depth and their most frequent labelled class (what a model that ignores geometry can do)."""
+    sc = Scores.empty()
+    for s, c, t in eps:
+        b = episode(v, c, t)
+        ctx_img, ctx_depth, ctx_cls = _np(b["ctx_img"]), _np(b["ctx_depth"]), _np(b["ctx_cls"])
+        colour = ctx_img.mean(axis=(0, 2, 3))                                     # (3,)
+        finite = ctx_depth[np.isfinite(ctx_depth) & (ctx_depth > 0)]
+        depth = float(np.median(finite)) if finite.size else np.nan
+        labelled = ctx_cls[ctx_cls != UNLABELLED]
+        cls = int(np.bincount(labelled.ravel()).argmax()) if labelled.size else 0
+        H, W = b["tgt_img"].shape[-2:]
+        for i in range(len(t)):
+            sc.add_view(np.broadcast_to(colour, (H, W, 3)).copy(), _np(b["tgt_img"][i].permute(1, 2, 0)),
+                        np.full((H, W), depth), _np(b["tgt_depth"][i, 0]), np.full((H, W), cls),
+                        _np(b["tgt_cls"][i]))
+    return sc
+
+
 # ----------------------------------------------------------------------------- 2D probe
 
 
@@ -277,6 +298,8 @@ def evaluate_all(cfg, ctx) -> dict[str, Any]:
             if n == min(view_eps):
                 row["ms_per_scene"] = ms
         out["per_scene_opt" if "per_scene_opt" not in out else name] = row
+    out["mean_context"] = {"model": "constant", "views": {str(n): eval_mean_context(test, eps).summary()
+                                                          for n, eps in view_eps.items()}}
     out["real"] = {}
     if main_run is not None and len(real.names):
         name, net = main_run

@@ -11,7 +11,7 @@ from reconbench.report.tables import Markup, bold_if_unequal, esc, fmt, md_table
 
 PUBLISHED = "gaussian_splatting_scannet"
 BENCH = Path("benchmarks") / "results" / "render.json"   # written by benchmarks/bench_render.py
-ORDER = ("per_scene_opt", "frozen", "full", "lora")
+ORDER = ("mean_context", "per_scene_opt", "frozen", "full", "lora")
 
 
 def _splatnets(metrics: dict) -> dict[str, dict]:
@@ -25,6 +25,12 @@ def claims(metrics: dict) -> list[str]:
         if r != "teacher_branch":
             by_mode.setdefault(m.get("mode"), (r, m))
     out = []
+    triv = metrics.get("mean_context", {}).get("views", {}).get("2", {})
+    for r, m in _splatnets(metrics).items():
+        a = m["views"].get("2", {}).get("psnr")
+        if a is not None and triv.get("psnr") is not None:
+            out.append(f"- {esc(r)} beats the trivial baseline (the context's mean colour everywhere) at 2 views: "
+                       f"**{'holds' if a > triv['psnr'] else 'does not hold'}** (PSNR {a:.2f} vs {triv['psnr']:.2f} dB).")
     pso = metrics.get("per_scene_opt", {}).get("views", {}).get("2", {})
     if "lora" in by_mode and pso.get("psnr") is not None and by_mode["lora"][1]["views"].get("2", {}).get("psnr") is not None:
         r, m = by_mode["lora"]
@@ -65,12 +71,14 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
              "reference. Published rows: ScanNet at 256x256 on GPUs, 2 views: context, not comparable values.", ""]
     runs = [r for r in ORDER if r in metrics] + [r for r in metrics if r not in ORDER and isinstance(metrics[r], dict)
                                                  and "views" in metrics[r]]
-    steps = bold_if_unequal({r: metrics[r].get("steps") for r in runs if r != "per_scene_opt"})
+    steps = bold_if_unequal({r: metrics[r].get("steps") for r in runs
+                             if metrics[r].get("model") not in ("per_scene", "constant")})
     rows = []
     for r in runs:
         for n, m in sorted(metrics[r]["views"].items(), key=lambda kv: int(kv[0])):
             auc = "/".join(fmt(m.get(k), nd=2) for k in ("pose_auc5", "pose_auc10", "pose_auc20")) if "pose_auc5" in m else "n/a"
-            budget = steps.get(r, Markup(f"{fmt(metrics[r].get('steps'))} opt. steps / scene"))
+            budget = steps.get(r, Markup("-" if metrics[r].get("model") == "constant"
+                                         else f"{fmt(metrics[r].get('steps'))} opt. steps / scene"))
             rows.append([r, int(n), Markup(fmt(m.get("psnr"), nd=2)), m.get("ssim"), m.get("abs_rel"), m.get("delta1"),
                          m.get("miou"), m.get("macc"), auc, budget])
     pub = published(root, PUBLISHED).get("rows") or {}
