@@ -417,8 +417,10 @@ splat:
       options: {dim: 128, depth: 6, heads: 4, decoder_width: 32, depth_weight: 1.0}
     teacher_branch:
       model: splatnet
-      train: &splat_train {steps: 120, batch_size: 1, lr: 0.0005, lr_schedule: cosine, grad_clip: 1.0,
-        checkpoint_every: 40, val_every: 120, log_every: 10, seed: 0, threads: 0}
+      # 300 steps: at 120 the students' PSNR (16.1 dB at 2 views) was below the trivial mean-colour baseline's
+      # (16.75 dB), though their SSIM, depth and mIoU were above it; the family's share had ~4.6 min to spare
+      train: &splat_train {steps: 300, batch_size: 1, lr: 0.0005, lr_schedule: cosine, grad_clip: 1.0,
+        checkpoint_every: 100, val_every: 300, log_every: 10, seed: 0, threads: 0}
       options: &splat_opts {mode: frozen, rank: 8, teacher: teacher, init_from: "", freeze_reg_head: false, window: 4,
         intra_layers: 2, n_local: 2, decoder_width: 32, sem_dim: 8, ins_dim: 8, reg_dim: 32, gaussian_stride: 2,
         scale_max: 0.06, depth_min: 0.2, depth_max: 1.5, context: 2, targets: 2, tile_size: 8}
