@@ -34,6 +34,7 @@ from reconbench.families.splat.nets.backbone import ViT, merge_lora
 from reconbench.families.splat.data import UNLABELLED, Views, episode_views, load_views
 from reconbench.families.splat.models import build_per_scene
 from reconbench.families.splat.nets.per_scene import render as render_per_scene
+from reconbench.families.splat.nets.model import context_background
 from reconbench.families.splat.nets.rays import pose_from_rays
 from reconbench.families.splat.train import dims_for, episode
 from reconbench.metrics import depth as D
@@ -135,7 +136,7 @@ def eval_splatnet(net, v: Views, eps, tile_size: int, scale: dict[int, float] | 
                     b[k][:, :3, 3] *= scale[s]
             t0 = time.perf_counter()
             maps, g = net(b["ctx_img"], b["ctx_vm"], b["ctx_K"])
-            out = net.render(g, b["tgt_vm"], b["tgt_K"], S, S, raster)
+            out = net.render(g, b["tgt_vm"], b["tgt_K"], S, S, raster, background=context_background(b["ctx_img"]))
             times.append(time.perf_counter() - t0)
             sem = out["sem_logits"].argmax(1)
             if sc.first is None:

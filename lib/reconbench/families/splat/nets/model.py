@@ -83,9 +83,10 @@ class SplatNet(nn.Module):
         return F.interpolate(f, size=imgs.shape[-2:], mode="bilinear", align_corners=False)
 
     def render(self, gaussians: dict[str, Tensor], viewmats: Tensor, Ks: Tensor, width: int, height: int,
-               raster: RasterConfig = RasterConfig()) -> dict[str, Tensor]:
-        """Gaussians -> target views [T, *, H, W]: rgb (black background), alpha, depth, sem_logits,
-        f_ins, f_reg (the seed's rendered F maps, Eq. 1)."""
+               raster: RasterConfig = RasterConfig(), background: Tensor | None = None) -> dict[str, Tensor]:
+        """Gaussians -> target views [T, *, H, W]: rgb, alpha, depth, sem_logits, f_ins, f_reg (the seed's
+        rendered F maps, Eq. 1). rgb is composited over `background` [3] (e.g. `context_background`; black
+        if None): target pixels no context Gaussian covers get that colour, not black."""
         g = gaussians
         feats = torch.cat([g["rgb"], g["f_sem"], g["f_ins"], g["f_reg"]], 1)
         out, alpha, depth = rasterize(g["means"], g["quats"], g["scales"], g["opacities"], feats, viewmats, Ks,
@@ -93,6 +94,14 @@ class SplatNet(nn.Module):
         out = out.permute(0, 3, 1, 2)
         c = self.cfg.heads
         i = [3, 3 + c.sem_dim, 3 + c.sem_dim + c.ins_dim]
-        return {"rgb": out[:, :3], "alpha": alpha.permute(0, 3, 1, 2), "depth": depth.permute(0, 3, 1, 2),
+        alpha = alpha.permute(0, 3, 1, 2)
+        rgb = out[:, :3] if background is None else out[:, :3] + background.view(1, 3, 1, 1) * (1 - alpha)
+        return {"rgb": rgb, "alpha": alpha, "depth": depth.permute(0, 3, 1, 2),
                 "sem_logits": self.heads.classifier(out[:, i[0] : i[1]]), "f_ins": out[:, i[1] : i[2]],
                 "f_reg": out[:, i[2] :]}
+
+
+def context_background(ctx_img: Tensor) -> Tensor:
+    """[3]: the mean colour of the context views [V, 3, H, W], the background the renders composite over
+    (measured: with black, uncovered target pixels put the students' PSNR below a flat mean-colour image)."""
+    return ctx_img.mean(dim=(0, 2, 3))
