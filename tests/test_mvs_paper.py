@@ -297,6 +297,6 @@ def test_cut_table_shows_each_cut_relative_to_the_plane_sweep():
     lines = R.cut_table(metrics, ["plane_sweep", "mvsnet"], {"mvsnet": 100})
     text = "\n".join(lines)
     assert "Comp. @20mm cut" in text and text.index("@20mm") < text.index("@100mm")   # cuts in numeric order
-    assert "| mvsnet | 100 | 4.90 | 3.96 (-1%) | 9.00 | 6.00 (-40%) |" in text
+    assert "| mvsnet | 100 | 4.90 | 3.96 (-1.0%) | 9.00 | 6.00 (-40.0%) |" in text
     assert "| plane\\_sweep | - | 5.00 | 4.00 | 17.00 | 10.00 |" in text
     assert R.cut_table({"x": {"model": "mvsnet"}}, ["x"], {}) == []

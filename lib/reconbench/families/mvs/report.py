@@ -156,7 +156,7 @@ def cut_table(metrics: dict, runs: list[str], steps: dict) -> list[str]:
         cells = []
         for c in cuts:
             o, b = (bc.get(c) or {}).get("overall"), ((base or {}).get("by_cut") or {}).get(c, {}).get("overall")
-            rel = f" ({o / b - 1:+.0%})" if o is not None and b and math.isfinite(o) and r != "plane_sweep" else ""
+            rel = f" ({o / b - 1:+.1%})" if o is not None and b and math.isfinite(o) and r != "plane_sweep" else ""
             cells += [_f((bc.get(c) or {}).get("comp"), 1000), Markup(f"{_f(o, 1000)}{esc(rel)}")]
         rows.append([r, steps.get(r, "-"), *cells])
     head = [h for c in cuts for h in (f"Comp. @{c} cut", f"Overall @{c} cut (vs plane sweep)")]
