@@ -78,18 +78,26 @@ def pixel_footprint(views: dict[str, np.ndarray], depth: np.ndarray) -> float:
 # ----------------------------------------------------------------------------- scoring
 
 def score_cloud(points: np.ndarray, gt: np.ndarray, spacing: float, cut: float, tau: float,
-                thinning: str = "radius") -> dict[str, float]:
+                thinning: str = "radius", extra_cuts: tuple[float, ...] = ()) -> dict:
     """DTU acc / comp / overall and F-score of a fused cloud, on the clouds `metrics.points.prepare_clouds`
-    gives (default: the fused cloud radius-thinned, GT as is); NaN (and a warning) if it is empty."""
+    gives (default: the fused cloud radius-thinned, GT as is); NaN (and a warning) if it is empty. With
+    `extra_cuts`, also `by_cut` = {cut_key(c): {acc, comp, overall}} on the same thinned clouds."""
+    nan = float("nan")
     if len(points) == 0:
         log.warning("empty fused cloud: point metrics are missing (reported as null)")
-        return {"acc": float("nan"), "comp": float("nan"), "overall": float("nan"), "fscore": 0.0,
-                "precision": 0.0, "recall": 0.0, "points": 0}
+        out = {"acc": nan, "comp": nan, "overall": nan, "fscore": 0.0, "precision": 0.0, "recall": 0.0, "points": 0}
+        if extra_cuts:
+            out["by_cut"] = {cut_key(c): {"acc": nan, "comp": nan, "overall": nan} for c in extra_cuts}
+        return out
     pred, gt = pm.prepare_clouds(points, gt, spacing, thinning)
     acc, comp, overall = pm.accuracy_completeness(pred, gt, outlier_cut=cut)
     p, r, f = pm.fscore(pred, gt, tau)
-    return {"acc": acc, "comp": comp, "overall": overall, "fscore": f, "precision": p, "recall": r,
-            "points": int(len(points))}
+    out = {"acc": acc, "comp": comp, "overall": overall, "fscore": f, "precision": p, "recall": r,
+           "points": int(len(points))}
+    if extra_cuts:
+        out["by_cut"] = {cut_key(c): dict(zip(("acc", "comp", "overall"), pm.accuracy_completeness(pred, gt, outlier_cut=c)))
+                         for c in extra_cuts}
+    return out
 
 
 def depth_rows(run: str, split: str, arrays: MVSBatchArrays, depth: np.ndarray, conf: np.ndarray,
@@ -256,10 +264,7 @@ def evaluate_all(cfg: MVSConfig, ctx, progress: bool = True, bench: bool = True)
                 save_png(fig_dir / f"fused_{run_name}_{scene}.png", render_cloud(cloud, views, ec.render_scale))
                 if kind == "synthetic":
                     s = score_cloud(cloud.points, gt_points[scene], ec.spacing, ec.outlier_cut, ec.fscore_tau,
-                                    ec.thinning)
-                    s["by_cut"] = {cut_key(c): score_cloud(cloud.points, gt_points[scene], ec.spacing, c,
-                                                           ec.fscore_tau, ec.thinning)
-                                   for c in ec.cut_sensitivity}
+                                    ec.thinning, tuple(ec.cut_sensitivity))
                 else:
                     fp = pixel_footprint(views, depth[idx])
                     s = score_cloud(cloud.points, gt_points.get(scene, np.zeros((0, 3))), ec.real_spacing_px * fp,
@@ -272,12 +277,10 @@ def evaluate_all(cfg: MVSConfig, ctx, progress: bool = True, bench: bool = True)
                 res["scenes"][scene] = s
         test_scenes = loaded["test"].scenes()
         for k in ("acc", "comp", "overall", "fscore", "precision", "recall"):
-            vals = [res["scenes"][sc][k] for sc in test_scenes if np.isfinite(res["scenes"][sc].get(k, np.nan))]
-            res[k] = float(np.mean(vals)) if vals else float("nan")
-        res["by_cut"] = {}
-        for c in ec.cut_sensitivity:
-            per = [res["scenes"][sc]["by_cut"][cut_key(c)] for sc in test_scenes if "by_cut" in res["scenes"][sc]]
-            res["by_cut"][cut_key(c)] = {k: _finite_mean([p[k] for p in per]) for k in ("acc", "comp", "overall", "fscore")}
+            res[k] = _finite_mean([res["scenes"][sc].get(k, np.nan) for sc in test_scenes])
+        per = [res["scenes"][sc]["by_cut"] for sc in test_scenes if "by_cut" in res["scenes"][sc]]
+        res["by_cut"] = {cut_key(c): {k: _finite_mean([p[cut_key(c)][k] for p in per]) for k in ("acc", "comp", "overall")}
+                         for c in ec.cut_sensitivity}
         test_rows = [r for r in per_view if r["run"] == run_name and r["split"] == "test"]
         agg = dm.mean_over_images([_numeric(r) for r in test_rows])
         for k in ("abs_rel", "mae", "coverage", *[f"within_{t * 1000:g}mm" for t in ec.depth_thresholds]):
