@@ -351,7 +351,8 @@ mvs:
 mono_depth:
   # procedural indoor rooms, rendered by dataset@mono_depth (RoomConfig, lib/reconbench/synthetic/room.py)
   # 64 rooms (8 test): with 8 (5 training rooms) the depth models barely beat the constant baseline
-  rooms: {n_scenes: 64, views: 6, width: 128, height: 96, fov_deg: 58.0, room_size: [3.0, 7.0], room_height: [2.4, 3.1],
+  rooms: {n_scenes: 64, views: 6, width: 128, height: 96, fov_deg: 58.0, room_size: [3.0, 7.0], room_height: [2.2, 3.1],
+    pitch_deg: [-10.0, 25.0],
     furniture: [3, 8], lights: [1, 3], supersample: 2, seed: 0}
   data: {height: 48, width: 64, room_test: 8, room_val: 1, tabletop_kind: synthetic_tabletop, tabletop_test: 2,
     tabletop_val: 1, train_kinds: [synthetic_ring], real_kind: rgbd, min_valid_share: 0.05, max_depth: 10.0,

@@ -42,6 +42,9 @@ class RoomConfig:
     fov_deg: float = 58.0                 # horizontal field of view (Kinect: ~58 degrees)
     room_size: tuple[float, float] = (3.0, 7.0)      # floor edge range (m)
     room_height: tuple[float, float] = (2.4, 3.1)
+    # camera pitch below the horizon (deg; negative looks up). Real indoor frames (NYU) often show the
+    # ceiling in their top rows; with pitches of 5-25 deg down the ceiling is almost never in view
+    pitch_deg: tuple[float, float] = (5.0, 25.0)
     furniture: tuple[int, int] = (3, 8)   # min, max furniture pieces
     lights: tuple[int, int] = (1, 3)      # min, max point lights
     supersample: int = 2                  # colour rays per pixel side (anti-aliasing)
@@ -58,6 +61,8 @@ class RoomConfig:
             lo, hi = getattr(self, key)
             if not 0 < lo <= hi:
                 raise ValueError(f"{key} must be (min, max) with 0 < min <= max, got {getattr(self, key)}")
+        if not -60.0 < self.pitch_deg[0] <= self.pitch_deg[1] < 60.0:
+            raise ValueError(f"pitch_deg must be (min, max) with -60 < min <= max < 60, got {self.pitch_deg}")
         if self.room_size[0] < 2.0:
             raise ValueError(f"room_size must start at >= 2 m (cameras need free floor), got {self.room_size}")
         if self.supersample < 1:
@@ -157,7 +162,7 @@ def build_room(cfg: RoomConfig, rng: np.random.Generator) -> dict:
 
 def room_cameras(cfg: RoomConfig, size: tuple[float, float, float], footprints: list, rng: np.random.Generator
                  ) -> list[Camera]:
-    """`cfg.views` cameras at eye height in free floor space, looking across the room slightly down."""
+    """`cfg.views` cameras at eye height in free floor space, looking across the room (pitch `cfg.pitch_deg`)."""
     lx, ly, lz = size
     fx = cfg.width / 2 / np.tan(np.radians(cfg.fov_deg) / 2)
     cams: list[Camera] = []
@@ -167,13 +172,13 @@ def room_cameras(cfg: RoomConfig, size: tuple[float, float, float], footprints: 
             if all(np.hypot(*(eye_xy - (px, py))) > pr + 0.35 for px, py, pr in footprints):
                 break
         eye = np.array([*eye_xy, rng.uniform(1.1, min(1.8, lz - 0.3))])
-        # look towards a point on the far side of the room, a bit below eye height
+        # look towards a point on the far side of the room, pitched by `pitch_deg` (mostly down)
         centre = np.array([lx / 2, ly / 2])
         away = centre - eye_xy if np.linalg.norm(centre - eye_xy) > 0.3 else rng.normal(size=2)
         ang = np.arctan2(away[1], away[0]) + rng.uniform(-0.6, 0.6)
         dist = rng.uniform(2.0, 4.0)
         target = np.array([eye[0] + dist * np.cos(ang), eye[1] + dist * np.sin(ang),
-                           eye[2] - dist * np.tan(np.radians(rng.uniform(5, 25)))])
+                           eye[2] - dist * np.tan(np.radians(rng.uniform(*cfg.pitch_deg)))])
         R, t = look_at(eye, target)
         cams.append(Camera(i, cfg.width, cfg.height, fx, fx, (cfg.width - 1) / 2, (cfg.height - 1) / 2, R, t,
                            image=f"images/{i:04d}.png", source="gt"))
