@@ -1,8 +1,11 @@
 # The pipeline graph: the only place stages are wired. Every stage is `scripts/python stages/<name>.py`
 # (scripts/python finds the venv's python: activated venv, the repo's .venv, or PATH; so plain
 # `dvc repro` in an activated venv and `.venv/bin/dvc repro` both work).
-# Each stage depends on its own params section in the active profile AND in every profile, so a
-# change to any profile's section re-runs only that stage (DVC cannot follow the `profile:` switch).
+# Each stage depends on its own params section and on that section's overrides in the active profile's
+# file (`profiles/${profile}.yaml`: dvc.yaml interpolates params.yaml's `profile:`), so an edit of a section
+# re-runs only its stages, an edit of an inactive profile re-runs nothing, and a profile switch re-runs all
+# (the profile file's name changes). One file per profile keeps the no-op `dvc repro` fast: DVC parses each
+# params file once per stage.
 # Deps are the files each stage imports or reads, no more (tests/test_stage_deps.py and the end-to-end test
 # check imports against them), so an edit re-runs only the stages it can change. A family's stages use the
 # same role files in every family (config, registry, data, dataset, models, losses, train, evaluate, report)
@@ -60,12 +63,10 @@ stages:
       - lib/reconbench/scene.py
       - lib/reconbench/geometry.py
     params:
-      - profile
       - seed
       - ingest
-      - profiles.default.ingest
-      - profiles.tiny.ingest
-      - profiles.large.ingest
+      - profiles/${profile}.yaml:
+          - ingest
     outs:
       - data/scenes:
           persist: true
@@ -89,11 +90,9 @@ stages:
       - lib/reconbench/metrics/poses.py
       - data/scenes/.contents.json             # stands for the whole folder (ingest/cache.py CONTENTS)
     params:
-      - profile
       - poses
-      - profiles.default.poses
-      - profiles.tiny.poses
-      - profiles.large.poses
+      - profiles/${profile}.yaml:
+          - poses
     outs:
       - data/poses:
           persist: true
@@ -134,12 +133,10 @@ stages:
         - data/scenes/.contents.json
         - data/poses
       params:
-        - profile
         - seed
         - ${key}
-        - profiles.default.${key}
-        - profiles.tiny.${key}
-        - profiles.large.${key}
+        - profiles/${profile}.yaml:
+            - ${key}
       outs:
         - data/datasets/${key}:
             persist: true
@@ -181,12 +178,10 @@ stages:
         - lib/reconbench/synthetic/tabletop.py
         - data/datasets/${key}
       params:
-        - profile
         - seed
         - ${key}
-        - profiles.default.${key}
-        - profiles.tiny.${key}
-        - profiles.large.${key}
+        - profiles/${profile}.yaml:
+            - ${key}
       outs:
         - data/models/${key}:
             persist: true
@@ -234,12 +229,10 @@ stages:
         - data/models/${key}
         - data/scenes/.contents.json
       params:
-        - profile
         - seed
         - ${key}
-        - profiles.default.${key}
-        - profiles.tiny.${key}
-        - profiles.large.${key}
+        - profiles/${profile}.yaml:
+            - ${key}
       outs:
         - data/eval/${key}:
             persist: true
@@ -288,13 +281,13 @@ stages:
       - reports/metrics/splat.json
       - benchmarks/results/render.json           # rasterizer figures (benchmarks/bench_render.py)
     params:
-      - profile
       - seed
       - families
       - mvs
       - volumetric
       - mono_depth
       - splat
+      - profiles/${profile}.yaml:
     outs:
       - reports/index.html
       - reports/report.md

@@ -1,8 +1,8 @@
 # reconbench parameters. Base values below are the `default` profile (CPU-sized: the whole pipeline in
-# about 45 minutes on 2 cores). `profiles.<name>` holds overrides merged recursively into the base
-# sections (lists replace whole lists); switch with `reconbench run --profile tiny|default|large`
+# about 45 minutes on 2 cores). `profiles/<name>.yaml` holds a profile's overrides, merged recursively into
+# the base sections (lists replace whole lists); switch with `reconbench run --profile tiny|default|large`
 # (rewrites the `profile:` line). Every profile lists every section (possibly `{}`) because each DVC
-# stage tracks `profiles.<name>.<its section>`.
+# stage tracks `profiles/${profile}.yaml: <its section>`.
 profile: default
 seed: 0                   # feeds every generator: the same params give the same bytes
 # model families run by dataset@/train@/evaluate@ (registry: lib/reconbench/families/__init__.py)
@@ -403,6 +403,28 @@ mono_depth:
       loss: si_log
       train: {steps: 1000, batch_size: 8, lr: 0.002, lr_schedule: cosine, checkpoint_every: 250, val_every: 250, log_every: 10, seed: 0, threads: 1}
       options: {coarse_channels: [16, 32, 32], coarse_fc: 48, fine_channels: 32}
+    # the same two depth models at training seeds 1 and 2: one real NYU frame swings AbsRel by more than the
+    # models differ, so the report's depth verdicts use the mean over the three seeds
+    grid_lstm_depth_seed1:
+      model: grid_lstm_depth
+      loss: si_log
+      train: {steps: 1000, batch_size: 8, lr: 0.002, lr_schedule: cosine, checkpoint_every: 250, val_every: 250, log_every: 10, seed: 1, threads: 1}
+      options: {grid: {hidden: 32, layers: 4, directions: 4, multidir: sequential, priority: false, cell_output: paper}, patch: 4, refine_channels: 8}
+    eigen_seed1:
+      model: eigen
+      loss: si_log
+      train: {steps: 1000, batch_size: 8, lr: 0.002, lr_schedule: cosine, checkpoint_every: 250, val_every: 250, log_every: 10, seed: 1, threads: 1}
+      options: {coarse_channels: [16, 32, 32], coarse_fc: 48, fine_channels: 32}
+    grid_lstm_depth_seed2:
+      model: grid_lstm_depth
+      loss: si_log
+      train: {steps: 1000, batch_size: 8, lr: 0.002, lr_schedule: cosine, checkpoint_every: 250, val_every: 250, log_every: 10, seed: 2, threads: 1}
+      options: {grid: {hidden: 32, layers: 4, directions: 4, multidir: sequential, priority: false, cell_output: paper}, patch: 4, refine_channels: 8}
+    eigen_seed2:
+      model: eigen
+      loss: si_log
+      train: {steps: 1000, batch_size: 8, lr: 0.002, lr_schedule: cosine, checkpoint_every: 250, val_every: 250, log_every: 10, seed: 2, threads: 1}
+      options: {coarse_channels: [16, 32, 32], coarse_fc: 48, fine_channels: 32}
   eval: {min_depth: 0.05, max_depth: 10.0, bench_batch: 16, bench_runs: 3, bench_threads: 1, figure_views: 3}
 splat:
   # feed-forward Gaussian splatting (seed 004) on the tabletop scenes of the ingest source `tabletop`
@@ -451,369 +473,3 @@ flow:
   pool_deployment: reconbench-pool   # the pool pipeline deployment's name
   pipeline_queue: default            # work queue of the pipeline and of the chains not listed below
   queues: {}                         # family -> work queue, e.g. {mvs: gpu}: workers started with --queue gpu
-
-profiles:
-  default:
-    ingest: {}
-    poses: {}
-    volumetric: {}
-    mvs: {}
-    mono_depth: {}
-    splat: {}
-  tiny:
-    ingest:
-      max_image_size: 640
-      sources:
-        - {name: ring, kind: synthetic_ring, options: {n_views: 24, width: 320, height: 240}}  # 15 deg steps: SIFT needs them
-        - {name: tabletop, kind: synthetic_tabletop, options: &tiny_tabletop {n_scenes: 3, views: 8, width: 64,
-           height: 48, supersample: 1}}
-        - {name: trees, kind: synthetic_trees, options: {trees: &tiny_trees {n_trees: 6, flushes: [3, 4]},
-           render: &tiny_render {n_views: 8, view_step_deg: 45.0, image_size: 64}}}
-        - {name: trees_real, kind: pointcloud, path: ../shared/data/tree_pointclouds_real, optional: true,
-           options: {provenance: "AdTree laser scans (Du et al., Remote Sensing 2019)"}}
-    poses:
-      sift: {max_image_size: 640, max_num_features: 2048}
-    volumetric:
-      trees: *tiny_trees
-      render: *tiny_render
-      data: {grid: 16, views_per_tree: 2, depth_size: 80, image_size: 32, n_points: 128, shard_size: 64,
-             scan: {points: [2000, 6000], angular_step_deg: 0.2}}
-      models:
-        m3d_s_wbce:
-          options:
-            widths: [16, 16]
-            convs_per_level: 1
-          train: {steps: 2, batch_size: 2, checkpoint_every: 2, val_every: 2, log_every: 1}
-        m3d_s_scan_wbce:
-          options:
-            widths: [16, 16]
-            convs_per_level: 1
-          train: {steps: 2, batch_size: 2, checkpoint_every: 2, val_every: 2, log_every: 1}
-        m3d_s_bce:
-          options:
-            widths: [16, 16]
-            convs_per_level: 1
-          train: {steps: 2, batch_size: 2, checkpoint_every: 2, val_every: 2, log_every: 1}
-        m3d_s_f1:
-          options:
-            widths: [16, 16]
-            convs_per_level: 1
-          train: {steps: 2, batch_size: 2, checkpoint_every: 2, val_every: 2, log_every: 1}
-        m3d_s_hybrid:
-          options:
-            widths: [16, 16]
-            convs_per_level: 1
-          train: {steps: 2, batch_size: 2, checkpoint_every: 2, val_every: 2, log_every: 1}
-        m3d_ns_wbce:
-          options:
-            widths: [16, 16]
-            convs_per_level: 1
-          train: {steps: 2, batch_size: 2, checkpoint_every: 2, val_every: 2, log_every: 1}
-        m3d_d_wbce:
-          options:
-            widths: [16, 16]
-            convs_per_level: 1
-          train: {steps: 2, batch_size: 2, checkpoint_every: 2, val_every: 2, log_every: 1}
-        m2d_voxel_leafy:
-          options:
-            base_width: 16
-            latent: 64
-            hidden: [64]
-          train: {steps: 2, batch_size: 2, checkpoint_every: 2, val_every: 2, log_every: 1}
-        m2d_voxel_leafy_bce:
-          options:
-            base_width: 16
-            latent: 64
-            hidden: [64]
-          train: {steps: 2, batch_size: 2, checkpoint_every: 2, val_every: 2, log_every: 1}
-        m2d_voxel_leafless:
-          options:
-            base_width: 16
-            latent: 64
-            hidden: [64]
-          train: {steps: 2, batch_size: 2, checkpoint_every: 2, val_every: 2, log_every: 1}
-        m2d_points:
-          options:
-            base_width: 16
-            latent: 64
-            hidden: [64]
-          train: {steps: 2, batch_size: 2, checkpoint_every: 2, val_every: 2, log_every: 1}
-        m2d_points_emd:
-          options:
-            base_width: 16
-            latent: 64
-            hidden: [64]
-          train: {steps: 2, batch_size: 2, checkpoint_every: 2, val_every: 2, log_every: 1}
-        m2d_points_dcd:
-          options:
-            base_width: 16
-            latent: 64
-            hidden: [64]
-          train: {steps: 2, batch_size: 2, checkpoint_every: 2, val_every: 2, log_every: 1}
-        m2d_mesh:
-          options:
-            base_width: 16
-            latent: 64
-            hidden: [64]
-            n_vertices_subdiv: 1
-          train: {steps: 2, batch_size: 2, checkpoint_every: 2, val_every: 2, log_every: 1}
-      eval:
-        sweep: [0.1, 0.9, 0.1]
-        emd_points: 64
-        n_figure_trees: 2
-        batch_size: 4
-    mvs:
-      tabletop: *tiny_tabletop
-      data:
-        height: 48
-        width: 64
-        size_multiple: 16
-        real_scenes: []
-        stereo_width: 64
-        neighbors: 4
-        test_scenes: 1      # 3 tiny tabletops: 1 train, 1 val, 1 test
-      eval: {gt_points: 50000, figure_views: 1, bench_runs: 1, bench_height: 48, bench_width: 64, batch_size: 2}
-      models:
-        plane_sweep:
-          options: {num_depth: 16}
-        mvsnet:
-          train: {steps: 4, batch_size: 1, checkpoint_every: 2, val_every: 4, log_every: 1}
-          options: {num_depth: 16, feat_base: 4, feat_out: 8, reg_base: 4, refine_channels: 8}
-        rmvsnet:
-          train: {steps: 4, batch_size: 1, checkpoint_every: 2, val_every: 4, log_every: 1}
-          options:
-            num_depth: 16
-            feat_base: 4
-            feat_out: 8
-            gru_channels: [8, 4, 2]
-            refine_channels: 8
-        rmvsnet_paper:
-          train: {steps: 4, batch_size: 1, checkpoint_every: 2, val_every: 4, log_every: 1}
-          options: {num_depth: 16, feat_base: 4, feat_out: 8, gru_channels: [8, 4, 2], variational_iters: 3}
-        casmvsnet:
-          train: {steps: 4, batch_size: 1, checkpoint_every: 2, val_every: 4, log_every: 1}
-          options:
-            num_depth: 16
-            hypotheses: [8, 4, 4]
-            interval_ratios: [2.0, 1.0, 0.5]
-            feat_base: 4
-            reg_base: 4
-    mono_depth:
-      rooms: {n_scenes: 3, views: 2, width: 32, height: 24, supersample: 1}
-      data: {height: 24, width: 32, room_test: 1, room_val: 1, tabletop_test: 1, tabletop_val: 1}
-      eval: {bench_batch: 2, bench_runs: 1, figure_views: 1}
-      models:
-        grid_lstm_digits: {train: {steps: 3, batch_size: 4, checkpoint_every: 2, val_every: 3, log_every: 1}, options: {grid: {hidden: 4, layers: 2, directions: 2}, width: 16}}
-        grid_lstm_digits_priority: {train: {steps: 3, batch_size: 4, checkpoint_every: 2, val_every: 3, log_every: 1}, options: {grid: {hidden: 4, layers: 2, directions: 2, priority: true}, width: 16}}
-        grid_lstm_digits_parallel: {train: {steps: 3, batch_size: 4, checkpoint_every: 2, val_every: 3, log_every: 1}, options: {grid: {hidden: 4, layers: 1, directions: 2}, width: 16}}
-        grid_lstm_digits_dir1: {train: {steps: 3, batch_size: 4, checkpoint_every: 2, val_every: 3, log_every: 1}, options: {grid: {hidden: 4, layers: 2, directions: 1}, width: 16}}
-        grid_lstm_digits_dir2: {train: {steps: 3, batch_size: 4, checkpoint_every: 2, val_every: 3, log_every: 1}, options: {grid: {hidden: 4, layers: 2, directions: 2}, width: 16}}
-        lenet: {train: {steps: 3, batch_size: 4, checkpoint_every: 2, val_every: 3, log_every: 1}, options: {channels: [4, 4], width: 8}}
-        grid_lstm_addition: {train: {steps: 3, batch_size: 4, checkpoint_every: 2, val_every: 3, log_every: 1}, options: {hidden: 8}}
-        stacked_lstm: {train: {steps: 3, batch_size: 4, checkpoint_every: 2, val_every: 3, log_every: 1}, options: {hidden: 8}}
-        grid_lstm_depth: {train: {steps: 3, batch_size: 4, checkpoint_every: 2, val_every: 3, log_every: 1}, options: {grid: {hidden: 4, layers: 2, directions: 2}, refine_channels: 2}}
-        eigen: {train: {steps: 3, batch_size: 4, checkpoint_every: 2, val_every: 3, log_every: 1}, options: {coarse_channels: [4, 4, 4], coarse_fc: 8, fine_channels: 4}}
-    splat:
-      data: {image_size: 32, val_scenes: 1, test_scenes: 1, real_scenes: []}
-      models:
-        teacher:
-          train: {steps: 6, batch_size: 4, checkpoint_every: 3, val_every: 6, log_every: 2}
-          options: {dim: 32, depth: 4, heads: 2, decoder_width: 8}
-        teacher_branch: &tiny_splat
-          train: {steps: 3, checkpoint_every: 2, val_every: 3, log_every: 1}
-          options: {decoder_width: 8, sem_dim: 4, ins_dim: 4, reg_dim: 8, rank: 2, window: 2, intra_layers: 1}
-        frozen: *tiny_splat
-        full: *tiny_splat
-        lora: *tiny_splat
-        per_scene_opt:
-          options: {steps: 3}
-      eval: {views: [2, 4, 8], targets: 2, episodes: 1, probe_steps: 5}
-  large:
-    ingest:
-      max_image_size: 3072      # Strecha at full resolution
-      sources:
-        - {name: ring, kind: synthetic_ring, options: {n_views: 48, width: 1280, height: 960}}
-        - {name: fountain_p11, kind: strecha, path: ../shared/data/strecha_fountain-P11, optional: true}
-        - {name: herzjesu_p8, kind: strecha, path: ../shared/data/strecha_Herz-Jesus-P8, optional: true}
-        - {name: temple_sparse_ring, kind: middlebury_mvs, path: ../shared/data/middlebury_mvs/templeSparseRing, optional: true}
-        - {name: cones, kind: middlebury_stereo, path: ../shared/data/middlebury_stereo/cones, optional: true}
-        - {name: rgbd_real, kind: rgbd, path: ../shared/data/rgbd_real, optional: true}
-        - {name: sacre_coeur, kind: images, path: ../shared/data/sacre_coeur_unposed/mapping, optional: true,
-           options: {provenance: "Image Matching Challenge 2021 / YFCC100M, via hloc"}}
-        - {name: trees_real, kind: pointcloud, path: ../shared/data/tree_pointclouds_real, optional: true,
-           options: {provenance: "AdTree laser scans (Du et al., Remote Sensing 2019)"}}
-        - {name: tabletop, kind: synthetic_tabletop, options: &large_tabletop {n_scenes: 40, views: 49, width: 640,
-           height: 512, supersample: 2}}
-        - {name: trees, kind: synthetic_trees, options: {trees: &large_trees {n_trees: 1000},
-           render: &large_render {image_size: 256}}}
-    poses:
-      exhaustive_max_images: 150
-      sequential_overlap: 20
-      sift: {max_image_size: 3200, max_num_features: 16384}
-    volumetric:
-      trees: *large_trees
-      render: *large_render
-      data: {grid: 64, views_per_tree: 8, depth_size: 320, image_size: 128, shard_size: 128}
-      models:
-        m3d_s_wbce:
-          options:
-            widths: [64, 128, 256]
-          train: {steps: 10000, batch_size: 16, lr: 5.0e-05, weight_decay: 1.0e-05, checkpoint_every: 1000, val_every: 100,
-            log_every: 50}
-        m3d_s_scan_wbce:
-          options:
-            widths: [64, 128, 256]
-          train: {steps: 10000, batch_size: 16, lr: 5.0e-05, weight_decay: 1.0e-05, checkpoint_every: 1000, val_every: 100,
-            log_every: 50}
-        m3d_s_bce:
-          options:
-            widths: [64, 128, 256]
-          train: {steps: 10000, batch_size: 16, lr: 5.0e-05, weight_decay: 1.0e-05, checkpoint_every: 1000, val_every: 100,
-            log_every: 50}
-        m3d_s_f1:
-          options:
-            widths: [64, 128, 256]
-          train: {steps: 10000, batch_size: 16, lr: 5.0e-05, weight_decay: 1.0e-05, checkpoint_every: 1000, val_every: 100,
-            log_every: 50}
-        m3d_s_hybrid:
-          options:
-            widths: [64, 128, 256]
-          train: {steps: 10000, batch_size: 16, lr: 5.0e-05, weight_decay: 1.0e-05, checkpoint_every: 1000, val_every: 100,
-            log_every: 50}
-        m3d_ns_wbce:
-          options:
-            widths: [64, 128, 256]
-          train: {steps: 10000, batch_size: 16, lr: 5.0e-05, weight_decay: 1.0e-05, checkpoint_every: 1000, val_every: 100,
-            log_every: 50}
-        m3d_d_wbce:
-          options:
-            widths: [64, 128, 256]
-          train: {steps: 10000, batch_size: 16, lr: 5.0e-05, weight_decay: 1.0e-05, checkpoint_every: 1000, val_every: 100,
-            log_every: 50}
-        m2d_voxel_leafy:
-          options:
-            base_width: 64
-            latent: 512
-            hidden: [1024, 2048, 4096, 4096, 8096]
-          train: {steps: 10000, batch_size: 16, lr: 5.0e-05, weight_decay: 1.0e-05, checkpoint_every: 1000, val_every: 100,
-            log_every: 50}
-        m2d_voxel_leafy_bce:
-          options:
-            base_width: 64
-            latent: 512
-            hidden: [1024, 2048, 4096, 4096, 8096]
-          train: {steps: 10000, batch_size: 16, lr: 5.0e-05, weight_decay: 1.0e-05, checkpoint_every: 1000, val_every: 100,
-            log_every: 50}
-        m2d_voxel_leafless:
-          options:
-            base_width: 64
-            latent: 512
-            hidden: [1024, 2048, 4096, 4096, 8096]
-          train: {steps: 10000, batch_size: 16, lr: 5.0e-05, weight_decay: 1.0e-05, checkpoint_every: 1000, val_every: 100,
-            log_every: 50}
-        m2d_points:
-          options:
-            base_width: 64
-            latent: 512
-            hidden: [1024, 2048, 4096, 4096, 8096]
-          train: {steps: 10000, batch_size: 16, lr: 5.0e-05, weight_decay: 1.0e-05, checkpoint_every: 1000, val_every: 100,
-            log_every: 50}
-        m2d_points_emd:
-          options:
-            base_width: 64
-            latent: 512
-            hidden: [1024, 2048, 4096, 4096, 8096]
-          train: {steps: 10000, batch_size: 16, lr: 5.0e-05, weight_decay: 1.0e-05, checkpoint_every: 1000, val_every: 100,
-            log_every: 50}
-        m2d_points_dcd:
-          options:
-            base_width: 64
-            latent: 512
-            hidden: [1024, 2048, 4096, 4096, 8096]
-          train: {steps: 10000, batch_size: 16, lr: 5.0e-05, weight_decay: 1.0e-05, checkpoint_every: 1000, val_every: 100,
-            log_every: 50}
-        m2d_mesh:
-          options:
-            base_width: 64
-            latent: 512
-            hidden: [1024, 2048, 4096, 8192]
-            n_vertices_subdiv: 3
-          train: {steps: 10000, batch_size: 16, lr: 5.0e-05, weight_decay: 1.0e-05, checkpoint_every: 1000, val_every: 100,
-            log_every: 50}
-      eval: {batch_size: 8}
-    mvs:
-      tabletop: *large_tabletop
-      data:
-        n_src: 4
-        height: 512
-        width: 640
-        real_long_side: 1024
-        stereo_width: 448
-        neighbors: 10
-        max_triangulated: 100000
-        view_selection: {sparse_points: 20000}
-      fusion: {min_consistent: 3, neighbors: 10}
-      eval: {spacing: 0.0005, outlier_cut: 0.02, fscore_tau: 0.002, gt_points: 5000000, figure_views: 6, bench_height: 512,
-        bench_width: 640, bench_threads: 0, batch_size: 1}
-      models:
-        plane_sweep:
-          options: {num_depth: 192, window: 7}
-        mvsnet:
-          device: auto      # CUDA when torch sees one (the large profile is for a GPU box)
-          train: {steps: 20000, batch_size: 4, checkpoint_every: 1000, val_every: 1000, log_every: 50, threads: 0}
-          options: {num_depth: 192, feat_base: 8, feat_out: 32, reg_base: 8, refine_channels: 32}
-        rmvsnet:
-          device: auto      # CUDA when torch sees one (the large profile is for a GPU box)
-          train: {steps: 20000, batch_size: 4, checkpoint_every: 1000, val_every: 1000, log_every: 50, threads: 0}
-          options:
-            num_depth: 192
-            feat_base: 8
-            feat_out: 32
-            gru_channels: [16, 4, 2]
-            refine_channels: 32
-        rmvsnet_paper:
-          device: auto      # CUDA when torch sees one (the large profile is for a GPU box)
-          train: {steps: 20000, batch_size: 4, checkpoint_every: 1000, val_every: 1000, log_every: 50, threads: 0}
-          options: {num_depth: 192, feat_base: 8, feat_out: 32, gru_channels: [16, 4, 2]}
-        casmvsnet:
-          device: auto      # CUDA when torch sees one (the large profile is for a GPU box)
-          train: {steps: 20000, batch_size: 4, checkpoint_every: 1000, val_every: 1000, log_every: 50, threads: 0}
-          options:
-            num_depth: 192
-            hypotheses: [48, 32, 8]
-            interval_ratios: [4.0, 2.0, 1.0]
-            feat_base: 8
-            reg_base: 8
-    mono_depth:
-      rooms: {n_scenes: 60, views: 20, width: 256, height: 192}
-      data: {height: 96, width: 128, room_test: 6, room_val: 4}
-      eval: {bench_batch: 64, bench_threads: 0}
-      models:
-        grid_lstm_digits: {device: auto, train: {steps: 20000, batch_size: 128, checkpoint_every: 1000, val_every: 1000, log_every: 50}, options: {grid: {hidden: 100, layers: 4, directions: 4}, patch: 2, width: 4096}}
-        grid_lstm_digits_priority: {device: auto, train: {steps: 20000, batch_size: 128, checkpoint_every: 1000, val_every: 1000, log_every: 50}, options: {grid: {hidden: 100, priority: true}, patch: 2, width: 4096}}
-        grid_lstm_digits_parallel: {device: auto, train: {steps: 20000, batch_size: 128, checkpoint_every: 1000, val_every: 1000, log_every: 50}, options: {grid: {hidden: 100, layers: 1}, patch: 2, width: 4096}}
-        grid_lstm_digits_dir1: {device: auto, train: {steps: 20000, batch_size: 128, checkpoint_every: 1000, val_every: 1000, log_every: 50}, options: {grid: {hidden: 100, directions: 1}, patch: 2, width: 4096}}
-        grid_lstm_digits_dir2: {device: auto, train: {steps: 20000, batch_size: 128, checkpoint_every: 1000, val_every: 1000, log_every: 50}, options: {grid: {hidden: 100, directions: 2}, patch: 2, width: 4096}}
-        lenet: {device: auto, train: {steps: 20000, batch_size: 128, checkpoint_every: 1000, val_every: 1000, log_every: 50}}
-        grid_lstm_addition: {device: auto, train: {steps: 100000, batch_size: 15, checkpoint_every: 1000, val_every: 1000, log_every: 50}, options: {hidden: 128, layers: 4}}
-        stacked_lstm: {device: auto, train: {steps: 100000, batch_size: 15, checkpoint_every: 1000, val_every: 1000, log_every: 50}, options: {hidden: 128, layers: 2}}
-        grid_lstm_depth: {device: auto, train: {steps: 20000, batch_size: 32, checkpoint_every: 1000, val_every: 1000, log_every: 50}, options: {grid: {hidden: 64}, patch: 4, refine_channels: 16}}
-        eigen: {device: auto, train: {steps: 20000, batch_size: 32, checkpoint_every: 1000, val_every: 1000, log_every: 50}, options: {coarse_channels: [32, 64, 64], coarse_fc: 512, fine_channels: 63}}
-    splat:
-      data: {image_size: 128, test_scenes: 4}
-      models:
-        teacher:
-          device: auto
-          train: {steps: 20000, batch_size: 64, checkpoint_every: 2000, val_every: 2000, log_every: 50}
-          options: {dim: 384, depth: 12, heads: 6, decoder_width: 64}
-        teacher_branch: &large_splat
-          device: auto
-          train: {steps: 20000, checkpoint_every: 1000, val_every: 1000, log_every: 50, lr: 0.0001}
-          options: {decoder_width: 64, sem_dim: 64, ins_dim: 8, reg_dim: 64, rank: 16, window: 16, context: 8,
-            gaussian_stride: 1}
-        frozen: *large_splat
-        full: *large_splat
-        lora: *large_splat
-        per_scene_opt:
-          options: {steps: 2000, stride: 1}
-      eval: {views: [2, 8, 16], episodes: 8, probe_steps: 1000}

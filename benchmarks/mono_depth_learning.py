@@ -1,6 +1,6 @@
 """Does a mono_depth setting learn depth? Median-scaled AbsRel of the depth runs vs the constant baseline.
 
-In-process, one thread, the family's own code (dataset.build, train_all, predict_depth, frame_metrics):
+In-process, one thread, the family's own code (dataset.build, train_all, predict, frame_metrics):
 
 1. `--root R`: ingest the default profile's tabletop and ring sources and the real NYU / SUN frames
    (../shared/data/rgbd_real) into R/data/scenes (once), then build dataset@mono_depth there with
@@ -52,7 +52,7 @@ def main() -> None:
     from reconbench.families.mono_depth.config import MonoDepthConfig
     from reconbench.families.mono_depth.data import load_split
     from reconbench.families.mono_depth.evaluate import frame_metrics, mean_metrics
-    from reconbench.families.mono_depth.train import TRAINING, predict_depth
+    from reconbench.families.mono_depth.train import TRAINING, predict
     from reconbench.ingest.config import SourceConfig
     from reconbench.ingest.readers.rgbd import read_rgbd
     from reconbench.ingest.registry import get_reader
@@ -96,7 +96,7 @@ def main() -> None:
     for split in ("test", "real", "tabletop"):
         arr = load_split(ev, split)
         preds = {"constant": np.full(arr.depth.shape, median, np.float32)}
-        preds.update({n: predict_depth(m, arr.rgb) for n, m in models.items()})
+        preds.update({n: predict(m, arr.rgb) for n, m in models.items()})
         for n, p in preds.items():
             mm = mean_metrics([frame_metrics(pi, gi, cfg.eval.min_depth, cfg.eval.max_depth)
                                for pi, gi in zip(p, arr.depth)])

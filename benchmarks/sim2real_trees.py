@@ -97,8 +97,8 @@ def main() -> None:
         train_run(name, run, train, val, root / "models" / name, progress=False)
         model = load_model(root / "models" / name, run)
         v = val.for_input(run.input)
-        t_cal, _ = V.calibrate_threshold(predict(name, model, v, 16, run=run, progress=False), v.target > 0, sweep)
-        m, _, _ = E.score_voxels(predict(name, model, split, 16, run=run, progress=False), split, ts, sweep, t_cal)
+        t_cal, _ = V.calibrate_threshold(predict(model, v, batch_size=16, run=run), v.target > 0, sweep)
+        m, _, _ = E.score_voxels(predict(model, split, batch_size=16, run=run), split, ts, sweep, t_cal)
         out["runs"][name] = {"input": run.input, "threshold_calibrated": round(t_cal, 3),
                              "train_seconds": round(time.time() - t1, 1),
                              **{k: round(m[k], 4) for k in ("f1@calibrated", "f1@0.3", "f1@0.4", "f1@0.5", "f1@0.55",

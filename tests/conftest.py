@@ -62,13 +62,13 @@ def repo_env(root: Path) -> dict[str, str]:
 def shrink_tiny(root: Path, families: list[str]) -> None:
     """In the copy at `root`: run only `families`, and SfM on one thread, which makes the tiny poses
     bit-identical between runs (with all threads, two runs differ by ~1e-4 relative: issue 9 item 12)."""
-    import yaml
+    from reconbench.config import load_raw, write_raw
 
     p = root / "params.yaml"
-    raw = yaml.safe_load(p.read_text())
+    raw = load_raw(p)
     raw["families"] = list(families)
     raw["profiles"]["tiny"]["poses"]["num_threads"] = 1
-    p.write_text(yaml.safe_dump(raw, sort_keys=False))
+    write_raw(raw, p)
 
 
 TINY_TARGET = "evaluate@volumetric"  # ingest -> poses -> dataset/train/evaluate of one family: ~1 min on 2 cores

@@ -9,7 +9,7 @@ compared by the harness without editing the test. A fixture gives:
 - `run(spec)`            a tiny RunConfig of a registered model (tiny options; family fields such as
                          the volumetric loss chosen from the spec's kinds, so a new model of a known
                          kind needs no entry here)
-- `predict(model, run, data)` the family's prediction on `data.train` as one float array
+- `predict(model, run, data)` the family's `predict` (`base.family_predict`) on `data.train`, as one float array
 - `loss_ratio(spec)`     the factor the loss must fall by in `steps` (final < ratio * first)
 - `variants(spec)`       optional: option variants of a model (name -> option overrides), each trained,
                          reloaded and compared by the harness too
@@ -25,7 +25,7 @@ from typing import Any, Callable
 import numpy as np
 
 from reconbench.config import from_dict
-from reconbench.families.base import ModelSpec, RunConfig, TrainData
+from reconbench.families.base import ModelSpec, RunConfig, TrainData, family_predict
 
 
 def _no_variants(spec: ModelSpec) -> dict[str, dict]:
@@ -94,9 +94,7 @@ def _mvs_run(spec: ModelSpec) -> RunConfig:
 
 
 def _mvs_predict(model: Any, run: RunConfig, data: TrainData) -> np.ndarray:
-    from reconbench.families.mvs.models import predict
-
-    depth, conf = predict(model, data.train, batch_size=MVS_SAMPLES)
+    depth, conf = family_predict("mvs")(model, data.train, batch_size=MVS_SAMPLES)
     return np.stack([depth, conf])                       # (2, N, H, W)
 
 
@@ -145,7 +143,7 @@ def _vol_run(spec: ModelSpec) -> RunConfig:
 def _vol_predict(model: Any, run: RunConfig, data: TrainData) -> np.ndarray:
     from reconbench.families.volumetric.train import predict
 
-    return predict(run.model, model, data.train, batch_size=VOL_SAMPLES, run=run, progress=False)
+    return family_predict("volumetric")(model, data.train, batch_size=VOL_SAMPLES, run=run)
 
 
 
@@ -209,27 +207,14 @@ def _splat_run(spec: ModelSpec) -> RunConfig:
 
 
 def _splat_predict(model: Any, run: RunConfig, data: TrainData) -> np.ndarray:
-    import torch
-
     from reconbench.families.splat.data import episode_views
-    from reconbench.families.splat.train import episode, image_batch
-    from reconbench.render import RasterConfig
+    from reconbench.families.splat.train import episode
 
-    v = data.train.train
-    with torch.no_grad():
-        if run.model == "teacher2d":
-            return model(image_batch(v, np.arange(len(v.view)), "cpu")["img"])["logits"].numpy()
-        c, t = episode_views(v.viewmats, 2, 2, anchor=0)
-        b = episode(v, c, t)
-        if run.model == "per_scene":
-            from reconbench.families.splat.nets.per_scene import render
-
-            with torch.enable_grad():
-                g = model.fit(b["ctx_img"], b["ctx_depth"], b["ctx_cls"], b["ctx_vm"], b["ctx_K"], 5)
-            return render(g, b["tgt_vm"], b["tgt_K"], SPLAT_SIZE, 8)["rgb"].numpy()
-        model.eval()
-        _, g = model(b["ctx_img"], b["ctx_vm"], b["ctx_K"])
-        return model.render(g, b["tgt_vm"], b["tgt_K"], SPLAT_SIZE, SPLAT_SIZE, RasterConfig(tile_size=8))["rgb"].numpy()
+    v, predict = data.train.train, family_predict("splat")
+    if run.model == "teacher2d":
+        return predict(model, v.images, batch_size=len(v.view))
+    c, t = episode_views(v.viewmats, 2, 2, anchor=0)
+    return predict(model, [episode(v, c, t)], tile_size=8)[0]["rgb"]
 
 
 # ----------------------------------------------------------------------------- mono_depth
@@ -289,17 +274,9 @@ def _mono_run(spec: ModelSpec) -> RunConfig:
 
 
 def _mono_predict(model: Any, run: RunConfig, data: TrainData) -> np.ndarray:
-    import torch
-
-    from reconbench.families.mono_depth.train import predict_depth
-
-    model.eval()
-    with torch.no_grad():
-        if run.spec.input_kind == "digits":
-            return model(torch.from_numpy(data.train["digits"].x_train)).numpy()
-        if run.spec.input_kind == "tokens":
-            return model(torch.from_numpy(data.train["addition"].test_tokens)).numpy()
-    return predict_depth(model, data.train["depth"].rgb)
+    x = {"digits": lambda: data.train["digits"].x_train, "tokens": lambda: data.train["addition"].test_tokens,
+         "rgb": lambda: data.train["depth"].rgb}[run.spec.input_kind]()
+    return family_predict("mono_depth")(model, x)
 
 
 # ----------------------------------------------------------------------------- the registry of fixtures

@@ -226,21 +226,32 @@ def test_serve_without_a_prefect_server_exits_nonzero_with_the_command(tmp_path)
 
 
 @pytest.mark.parametrize("profile", ["default", "tiny", "large"])
-def test_the_repo_params_gain_exactly_one_line_in_every_profile(profile):
+def test_the_repo_params_gain_exactly_one_line_in_every_profile(tmp_path, profile):
+    """On the repo's own params.yaml + profiles/: the file the active profile reads its sources from (its
+    profile file when it overrides them) gains one line; every other file stays byte-identical."""
     import re
+    import shutil
 
-    from reconbench.config import DEFAULT_PARAMS, resolve
+    from reconbench.config import DEFAULT_PARAMS, load_raw, resolve
 
-    text = re.sub(r"(?m)^profile:\s*\S+", f"profile: {profile}", DEFAULT_PARAMS.read_text(), count=1)
+    params = tmp_path / "params.yaml"
+    params.write_text(re.sub(r"(?m)^profile:\s*\S+", f"profile: {profile}", DEFAULT_PARAMS.read_text(), count=1))
+    shutil.copytree(DEFAULT_PARAMS.parent / "profiles", tmp_path / "profiles")
+    files = [params, *sorted((tmp_path / "profiles").glob("*.yaml"))]
+    before = {f: f.read_text() for f in files}
+    old_sources = resolve(load_raw(params))["ingest"]["sources"]
     entry = {"name": "desk", "kind": "images", "path": "../shared/my desk: photos"}
-    new = cli.with_source(text, entry)
-    old_lines, new_lines = text.splitlines(keepends=True), new.splitlines(keepends=True)
-    assert len(new_lines) == len(old_lines) + 1
-    [at] = [i for i, line in enumerate(new_lines) if "name: desk" in line]
-    assert new_lines[:at] + new_lines[at + 1:] == old_lines
-    import yaml
-
-    assert resolve(yaml.safe_load(new))["ingest"]["sources"] == resolve(yaml.safe_load(text))["ingest"]["sources"] + [entry]
+    edited = cli.add_source(params, entry["name"], entry["kind"], entry["path"])
+    assert edited == (tmp_path / "profiles" / f"{profile}.yaml" if profile != "default" else params)
+    for f in files:
+        old_lines, new_lines = before[f].splitlines(keepends=True), f.read_text().splitlines(keepends=True)
+        if f != edited:
+            assert new_lines == old_lines, f
+            continue
+        assert len(new_lines) == len(old_lines) + 1
+        [at] = [i for i, line in enumerate(new_lines) if "name: desk" in line]
+        assert new_lines[:at] + new_lines[at + 1:] == old_lines
+    assert resolve(load_raw(params))["ingest"]["sources"] == old_sources + [entry]
 
 
 def test_ingest_prints_failed_and_exits_nonzero_for_a_failed_new_scene(tmp_path, monkeypatch, capsys):

@@ -50,10 +50,9 @@ def test_unknown_profile_lists_profiles():
 
 
 def test_repo_params_every_profile_lists_every_section():
-    """DVC tracks `profiles.<p>.<section>` keys; a missing one makes `dvc repro` fail."""
-    import yaml
-
-    raw = yaml.safe_load((config.REPO_ROOT / "params.yaml").read_text())
+    """DVC tracks `profiles/<p>.yaml: <section>` keys; a missing one makes `dvc repro` fail."""
+    raw = config.load_raw(config.REPO_ROOT / "params.yaml")
+    assert set(raw["profiles"]) == {"default", "tiny", "large"}
     sections = {k for k in raw if isinstance(raw[k], dict) and k not in ("profiles", "flow")}
     for name, prof in raw["profiles"].items():
         assert sections <= set(prof or {}), f"profile {name} lacks {sorted(sections - set(prof or {}))}"
@@ -76,3 +75,25 @@ def test_repo_params_build_every_typed_section(profile):
     for fam in eff["families"]:
         cls = getattr(family_module(fam, "config"), FAMILIES[fam].config_class)
         config.from_dict(cls, eff[fam], fam)
+
+
+def test_profile_files_load_under_profiles_and_write_back(tmp_path):
+    (tmp_path / "params.yaml").write_text("profile: tiny\nposes: {x: 1}\n")
+    (tmp_path / "profiles").mkdir()
+    (tmp_path / "profiles" / "default.yaml").write_text("poses: {}\n")
+    (tmp_path / "profiles" / "tiny.yaml").write_text("# tiny\nposes: {x: 2}\n")
+    raw = config.load_raw(tmp_path / "params.yaml")
+    assert raw["profiles"] == {"default": {"poses": {}}, "tiny": {"poses": {"x": 2}}}
+    assert config.resolve(raw)["poses"] == {"x": 2}
+    raw["profiles"]["tiny"]["poses"]["x"] = 3
+    config.write_raw(raw, tmp_path / "params.yaml")
+    assert "profiles" not in (tmp_path / "params.yaml").read_text()
+    assert config.resolve(config.load_raw(tmp_path / "params.yaml"))["poses"] == {"x": 3}
+
+
+def test_a_profile_both_inline_and_in_a_file_is_an_error(tmp_path):
+    (tmp_path / "params.yaml").write_text("profile: default\nprofiles: {default: {}}\n")
+    (tmp_path / "profiles").mkdir()
+    (tmp_path / "profiles" / "default.yaml").write_text("{}\n")
+    with pytest.raises(ConfigError, match="both inline and in"):
+        config.load_raw(tmp_path / "params.yaml")

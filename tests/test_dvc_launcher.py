@@ -9,9 +9,9 @@ import sys
 from pathlib import Path
 
 import pytest
-import yaml
 
 from conftest import REPO, copy_repo
+from reconbench.config import load_raw, write_raw
 
 pytestmark = pytest.mark.slow
 VENV = Path(sys.prefix)  # the venv these tests run in
@@ -20,11 +20,11 @@ VENV = Path(sys.prefix)  # the venv these tests run in
 def tiny_ingest_repo(tmp_path: Path) -> Path:
     """A repo copy whose active profile ingests one 3-view ring (a few seconds), and a system `python` on PATH."""
     root = copy_repo(tmp_path)
-    raw = yaml.safe_load((root / "params.yaml").read_text())
+    raw = load_raw(root / "params.yaml")
     raw["profiles"]["launch"] = {"ingest": {"max_image_size": 64, "sources": [
         {"name": "ring", "kind": "synthetic_ring", "options": {"n_views": 3, "width": 32, "height": 24}}]}}
     raw["profile"] = "launch"
-    (root / "params.yaml").write_text(yaml.safe_dump(raw, sort_keys=False))
+    write_raw(raw, root / "params.yaml")
     sysbin = tmp_path / "sysbin"
     sysbin.mkdir()
     (sysbin / "python").symlink_to("/usr/bin/python3")  # a Python without the project's packages

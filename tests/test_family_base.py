@@ -107,3 +107,30 @@ def test_runs_a_study_compares_must_have_equal_budgets():
         from_dict(VolumetricConfig, params, "volumetric")
     params["models"]["b"]["train"]["steps"] = 5          # the point decoder is compared only with its kind
     assert from_dict(VolumetricConfig, params, "volumetric").models["c"].train.steps == 9
+
+
+@pytest.mark.parametrize("family", sorted(__import__("reconbench.families", fromlist=["FAMILIES"]).FAMILIES))
+def test_every_family_predict_has_the_shared_signature(family):
+    """`base.Predict`: predict(model, inputs, ..., batch_size=, progress=) in every family."""
+    import inspect
+
+    params = inspect.signature(base.family_predict(family)).parameters
+    names = list(params)
+    assert names[:2] in (["model", "inputs"], ["model", "arrays"], ["model", "split"]), names
+    assert all(params[n].kind in (params[n].POSITIONAL_ONLY, params[n].POSITIONAL_OR_KEYWORD) for n in names[:2])
+    for kw in ("batch_size", "progress"):
+        assert kw in params and params[kw].kind in (params[kw].KEYWORD_ONLY, params[kw].POSITIONAL_OR_KEYWORD)
+        assert params[kw].default is not inspect.Parameter.empty, f"{family}: {kw} needs a default"
+    extra = [n for n in names[2:] if n not in ("batch_size", "progress") and params[n].default is inspect.Parameter.empty]
+    assert not extra, f"{family}: predict's extra arguments need defaults: {extra}"
+
+
+def test_predict_batches_covers_every_index_once_in_eval_mode():
+    net = torch.nn.Linear(2, 1).train()
+    seen = base.predict_batches(net, 7, lambda idx: (idx.tolist(), net.training, torch.is_grad_enabled()),
+                                batch_size=3)
+    assert [s[0] for s in seen] == [[0, 1, 2], [3, 4, 5], [6]]
+    assert not any(s[1] or s[2] for s in seen)
+    assert base.predict_batches(net, 0, lambda idx: idx, batch_size=3) == []
+    with pytest.raises(ValueError, match="batch_size"):
+        base.predict_batches(net, 3, lambda idx: idx, batch_size=0)

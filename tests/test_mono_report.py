@@ -54,3 +54,20 @@ def test_section_escapes_bolds_unequal_steps_and_shows_reference_tables(tmp_path
     assert "Convolutional Neural Field | 0.314 | 0.119 | 8.600 |" in md   # Make3D, from published_extra.yaml
     md_equal = report.section(metrics(), ctx, tmp_path / "figs")
     assert "**100**" not in md_equal
+
+
+def test_seed_replicates_are_averaged_in_the_verdicts():
+    m = metrics()
+    m["eigen"]["replicate_of"] = "eigen"
+    for seed, (ms, nyu) in {1: (0.10, 0.30), 2: (0.30, 0.50)}.items():   # nyu over seeds: 0.31, 0.30, 0.50
+        m[f"eigen_s{seed}"] = {**_depth(ms, {"nyu": nyu, "sun": 0.33}, "eigen"), "seed": seed, "replicate_of": "eigen"}
+    m["eigen"]["seed"] = 0
+    rows = {(r[0], r[1]): r[2:] for r in report.seed_spread(m)}
+    seeds, mean, lo, hi, const = rows[("eigen", "nyu")]
+    assert seeds == "0, 1, 2" and abs(mean - 0.37) < 1e-9 and (lo, hi, const) == (0.30, 0.50, 0.35)
+    assert abs(rows[("eigen", "room test")][1] - 0.20) < 1e-9       # (0.20 + 0.10 + 0.30) / 3
+    assert ("grid<b>", "nyu") not in rows                            # a single run is no group
+    c = "\n".join(report.claims(m))
+    assert ("eigen over 3 training seeds on the real frame nyu (median-scaled AbsRel): mean 0.370 (range "
+            "0.300-0.500) vs the constant baseline 0.350: does not beat it on average (2 of 3 seeds beat it)") in c
+    assert "mean over 1 and 3 training seeds): 0.250 vs 0.200: the CNN is better" in c

@@ -11,6 +11,7 @@ import pytest
 import yaml
 
 from conftest import copy_repo, repo_env
+from reconbench.config import load_raw, write_raw
 
 pytestmark = pytest.mark.slow
 
@@ -151,17 +152,18 @@ def test_failing_stage_keeps_earlier_outputs(repro, tmp_path):
     bad.mkdir()
     for i in range(3):
         (bad / f"img{i}.jpg").write_bytes(b"\xff\xd8\xff\xe0 not really a jpeg")
-    params = (root / "params.yaml").read_text()
-    raw = yaml.safe_load(params)
+    saved = {p: p.read_text() for p in [root / "params.yaml", *(root / "profiles").glob("*.yaml")]}
+    raw = load_raw(root / "params.yaml")
     raw["profiles"]["tiny"]["ingest"]["sources"].append({"name": "broken", "kind": "images", "path": str(bad)})
-    (root / "params.yaml").write_text(yaml.safe_dump(raw))
+    write_raw(raw, root / "params.yaml")
     try:
         proc = dvc(root, "repro", "ingest", check=False)
         assert proc.returncode != 0
         assert "img0.jpg" in proc.stdout + proc.stderr  # the error names the bad file
         assert tree_digest(root / "data" / "scenes") == before
     finally:
-        (root / "params.yaml").write_text(params)
+        for p, text in saved.items():
+            p.write_text(text)
 
 
 def test_budget_benchmark_and_report_section(repro, tmp_path):

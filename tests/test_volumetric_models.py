@@ -124,7 +124,7 @@ def test_train_load_predict_round_trip(tmp_path, model, loss):
     run = run_of(model, loss, steps=2, image="leafless")
     train_run(model, run, split, split, tmp_path / "models" / model, progress=False)
     net = load_model(tmp_path / "models" / model, run)
-    out = predict(model, net, split, batch_size=5, progress=False)
+    out = predict(net, split, batch_size=5)
     if net.output_kind == "voxel":
         assert out.shape == split.target.shape and out.min() >= 0 and out.max() <= 1
     else:

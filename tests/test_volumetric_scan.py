@@ -209,8 +209,8 @@ def test_point_losses_of_the_section_5_1_study_train(tmp_path, loss):
     torch.manual_seed(0)
     fresh = run.spec.options and __import__("reconbench.families.base", fromlist=["build_model"]).build_model(
         run, data.dims)
-    before = value(predict("fresh", fresh, data.train, 2, run=run, progress=False))
+    before = value(predict(fresh, data.train, batch_size=2, run=run))
     torch.manual_seed(0)
     train_run("p", run, data.train, None, tmp_path / "p", progress=False)
-    after = value(predict("p", load_model(tmp_path / "p", run), data.train, 2, run=run, progress=False))
+    after = value(predict(load_model(tmp_path / "p", run), data.train, batch_size=2, run=run))
     assert after < RATIO[loss] * before, (loss, before, after)

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import yaml
 
-from reconbench.config import REPO_ROOT, ConfigError, check_sections, load_raw, resolve
+from reconbench.config import PROFILES_DIR, REPO_ROOT, ConfigError, check_sections, load_raw, profile_files, resolve
 
 
 def _env(root: Path) -> dict[str, str]:
@@ -140,15 +140,29 @@ def sources_key(raw: dict) -> list[str]:
     return ["ingest", "sources"]
 
 
-def with_source(text: str, entry: dict[str, str], where: str = "params.yaml") -> str:
-    """params.yaml `text` with `entry` appended to the sources list the active profile reads.
+def sources_location(params_path: Path, raw: dict) -> tuple[Path, list[str], str]:
+    """(file, key path inside it, name for messages) of the sources list the active profile reads: the
+    profile's own file (`profiles/<name>.yaml`) when it overrides `ingest.sources`, else params.yaml."""
+    keys = sources_key(raw)
+    files = profile_files(params_path)
+    if keys[0] == "profiles" and keys[1] in files:
+        return files[keys[1]], keys[2:], f"{PROFILES_DIR}/{keys[1]}.yaml ingest.sources"
+    return params_path, keys, ".".join(keys)
+
+
+def with_source(text: str, entry: dict[str, str], where: str = "params.yaml", keys: list[str] | None = None,
+                current: list | None = None) -> str:
+    """A params file's `text` with `entry` appended to the list at `keys` (default: the sources list
+    the active profile of this params.yaml text reads; `current`: the active sources, to refuse a
+    duplicate name).
 
     One line is inserted after the list's last item; every other line stays byte-identical (a YAML
     round trip would re-wrap the file). Refuses (ConfigError, one line) where the list is not a block
     list, is an anchor/alias, or already has a source of that name.
     """
     raw = yaml.safe_load(text) or {}
-    keys = sources_key(raw)
+    own = keys is None
+    keys = sources_key(raw) if own else keys
     dotted = ".".join(keys)
     node = yaml.compose(text)
     pair = None
@@ -164,7 +178,8 @@ def with_source(text: str, entry: dict[str, str], where: str = "params.yaml") ->
     if not isinstance(seq, yaml.SequenceNode) or seq.flow_style or not seq.value or aliased or anchored:
         raise ConfigError(f"{where}: `{dotted}` is not a plain block list of sources (`- {{...}}` lines); "
                           f"add the source there by hand")
-    current = resolve(raw)["ingest"]["sources"]
+    if current is None:
+        current = resolve(raw)["ingest"]["sources"] if own else []
     if any(isinstance(s, dict) and s.get("name") == entry["name"] for s in current):
         raise ConfigError(f"a source named {entry['name']!r} is already in {where} {dotted}; pass --name to "
                           f"choose another")
@@ -176,24 +191,32 @@ def with_source(text: str, entry: dict[str, str], where: str = "params.yaml") ->
     item = ", ".join(f"{k}: {_yaml_scalar(v)}" for k, v in entry.items())
     lines.insert(at + 1, " " * seq.start_mark.column + f"- {{{item}}}" + newline)
     new = "".join(lines)
-    # Check the edit did exactly this: the active sources gained `entry`, nothing else changed.
+    # Check the edit did exactly this: the list gained `entry`, nothing else changed.
     new_raw = yaml.safe_load(new)
     target = new_raw
     for k in keys:
         target = target[k]
     added = target.pop() if target and target[-1] == entry else None
-    if added is None or new_raw != raw or resolve(yaml.safe_load(new))["ingest"]["sources"] != current + [entry]:
+    ok = added is not None and new_raw == raw
+    if ok and own:
+        ok = resolve(yaml.safe_load(new))["ingest"]["sources"] == current + [entry]
+    if not ok:
         raise ConfigError(f"{where}: could not add the source to `{dotted}` safely; add it there by hand")
     return new
 
 
-def add_source(params_path: Path, name: str, kind: str, path: str) -> None:
-    """Append a source where the active profile reads `ingest.sources`; only one line of params.yaml changes."""
+def add_source(params_path: Path, name: str, kind: str, path: str) -> Path:
+    """Append a source where the active profile reads `ingest.sources` (params.yaml, or the profile's own
+    file); only one line of that file changes. Returns the file edited."""
     from reconbench.atomic import atomic_path
 
-    new = with_source(params_path.read_text(), {"name": name, "kind": kind, "path": path}, str(params_path))
-    with atomic_path(params_path) as tmp:
+    raw = load_raw(params_path)
+    file, keys, label = sources_location(params_path, raw)
+    new = with_source(file.read_text(), {"name": name, "kind": kind, "path": path}, str(file), keys,
+                      resolve(raw)["ingest"]["sources"])
+    with atomic_path(file) as tmp:
         tmp.write_text(new)
+    return file
 
 
 def check_source(entry: dict[str, str], root: Path) -> list[str]:
@@ -248,13 +271,14 @@ def cmd_ingest(args: argparse.Namespace) -> int:
     except ValueError:
         rel = str(folder)
     entry = {"name": name, "kind": kind, "path": rel}
-    before = params_path.read_text()
     raw = check_sections(load_raw(params_path), str(params_path))
-    with_source(before, entry, str(params_path))  # refuses early where the entry cannot go in
+    file, keys, label = sources_location(params_path, raw)
+    # refuses early where the entry cannot go in
+    with_source(file.read_text(), entry, str(file), keys, resolve(raw)["ingest"]["sources"])
     names = check_source(entry, root)
     add_source(params_path, name, kind, rel)
-    print(f"[reconbench] added source {name!r} (kind {kind}, {len(names)} scene(s)) -> params.yaml "
-          f"{'.'.join(sources_key(raw))}")
+    where = label if file != params_path else f"params.yaml {label}"
+    print(f"[reconbench] added source {name!r} (kind {kind}, {len(names)} scene(s)) -> {where}")
     if args.no_run:
         return 0
     from reconbench.procs import run_group

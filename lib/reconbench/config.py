@@ -1,15 +1,18 @@
 """Typed configuration: params.yaml sections become dataclasses, with profiles.
 
-params.yaml layout::
+Layout::
 
-    profile: default          # which profile's overrides apply
-    seed: 0
-    ingest: {...}             # base values for each stage section
-    poses: {...}
-    profiles:
-      default: {}             # overrides, merged recursively into the base sections
-      tiny: {ingest: {...}, ...}
-      large: {...}
+    params.yaml               profile: default     # which profile's overrides apply
+                              seed: 0
+                              ingest: {...}        # base values for each stage section
+                              poses: {...}
+    profiles/<name>.yaml      ingest: {...}        # one file per profile: overrides, merged recursively
+                              mvs: {...}           # into the base sections (default.yaml: all empty)
+
+`load_raw` returns params.yaml with the profile files under `profiles:` (a params.yaml may also hold an
+inline `profiles:` mapping, as small test repos do). Profiles live in their own files so that each DVC
+stage parses only the active profile's (dvc.yaml `profiles/${profile}.yaml`): DVC re-reads every params
+file once per stage, and the profiles were more than half of params.yaml.
 
 A misspelt key raises `ConfigError` naming the key and listing the valid ones.
 """
@@ -48,14 +51,52 @@ def deep_merge(base: dict, override: dict) -> dict:
     return out
 
 
-def load_raw(path: str | Path = DEFAULT_PARAMS) -> dict:
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"{path}: params file not found")
+PROFILES_DIR = "profiles"
+
+
+def _load_yaml(path: Path) -> Any:
     try:
         return yaml.safe_load(path.read_text()) or {}
     except yaml.YAMLError as e:
         raise ConfigError(f"{path}: not valid YAML ({e})") from e
+
+
+def profile_files(params_path: str | Path) -> dict[str, Path]:
+    """name -> `profiles/<name>.yaml` beside a params file (empty when there is no profiles folder)."""
+    folder = Path(params_path).parent / PROFILES_DIR
+    return {p.stem: p for p in sorted(folder.glob("*.yaml"))} if folder.is_dir() else {}
+
+
+def load_raw(path: str | Path = DEFAULT_PARAMS) -> dict:
+    """params.yaml as a dict, with every profile (`profiles/<name>.yaml`, or inline) under `profiles`."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{path}: params file not found")
+    raw = _load_yaml(path)
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{path}: expected a mapping of sections, got {type(raw).__name__}")
+    files = profile_files(path)
+    if files:
+        inline = raw.get("profiles") or {}
+        twice = sorted(set(inline) & set(files))
+        if twice:
+            raise ConfigError(f"{path}: profile(s) {twice} defined both inline and in {path.parent / PROFILES_DIR}/; "
+                              f"keep one")
+        raw["profiles"] = {**inline, **{name: _load_yaml(p) for name, p in files.items()}}
+    return raw
+
+
+def write_raw(raw: dict, path: str | Path = DEFAULT_PARAMS) -> None:
+    """Write `raw` (as `load_raw` returns it) back: params.yaml without `profiles`, and one
+    `profiles/<name>.yaml` per profile when the repo keeps its profiles in files (else inline).
+    For programmatic edits (tests, tools); a hand edit keeps the files' comments."""
+    path = Path(path)
+    if profile_files(path):
+        folder = path.parent / PROFILES_DIR
+        for name, prof in (raw.get("profiles") or {}).items():
+            (folder / f"{name}.yaml").write_text(yaml.safe_dump(prof or {}, sort_keys=False))
+        raw = {k: v for k, v in raw.items() if k != "profiles"}
+    path.write_text(yaml.safe_dump(raw, sort_keys=False))
 
 
 def resolve(raw: dict, profile: str | None = None) -> dict:
@@ -83,6 +124,9 @@ def check_sections(raw: dict, where: str = "params.yaml") -> dict:
     known = set(KNOWN_SECTIONS) | set(FAMILIES)
     scopes = [(where, raw)] + [(f"{where} profiles.{name}", prof) for name, prof in
                                (raw.get("profiles") or {}).items() if isinstance(prof, dict)]
+    bad = [name for name, prof in (raw.get("profiles") or {}).items() if prof is not None and not isinstance(prof, dict)]
+    if bad:
+        raise ConfigError(f"{where}: profile(s) {sorted(map(str, bad))} are not mappings of sections")
     for scope, mapping in scopes:
         unknown = sorted(str(k) for k in mapping if k not in known or (scope != where and k in ("profile", "profiles")))
         if unknown:

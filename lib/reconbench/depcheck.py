@@ -16,6 +16,7 @@ import os
 import re
 import sys
 from pathlib import Path
+from typing import Any
 
 LIB = Path(__file__).resolve().parent            # lib/reconbench
 
@@ -75,6 +76,11 @@ def expand_stages(dvc_yaml: dict) -> dict[str, dict]:
                 s = s.replace("${item}", key) if not isinstance(item, dict) else s
                 return re.sub(r"\$\{item\.(\w+)\}", lambda m: str(item[m.group(1)]), s)
 
+            def fill_any(x: Any) -> Any:   # a params entry: a key, or {file: [keys]}
+                if isinstance(x, dict):
+                    return {fill(k): [fill_any(v) for v in (vs or [])] for k, vs in x.items()}
+                return fill(x)
+
             def paths(entries) -> list[str]:
                 return [fill(e if isinstance(e, str) else next(iter(e))) for e in entries or []]
 
@@ -82,7 +88,7 @@ def expand_stages(dvc_yaml: dict) -> dict[str, dict]:
             out[f"{name}@{key}"] = {
                 "cmd": fill(body["cmd"]),
                 "deps": [fill(d) for d in body.get("deps", [])],
-                "params": [fill(p) for p in body.get("params", [])],
+                "params": [fill_any(p) for p in body.get("params", [])],
                 **{k: paths(body.get(k)) for k in ("outs", "metrics", "plots")},
             }
     return out

@@ -20,19 +20,23 @@ class FamilySpec:
     seed_doc: str
     summary: str
     config_class: str  # name of the typed config dataclass in `<family>/config.py`
+    predict: str       # "module:function" of its `base.Predict`: model, inputs -> outputs
 
 
 FAMILIES: dict[str, FamilySpec] = {
     "volumetric": FamilySpec("volumetric", "003_9b213a27a4d979c9.txt",
                              "tree skeletons from one view: image-to-3D (M2D) and voxel completion (M3D)",
-                             "VolumetricConfig"),
+                             "VolumetricConfig", "reconbench.families.volumetric.train:predict"),
     "mvs": FamilySpec("mvs", "002_8023ac341bbcd73c.txt",
-                      "multi-view stereo: plane sweep, MVSNet, R-MVSNet, CasMVSNet, depth fusion", "MVSConfig"),
+                      "multi-view stereo: plane sweep, MVSNet, R-MVSNet, CasMVSNet, depth fusion", "MVSConfig",
+                      "reconbench.families.mvs.models:predict"),
     "mono_depth": FamilySpec("mono_depth", "001_52fa96dc27ad280f.txt",
                              "monocular depth: multi-directional Grid LSTM (wavefront kernel) vs CNNs; digits and "
-                             "15-digit addition sanity studies", "MonoDepthConfig"),
+                             "15-digit addition sanity studies", "MonoDepthConfig",
+                             "reconbench.families.mono_depth.train:predict"),
     "splat": FamilySpec("splat", "004_b3901d6d40b1eb8e.txt",
-                        "feed-forward Gaussian splatting from posed views: frozen teacher, LoRA student", "SplatConfig"),
+                        "feed-forward Gaussian splatting from posed views: frozen teacher, LoRA student", "SplatConfig",
+                        "reconbench.families.splat.evaluate:predict"),
 }
 
 

@@ -15,7 +15,9 @@ and this module runs every configured run the same way (`train_all`): one folder
 `data/models/<family>/<run>/` holding `run.json` (what the run is: model, typed options, data dims,
 fingerprint), `last.pt` (resumable checkpoint), `model.pt` (final weights) and `train.json`
 (the TrainResult summary); one MLflow child run per model; `load_model(run_dir)` rebuilds any
-trained run from its folder alone.
+trained run from its folder alone, and every family's `predict(model, inputs, *, batch_size, progress)`
+(the `Predict` protocol; `FamilySpec.predict` names it) turns inputs of the model's input kind into
+its outputs.
 
 A checkpoint is resumed only when its fingerprint matches (`fingerprint`): the run's whole config, the
 dataset manifest's hash, the source of the modules that define its model, loss and batching, and the
@@ -448,6 +450,44 @@ def load_model(run_dir: str | Path, run: RunConfig | None = None, device: str | 
     model.load_state_dict(torch.load(weights, map_location="cpu", weights_only=True))
     model.run_config = saved
     return model.to(resolve_device(device or saved.device)).eval()
+
+
+# ----------------------------------------------------------------------------- prediction
+
+class Predict(Protocol):
+    """Every family's prediction entry point (`FamilySpec.predict` names it; `family_predict` imports it).
+
+    model: a trained model (`load_model`) or a freshly built one; inputs: what the model's input kind
+    reads, in the family's own container (a split, an array, episodes); batch_size bounds memory;
+    progress shows a bar. Family-specific switches come after these as keyword-only arguments.
+    """
+
+    def __call__(self, model: Any, inputs: Any, *, batch_size: int = ..., progress: bool = False) -> Any: ...
+
+
+def predict_batches(model: Any, n: int, step: Callable[[np.ndarray], Any], *, batch_size: int,
+                    progress: bool = False, desc: str = "predict") -> list[Any]:
+    """[step(idx) for consecutive index batches idx (int64, <= batch_size long) covering range(n)], with a
+    torch `model` in eval mode and autograd off; [] for n == 0. The batching loop every `predict` shares."""
+    import torch
+    from tqdm.auto import tqdm
+
+    if batch_size < 1:
+        raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+    if isinstance(model, torch.nn.Module):
+        model.eval()
+    with torch.no_grad():
+        return [step(np.arange(s, min(s + batch_size, n), dtype=np.int64))
+                for s in tqdm(range(0, n, batch_size), desc=desc, disable=not progress, mininterval=2.0)]
+
+
+def family_predict(family: str) -> Predict:
+    """The `predict` function of a registered family (`FamilySpec.predict`)."""
+    from reconbench.families import FAMILIES
+
+    if family not in FAMILIES:
+        raise ValueError(f"unknown family {family!r}; registered families: {sorted(FAMILIES)}")
+    return _resolve(FAMILIES[family].predict)
 
 
 def model_for_eval(run: RunConfig, run_dir: str | Path, dims: Any = None) -> Any:

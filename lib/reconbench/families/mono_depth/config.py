@@ -8,7 +8,8 @@
       models:   {<run>: {model, train, options, device, loss}}   MonoRunConfig per run (registry.py)
       eval:     {...}   EvalConfig
 
-Field defaults are the `default` (CPU) profile; params.yaml `profiles` holds the tiny and large overrides.
+Field defaults are the `default` (CPU) profile; `profiles/tiny.yaml` and `profiles/large.yaml` hold the
+tiny and large overrides.
 """
 
 from __future__ import annotations

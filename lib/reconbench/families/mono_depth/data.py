@@ -20,6 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from reconbench.geometry import resize_nearest
+
 # ----------------------------------------------------------------------------- digits
 
 
@@ -195,9 +197,7 @@ def resize_sample(rgb: np.ndarray, depth: np.ndarray, height: int, width: int) -
         x0, y0, cw, ch = 0, (h - ch) // 2, w, ch
     rgb, depth = rgb[y0:y0 + ch, x0:x0 + cw], depth[y0:y0 + ch, x0:x0 + cw]
     out_rgb = np.asarray(Image.fromarray(np.ascontiguousarray(rgb), "RGB").resize((width, height), Image.BOX))
-    ys = np.minimum(((np.arange(height) + 0.5) * ch / height).astype(int), ch - 1)
-    xs = np.minimum(((np.arange(width) + 0.5) * cw / width).astype(int), cw - 1)
-    return out_rgb, depth[ys][:, xs].astype(np.float32)
+    return out_rgb, resize_nearest(depth, width, height).astype(np.float32)
 
 
 def save_split(folder, split: str, arrays: DepthArrays) -> None:

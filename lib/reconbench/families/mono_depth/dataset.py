@@ -1,7 +1,8 @@
 """dataset@mono_depth: RGB-D samples of every procedural and real scene at one CPU-sized resolution.
 
-Renders the procedural rooms (`mono_depth.rooms`) as canonical scenes under `<dataset>/rooms/`, then
-takes every view of the rooms, of the ingested tabletops (the MVS family's scenes) and of the other
+Renders the procedural rooms (`mono_depth.rooms`) as canonical scenes in a scratch folder (dropped once
+packed: thousands of small files in a DVC output slow every `dvc repro`; ingest kind `synthetic_room` writes
+the same rooms as scenes for a look), then takes every view of the rooms, of the ingested tabletops (the MVS family's scenes) and of the other
 procedural scenes in `data.train_kinds`, plus the ingested real RGB-D frames (kind `rgbd`), resizes
 each to `data.height x data.width` and writes
 
@@ -17,9 +18,11 @@ The whole folder is replaced atomically at the end: a failed run keeps the previ
 from __future__ import annotations
 
 import logging
+import shutil
 
 import numpy as np
 import pandas as pd
+from tqdm.auto import tqdm
 
 from reconbench.atomic import atomic_dir, atomic_path
 from reconbench.families.mono_depth.config import MonoDepthConfig
@@ -78,7 +81,7 @@ def build(cfg: MonoDepthConfig, ctx) -> dict[str, int]:
         import dataclasses
 
         rcfg = dataclasses.replace(rcfg, seed=int(rcfg.seed) + 1000 * int(ctx.seed))
-        for s in range(rcfg.n_scenes):
+        for s in tqdm(range(rcfg.n_scenes), desc="render rooms", mininterval=2.0):
             d = rooms_root / f"room_{s:02d}"
             d.mkdir()
             write_room(rcfg, s, d, f"room_{s:02d}")
@@ -116,5 +119,6 @@ def build(cfg: MonoDepthConfig, ctx) -> dict[str, int]:
             counts[sp] = len(frames)
         with atomic_path(tmp / "manifest.parquet") as p:
             pd.DataFrame(rows, columns=["split", "scene", "kind", "view", "valid_share"]).to_parquet(p, index=False)
+        shutil.rmtree(rooms_root)
     log.info("mono_depth dataset: %s", ", ".join(f"{k} {v}" for k, v in counts.items()))
     return counts

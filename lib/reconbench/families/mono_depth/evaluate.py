@@ -4,7 +4,8 @@
                      "median_scaled": {same keys},
                      "real": {"<frame>": {same keys, "median_scaled": {...}}},
                      "tabletop": {same keys, "median_scaled": {...}},
-                     ms_per_sample, peak_mem_mb, steps, model, loss, parameters},
+                     ms_per_sample, peak_mem_mb, steps, model, loss, parameters,
+                     seed (train.seed), replicate_of (the first run of the same model, options and loss)},
      "digits":   {"<run>": {acc, ms_per_sample, steps, model, options}},
      "addition": {"<run>": {digit_acc, steps, model}},
      "baselines": {"constant_median": {...the depth run's keys}}}
@@ -16,6 +17,7 @@ everywhere (median-scaled, that is each image's own median depth).
 
 from __future__ import annotations
 
+import json
 import logging
 from pathlib import Path
 from typing import Any
@@ -27,7 +29,7 @@ from reconbench.atomic import atomic_path
 from reconbench.families.mono_depth.config import MonoDepthConfig
 from reconbench.families.mono_depth.data import (AdditionData, DepthArrays, digit_accuracy, load_digits_split,
                                                  load_split)
-from reconbench.families.mono_depth.train import median_scale, predict_depth
+from reconbench.families.mono_depth.train import median_scale, predict
 from reconbench.metrics import depth as dm
 
 log = logging.getLogger("reconbench.families.mono_depth")
@@ -129,6 +131,8 @@ def evaluate_all(cfg: MonoDepthConfig, ctx) -> dict[str, Any]:
     import torch
 
     preds: dict[str, dict[str, np.ndarray]] = {"test": {}, "real": {}}
+    # replicates (same model, options and loss; another train.seed) share one bench and the first one's name
+    benches: dict[str, tuple[str, dict]] = {}
     for name, run in cfg.models.items():
         model = model_for_eval(run, Path(ctx.models) / name).cpu()
         common = {"model": run.model, "steps": run.train.steps,
@@ -142,19 +146,26 @@ def evaluate_all(cfg: MonoDepthConfig, ctx) -> dict[str, Any]:
             metrics["addition"][name] = {**common, "digit_acc": digit_accuracy(
                 logits, torch.from_numpy(addition.test_targets))}
         else:
-            def pred_of(sp, a, model=model, name=name):
-                p = predict_depth(model, a.rgb)
-                if sp in preds:
+            from reconbench.families.base import jsonable
+
+            short = "grid_lstm" if run.model == "grid_lstm_depth" else "eigen"
+            arch = json.dumps([short, jsonable(run.options), run.loss], sort_keys=True)
+            first = arch not in benches    # only the first run of an architecture goes into the figures
+
+            def pred_of(sp, a, model=model, name=name, first=first):
+                p = predict(model, a.rgb)
+                if sp in preds and first:
                     preds[sp][name] = p
                 return p
 
             res, rows = evaluate_depth(pred_of, splits, ec)
-            short = "grid_lstm" if run.model == "grid_lstm_depth" else "eigen"
-            from reconbench.families.base import jsonable
-
-            b = measure_in_subprocess(short, jsonable(run.options), cfg.data.height, cfg.data.width,
-                                      ec.bench_batch, False, ec.bench_runs, ec.bench_threads)
-            metrics[name] = {**common, "loss": run.loss, **res, "ms_per_sample": b["cpu_ms_per_sample_best"],
+            if first:
+                benches[arch] = (name, measure_in_subprocess(short, jsonable(run.options), cfg.data.height,
+                                                             cfg.data.width, ec.bench_batch, False, ec.bench_runs,
+                                                             ec.bench_threads))
+            group, b = benches[arch]
+            metrics[name] = {**common, "loss": run.loss, "seed": run.train.seed, "replicate_of": group, **res,
+                             "ms_per_sample": b["cpu_ms_per_sample_best"],
                              "ms_per_sample_wall": b["ms_per_sample"],
                              "peak_mem_mb": b["peak_mem_mb"],
                              "bench": {k: b[k] for k in ("height", "width", "batch", "threads")}}

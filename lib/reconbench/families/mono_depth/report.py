@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
+
 from reconbench.report.tables import Markup, bold_if_unequal, esc, fmt, md_table, published
 
 KEYS = ("abs_rel", "sq_rel", "rmse", "rmse_log", "log10", "delta1", "delta2", "delta3")
@@ -17,6 +19,32 @@ def _vals(m: dict) -> list:
 
 def depth_runs(metrics: dict) -> list[str]:
     return sorted(r for r, m in metrics.items() if isinstance(m, dict) and "abs_rel" in m)
+
+
+def replicates(metrics: dict) -> dict[str, list[str]]:
+    """Depth runs grouped by `replicate_of` (same model, options and loss; other training seeds):
+    first run -> every run of the group, for the groups with more than one run."""
+    groups: dict[str, list[str]] = {}
+    for r in depth_runs(metrics):
+        groups.setdefault(metrics[r].get("replicate_of") or r, []).append(r)
+    return {g: rs for g, rs in groups.items() if len(rs) > 1}
+
+
+def seed_spread(metrics: dict) -> list[list]:
+    """Rows [group, split/frame, seeds, mean, min, max, constant] of median-scaled AbsRel over each
+    replicate group: the room test frames and every real frame."""
+    base = metrics.get("baselines", {}).get("constant_median", {})
+    rows = []
+    for g, rs in sorted(replicates(metrics).items()):
+        cols = [("room test", lambda m: m["median_scaled"]["abs_rel"], base.get("median_scaled", {}).get("abs_rel"))]
+        for frame in sorted(metrics[g].get("real", {})):
+            cols.append((frame, lambda m, f=frame: m["real"][f]["median_scaled"]["abs_rel"],
+                         base.get("real", {}).get(frame, {}).get("median_scaled", {}).get("abs_rel")))
+        for label, get, b in cols:
+            vals = np.array([get(metrics[r]) for r in rs], dtype=float)
+            seeds = ", ".join(str(metrics[r].get("seed")) for r in rs)
+            rows.append([g, label, seeds, vals.mean(), vals.min(), vals.max(), b])
+    return rows
 
 
 def claims(metrics: dict) -> list[str]:
@@ -52,10 +80,24 @@ def claims(metrics: dict) -> list[str]:
         out.append(f"- Grid LSTM 10x slower than the CNN (seed, GPU): here {ratio:.1f}x on the CPU at "
                    f"{g['bench']['width']}x{g['bench']['height']} (inference, {g['ms_per_sample']:.2f} vs "
                    f"{c['ms_per_sample']:.2f} ms per sample).")
-        gm, cm = g["median_scaled"]["abs_rel"], c["median_scaled"]["abs_rel"]
-        out.append(f"- Depth, Grid LSTM vs CNN (room test frames, median-scaled AbsRel): {gm:.3f} vs {cm:.3f}: "
-                   f"{'the Grid LSTM is better' if gm < cm else 'the CNN is better'}.")
+        reps = replicates(metrics)
+        gr_, cr_ = reps.get(grid[0], [grid[0]]), reps.get(cnn[0], [cnn[0]])
+        gm = float(np.mean([metrics[r]["median_scaled"]["abs_rel"] for r in gr_]))
+        cm = float(np.mean([metrics[r]["median_scaled"]["abs_rel"] for r in cr_]))
+        over = f", mean over {len(gr_)} and {len(cr_)} training seeds" if len(gr_) > 1 or len(cr_) > 1 else ""
+        out.append(f"- Depth, Grid LSTM vs CNN (room test frames, median-scaled AbsRel{over}): {gm:.3f} vs "
+                   f"{cm:.3f}: {'the Grid LSTM is better' if gm < cm else 'the CNN is better'}.")
     base = metrics.get("baselines", {}).get("constant_median", {})
+    reps = replicates(metrics)
+    spread = seed_spread(metrics)
+    for g, label, seeds, mean, lo, hi, b in spread:
+        if label != "room test" and b is not None:
+            n = len(reps[g])
+            k = sum(metrics[r]["real"][label]["median_scaled"]["abs_rel"] < b for r in reps[g])
+            out.append(f"- {esc(metrics[g]['model'])} over {n} training seeds on the real frame {esc(label)} "
+                       f"(median-scaled AbsRel): mean {mean:.3f} (range {lo:.3f}-{hi:.3f}) vs the constant "
+                       f"baseline {b:.3f}: {'beats it' if mean < b else 'does not beat it'} on average "
+                       f"({k} of {n} seeds beat it).")
     for r in runs:
         real = metrics[r].get("real", {})
         wins = []
@@ -141,6 +183,12 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
                 rows.append([r, frame, *_vals(m["median_scaled"])])
         L += ["", "### Depth, real RGB-D frames (never trained on; median-scaled)", "",
               *md_table(["Run", "Frame", *HEAD], rows)]
+        spread = seed_spread(metrics)
+        if spread:
+            L += ["", "### Depth across training seeds (median-scaled AbsRel)", "",
+                  "Each group: one model, options, loss and step count, trained at each listed `train.seed`. One "
+                  "real frame moves by more between seeds than the two models differ, so the verdicts use the mean.",
+                  "", *md_table(["Group", "Frames", "Seeds", "Mean", "Min", "Max", "Constant baseline"], spread)]
         rows = []
         for r in runs + (["constant_median"] if base else []):
             t = (metrics[r] if r in metrics else base).get("tabletop", {})

@@ -18,7 +18,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from reconbench.families.base import FamilyTraining, RunHooks, TrainData, array_digest
+from reconbench.families.base import FamilyTraining, RunHooks, TrainData, array_digest, predict_batches
 from reconbench.families.mono_depth.data import (IGNORE, AdditionData, DepthArrays, digit_accuracy, digits_batch,
                                                  load_digits_split, load_split, seed_shift)
 from reconbench.families.mono_depth.losses import depth_loss
@@ -50,13 +50,24 @@ def depth_batch(arrays: DepthArrays, rng: np.random.Generator, batch_size: int, 
     return x, torch.from_numpy(np.ascontiguousarray(depth)).to(device)[:, None]
 
 
-@torch.no_grad()
-def predict_depth(model: torch.nn.Module, rgb: np.ndarray, batch: int = 16) -> np.ndarray:
-    """Metres (N, H, W) float32 for frames (N, H, W, 3) uint8."""
-    model.eval()
+def predict(model: torch.nn.Module, inputs: np.ndarray, *, batch_size: int = 16, progress: bool = False
+            ) -> np.ndarray:
+    """The family's `base.Predict`. RGB frames (N, H, W, 3) uint8 -> depth in metres (N, H, W) float32;
+    any other array (digits (N, 1, 8, 8) float32, addition tokens (N, L) int64) -> the model's raw outputs
+    (class logits) as float32."""
+    inputs = np.asarray(inputs)
+    frames = inputs.dtype == np.uint8 and inputs.ndim == 4 and inputs.shape[-1] == 3
     dev = next(model.parameters()).device
-    out = [torch.exp(model(rgb_tensor(rgb[i:i + batch], dev)))[:, 0].cpu().numpy() for i in range(0, len(rgb), batch)]
-    return np.concatenate(out).astype(np.float32) if out else np.zeros((0, *rgb.shape[1:3]), np.float32)
+
+    def step(idx: np.ndarray) -> np.ndarray:
+        if frames:
+            return torch.exp(model(rgb_tensor(inputs[idx], dev)))[:, 0].cpu().numpy()
+        return model(torch.from_numpy(np.ascontiguousarray(inputs[idx])).to(dev)).float().cpu().numpy()
+
+    out = predict_batches(model, len(inputs), step, batch_size=batch_size, progress=progress)
+    if out:
+        return np.concatenate(out).astype(np.float32)
+    return np.zeros((0, *inputs.shape[1:3]), np.float32)
 
 
 def median_scale(pred: np.ndarray, gt: np.ndarray) -> np.ndarray:
@@ -127,7 +138,7 @@ def hooks(name: str, run: MonoRunConfig, model: torch.nn.Module, data: TrainData
         def validate(m):
             from reconbench.metrics.depth import abs_rel
 
-            pred = predict_depth(m, val.rgb[pick])
+            pred = predict(m, val.rgb[pick])
             vals = [abs_rel(median_scale(p, g), g) for p, g in zip(pred, val.depth[pick])]
             vals = [v for v in vals if np.isfinite(v)]
             return {"abs_rel_median_scaled": float(np.mean(vals)) if vals else float("nan")}

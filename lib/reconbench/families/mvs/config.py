@@ -8,7 +8,8 @@
       fusion:   {...}      FusionConfig
       eval:     {...}      EvalConfig
 
-Field defaults are the `default` (CPU) profile; params.yaml `profiles` holds the tiny and large overrides.
+Field defaults are the `default` (CPU) profile; `profiles/tiny.yaml` and `profiles/large.yaml` hold the
+tiny and large overrides.
 """
 
 from __future__ import annotations

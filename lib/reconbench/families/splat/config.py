@@ -5,7 +5,8 @@
       models: {<run>: {model, train, options}}   SplatRunConfig per run (registry.py)
       eval:   {...}   EvalConfig: view counts of the Table-1 study, probe, timing
 
-Field defaults are the `default` (CPU) profile; params.yaml `profiles` holds the tiny and large overrides.
+Field defaults are the `default` (CPU) profile; `profiles/tiny.yaml` and `profiles/large.yaml` hold the
+tiny and large overrides.
 """
 
 from __future__ import annotations

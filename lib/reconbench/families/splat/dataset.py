@@ -22,6 +22,7 @@ import numpy as np
 from PIL import Image
 
 from reconbench.atomic import atomic_path, write_json
+from reconbench.geometry import resize_nearest, scale_intrinsics
 from reconbench.scene import Camera, Scene, SceneError, list_scenes, read_cameras
 from reconbench.families.splat.data import FIELDS, SPLITS, UNLABELLED, Views, load_views  # noqa: F401  (re-exported)
 from reconbench.synthetic.tabletop import CLASSES
@@ -34,20 +35,14 @@ class DatasetError(ValueError):
 
 
 def raster_K(cam: Camera, size: int) -> np.ndarray:
-    """K of `cam` for its image resized to size x size, in the rasterizer's pixel convention.
+    """K (3, 3) of `cam` for its image resized to size x size, in the rasterizer's pixel convention.
 
-    Scene cameras put pixel centres at integer coordinates; the rasterizer (gsplat) at u + 0.5.
+    Scene cameras put pixel centres at integer coordinates (`geometry.scale_intrinsics`); the
+    rasterizer (gsplat) at u + 0.5, so the principal point moves by half a pixel.
     """
-    sx, sy = size / cam.width, size / cam.height
-    return np.array([[cam.fx * sx, 0.0, (cam.cx + 0.5) * sx], [0.0, cam.fy * sy, (cam.cy + 0.5) * sy], [0, 0, 1.0]])
-
-
-def nearest(a: np.ndarray, size: int) -> np.ndarray:
-    """(h, w) map -> (size, size) by the nearest sample at the new pixel centres (labels, depth)."""
-    h, w = a.shape
-    v = np.clip(np.floor((np.arange(size) + 0.5) * h / size), 0, h - 1).astype(int)
-    u = np.clip(np.floor((np.arange(size) + 0.5) * w / size), 0, w - 1).astype(int)
-    return a[v[:, None], u[None]]
+    K = scale_intrinsics(cam.K, size / cam.width, size / cam.height)
+    K[:2, 2] += 0.5
+    return K
 
 
 def resize_rgb(img: np.ndarray, size: int) -> np.ndarray:
@@ -72,10 +67,10 @@ def scene_views(sc: Scene, cams: list[Camera], size: int) -> dict[str, np.ndarra
         depth = sc.load_depth(cam.view)
         masks = sc.load_masks(cam.view)
         rows["images"].append(resize_rgb(img, size))
-        rows["depth"].append(nearest(depth, size).astype(np.float32) if depth is not None
+        rows["depth"].append(resize_nearest(depth, size, size).astype(np.float32) if depth is not None
                              else np.full((size, size), np.nan, np.float32))
-        rows["cls"].append(nearest(masks[0], size) if masks else np.full((size, size), UNLABELLED, np.uint8))
-        rows["inst"].append(nearest(masks[1], size) if masks else np.full((size, size), UNLABELLED, np.uint8))
+        rows["cls"].append(resize_nearest(masks[0], size, size) if masks else np.full((size, size), UNLABELLED, np.uint8))
+        rows["inst"].append(resize_nearest(masks[1], size, size) if masks else np.full((size, size), UNLABELLED, np.uint8))
         rows["viewmats"].append(cam.world_to_cam.astype(np.float32))
         rows["Ks"].append(raster_K(cam, size).astype(np.float32))
         rows["view"].append(cam.view)

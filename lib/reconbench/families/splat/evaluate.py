@@ -29,10 +29,10 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from reconbench.families.base import load_model
+from reconbench.families.base import load_model, predict_batches
 from reconbench.families.splat.nets.backbone import ViT, merge_lora
 from reconbench.families.splat.data import UNLABELLED, Views, episode_views, load_views
-from reconbench.families.splat.models import build_per_scene
+from reconbench.families.splat.models import PerScene, Teacher2D, build_per_scene
 from reconbench.families.splat.nets.per_scene import render as render_per_scene
 from reconbench.families.splat.nets.model import context_background
 from reconbench.families.splat.nets.rays import pose_from_rays
@@ -122,6 +122,60 @@ def pose_errors(maps: dict[str, torch.Tensor], b: dict[str, torch.Tensor]) -> np
     return pair_errors(relative_pose_errors(gt, est))
 
 
+def render_splatnet(net, b: dict[str, torch.Tensor], size: int, raster: RasterConfig
+                    ) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
+    """One episode through a SplatNet: (its context ray maps, its target renders at size x size)."""
+    maps, g = net(b["ctx_img"], b["ctx_vm"], b["ctx_K"])
+    return maps, net.render(g, b["tgt_vm"], b["tgt_K"], size, size, raster, background=context_background(b["ctx_img"]))
+
+
+def fit_render_per_scene(model, b: dict[str, torch.Tensor], size: int, seed: int) -> dict[str, torch.Tensor]:
+    """The per-scene baseline on one episode: fit Gaussians to the context views, render the targets."""
+    g = model.fit(b["ctx_img"], b["ctx_depth"], b["ctx_cls"], b["ctx_vm"], b["ctx_K"], NUM_CLASSES, seed)
+    with torch.no_grad():
+        return render_per_scene(g, b["tgt_vm"], b["tgt_K"], size, model.options.tile_size)
+
+
+def predict(model, inputs: Any, *, batch_size: int = 1, progress: bool = False, seed: int = 0,
+            tile_size: int | None = None) -> Any:
+    """The family's `base.Predict`.
+
+    teacher2d: images (N, H, W, 3) uint8 -> class logits (N, C, H, W) float32.
+    splatnet, per_scene: episodes (dicts of `train.episode` tensors; targets S x S, S = the context
+    images' side) -> per episode its targets' renders as numpy: rgb (T, 3, S, S), depth (T, 1, S, S),
+    sem_logits (T, C, S, S). seed: the per-scene fit's; tile_size: the rasterizer's (default: the run's
+    options when the model came from `load_model`, else 8).
+    """
+    if isinstance(model, Teacher2D):
+        imgs, dev = np.asarray(inputs), next(model.parameters()).device
+
+        def logits(idx: np.ndarray) -> np.ndarray:
+            x = torch.as_tensor(imgs[idx]).permute(0, 3, 1, 2).float().div(255).to(dev)
+            return _np(model(x)["logits"])
+
+        out = predict_batches(model, len(imgs), logits, batch_size=batch_size, progress=progress, desc="predict teacher2d")
+        return np.concatenate(out) if out else np.zeros((0,), np.float32)
+    keys = ("rgb", "depth", "sem_logits")
+    tile = tile_size or getattr(getattr(getattr(model, "run_config", None), "options", None), "tile_size", 8)
+
+    def renders(idx: np.ndarray) -> list[dict[str, np.ndarray]]:
+        res = []
+        for i in idx:
+            b = inputs[int(i)]
+            S = b["ctx_img"].shape[-1]
+            if isinstance(model, PerScene):
+                with torch.enable_grad():
+                    r = fit_render_per_scene(model, b, S, seed)
+            else:
+                r = render_splatnet(model, b, S, RasterConfig(tile_size=tile))[1]
+            res.append({k: _np(r[k]) for k in keys})
+        return res
+
+    batches = predict_batches(model, len(inputs), renders, batch_size=batch_size, progress=progress,
+                              desc="predict splat")
+    return [r for batch in batches for r in batch]
+
+
 def eval_splatnet(net, v: Views, eps, tile_size: int, scale: dict[int, float] | None = None) -> tuple[Scores, float]:
     """Scores over the episodes and mean ms per episode (context -> Gaussians -> targets, no grad)."""
     sc, times = Scores.empty(), []
@@ -135,8 +189,7 @@ def eval_splatnet(net, v: Views, eps, tile_size: int, scale: dict[int, float] | 
                     b[k] = b[k].clone()
                     b[k][:, :3, 3] *= scale[s]
             t0 = time.perf_counter()
-            maps, g = net(b["ctx_img"], b["ctx_vm"], b["ctx_K"])
-            out = net.render(g, b["tgt_vm"], b["tgt_K"], S, S, raster, background=context_background(b["ctx_img"]))
+            maps, out = render_splatnet(net, b, S, raster)
             times.append(time.perf_counter() - t0)
             sem = out["sem_logits"].argmax(1)
             if sc.first is None:
@@ -156,9 +209,7 @@ def eval_per_scene(model, v: Views, eps, seed: int) -> tuple[Scores, float]:
     for s, c, t in eps:
         b = episode(v, c, t)
         t0 = time.perf_counter()
-        g = model.fit(b["ctx_img"], b["ctx_depth"], b["ctx_cls"], b["ctx_vm"], b["ctx_K"], NUM_CLASSES, seed)
-        with torch.no_grad():
-            out = render_per_scene(g, b["tgt_vm"], b["tgt_K"], S, model.options.tile_size)
+        out = fit_render_per_scene(model, b, S, seed)
         times.append(time.perf_counter() - t0)
         sem = out["sem_logits"].argmax(1)
         if sc.first is None:

@@ -238,9 +238,9 @@ def evaluate_all(cfg, ctx, progress: bool = True) -> dict:
                      for h in tj.get("val_history") or [] if "train_f1_best" in h and "f1_best" in h]
             if curve:
                 info["train_vs_val"] = curve
-        pred = predict(run_name, model, test_r, cfg.eval.batch_size, run=run, progress=progress)
+        pred = predict(model, test_r, batch_size=cfg.eval.batch_size, run=run, progress=progress)
         if kind == "voxel":
-            pv = predict(run_name, model, val_r, cfg.eval.batch_size, run=run, progress=progress)
+            pv = predict(model, val_r, batch_size=cfg.eval.batch_size, run=run, progress=progress)
             t_cal, f1_val = V.calibrate_threshold(pv, val_r.target > 0, sweep)
             m, cv, ps = score_voxels(pred, test_r, thresholds, sweep, t_cal)
             m["f1_val@calibrated"] = f1_val
@@ -325,7 +325,7 @@ def evaluate_real_trees(cfg, ctx, metrics: dict, scans: list[Path], progress: bo
         run = cfg.models[name]
         model = load_model(Path(ctx.models) / name, run)
         t_cal = metrics["runs"][name]["threshold_calibrated"]
-        pred = predict(name, model, split, cfg.eval.batch_size, run=run, progress=progress)
+        pred = predict(model, split, batch_size=cfg.eval.batch_size, run=run, progress=progress)
         m, _, ps = score_voxels(pred, split, thresholds, sweep, t_cal)
         runs[name] = {"model": run.model, "loss": run.loss, "input": run.input, "steps": run.train.steps, **m}
         df[f"{name}_f1@calibrated"] = ps[:, -1]

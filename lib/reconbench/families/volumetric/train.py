@@ -14,9 +14,8 @@ from typing import Any, Callable
 
 import numpy as np
 import torch
-from tqdm.auto import tqdm
 
-from reconbench.families.base import FamilyTraining, RunHooks, TrainData, array_digest, jsonable
+from reconbench.families.base import FamilyTraining, RunHooks, TrainData, array_digest, jsonable, predict_batches
 from reconbench.families.base import train_run as base_train_run
 from reconbench.families.volumetric.losses import (LOSSES, LossOptions, mesh_edge_length, occupancy_pos_weight,
                                                    sample_mesh_surface)
@@ -212,19 +211,19 @@ def train_run(name: str, run: ModelRunConfig, train_split: Any, val_split: Any |
                           progress=progress)
 
 
-@torch.no_grad()
-def predict(run_name: str, model: torch.nn.Module, split: Any, batch_size: int = 8,
-            run: ModelRunConfig | None = None, progress: bool = True) -> np.ndarray:
-    """Model outputs for every sample of `split`: (N, G, G, G) float32 probabilities for voxel models,
-    (N, P, 3) points for m2d_points, (N, V, 3) vertices (faces: model.faces) for m2d_mesh."""
+def predict(model: torch.nn.Module, split: Any, *, batch_size: int = 8, progress: bool = False,
+            run: ModelRunConfig | None = None) -> np.ndarray:
+    """Model outputs for every sample of `split` (`base.Predict`): (N, G, G, G) float32 probabilities for
+    voxel models, (N, P, 3) points for m2d_points, (N, V, 3) vertices (faces: model.faces) for m2d_mesh.
+    run: the run's config (default: the one `load_model` attached); it picks the input image."""
     run = run or model.run_config
     x_all = model_input(model, run, split)
-    model.eval()
     dev = next(model.parameters()).device
-    outs = []
-    for s in tqdm(range(0, x_all.shape[0], batch_size), desc=f"predict {run_name}", disable=not progress,
-                  mininterval=2.0):
-        x = torch.from_numpy(np.ascontiguousarray(x_all[s:s + batch_size], dtype=np.float32)).to(dev)
-        y = model(x)
-        outs.append((torch.sigmoid(y) if model.output_kind == "voxel" else y).cpu().numpy().astype(np.float32))
+
+    def step(idx: np.ndarray) -> np.ndarray:
+        y = model(torch.from_numpy(np.ascontiguousarray(x_all[idx], dtype=np.float32)).to(dev))
+        return (torch.sigmoid(y) if model.output_kind == "voxel" else y).cpu().numpy().astype(np.float32)
+
+    outs = predict_batches(model, x_all.shape[0], step, batch_size=batch_size, progress=progress,
+                           desc=f"predict {run.model}")
     return np.concatenate(outs) if outs else np.zeros((0,), np.float32)
