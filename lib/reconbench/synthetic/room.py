@@ -104,7 +104,11 @@ def build_room(cfg: RoomConfig, rng: np.random.Generator) -> dict:
     floor.kind = ["checker", "stripes", "noise"][rng.integers(3)]  # tiles, planks, carpet
     wall_tex = room_texture(rng, plain=rng.random() < 0.4, scale=float(rng.uniform(8, 20)))
     wall_tex.contrast = min(wall_tex.contrast, 0.35)
-    ceiling = Texture("plain", np.full(3, rng.uniform(0.75, 0.95)), np.zeros(3))
+    if rng.random() < 0.5:   # painted plaster, or (as in basements and offices) beams, panels, tiles
+        ceiling = Texture("plain", np.full(3, rng.uniform(0.75, 0.95)), np.zeros(3))
+    else:
+        ceiling = room_texture(rng, plain=False, scale=float(rng.uniform(6, 12)))
+        ceiling.kind = ["checker", "stripes"][rng.integers(2)]
     textures = [floor, ceiling] + [wall_tex] * 4
     kinds = ["floor", "ceiling", "wall", "wall", "wall", "wall"]
     if rng.random() < 0.5:  # one accent wall
