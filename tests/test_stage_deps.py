@@ -46,3 +46,20 @@ def test_report_of_one_family_is_not_a_dep_of_its_training():
             assert undeclared([report], STAGES[f"{step}@{fam}"]["deps"], REPO) == [report], \
                 f"{step}@{fam} depends on {report}: a report edit would rebuild or retrain"
         assert f"lib/reconbench/families/{fam}/models.py" not in STAGES[f"dataset@{fam}"]["deps"]
+
+
+@pytest.mark.parametrize("name", sorted(n for n in STAGES if n != "report"))
+def test_each_stage_tracks_its_section_in_params_and_in_the_active_profile_file(name):
+    """A stage's params: its own section of params.yaml and of `profiles/${profile}.yaml` (the active
+    profile's file, so a profile switch changes the tracked file and re-runs the stage), the global seed
+    where it reads it, and nothing of other stages (an edit of another family's params must not re-run it)."""
+    section = name.split("@")[1] if "@" in name else name
+    params = STAGES[name]["params"]
+    keys = {p for p in params if isinstance(p, str)}
+    assert section in keys and keys <= {"seed", section}, params     # poses has its own poses.seed
+    files = [p for p in params if isinstance(p, dict)]
+    assert files == [{"profiles/${profile}.yaml": [section]}], files
+    raw = yaml.safe_load((REPO / "params.yaml").read_text())
+    for prof in sorted((REPO / "profiles").glob("*.yaml")):
+        assert section in (yaml.safe_load(prof.read_text()) or {}), f"{prof.name} lacks `{section}` (DVC fails)"
+    assert "profiles" not in raw, "profiles live in profiles/<name>.yaml, which dvc.yaml tracks"
