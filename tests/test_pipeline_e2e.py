@@ -103,6 +103,30 @@ def test_second_repro_is_a_noop(repro):
     assert "up to date" in (proc.stdout + proc.stderr).lower() or "didn't change" in proc.stdout
 
 
+def test_a_profile_edit_re_runs_only_the_stages_of_that_section_in_the_active_profile(repro):
+    """DVC follows the active profile through `profiles/${profile}.yaml`: an edit of an inactive profile
+    re-runs nothing; an edit of the active one's `mvs` section, the mvs stages (and the report, which
+    reads every family's config)."""
+    root, _ = repro
+    files = [root / "params.yaml", *(root / "profiles").glob("*.yaml")]
+    saved = {p: p.read_text() for p in files}
+    try:
+        raw = load_raw(root / "params.yaml")
+        raw["profiles"]["large"]["mvs"].setdefault("eval", {})["batch_size"] = 3
+        write_raw(raw, root / "params.yaml")
+        out = dvc(root, "status").stdout
+        assert "up to date" in out.lower(), out
+        raw["profiles"]["tiny"]["mvs"].setdefault("eval", {})["batch_size"] = 3
+        write_raw(raw, root / "params.yaml")
+        out = dvc(root, "status").stdout
+        stale = {line.rstrip(":") for line in out.splitlines() if line and not line[0].isspace()}
+        assert stale == {"dataset@mvs", "train@mvs", "evaluate@mvs", "report"}, out
+    finally:
+        for p, text in saved.items():
+            p.write_text(text)
+    assert "up to date" in dvc(root, "status").stdout.lower()
+
+
 def test_mlflow_runs_grouped_and_tagged(repro):
     import mlflow
 
