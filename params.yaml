@@ -403,8 +403,8 @@ mono_depth:
       loss: si_log
       train: {steps: 1000, batch_size: 8, lr: 0.002, lr_schedule: cosine, checkpoint_every: 250, val_every: 250, log_every: 10, seed: 0, threads: 1}
       options: {coarse_channels: [16, 32, 32], coarse_fc: 48, fine_channels: 32}
-    # the same two depth models at training seeds 1 and 2: one real NYU frame swings AbsRel by more than the
-    # models differ, so the report's depth verdicts use the mean over the three seeds
+    # the same two depth models at training seeds 1 and 2: the one NYU frame's AbsRel moved between 0.18 and
+    # 0.34 across small changes of the training data, so the report's depth verdicts use the mean over seeds
     grid_lstm_depth_seed1:
       model: grid_lstm_depth
       loss: si_log

@@ -100,8 +100,11 @@ def test_mono_depth_learned_runs_beat_the_constant_and_chance():
     const = m["baselines"]["constant_median"]["median_scaled"]["abs_rel"]
     depth_runs = [r for r, v in m.items() if isinstance(v, dict) and "abs_rel" in v]
     assert depth_runs
+    groups: dict[str, list[float]] = {}       # a model at several training seeds is judged on its mean
     for run in depth_runs:
-        assert m[run]["median_scaled"]["abs_rel"] < const, (run, m[run]["median_scaled"]["abs_rel"], const)
+        groups.setdefault(m[run].get("replicate_of") or run, []).append(m[run]["median_scaled"]["abs_rel"])
+    for group, vals in groups.items():
+        assert sum(vals) / len(vals) < const, (group, vals, const)
     for run, v in m["digits"].items():
         assert v["acc"] > 0.5, (run, v["acc"])        # chance is 0.1
     grid = [v["acc"] for r, v in m["digits"].items() if v["model"] == "grid_lstm_digits"]

@@ -186,8 +186,8 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
         spread = seed_spread(metrics)
         if spread:
             L += ["", "### Depth across training seeds (median-scaled AbsRel)", "",
-                  "Each group: one model, options, loss and step count, trained at each listed `train.seed`. One "
-                  "real frame moves by more between seeds than the two models differ, so the verdicts use the mean.",
+                  "Each group: one model, options, loss and step count, trained at each listed `train.seed`. The "
+                  "verdicts below use the mean; Min and Max show how far a frame moves with the training seed alone.",
                   "", *md_table(["Group", "Frames", "Seeds", "Mean", "Min", "Max", "Constant baseline"], spread)]
         rows = []
         for r in runs + (["constant_median"] if base else []):
