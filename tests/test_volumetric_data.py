@@ -253,7 +253,7 @@ def oracle(monkeypatch, noise: float = 0.0):
     def load_model(run_dir, run=None, device=None):
         return SimpleNamespace(run=run)
 
-    def predict(run_name, model, split, batch_size=8, run=None, progress=True):
+    def predict(model, split, *, batch_size=8, progress=False, run=None):   # families.base.Predict
         if model.run.model in ("m2d_points", "m2d_mesh"):
             return split.points.copy()
         return split.target.astype(np.float32) * 0.8 + 0.1
