@@ -150,19 +150,15 @@ def sources_location(params_path: Path, raw: dict) -> tuple[Path, list[str], str
     return params_path, keys, ".".join(keys)
 
 
-def with_source(text: str, entry: dict[str, str], where: str = "params.yaml", keys: list[str] | None = None,
-                current: list | None = None) -> str:
-    """A params file's `text` with `entry` appended to the list at `keys` (default: the sources list
-    the active profile of this params.yaml text reads; `current`: the active sources, to refuse a
-    duplicate name).
+def with_source(text: str, entry: dict[str, str], where: str, keys: list[str], current: list) -> str:
+    """A params file's `text` with `entry` appended to the list at `keys` (`current`: the active
+    sources, to refuse a duplicate name).
 
     One line is inserted after the list's last item; every other line stays byte-identical (a YAML
     round trip would re-wrap the file). Refuses (ConfigError, one line) where the list is not a block
     list, is an anchor/alias, or already has a source of that name.
     """
     raw = yaml.safe_load(text) or {}
-    own = keys is None
-    keys = sources_key(raw) if own else keys
     dotted = ".".join(keys)
     node = yaml.compose(text)
     pair = None
@@ -178,8 +174,6 @@ def with_source(text: str, entry: dict[str, str], where: str = "params.yaml", ke
     if not isinstance(seq, yaml.SequenceNode) or seq.flow_style or not seq.value or aliased or anchored:
         raise ConfigError(f"{where}: `{dotted}` is not a plain block list of sources (`- {{...}}` lines); "
                           f"add the source there by hand")
-    if current is None:
-        current = resolve(raw)["ingest"]["sources"] if own else []
     if any(isinstance(s, dict) and s.get("name") == entry["name"] for s in current):
         raise ConfigError(f"a source named {entry['name']!r} is already in {where} {dotted}; pass --name to "
                           f"choose another")
@@ -197,12 +191,17 @@ def with_source(text: str, entry: dict[str, str], where: str = "params.yaml", ke
     for k in keys:
         target = target[k]
     added = target.pop() if target and target[-1] == entry else None
-    ok = added is not None and new_raw == raw
-    if ok and own:
-        ok = resolve(yaml.safe_load(new))["ingest"]["sources"] == current + [entry]
-    if not ok:
+    if added is None or new_raw != raw:
         raise ConfigError(f"{where}: could not add the source to `{dotted}` safely; add it there by hand")
     return new
+
+
+def plan_source(params_path: Path, raw: dict, entry: dict[str, str]) -> tuple[Path, str, str]:
+    """(file, its new text, name for messages) for appending `entry` where the active profile of `raw`
+    (`load_raw(params_path)`) reads `ingest.sources`; refuses (ConfigError) as `with_source` does."""
+    file, keys, label = sources_location(params_path, raw)
+    new = with_source(file.read_text(), entry, str(file), keys, resolve(raw)["ingest"]["sources"])
+    return file, new, label if file != params_path else f"params.yaml {label}"
 
 
 def add_source(params_path: Path, name: str, kind: str, path: str) -> Path:
@@ -210,10 +209,7 @@ def add_source(params_path: Path, name: str, kind: str, path: str) -> Path:
     file); only one line of that file changes. Returns the file edited."""
     from reconbench.atomic import atomic_path
 
-    raw = load_raw(params_path)
-    file, keys, label = sources_location(params_path, raw)
-    new = with_source(file.read_text(), {"name": name, "kind": kind, "path": path}, str(file), keys,
-                      resolve(raw)["ingest"]["sources"])
+    file, new, _ = plan_source(params_path, load_raw(params_path), {"name": name, "kind": kind, "path": path})
     with atomic_path(file) as tmp:
         tmp.write_text(new)
     return file
@@ -272,12 +268,12 @@ def cmd_ingest(args: argparse.Namespace) -> int:
         rel = str(folder)
     entry = {"name": name, "kind": kind, "path": rel}
     raw = check_sections(load_raw(params_path), str(params_path))
-    file, keys, label = sources_location(params_path, raw)
-    # refuses early where the entry cannot go in
-    with_source(file.read_text(), entry, str(file), keys, resolve(raw)["ingest"]["sources"])
+    file, new, where = plan_source(params_path, raw, entry)   # refuses before the reader check where it cannot go in
     names = check_source(entry, root)
-    add_source(params_path, name, kind, rel)
-    where = label if file != params_path else f"params.yaml {label}"
+    from reconbench.atomic import atomic_path
+
+    with atomic_path(file) as tmp:
+        tmp.write_text(new)
     print(f"[reconbench] added source {name!r} (kind {kind}, {len(names)} scene(s)) -> {where}")
     if args.no_run:
         return 0

@@ -147,8 +147,17 @@ def fscore(pred: np.ndarray, gt: np.ndarray, tau: float) -> tuple[float, float, 
     pred = _check_points(pred, "pred", allow_empty=True)
     if len(pred) == 0:
         return 0.0, 0.0, 0.0
-    p = float((nearest_distances(pred, gt) < tau).mean())
-    r = float((nearest_distances(gt, pred) < tau).mean())
+    return fscore_of(nearest_distances(pred, gt), nearest_distances(gt, pred), tau)
+
+
+def fscore_of(d_acc: np.ndarray, d_comp: np.ndarray, tau: float) -> tuple[float, float, float]:
+    """`fscore` from the nearest distances pred -> GT (d_acc) and GT -> pred (d_comp), both non-empty.
+
+    >>> fscore_of(np.array([0.1, 0.9]), np.array([0.2]), tau=0.5)
+    (0.5, 1.0, 0.6666666666666666)
+    """
+    p = float((d_acc < tau).mean())
+    r = float((d_comp < tau).mean())
     f = 2 * p * r / (p + r) if p + r > 0 else 0.0
     return p, r, f
 
@@ -177,8 +186,16 @@ def accuracy_completeness(pred: np.ndarray, gt: np.ndarray, spacing: float | Non
     pred = _check_points(pred, "pred")
     gt = _check_points(gt, "gt")
     pred, gt = prepare_clouds(pred, gt, spacing, thinning)
-    d_acc = nearest_distances(pred, gt)
-    d_comp = nearest_distances(gt, pred)
+    return cut_means(nearest_distances(pred, gt), nearest_distances(gt, pred), outlier_cut)
+
+
+def cut_means(d_acc: np.ndarray, d_comp: np.ndarray, outlier_cut: float | None) -> tuple[float, float, float]:
+    """(acc, comp, overall) of `accuracy_completeness` from the nearest distances pred -> GT (d_acc) and
+    GT -> pred (d_comp): means over the distances < outlier_cut (None: all), NaN where none is.
+
+    >>> cut_means(np.array([0.0, 9.0]), np.array([1.0]), 5.0)
+    (0.0, 1.0, 0.5)
+    """
     if outlier_cut is not None:
         d_acc = d_acc[d_acc < outlier_cut]
         d_comp = d_comp[d_comp < outlier_cut]

@@ -1,10 +1,10 @@
 """dataset@mono_depth: RGB-D samples of every procedural and real scene at one CPU-sized resolution.
 
 Renders the procedural rooms (`mono_depth.rooms`) as canonical scenes in a scratch folder (dropped once
-packed: thousands of small files in a DVC output slow every `dvc repro`; ingest kind `synthetic_room` writes
-the same rooms as scenes for a look), then takes every view of the rooms, of the ingested tabletops (the MVS family's scenes) and of the other
-procedural scenes in `data.train_kinds`, plus the ingested real RGB-D frames (kind `rgbd`), resizes
-each to `data.height x data.width` and writes
+packed: thousands of small files in a DVC output slow every `dvc repro`; ingest kind `synthetic_room`
+writes the same rooms as scenes for a look), then takes every view of the rooms, of the ingested
+tabletops (the MVS family's scenes) and of the other procedural scenes in `data.train_kinds`, plus the
+ingested real RGB-D frames (kind `rgbd`), resizes each to `data.height x data.width` and writes
 
     <dataset>/{train,val,test,tabletop,real}.npz    rgb uint8, depth float32 (NaN unknown), scene, view
     <dataset>/manifest.parquet                       one row per frame: split, scene, kind, view, valid_share

@@ -72,6 +72,7 @@ def claims(metrics: dict) -> list[str]:
             out.append("- Directions (digits): " + ", ".join(f"{esc(r)} {a:.3f}" for r, a in dirs)
                        + f", {esc(gr)} (4) {grid_runs[gr]['acc']:.3f}.")
     runs = depth_runs(metrics)
+    reps = replicates(metrics)
     grid = [r for r in runs if metrics[r]["model"] == "grid_lstm_depth"]
     cnn = [r for r in runs if metrics[r]["model"] == "eigen"]
     if grid and cnn:
@@ -80,17 +81,15 @@ def claims(metrics: dict) -> list[str]:
         out.append(f"- Grid LSTM 10x slower than the CNN (seed, GPU): here {ratio:.1f}x on the CPU at "
                    f"{g['bench']['width']}x{g['bench']['height']} (inference, {g['ms_per_sample']:.2f} vs "
                    f"{c['ms_per_sample']:.2f} ms per sample).")
-        reps = replicates(metrics)
-        gr_, cr_ = reps.get(grid[0], [grid[0]]), reps.get(cnn[0], [cnn[0]])
-        gm = float(np.mean([metrics[r]["median_scaled"]["abs_rel"] for r in gr_]))
-        cm = float(np.mean([metrics[r]["median_scaled"]["abs_rel"] for r in cr_]))
-        over = f", mean over {len(gr_)} and {len(cr_)} training seeds" if len(gr_) > 1 or len(cr_) > 1 else ""
+        grid_reps, cnn_reps = reps.get(grid[0], [grid[0]]), reps.get(cnn[0], [cnn[0]])
+        gm = float(np.mean([metrics[r]["median_scaled"]["abs_rel"] for r in grid_reps]))
+        cm = float(np.mean([metrics[r]["median_scaled"]["abs_rel"] for r in cnn_reps]))
+        over = (f", mean over {len(grid_reps)} and {len(cnn_reps)} training seeds"
+                if len(grid_reps) > 1 or len(cnn_reps) > 1 else "")
         out.append(f"- Depth, Grid LSTM vs CNN (room test frames, median-scaled AbsRel{over}): {gm:.3f} vs "
                    f"{cm:.3f}: {'the Grid LSTM is better' if gm < cm else 'the CNN is better'}.")
     base = metrics.get("baselines", {}).get("constant_median", {})
-    reps = replicates(metrics)
-    spread = seed_spread(metrics)
-    for g, label, seeds, mean, lo, hi, b in spread:
+    for g, label, seeds, mean, lo, hi, b in seed_spread(metrics):
         if label != "room test" and b is not None:
             n = len(reps[g])
             k = sum(metrics[r]["real"][label]["median_scaled"]["abs_rel"] < b for r in reps[g])

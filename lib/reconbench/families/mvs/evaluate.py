@@ -90,12 +90,13 @@ def score_cloud(points: np.ndarray, gt: np.ndarray, spacing: float, cut: float, 
             out["by_cut"] = {cut_key(c): {"acc": nan, "comp": nan, "overall": nan} for c in extra_cuts}
         return out
     pred, gt = pm.prepare_clouds(points, gt, spacing, thinning)
-    acc, comp, overall = pm.accuracy_completeness(pred, gt, outlier_cut=cut)
-    p, r, f = pm.fscore(pred, gt, tau)
+    d_acc, d_comp = pm.nearest_distances(pred, gt), pm.nearest_distances(gt, pred)   # once for every cut and tau
+    acc, comp, overall = pm.cut_means(d_acc, d_comp, cut)
+    p, r, f = pm.fscore_of(d_acc, d_comp, tau)
     out = {"acc": acc, "comp": comp, "overall": overall, "fscore": f, "precision": p, "recall": r,
            "points": int(len(points))}
     if extra_cuts:
-        out["by_cut"] = {cut_key(c): dict(zip(("acc", "comp", "overall"), pm.accuracy_completeness(pred, gt, outlier_cut=c)))
+        out["by_cut"] = {cut_key(c): dict(zip(("acc", "comp", "overall"), pm.cut_means(d_acc, d_comp, c)))
                          for c in extra_cuts}
     return out
 

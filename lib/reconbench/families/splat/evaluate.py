@@ -34,7 +34,7 @@ from reconbench.families.splat.nets.backbone import ViT, merge_lora
 from reconbench.families.splat.data import UNLABELLED, Views, episode_views, load_views
 from reconbench.families.splat.models import PerScene, Teacher2D, build_per_scene
 from reconbench.families.splat.nets.per_scene import render as render_per_scene
-from reconbench.families.splat.nets.model import context_background
+from reconbench.families.splat.nets.model import render_episode
 from reconbench.families.splat.nets.rays import pose_from_rays
 from reconbench.families.splat.train import dims_for, episode
 from reconbench.metrics import depth as D
@@ -122,13 +122,6 @@ def pose_errors(maps: dict[str, torch.Tensor], b: dict[str, torch.Tensor]) -> np
     return pair_errors(relative_pose_errors(gt, est))
 
 
-def render_splatnet(net, b: dict[str, torch.Tensor], size: int, raster: RasterConfig
-                    ) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
-    """One episode through a SplatNet: (its context ray maps, its target renders at size x size)."""
-    maps, g = net(b["ctx_img"], b["ctx_vm"], b["ctx_K"])
-    return maps, net.render(g, b["tgt_vm"], b["tgt_K"], size, size, raster, background=context_background(b["ctx_img"]))
-
-
 def fit_render_per_scene(model, b: dict[str, torch.Tensor], size: int, seed: int) -> dict[str, torch.Tensor]:
     """The per-scene baseline on one episode: fit Gaussians to the context views, render the targets."""
     g = model.fit(b["ctx_img"], b["ctx_depth"], b["ctx_cls"], b["ctx_vm"], b["ctx_K"], NUM_CLASSES, seed)
@@ -167,7 +160,7 @@ def predict(model, inputs: Any, *, batch_size: int = 1, progress: bool = False, 
                 with torch.enable_grad():
                     r = fit_render_per_scene(model, b, S, seed)
             else:
-                r = render_splatnet(model, b, S, RasterConfig(tile_size=tile))[1]
+                r = render_episode(model, b, RasterConfig(tile_size=tile))[1]
             res.append({k: _np(r[k]) for k in keys})
         return res
 
@@ -180,7 +173,6 @@ def eval_splatnet(net, v: Views, eps, tile_size: int, scale: dict[int, float] | 
     """Scores over the episodes and mean ms per episode (context -> Gaussians -> targets, no grad)."""
     sc, times = Scores.empty(), []
     raster = RasterConfig(tile_size=tile_size)
-    S = v.images.shape[1]
     with torch.no_grad():
         for s, c, t in eps:
             b = episode(v, c, t)
@@ -189,7 +181,7 @@ def eval_splatnet(net, v: Views, eps, tile_size: int, scale: dict[int, float] | 
                     b[k] = b[k].clone()
                     b[k][:, :3, 3] *= scale[s]
             t0 = time.perf_counter()
-            maps, out = render_splatnet(net, b, S, raster)
+            maps, out = render_episode(net, b, raster)
             times.append(time.perf_counter() - t0)
             sem = out["sem_logits"].argmax(1)
             if sc.first is None:

@@ -21,7 +21,7 @@ from reconbench.families.base import FamilyTraining, RunHooks, TrainData, file_d
 from reconbench.families.splat import losses as L
 from reconbench.families.splat.data import UNLABELLED, Views, episode_views, load_views
 from reconbench.families.splat.models import SplatDims, load_init, load_teacher
-from reconbench.families.splat.nets.model import context_background
+from reconbench.families.splat.nets.model import render_episode
 from reconbench.families.splat.nets.rays import camera_rays
 from reconbench.families.splat.registry import MODELS, SplatRunConfig
 from reconbench.render import RasterConfig
@@ -96,8 +96,7 @@ def teacher_loss(opts):
 def splat_terms(net, b: dict[str, torch.Tensor], o, raster: RasterConfig) -> dict[str, torch.Tensor]:
     """The Eq. 8 terms of one episode (unweighted)."""
     S = b["ctx_img"].shape[-1]
-    maps, g = net(b["ctx_img"], b["ctx_vm"], b["ctx_K"])
-    out = net.render(g, b["tgt_vm"], b["tgt_K"], S, S, raster, background=context_background(b["ctx_img"]))
+    maps, out = render_episode(net, b, raster)
     ctx_valid = torch.isfinite(b["ctx_depth"])
     ro, rd = camera_rays(b["ctx_vm"], b["ctx_K"], S, S)
     t = {"rgb": L.photometric(out["rgb"], b["tgt_img"], o.w_dssim / max(o.w_rgb, 1e-9)),
@@ -184,9 +183,7 @@ def hooks(name: str, run: SplatRunConfig, model, data: TrainData, device) -> Run
             vals = []
             for c, t in eps:
                 b = episode(sp.val, c, t, device)
-                _, g = m(b["ctx_img"], b["ctx_vm"], b["ctx_K"])
-                out = m.render(g, b["tgt_vm"], b["tgt_K"], b["tgt_img"].shape[-1], b["tgt_img"].shape[-1], raster,
-                               background=context_background(b["ctx_img"]))
+                _, out = render_episode(m, b, raster)
                 vals += [psnr(out["rgb"][i].clamp(0, 1).permute(1, 2, 0).cpu().numpy(),
                               b["tgt_img"][i].permute(1, 2, 0).cpu().numpy()) for i in range(len(t))]
             return {"psnr": float(np.mean(vals))}

@@ -105,3 +105,13 @@ def context_background(ctx_img: Tensor) -> Tensor:
     """[3]: the mean colour of the context views [V, 3, H, W], the background the renders composite over
     (measured: with black, uncovered target pixels put the students' PSNR below a flat mean-colour image)."""
     return ctx_img.mean(dim=(0, 2, 3))
+
+
+def render_episode(net: SplatNet, b: dict[str, Tensor], raster: RasterConfig
+                   ) -> tuple[dict[str, Tensor], dict[str, Tensor]]:
+    """One episode (`train.episode` tensors) through a SplatNet: (the context ray maps, the target views
+    rendered at the context images' size over `context_background`). Training, validation and evaluation
+    all render this way."""
+    S = b["ctx_img"].shape[-1]
+    maps, g = net(b["ctx_img"], b["ctx_vm"], b["ctx_K"])
+    return maps, net.render(g, b["tgt_vm"], b["tgt_K"], S, S, raster, background=context_background(b["ctx_img"]))
