@@ -1,11 +1,12 @@
 # The pipeline graph: the only place stages are wired. Every stage is `scripts/python stages/<name>.py`
 # (scripts/python finds the venv's python: activated venv, the repo's .venv, or PATH; so plain
 # `dvc repro` in an activated venv and `.venv/bin/dvc repro` both work).
-# Each stage depends on its own params section and on that section's overrides in the active profile's
-# file (`profiles/${profile}.yaml`: dvc.yaml interpolates params.yaml's `profile:`), so an edit of a section
+# Each stage depends on its own params section (a family's: its few keys shared with ingest in params.yaml,
+# the rest in `params/<family>.yaml`) and on that section's overrides in the active profile's file
+# (`profiles/${profile}.yaml`: dvc.yaml interpolates params.yaml's `profile:`), so an edit of a section
 # re-runs only its stages, an edit of an inactive profile re-runs nothing, and a profile switch re-runs all
-# (the profile file's name changes). One file per profile keeps the no-op `dvc repro` fast: DVC parses each
-# params file once per stage.
+# (the profile file's name changes). One file per family and per profile keeps the no-op `dvc repro` fast:
+# DVC parses each params file a stage tracks once per stage.
 # Deps are the files each stage imports or reads, no more (tests/test_stage_deps.py and the end-to-end test
 # check imports against them), so an edit re-runs only the stages it can change. A family's stages use the
 # same role files in every family (config, registry, data, dataset, models, losses, train, evaluate, report)
@@ -134,7 +135,9 @@ stages:
         - data/poses
       params:
         - seed
-        - ${key}
+        - ${key}                                 # the keys it shares with ingest (params.yaml)
+        - params/${key}.yaml:
+            - ${key}
         - profiles/${profile}.yaml:
             - ${key}
       outs:
@@ -179,7 +182,9 @@ stages:
         - data/datasets/${key}
       params:
         - seed
-        - ${key}
+        - ${key}                                 # the keys it shares with ingest (params.yaml)
+        - params/${key}.yaml:
+            - ${key}
         - profiles/${profile}.yaml:
             - ${key}
       outs:
@@ -230,7 +235,9 @@ stages:
         - data/scenes/.contents.json
       params:
         - seed
-        - ${key}
+        - ${key}                                 # the keys it shares with ingest (params.yaml)
+        - params/${key}.yaml:
+            - ${key}
         - profiles/${profile}.yaml:
             - ${key}
       outs:
@@ -287,6 +294,10 @@ stages:
       - volumetric
       - mono_depth
       - splat
+      - params/mvs.yaml:
+      - params/volumetric.yaml:
+      - params/mono_depth.yaml:
+      - params/splat.yaml:
       - profiles/${profile}.yaml:
     outs:
       - reports/index.html

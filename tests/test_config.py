@@ -1,6 +1,7 @@
 from dataclasses import dataclass, field
 
 import pytest
+import yaml
 
 from reconbench import config
 from reconbench.config import ConfigError
@@ -96,4 +97,32 @@ def test_a_profile_both_inline_and_in_a_file_is_an_error(tmp_path):
     (tmp_path / "profiles").mkdir()
     (tmp_path / "profiles" / "default.yaml").write_text("{}\n")
     with pytest.raises(ConfigError, match="both inline and in"):
+        config.load_raw(tmp_path / "params.yaml")
+
+
+def test_family_section_files_merge_into_their_section_and_write_back_where_they_were(tmp_path):
+    (tmp_path / "params.yaml").write_text("profile: default\nprofiles: {default: {}}\nmvs: {tabletop: {n: 1}}\n"
+                                          "splat: {}\n")
+    (tmp_path / "params").mkdir()
+    (tmp_path / "params" / "mvs.yaml").write_text("# comment\nmvs: {data: {h: 2}, eval: {b: 3}}\n")
+    (tmp_path / "params" / "splat.yaml").write_text("splat: {data: {s: 4}}\n")
+    raw = config.load_raw(tmp_path / "params.yaml")
+    assert raw["mvs"] == {"tabletop": {"n": 1}, "data": {"h": 2}, "eval": {"b": 3}}
+    assert raw["splat"] == {"data": {"s": 4}}
+    raw["mvs"]["tabletop"]["n"] = 5
+    raw["mvs"]["data"]["h"] = 6
+    config.write_raw(raw, tmp_path / "params.yaml")
+    assert yaml.safe_load((tmp_path / "params.yaml").read_text())["mvs"] == {"tabletop": {"n": 5}}
+    assert yaml.safe_load((tmp_path / "params" / "mvs.yaml").read_text()) == {"mvs": {"data": {"h": 6}, "eval": {"b": 3}}}
+    assert config.load_raw(tmp_path / "params.yaml") == raw
+
+
+@pytest.mark.parametrize("text, match", [("mvs: {tabletop: {n: 2}}\n", r"mvs\.tabletop is defined both in"),
+                                         ("mvs: {data: {}}\nsplat: {}\n", "one top-level key 'mvs'"),
+                                         ("- 1\n", "one top-level key 'mvs'")])
+def test_a_family_section_file_that_repeats_a_key_or_holds_another_section_is_an_error(tmp_path, text, match):
+    (tmp_path / "params.yaml").write_text("profile: default\nprofiles: {default: {}}\nmvs: {tabletop: {n: 1}}\n")
+    (tmp_path / "params").mkdir()
+    (tmp_path / "params" / "mvs.yaml").write_text(text)
+    with pytest.raises(ConfigError, match=match):
         config.load_raw(tmp_path / "params.yaml")

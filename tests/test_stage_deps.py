@@ -50,16 +50,30 @@ def test_report_of_one_family_is_not_a_dep_of_its_training():
 
 @pytest.mark.parametrize("name", sorted(n for n in STAGES if n != "report"))
 def test_each_stage_tracks_its_section_in_params_and_in_the_active_profile_file(name):
-    """A stage's params: its own section of params.yaml and of `profiles/${profile}.yaml` (the active
-    profile's file, so a profile switch changes the tracked file and re-runs the stage), the global seed
-    where it reads it, and nothing of other stages (an edit of another family's params must not re-run it)."""
+    """A stage's params: its own section of params.yaml, of `params/<family>.yaml` for a family stage, and
+    of `profiles/${profile}.yaml` (the active profile's file, so a profile switch changes the tracked file
+    and re-runs the stage), the global seed where it reads it, and nothing of other stages (an edit of
+    another family's params must not re-run it)."""
     section = name.split("@")[1] if "@" in name else name
     params = STAGES[name]["params"]
     keys = {p for p in params if isinstance(p, str)}
     assert section in keys and keys <= {"seed", section}, params     # poses has its own poses.seed
     files = [p for p in params if isinstance(p, dict)]
-    assert files == [{"profiles/${profile}.yaml": [section]}], files
+    own = [{f"params/{section}.yaml": [section]}] if "@" in name else []
+    assert files == own + [{"profiles/${profile}.yaml": [section]}], files
     raw = yaml.safe_load((REPO / "params.yaml").read_text())
+    assert section in raw, f"params.yaml lacks `{section}` (DVC fails; a family's stub may be `{{}}`)"
     for prof in sorted((REPO / "profiles").glob("*.yaml")):
         assert section in (yaml.safe_load(prof.read_text()) or {}), f"{prof.name} lacks `{section}` (DVC fails)"
     assert "profiles" not in raw, "profiles live in profiles/<name>.yaml, which dvc.yaml tracks"
+
+
+def test_each_family_section_file_is_tracked_by_its_stages_and_the_report():
+    """`params/<family>.yaml` exists for every family in params `families` and holds that section only."""
+    raw = yaml.safe_load((REPO / "params.yaml").read_text())
+    report_files = {k for p in STAGES["report"]["params"] if isinstance(p, dict) for k in p}
+    for fam in raw["families"]:
+        path = REPO / "params" / f"{fam}.yaml"
+        assert list(yaml.safe_load(path.read_text())) == [fam], path
+        assert f"params/{fam}.yaml" in report_files
+    assert sorted(p.stem for p in (REPO / "params").glob("*.yaml")) == sorted(raw["families"])

@@ -6,13 +6,17 @@ Layout::
                               seed: 0
                               ingest: {...}        # base values for each stage section
                               poses: {...}
+                              mvs: {tabletop: *t}  # what a family shares with an ingest source (YAML anchor)
+    params/<family>.yaml      mvs: {...}           # the rest of each model family's base section
     profiles/<name>.yaml      ingest: {...}        # one file per profile: overrides, merged recursively
                               mvs: {...}           # into the base sections (default.yaml: all empty)
 
-`load_raw` returns params.yaml with the profile files under `profiles:` (a params.yaml may also hold an
-inline `profiles:` mapping, as small test repos do). Profiles live in their own files so that each DVC
-stage parses only the active profile's (dvc.yaml `profiles/${profile}.yaml`): DVC re-reads every params
-file once per stage, and the profiles were more than half of params.yaml.
+`load_raw` returns params.yaml with each `params/<family>.yaml` merged into its section and the profile
+files under `profiles:` (a params.yaml may also hold everything inline, as small test repos do). Why
+files: DVC re-reads every params file it tracks once per stage, so each stage should parse only its own
+family's section and the active profile's file (dvc.yaml tracks `params/${key}.yaml` and
+`profiles/${profile}.yaml`); one params.yaml of every family made the no-op `dvc repro` 0.25 s slower.
+A section's top-level key lives in exactly one of params.yaml and its family file.
 
 A misspelt key raises `ConfigError` naming the key and listing the valid ones.
 """
@@ -52,6 +56,7 @@ def deep_merge(base: dict, override: dict) -> dict:
 
 
 PROFILES_DIR = "profiles"
+SECTIONS_DIR = "params"
 
 
 def _load_yaml(path: Path) -> Any:
@@ -67,14 +72,39 @@ def profile_files(params_path: str | Path) -> dict[str, Path]:
     return {p.stem: p for p in sorted(folder.glob("*.yaml"))} if folder.is_dir() else {}
 
 
+def section_files(params_path: str | Path) -> dict[str, Path]:
+    """section -> `params/<section>.yaml` beside a params file (empty when there is no params folder)."""
+    folder = Path(params_path).parent / SECTIONS_DIR
+    return {p.stem: p for p in sorted(folder.glob("*.yaml"))} if folder.is_dir() else {}
+
+
+def _load_section_file(path: Path) -> dict:
+    """The section that `params/<section>.yaml` holds, under its one top-level key `<section>`."""
+    data = _load_yaml(path)
+    if not isinstance(data, dict) or set(data) != {path.stem} or not isinstance(data[path.stem], dict):
+        raise ConfigError(f"{path}: expected one top-level key {path.stem!r} holding that section's mapping, "
+                          f"got {sorted(data) if isinstance(data, dict) else type(data).__name__}")
+    return data[path.stem]
+
+
 def load_raw(path: str | Path = DEFAULT_PARAMS) -> dict:
-    """params.yaml as a dict, with every profile (`profiles/<name>.yaml`, or inline) under `profiles`."""
+    """params.yaml as a dict, each `params/<section>.yaml` merged into its section, and every profile
+    (`profiles/<name>.yaml`, or inline) under `profiles`."""
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"{path}: params file not found")
     raw = _load_yaml(path)
     if not isinstance(raw, dict):
         raise ConfigError(f"{path}: expected a mapping of sections, got {type(raw).__name__}")
+    for name, file in section_files(path).items():
+        part = _load_section_file(file)
+        here = raw.get(name) or {}
+        if not isinstance(here, dict):
+            raise ConfigError(f"{path}: section {name!r} must be a mapping (the rest of it is in {file})")
+        twice = sorted(set(here) & set(part))
+        if twice:
+            raise ConfigError(f"{name}.{twice[0]} is defined both in {path} and in {file}; keep one")
+        raw[name] = {**here, **part}
     files = profile_files(path)
     if files:
         inline = raw.get("profiles") or {}
@@ -87,10 +117,18 @@ def load_raw(path: str | Path = DEFAULT_PARAMS) -> dict:
 
 
 def write_raw(raw: dict, path: str | Path = DEFAULT_PARAMS) -> None:
-    """Write `raw` (as `load_raw` returns it) back: params.yaml without `profiles`, and one
-    `profiles/<name>.yaml` per profile when the repo keeps its profiles in files (else inline).
-    For programmatic edits (tests, tools); a hand edit keeps the files' comments."""
+    """Write `raw` (as `load_raw` returns it) back where `load_raw` found each part: a section's keys that
+    params.yaml holds now stay there and the rest go to `params/<section>.yaml`; one `profiles/<name>.yaml`
+    per profile when the repo keeps its profiles in files (else inline). For programmatic edits (tests,
+    tools): YAML anchors are written out expanded; a hand edit keeps the files' comments and anchors."""
     path = Path(path)
+    raw = dict(raw)
+    on_disk = _load_yaml(path) if path.is_file() else {}
+    for name, file in section_files(path).items():
+        sec = raw.get(name) or {}
+        kept = set((on_disk.get(name) or {}) if isinstance(on_disk, dict) else {})
+        file.write_text(yaml.safe_dump({name: {k: v for k, v in sec.items() if k not in kept}}, sort_keys=False))
+        raw[name] = {k: v for k, v in sec.items() if k in kept}
     if profile_files(path):
         folder = path.parent / PROFILES_DIR
         for name, prof in (raw.get("profiles") or {}).items():

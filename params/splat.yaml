@@ -1,0 +1,39 @@
+# Base values (the `default` profile) of the `splat` family; merged by reconbench.config.load_raw
+# into params.yaml's `splat` section (which holds only what it shares with ingest).
+splat:
+  # feed-forward Gaussian splatting (seed 004) on the tabletop scenes of the ingest source `tabletop`
+  # (their class / instance masks); real scenes are evaluated only (cross-dataset)
+  data: {image_size: 64, val_scenes: 1, test_scenes: 2, real_scenes: [fountain_p11, temple_sparse_ring], poses_source: gt}
+  # order matters: the teacher trains first; the teacher branch (frozen backbone, trains decoder, heads and
+  # H_reg) next; the three students start from it with H_reg frozen and equal budgets (Table 8)
+  models:
+    teacher:
+      model: teacher2d
+      train: {steps: 150, batch_size: 8, lr: 0.001, lr_schedule: cosine, checkpoint_every: 50, val_every: 150,
+        log_every: 10, seed: 0, threads: 0}
+      options: {dim: 128, depth: 6, heads: 4, decoder_width: 32, depth_weight: 1.0}
+    teacher_branch:
+      model: splatnet
+      # 300 steps: at 120 the students' PSNR (16.1 dB at 2 views) was below the trivial mean-colour baseline's
+      # (16.75 dB), though their SSIM, depth and mIoU were above it; the family's share had ~4.6 min to spare
+      train: &splat_train {steps: 300, batch_size: 1, lr: 0.0005, lr_schedule: cosine, grad_clip: 1.0,
+        checkpoint_every: 100, val_every: 300, log_every: 10, seed: 0, threads: 0}
+      options: &splat_opts {mode: frozen, rank: 8, teacher: teacher, init_from: "", freeze_reg_head: false, window: 4,
+        intra_layers: 2, n_local: 2, decoder_width: 32, sem_dim: 8, ins_dim: 8, reg_dim: 32, gaussian_stride: 2,
+        scale_max: 0.06, depth_min: 0.2, depth_max: 1.5, context: 2, targets: 2, tile_size: 8}
+    frozen:
+      model: splatnet
+      train: *splat_train
+      options: {<<: *splat_opts, mode: frozen, init_from: teacher_branch, freeze_reg_head: true}
+    full:
+      model: splatnet
+      train: *splat_train
+      options: {<<: *splat_opts, mode: full, init_from: teacher_branch, freeze_reg_head: true}
+    lora:
+      model: splatnet
+      train: *splat_train
+      options: {<<: *splat_opts, mode: lora, init_from: teacher_branch, freeze_reg_head: true}
+    per_scene_opt:
+      model: per_scene
+      options: {steps: 50, lr: 0.01, stride: 2, scale: 0.01, opacity: 0.5, w_dssim: 0.2, w_sem: 0.2, tile_size: 8}
+  eval: {views: [2, 4, 8], targets: 2, episodes: 2, probe_steps: 150, probe_lr: 0.05, seed: 0}
