@@ -6,7 +6,7 @@ In-process, one thread, the family's own code (dataset.build, train_all, predict
    (../shared/data/rgbd_real) into R/data/scenes (once), then build dataset@mono_depth there with
    `--rooms N --room-test T` rooms.
 2. Train the depth runs `--runs` of params.yaml (default profile), with `--set` overrides as JSON
-   ({"data": {...}, "train": {...}}), into R/<tag>/.
+   ({"data": {...}, "train": {...}, "options": {"<model>": {...}}}), into R/<tag>/.
 3. Print one JSON line: per split of `--eval-root` (default R: its `test` rooms, `real` frames and
    `tabletop` views) and per run, [median-scaled AbsRel, raw AbsRel], beside the constant baseline
    (the training split's median depth). Prints figures, asserts nothing.
@@ -39,7 +39,7 @@ def main() -> None:
     ap.add_argument("--rooms", type=int, default=64)
     ap.add_argument("--room-test", type=int, default=8)
     ap.add_argument("--runs", default="eigen,grid_lstm_depth")
-    ap.add_argument("--set", default="{}", help='overrides as JSON: {"data": {...}, "train": {...}}')
+    ap.add_argument("--set", default="{}", help='overrides as JSON: {"data": {...}, "train": {...}, "options": {"<model>": {...}}}')
     ap.add_argument("--eval-root", type=Path, default=None)
     ap.add_argument("--tag", default="run")
     a = ap.parse_args()
@@ -65,6 +65,7 @@ def main() -> None:
     md["models"] = {k: v for k, v in md["models"].items() if k in a.runs.split(",")}
     for run in md["models"].values():
         run["train"].update(over.get("train", {}))
+        run["options"] = config.deep_merge(run.get("options") or {}, over.get("options", {}).get(run["model"], {}))
     cfg = config.from_dict(MonoDepthConfig, md, "mono_depth")
 
     scenes = a.root / "data" / "scenes"
