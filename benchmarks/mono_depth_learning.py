@@ -6,7 +6,7 @@ In-process, one thread, the family's own code (dataset.build, train_all, predict
    (../shared/data/rgbd_real) into R/data/scenes (once), then build dataset@mono_depth there with
    `--rooms N --room-test T` rooms.
 2. Train the depth runs `--runs` of params.yaml (default profile), with `--set` overrides as JSON
-   ({"data": {...}, "train": {...}, "options": {"<model>": {...}}}), into R/<tag>/.
+   ({"data": {...}, "train": {...}, "options": {"<model>": {...}}, "loss": "l1"}), into R/<tag>/.
 3. Print one JSON line: per split of `--eval-root` (default R: its `test` rooms, `real` frames and
    `tabletop` views) and per run, [median-scaled AbsRel, raw AbsRel], beside the constant baseline
    (the training split's median depth). Prints figures, asserts nothing.
@@ -66,6 +66,7 @@ def main() -> None:
     for run in md["models"].values():
         run["train"].update(over.get("train", {}))
         run["options"] = config.deep_merge(run.get("options") or {}, over.get("options", {}).get(run["model"], {}))
+        run["loss"] = over.get("loss", run.get("loss"))
     cfg = config.from_dict(MonoDepthConfig, md, "mono_depth")
 
     scenes = a.root / "data" / "scenes"
@@ -99,9 +100,12 @@ def main() -> None:
         preds = {"constant": np.full(arr.depth.shape, median, np.float32)}
         preds.update({n: predict(m, arr.rgb) for n, m in models.items()})
         for n, p in preds.items():
-            mm = mean_metrics([frame_metrics(pi, gi, cfg.eval.min_depth, cfg.eval.max_depth)
-                               for pi, gi in zip(p, arr.depth)])
+            rows = [frame_metrics(pi, gi, cfg.eval.min_depth, cfg.eval.max_depth) for pi, gi in zip(p, arr.depth)]
+            mm = mean_metrics(rows)
             out[f"{split}/{n}"] = [round(mm["median_scaled"]["abs_rel"], 4), round(mm["abs_rel"], 4)]
+            if split == "real":     # one frame per real scene: each on its own too
+                for frame, r in zip(arr.names(), rows):
+                    out[f"real:{frame}/{n}"] = [round(r["median_scaled"]["abs_rel"], 4), round(r["abs_rel"], 4)]
     print(json.dumps(out))
 
 
