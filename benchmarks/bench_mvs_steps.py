@@ -31,6 +31,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--every", type=int, default=200, help="score the test scenes every this many steps")
     ap.add_argument("--lr-schedule", default="constant", choices=["constant", "cosine"])
+    ap.add_argument("--lr", type=float, default=None, help="learning rate (default: the run's own)")
+    ap.add_argument("--batch-size", type=int, default=None, help="batch size (default: the run's own)")
+    ap.add_argument("--tag", default="", help="written as <run>_<tag>.json (a schedule study: leave the "
+                                              "report's <run>.json curves alone)")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--profile", default=None, help="params profile (default: params.yaml's `profile`)")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "mvs_steps")
@@ -42,9 +46,11 @@ def main(argv: list[str] | None = None) -> int:
     if not (dataset / "splits.json").is_file():
         print(f"{dataset}: no MVS dataset; run `dvc repro dataset@mvs` first", file=sys.stderr)
         return 2
-    rec = measure(cfg, a.run, dataset, scenes, a.work, a.steps, a.every, a.lr_schedule, a.threads)
+    name = f"{a.run}_{a.tag}" if a.tag else a.run
+    rec = measure(cfg, a.run, dataset, scenes, a.work / name if a.tag else a.work, a.steps, a.every, a.lr_schedule, a.threads,
+                  lr=a.lr, batch_size=a.batch_size)
     rec["profile"] = a.profile or "params.yaml default"
-    write_json(a.out / f"{a.run}.json", rec)
+    write_json(a.out / f"{name}.json", rec)
     base = rec["baseline"]["overall"] * 1000
     print(f"{a.run}: plane sweep overall {base:.2f} mm; crossing at step {rec['crossing_step']}")
     for p in rec["points"]:

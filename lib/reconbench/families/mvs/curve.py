@@ -80,8 +80,9 @@ def settled_step(points: list[dict], baseline: float, key: str = "overall") -> i
 
 def measure(cfg: MVSConfig, run_name: str, dataset_dir: Path, scenes_dir: Path, work_dir: Path, steps: int,
             every: int, lr_schedule: str = "constant", threads: int = 1, seed: int = 0,
-            progress: bool = True) -> dict[str, Any]:
-    """Train run `run_name` of cfg.models for `steps` steps, scoring the test scenes every `every` steps.
+            progress: bool = True, lr: float | None = None, batch_size: int | None = None) -> dict[str, Any]:
+    """Train run `run_name` of cfg.models for `steps` steps, scoring the test scenes every `every` steps
+    (`lr`, `batch_size`: None keeps the run's own).
 
     Checkpoints go to `work_dir/<run>/` (a rerun resumes there). Returns the JSON record: the run's
     points [{step, train_seconds, acc, comp, overall, fscore, mae, abs_rel}], the plane-sweep baseline
@@ -102,7 +103,8 @@ def measure(cfg: MVSConfig, run_name: str, dataset_dir: Path, scenes_dir: Path, 
     base_run = cfg.models[run_name]
     run = dataclasses.replace(base_run, train=dataclasses.replace(
         base_run.train, steps=steps, val_every=every, checkpoint_every=every, lr_schedule=lr_schedule,
-        threads=threads))
+        threads=threads, lr=base_run.train.lr if lr is None else lr,
+        batch_size=base_run.train.batch_size if batch_size is None else batch_size))
     clock = {"train": 0.0, "mark": time.perf_counter()}
 
     def validate(model) -> dict[str, float]:
