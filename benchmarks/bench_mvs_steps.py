@@ -13,6 +13,7 @@ data/bench/mvs_steps/ (a rerun resumes). Runs of different models can go in para
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import sys
 from pathlib import Path
@@ -33,6 +34,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--lr-schedule", default="constant", choices=["constant", "cosine"])
     ap.add_argument("--lr", type=float, default=None, help="learning rate (default: the run's own)")
     ap.add_argument("--batch-size", type=int, default=None, help="batch size (default: the run's own)")
+    ap.add_argument("--options", default="{}", help='JSON: run options replaced, e.g. \'{"label": "nearest"}\' '
+                                                    "(an ablation; pair it with --tag)")
     ap.add_argument("--tag", default="", help="written as <run>_<tag>.json (a schedule study: leave the "
                                               "report's <run>.json curves alone)")
     ap.add_argument("--threads", type=int, default=1)
@@ -48,7 +51,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     name = f"{a.run}_{a.tag}" if a.tag else a.run
     rec = measure(cfg, a.run, dataset, scenes, a.work / name if a.tag else a.work, a.steps, a.every, a.lr_schedule, a.threads,
-                  lr=a.lr, batch_size=a.batch_size)
+                  lr=a.lr, batch_size=a.batch_size, options=json.loads(a.options))
     rec["profile"] = a.profile or "params.yaml default"
     write_json(a.out / f"{name}.json", rec)
     base = rec["baseline"]["overall"] * 1000

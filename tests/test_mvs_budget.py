@@ -66,3 +66,15 @@ def test_claims_compare_casmvsnet_with_full_resolution_mvsnet():
     full = [x for x in lines if "equal final resolution" in x]
     assert len(full) == 3 and all("**holds**" in x for x in full)
     assert "(330.000 vs 900.000)" in full[0]
+
+
+def test_measure_refuses_an_ablation_option_the_model_does_not_have(tmp_path):
+    import pytest
+
+    from reconbench.config import REPO_ROOT, section
+    from reconbench.families.mvs.config import MVSConfig
+    from reconbench.families.mvs.curve import measure
+
+    cfg = section(MVSConfig, "mvs", REPO_ROOT / "params.yaml", "tiny")
+    with pytest.raises(ValueError, match=r"\['lable'\] are not options of rmvsnet; valid: .*'label'"):
+        measure(cfg, "rmvsnet", tmp_path, tmp_path, tmp_path, steps=1, every=1, options={"lable": "nearest"})

@@ -80,9 +80,11 @@ def settled_step(points: list[dict], baseline: float, key: str = "overall") -> i
 
 def measure(cfg: MVSConfig, run_name: str, dataset_dir: Path, scenes_dir: Path, work_dir: Path, steps: int,
             every: int, lr_schedule: str = "constant", threads: int = 1, seed: int = 0,
-            progress: bool = True, lr: float | None = None, batch_size: int | None = None) -> dict[str, Any]:
+            progress: bool = True, lr: float | None = None, batch_size: int | None = None,
+            options: dict[str, Any] | None = None) -> dict[str, Any]:
     """Train run `run_name` of cfg.models for `steps` steps, scoring the test scenes every `every` steps
-    (`lr`, `batch_size`: None keeps the run's own).
+    (`lr`, `batch_size`: None keeps the run's own; `options`: fields of the run's options replaced, an
+    ablation).
 
     Checkpoints go to `work_dir/<run>/` (a rerun resumes there). Returns the JSON record: the run's
     points [{step, train_seconds, acc, comp, overall, fscore, mae, abs_rel}], the plane-sweep baseline
@@ -97,10 +99,16 @@ def measure(cfg: MVSConfig, run_name: str, dataset_dir: Path, scenes_dir: Path, 
     baselines = [n for n, r in cfg.models.items() if r.model == "plane_sweep"]
     if not baselines:
         raise ValueError("the profile has no plane_sweep run to compare against")
+    base_run = cfg.models[run_name]
+    if options:
+        valid = {f.name for f in dataclasses.fields(base_run.options)}
+        if set(options) - valid:
+            raise ValueError(f"options {sorted(set(options) - valid)} are not options of {base_run.model}; "
+                             f"valid: {sorted(valid)}")
+        base_run = dataclasses.replace(base_run, options=dataclasses.replace(base_run.options, **options))
     torch.set_num_threads(threads)
     score = test_scorer(cfg, dataset_dir, scenes_dir, seed)
     baseline = score(build_model(cfg.models[baselines[0]], None))
-    base_run = cfg.models[run_name]
     run = dataclasses.replace(base_run, train=dataclasses.replace(
         base_run.train, steps=steps, val_every=every, checkpoint_every=every, lr_schedule=lr_schedule,
         threads=threads, lr=base_run.train.lr if lr is None else lr,
@@ -123,7 +131,7 @@ def measure(cfg: MVSConfig, run_name: str, dataset_dir: Path, scenes_dir: Path, 
         "default_steps": base_run.train.steps, "steps": steps, "every": every, "lr": run.train.lr,
         "lr_schedule": lr_schedule, "batch_size": run.train.batch_size, "threads": threads,
         "sec_per_step": points[-1]["train_seconds"] / steps if points and summary["resumed_from"] == 0 else None,
-        "config_hash": curve_config_hash(cfg, run_name),
+        "config_hash": curve_config_hash(cfg, run_name), "options_changed": dict(options or {}),
     }
 
 
