@@ -274,6 +274,7 @@ stages:
       - ../shared/reference/published.yaml       # the seeds' published numbers (labelled reference rows)
       - benchmarks/results/mvs_steps            # the measured training-budget curves (benchmarks/bench_mvs_steps.py)
       - benchmarks/results/mvs_memory_d         # memory against D (benchmarks/bench_mvs_memory_d.py)
+      - benchmarks/results/mvs_schedule         # schedule study and ablations (bench_mvs_steps.py --tag, mvs_refine_ablation.py)
       - data/scenes/.contents.json              # the Scenes table
       - data/poses
       - reports/metrics/poses.json

@@ -78,3 +78,36 @@ def test_measure_refuses_an_ablation_option_the_model_does_not_have(tmp_path):
     cfg = section(MVSConfig, "mvs", REPO_ROOT / "params.yaml", "tiny")
     with pytest.raises(ValueError, match=r"\['lable'\] are not options of rmvsnet; valid: .*'label'"):
         measure(cfg, "rmvsnet", tmp_path, tmp_path, tmp_path, steps=1, every=1, options={"lable": "nearest"})
+
+
+def test_study_lines_tabulate_the_schedule_runs_and_the_ablations(tmp_path):
+    folder = tmp_path / R.STUDY
+    folder.mkdir(parents=True)
+
+    def rec(run, overall, lr=1e-3, schedule="cosine", batch=2, steps=300, options=None):
+        r = _rec(run, [0.02, overall], base=0.0065, steps_every=steps // 2)
+        return {**r, "lr": lr, "lr_schedule": schedule, "batch_size": batch, "steps": steps,
+                "options_changed": options or {}}
+
+    recs = {"rmvsnet_cosine": rec("rmvsnet", 0.0098), "rmvsnet_constant": rec("rmvsnet", 0.0090, schedule="constant"),
+            "rmvsnet_b4": rec("rmvsnet", 0.0110, batch=4, steps=150),
+            "rmvsnet_label": rec("rmvsnet", 0.0120, options={"label": "nearest"})}
+    for name, r in recs.items():
+        (folder / f"{name}.json").write_text(json.dumps(r))
+    (folder / "refine_ablation.json").write_text(json.dumps({"runs": {
+        "rmvsnet": {"refine": "learned", "exact": True, "steps": 300,
+                    "with": {"overall": 0.0098, "mae": 0.040}, "without": {"overall": 0.0095, "mae": 0.041}},
+        "mvsnet": {"refine": True, "exact": False, "steps": 2500,
+                   "with": {"overall": 0.0050, "mae": 0.017}, "without": {"overall": 0.0052, "mae": 0.018}}}}))
+    text = "\n".join(R.study_lines(tmp_path))
+    assert "equal in every row" in text                        # 300 x 2 = 150 x 4 = 600 samples
+    assert r"best rmvsnet\_constant at 9.00 mm (range 9.00-11.00 mm)" in text   # the ablation row is not a schedule
+    assert "below the plane sweep's 6.50 mm: **does not hold**" in text
+    assert r"label=nearest instead of the run's own option: overall 12.00 vs 9.80 mm (rmvsnet\_cosine)" in text
+    assert "the run's own setting is **better**" in text
+    assert "Refinement helps rmvsnet (learned): **does not hold** (overall 9.80 with vs 9.50 mm without)" in text
+    assert "Refinement helps mvsnet (learned): **holds**" in text
+    assert r"| rmvsnet\_b4 | rmvsnet | 150 | 4 | 600 |" in text
+    (folder / "rmvsnet_b4.json").write_text(json.dumps(rec("rmvsnet", 0.011, batch=4, steps=300)))
+    assert "**not equal across rows**" in "\n".join(R.study_lines(tmp_path))
+    assert R.study_lines(tmp_path / "nothing") == []

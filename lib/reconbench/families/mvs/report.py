@@ -18,6 +18,8 @@ PUBLISHED = "mvs_dtu_tanks"
 LEARNED = ("mvsnet", "rmvsnet", "casmvsnet")
 CURVES = Path("benchmarks") / "results" / "mvs_steps"   # written by benchmarks/bench_mvs_steps.py
 MEMORY_D = Path("benchmarks") / "results" / "mvs_memory_d"   # written by benchmarks/bench_mvs_memory_d.py
+# bench_mvs_steps.py --tag runs (schedules, batch sizes, option ablations) and mvs_refine_ablation.py
+STUDY = Path("benchmarks") / "results" / "mvs_schedule"
 
 
 def _f(x: Any, scale: float = 1.0, nd: int = 2) -> str:
@@ -304,6 +306,85 @@ def memory_d_lines(root: Path) -> list[str]:
     return out
 
 
+def _final(rec: dict, key: str = "overall") -> float | None:
+    pts = [q for q in rec.get("points", []) if q.get(key) is not None]
+    return pts[-1][key] if pts else None
+
+
+def study_lines(root: Path) -> list[str]:
+    """The schedule study and the ablations (issue 12, item 2), from `benchmarks/results/mvs_schedule/`: one
+    table of the tagged training runs (each row's steps, batch, lr and schedule, and the test error at its
+    last step beside the plane sweep on the same scenes) and one of the refinement ablation, with a verdict
+    line each; [] if nothing was measured."""
+    folder = Path(root) / STUDY
+    recs, refine = {}, None
+    for p in sorted(folder.glob("*.json")) if folder.is_dir() else []:
+        try:
+            rec = json.loads(p.read_text())
+        except (OSError, ValueError) as e:
+            log.warning("%s: unreadable study result (%s); rerun the benchmark that wrote it", p, e)
+            continue
+        if p.stem == "refine_ablation":
+            refine = rec
+        elif rec.get("points"):
+            recs[p.stem] = rec
+    out: list[str] = []
+    if recs:
+        rows = []
+        for name, r in recs.items():
+            opts = ", ".join(f"{k}={v}" for k, v in (r.get("options_changed") or {}).items()) or "-"
+            rows.append([name, r["run"], r["steps"], r["batch_size"], r["steps"] * r["batch_size"], f"{r['lr']:g}",
+                         r["lr_schedule"], opts, _f(_final(r), 1000), _f(_final(r, "mae"), 1000),
+                         _f(r["baseline"]["overall"], 1000)])
+        samples = {r["steps"] * r["batch_size"] for r in recs.values()}
+        out += ["", "Training runs of `benchmarks/bench_mvs_steps.py --tag` (one CPU thread each, the default "
+                    "profile's data; samples = steps x batch, "
+                    + ("equal in every row):" if len(samples) == 1 else "**not equal across rows**: compare with care):"),
+                ""]
+        out += md_table(["Study run", "model", "steps", "batch", "samples", "lr", "schedule", "options changed",
+                         "Overall (mm)", "depth MAE (mm)", "plane sweep (mm)"], rows)
+        by_run: dict[str, dict[str, dict]] = {}
+        for name, r in recs.items():
+            by_run.setdefault(r["run"], {})[name] = r
+        for run, group in by_run.items():
+            plain = {n: r for n, r in group.items() if not r.get("options_changed")}
+            scored = {n: _final(r) for n, r in plain.items() if _final(r) is not None}
+            if len(scored) >= 2:
+                best = min(scored, key=scored.get)
+                base = group[best]["baseline"]["overall"]
+                out += ["", f"- Schedule and batch size ({run}): best {esc(best)} at "
+                            f"{scored[best] * 1000:.2f} mm (range {min(scored.values()) * 1000:.2f}-"
+                            f"{max(scored.values()) * 1000:.2f} mm); below the plane sweep's {base * 1000:.2f} mm: "
+                            f"**{'holds' if scored[best] < base else 'does not hold'}**."]
+            for n, r in group.items():
+                ch = r.get("options_changed") or {}
+                twin = next((m for m, q in plain.items() if (q["lr"], q["lr_schedule"], q["batch_size"], q["steps"])
+                             == (r["lr"], r["lr_schedule"], r["batch_size"], r["steps"])), None)
+                if ch and twin and _final(r) is not None and _final(plain[twin]) is not None:
+                    a, b = _final(plain[twin]), _final(r)
+                    what = ", ".join(f"{k}={v}" for k, v in ch.items())
+                    out += [f"- Ablation ({run}): {esc(what)} instead of the run's own option: overall "
+                            f"{b * 1000:.2f} vs {a * 1000:.2f} mm ({esc(twin)}): the run's own setting is "
+                            f"**{'better' if a < b else 'not better'}**."]
+    if refine and refine.get("runs"):
+        rows, verdicts = [], []
+        for run, r in refine["runs"].items():
+            w, wo = r["with"]["overall"], r["without"]["overall"]
+            r = {**r, "refine": {True: "learned", False: "none"}.get(r["refine"], r["refine"])}   # MVSNet's is a bool
+            rows.append([run, r.get("steps"), str(r["refine"]), "exact" if r.get("exact") else "approximate",
+                         _f(w, 1000), _f(wo, 1000), _f(r["with"].get("mae"), 1000), _f(r["without"].get("mae"), 1000)])
+            verdicts.append(f"- Refinement helps {esc(run)} ({r['refine']}): **{'holds' if w < wo else 'does not hold'}** "
+                            f"(overall {w * 1000:.2f} with vs {wo * 1000:.2f} mm without).")
+        out += ["", "Refinement ablation (`benchmarks/mvs_refine_ablation.py`): the pipeline's trained weights scored "
+                    "with and without their refinement. Exact where the backbone trains the same without it (R-MVSNet's "
+                    "refinement net learns from a detached input; the paper's variational refinement runs at test time "
+                    "only); approximate for MVSNet, whose refinement loss reaches the backbone.", ""]
+        out += md_table(["Run", "steps", "refinement", "ablation", "Overall with (mm)", "Overall without (mm)",
+                         "MAE with (mm)", "MAE without (mm)"], rows)
+        out += ["", *verdicts]
+    return out
+
+
 def current_curve_hashes(root: Path) -> dict[str, str]:
     """curve_config_hash of every learned run in the params' active profile ({} if params do not parse)."""
     from reconbench.config import section as load_section
@@ -471,6 +552,9 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
                   f"with this section's fusion and metrics ({how}).", "",
                   *budget_lines(curves, metrics, current_curve_hashes(Path(ctx.root))), "",
                   f"![training budget]({rel}/budget_curves.png)"]
+    study = study_lines(Path(ctx.root))
+    if study:
+        lines += ["", "### Training schedule and ablations", *study]
     mem_d = memory_d_lines(Path(ctx.root))
     if mem_d:
         lines += ["", "### Memory against the number of hypotheses D", "",
