@@ -101,13 +101,17 @@ def test_study_lines_tabulate_the_schedule_runs_and_the_ablations(tmp_path):
                    "with": {"overall": 0.0050, "mae": 0.017}, "without": {"overall": 0.0052, "mae": 0.018}}}}))
     text = "\n".join(R.study_lines(tmp_path))
     assert "equal in every row" in text                        # 300 x 2 = 150 x 4 = 600 samples
-    assert r"best rmvsnet\_constant at 9.00 mm (range 9.00-11.00 mm)" in text   # the ablation row is not a schedule
-    assert "below the plane sweep's 6.50 mm: **does not hold**" in text
+    # the ablation row is not a schedule
+    assert (r"(rmvsnet, 600 training samples): best rmvsnet\_constant at 9.00 mm (range 9.00-11.00 mm over 3 "
+            r"settings); below the plane sweep's 6.50 mm: **does not hold**") in text
     assert r"label=nearest instead of the run's own option: overall 12.00 vs 9.80 mm (rmvsnet\_cosine)" in text
     assert "the run's own setting is **better**" in text
     assert "Refinement helps rmvsnet (learned): **does not hold** (overall 9.80 with vs 9.50 mm without)" in text
     assert "Refinement helps mvsnet (learned): **holds**" in text
     assert r"| rmvsnet\_b4 | rmvsnet | 150 | 4 | 600 |" in text
-    (folder / "rmvsnet_b4.json").write_text(json.dumps(rec("rmvsnet", 0.011, batch=4, steps=300)))
-    assert "**not equal across rows**" in "\n".join(R.study_lines(tmp_path))
+    (folder / "rmvsnet_long.json").write_text(json.dumps(rec("rmvsnet", 0.006, batch=4, steps=300)))
+    text = "\n".join(R.study_lines(tmp_path))
+    assert "**not equal across rows**" in text
+    assert r"(rmvsnet, 1200 training samples): rmvsnet\_long at 6.00 mm; below the plane sweep's 6.50 mm: **holds**" in text
+    assert "range 9.00-11.00 mm over 3 settings" in text      # the longer run is not among the 600-sample ones
     assert R.study_lines(tmp_path / "nothing") == []

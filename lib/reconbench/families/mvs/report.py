@@ -348,14 +348,19 @@ def study_lines(root: Path) -> list[str]:
             by_run.setdefault(r["run"], {})[name] = r
         for run, group in by_run.items():
             plain = {n: r for n, r in group.items() if not r.get("options_changed")}
-            scored = {n: _final(r) for n, r in plain.items() if _final(r) is not None}
-            if len(scored) >= 2:
+            by_samples: dict[int, dict[str, float]] = {}
+            for n, r in plain.items():
+                if _final(r) is not None:
+                    by_samples.setdefault(r["steps"] * r["batch_size"], {})[n] = _final(r)
+            out += [""]
+            for samples, scored in sorted(by_samples.items()):
                 best = min(scored, key=scored.get)
                 base = group[best]["baseline"]["overall"]
-                out += ["", f"- Schedule and batch size ({run}): best {esc(best)} at "
-                            f"{scored[best] * 1000:.2f} mm (range {min(scored.values()) * 1000:.2f}-"
-                            f"{max(scored.values()) * 1000:.2f} mm); below the plane sweep's {base * 1000:.2f} mm: "
-                            f"**{'holds' if scored[best] < base else 'does not hold'}**."]
+                what = (f"best {esc(best)} at {scored[best] * 1000:.2f} mm (range {min(scored.values()) * 1000:.2f}-"
+                        f"{max(scored.values()) * 1000:.2f} mm over {len(scored)} settings)" if len(scored) > 1
+                        else f"{esc(best)} at {scored[best] * 1000:.2f} mm")
+                out += [f"- Schedule and batch size ({run}, {samples} training samples): {what}; below the plane "
+                        f"sweep's {base * 1000:.2f} mm: **{'holds' if scored[best] < base else 'does not hold'}**."]
             for n, r in group.items():
                 ch = r.get("options_changed") or {}
                 twin = next((m for m, q in plain.items() if (q["lr"], q["lr_schedule"], q["batch_size"], q["steps"])
