@@ -135,7 +135,8 @@ mvs:
       options: {num_depth: 192, feat_base: 8, feat_out: 32, reg_base: 8, refine_channels: 32}
     rmvsnet:
       device: auto      # CUDA when torch sees one (the large profile is for a GPU box)
-      train: {steps: 20000, batch_size: 4, checkpoint_every: 1000, val_every: 1000, log_every: 50, threads: 0}
+      # the papers' lr at the papers' budget (the default profile's 0.005 was chosen for 300 CPU steps)
+      train: {steps: 20000, batch_size: 4, lr: 0.001, checkpoint_every: 1000, val_every: 1000, log_every: 50, threads: 0}
       options:
         num_depth: 192
         feat_base: 8
@@ -144,7 +145,7 @@ mvs:
         refine_channels: 32
     rmvsnet_paper:
       device: auto      # CUDA when torch sees one (the large profile is for a GPU box)
-      train: {steps: 20000, batch_size: 4, checkpoint_every: 1000, val_every: 1000, log_every: 50, threads: 0}
+      train: {steps: 20000, batch_size: 4, lr: 0.001, checkpoint_every: 1000, val_every: 1000, log_every: 50, threads: 0}
       options: {num_depth: 192, feat_base: 8, feat_out: 32, gru_channels: [16, 4, 2]}
     casmvsnet:
       device: auto      # CUDA when torch sees one (the large profile is for a GPU box)
