@@ -359,7 +359,7 @@ def study_lines(root: Path) -> list[str]:
                 what = (f"best {esc(best)} at {scored[best] * 1000:.2f} mm (range {min(scored.values()) * 1000:.2f}-"
                         f"{max(scored.values()) * 1000:.2f} mm over {len(scored)} settings)" if len(scored) > 1
                         else f"{esc(best)} at {scored[best] * 1000:.2f} mm")
-                out += [f"- Schedule and batch size ({run}, {samples} training samples): {what}; below the plane "
+                out += [f"- Schedule and batch size ({esc(run)}, {samples} training samples): {what}; below the plane "
                         f"sweep's {base * 1000:.2f} mm: **{'holds' if scored[best] < base else 'does not hold'}**."]
             for n, r in group.items():
                 ch = r.get("options_changed") or {}
@@ -368,7 +368,7 @@ def study_lines(root: Path) -> list[str]:
                 if ch and twin and _final(r) is not None and _final(plain[twin]) is not None:
                     a, b = _final(plain[twin]), _final(r)
                     what = ", ".join(f"{k}={v}" for k, v in ch.items())
-                    out += [f"- Ablation ({run}): {esc(what)} instead of the run's own option: overall "
+                    out += [f"- Ablation ({esc(run)}): {esc(what)} instead of the run's own option: overall "
                             f"{b * 1000:.2f} vs {a * 1000:.2f} mm ({esc(twin)}): the run's own setting is "
                             f"**{'better' if a < b else 'not better'}**."]
     if refine and refine.get("runs"):
