@@ -6,7 +6,11 @@
 # (`profiles/${profile}.yaml`: dvc.yaml interpolates params.yaml's `profile:`), so an edit of a section
 # re-runs only its stages, an edit of an inactive profile re-runs nothing, and a profile switch re-runs all
 # (the profile file's name changes). One file per family and per profile keeps the no-op `dvc repro` fast:
-# DVC parses each params file a stage tracks once per stage.
+# DVC parses each params file a stage tracks once per stage. Two stages track less than their section:
+# a dataset build reads only its data keys (`vars.family_code.<family>.data_params`; not the runs or
+# eval), and the report reads only the MVS config (the other families reach it through their metrics).
+# Every tracked value is copied into dvc.lock per stage, so this keeps the lock (parsed twice per
+# `dvc repro`) about a quarter smaller.
 # Deps are the files each stage imports or reads, no more (tests/test_stage_deps.py and the end-to-end test
 # check imports against them), so an edit re-runs only the stages it can change. A family's stages use the
 # same role files in every family (config, registry, data, dataset, models, losses, train, evaluate, report)
@@ -18,6 +22,7 @@
 vars:
   - family_code:        # the families (keep in step with params `families`) and their extra modules
       volumetric:
+        data_params: volumetric.data            # (trees, render: params.yaml)
         data_extra: lib/reconbench/synthetic/trees.py
         model_extra: lib/reconbench/families/volumetric/models.py
         train_extra: lib/reconbench/metrics
@@ -25,6 +30,7 @@ vars:
         eval_extra2: lib/reconbench/report/tables.py        # the figures' published reference points
         train_extra2: lib/reconbench/metrics
       mvs:
+        data_params: mvs.data                          # (tabletop: params.yaml)
         data_extra: lib/reconbench/families/mvs/fusion.py
         model_extra: lib/reconbench/families/mvs/modules.py
         train_extra: lib/reconbench/families/mvs/modules.py
@@ -32,6 +38,7 @@ vars:
         eval_extra2: lib/reconbench/families/mvs/bench.py
         train_extra2: lib/reconbench/families/mvs/modules.py
       mono_depth:
+        data_params: mono_depth.rooms
         data_extra: lib/reconbench/synthetic/room.py
         model_extra: lib/reconbench/families/mono_depth/grid_lstm.py
         train_extra: lib/reconbench/metrics
@@ -39,6 +46,7 @@ vars:
         eval_extra2: lib/reconbench/families/mono_depth/sanity.py
         train_extra2: lib/reconbench/metrics
       splat:
+        data_params: splat.data                      # (no other key: data again)
         data_extra: lib/reconbench/families/splat/data.py             # (no extra: the role file again)
         model_extra: lib/reconbench/families/splat/nets               # backbone, heads, SplatNet, rays, per-scene
         train_extra: lib/reconbench/render                            # the rasterizer
@@ -136,8 +144,9 @@ stages:
       params:
         - seed
         - ${key}                                 # the keys it shares with ingest (params.yaml)
-        - params/${key}.yaml:
-            - ${key}
+        - params/${key}.yaml:                    # what a dataset build reads: not the runs, not eval
+            - ${key}.data
+            - ${item.data_params}
         - profiles/${profile}.yaml:
             - ${key}
       outs:
@@ -291,15 +300,10 @@ stages:
     params:
       - seed
       - families
-      - mvs
-      - volumetric
-      - mono_depth
-      - splat
-      - params/mvs.yaml:
-      - params/volumetric.yaml:
-      - params/mono_depth.yaml:
-      - params/splat.yaml:
+      - mvs                                     # the MVS section checks its budget curves' settings hash;
+      - params/mvs.yaml:                        # the other families reach the report through their metrics
       - profiles/${profile}.yaml:
+          - mvs
     outs:
       - reports/index.html
       - reports/report.md

@@ -59,8 +59,18 @@ def test_each_stage_tracks_its_section_in_params_and_in_the_active_profile_file(
     keys = {p for p in params if isinstance(p, str)}
     assert section in keys and keys <= {"seed", section}, params     # poses has its own poses.seed
     files = [p for p in params if isinstance(p, dict)]
-    own = [{f"params/{section}.yaml": [section]}] if "@" in name else []
-    assert files == own + [{"profiles/${profile}.yaml": [section]}], files
+    assert files[-1] == {"profiles/${profile}.yaml": [section]}, files
+    if "@" in name:
+        own = [f for f in files if f"params/{section}.yaml" in f]
+        assert len(own) == 1 and len(files) == 2, files
+        keys = own[0][f"params/{section}.yaml"]
+        if name.startswith("dataset@"):     # a dataset build reads its data keys, not the runs or eval
+            assert f"{section}.data" in keys and all(k.startswith(f"{section}.") for k in keys), keys
+            assert not {f"{section}.models", f"{section}.eval"} & set(keys), keys
+        else:
+            assert keys == [section], keys
+    else:
+        assert len(files) == 1, files
     raw = yaml.safe_load((REPO / "params.yaml").read_text())
     assert section in raw, f"params.yaml lacks `{section}` (DVC fails; a family's stub may be `{{}}`)"
     for prof in sorted((REPO / "profiles").glob("*.yaml")):
@@ -68,12 +78,36 @@ def test_each_stage_tracks_its_section_in_params_and_in_the_active_profile_file(
     assert "profiles" not in raw, "profiles live in profiles/<name>.yaml, which dvc.yaml tracks"
 
 
-def test_each_family_section_file_is_tracked_by_its_stages_and_the_report():
-    """`params/<family>.yaml` exists for every family in params `families` and holds that section only."""
+def test_each_family_section_file_holds_its_section_and_the_report_tracks_what_it_reads():
+    """`params/<family>.yaml` exists for every family in params `families` and holds that section only; the
+    report reads the MVS config (its budget curves' settings hash) and no other family's params."""
     raw = yaml.safe_load((REPO / "params.yaml").read_text())
-    report_files = {k for p in STAGES["report"]["params"] if isinstance(p, dict) for k in p}
     for fam in raw["families"]:
         path = REPO / "params" / f"{fam}.yaml"
         assert list(yaml.safe_load(path.read_text())) == [fam], path
-        assert f"params/{fam}.yaml" in report_files
     assert sorted(p.stem for p in (REPO / "params").glob("*.yaml")) == sorted(raw["families"])
+    report = STAGES["report"]["params"]
+    assert {"seed", "families", "mvs"} <= {p for p in report if isinstance(p, str)} and {"params/mvs.yaml": None} in report
+    report_src = "\n".join(p.read_text() for p in (REPO / "lib/reconbench/report").glob("*.py"))
+    for fam in set(raw["families"]) - {"mvs"}:
+        family_report = (REPO / "lib/reconbench/families" / fam / "report.py").read_text()
+        assert "load_section" not in family_report and "params.yaml" not in family_report, fam
+    assert "load_section" not in report_src
+
+
+@pytest.mark.parametrize("family", sorted(yaml.safe_load((REPO / "params.yaml").read_text())["families"]))
+def test_a_dataset_build_reads_only_the_params_its_stage_tracks(family):
+    """The top-level config attributes `dataset.build(cfg, ctx)` reads are tracked by dataset@<family>
+    (params.yaml's shared keys or `params/<family>.yaml`'s data keys). Only the body of `build` is checked."""
+    import ast
+
+    tree = ast.parse((REPO / "lib/reconbench/families" / family / "dataset.py").read_text())
+    build = next(n for n in tree.body if isinstance(n, ast.FunctionDef) and n.name == "build")
+    cfg = build.args.args[0].arg
+    read = {n.attr for n in ast.walk(build) if isinstance(n, ast.Attribute)
+            and isinstance(n.value, ast.Name) and n.value.id == cfg}
+    stage = STAGES[f"dataset@{family}"]["params"]
+    tracked = {k.split(".", 1)[1] for p in stage if isinstance(p, dict) for f, keys in p.items()
+               if f.startswith("params/") for k in keys}
+    tracked |= set(yaml.safe_load((REPO / "params.yaml").read_text()).get(family) or {})
+    assert read and read <= tracked, f"dataset@{family} reads cfg.{sorted(read - tracked)} untracked"
