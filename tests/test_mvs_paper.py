@@ -211,6 +211,11 @@ def test_report_lists_the_departures_each_run_keeps():
     assert "variational refinement simplified" in paper and "D = 48" in paper
     assert "casmvsnet" not in lines            # at the paper's hypotheses with per-stage losses: nothing left
     assert "at 1/4" in lines["mvsnet"] and "D = 48" in lines["mvsnet"]
+    assert not any("learning rate" in ln for ln in lines.values())     # no lrs given: nothing said
+    lrs = {"rmvsnet": 0.005, "mvsnet": 0.001, "casmvsnet": 0.003}
+    lines = {ln.split(" (")[0][2:]: ln for ln in R.departures(metrics, lrs) if ln.startswith("- ") and "(" in ln[:40]}
+    assert "learning rate 0.005 (paper 0.001;" in lines["rmvsnet"] and "learning rate" not in lines["mvsnet"]
+    assert "learning rate 0.003" in lines["casmvsnet"] and r"rmvsnet\_paper" in lines
 
 
 def test_claims_compare_the_first_run_of_a_model():

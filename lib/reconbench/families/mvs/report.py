@@ -169,9 +169,13 @@ def cut_table(metrics: dict, runs: list[str], steps: dict) -> list[str]:
             "clouds at the other cuts:", "", *md_table(["Method", "steps", *head], rows)]
 
 
-def departures(metrics: dict) -> list[str]:
-    """Every remaining departure from the papers, per run, from its options (as evaluated) and the shared
-    setting. A run's line names only what its options still change."""
+PAPER_LR = 1e-3   # MVSNet and R-MVSNet (RMSProp) and CasMVSNet (Adam) all train at this learning rate
+
+
+def departures(metrics: dict, lrs: dict[str, float] | None = None) -> list[str]:
+    """Every remaining departure from the papers, per run, from its options (as evaluated), its learning
+    rate (`lrs`: run -> lr, from params) and the shared setting. A run's line names only what its options
+    still change."""
     out = ["- All models: trained on procedural tabletops at the profile's `mvs.data` size (default 96 x 128 px, 2 "
            "source views; papers: DTU at 640 x 512, 2-4 source views), a few hundred to 2,500 steps of Adam with a cosine schedule on the CPU "
            "(papers: ~100k steps, RMSProp / Adam on GPUs); group norm instead of batch norm; our depth-"
@@ -214,6 +218,9 @@ def departures(metrics: dict) -> list[str]:
                          f"(paper 48/32/8 at 4/2/1)")
             if o.get("loss_resolution") != "stage":
                 d.append("stage losses on depths upsampled to full resolution (paper: at each stage's resolution)")
+        lr = (lrs or {}).get(run)
+        if model != "plane_sweep" and lr is not None and not math.isclose(lr, PAPER_LR):
+            d.append(f"learning rate {lr:g} (paper {PAPER_LR:g}; chosen for this budget by the schedule study below)")
         if d:
             out.append(f"- {esc(run)} ({esc(model)}): " + "; ".join(d) + ".")
     return out
@@ -390,18 +397,24 @@ def study_lines(root: Path) -> list[str]:
     return out
 
 
-def current_curve_hashes(root: Path) -> dict[str, str]:
-    """curve_config_hash of every learned run in the params' active profile ({} if params do not parse)."""
+def current_config(root: Path):
+    """The MVS config of params' active profile (None, with a warning, if params do not parse)."""
     from reconbench.config import section as load_section
     from reconbench.families.mvs.config import MVSConfig
-    from reconbench.families.mvs.curve import curve_config_hash
 
     try:
-        cfg = load_section(MVSConfig, "mvs", Path(root) / "params.yaml")
+        return load_section(MVSConfig, "mvs", Path(root) / "params.yaml")
     except (OSError, ValueError) as e:
-        log.warning("params.yaml: cannot check the curves' settings (%s)", e)
-        return {}
-    return {r: curve_config_hash(cfg, r) for r, run in cfg.models.items() if run.learned}
+        log.warning("params.yaml: cannot read the mvs section (%s); the curves' settings and the runs' "
+                    "learning rates go unchecked", e)
+        return None
+
+
+def current_curve_hashes(cfg) -> dict[str, str]:
+    """curve_config_hash of every learned run of `cfg` ({} if None)."""
+    from reconbench.families.mvs.curve import curve_config_hash
+
+    return {r: curve_config_hash(cfg, r) for r, run in cfg.models.items() if run.learned} if cfg else {}
 
 
 def budget_figure(curves: dict[str, dict], metrics: dict, path: Path) -> None:
@@ -510,7 +523,9 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
     c = claims(metrics)
     if c:
         lines += ["", "### Claims tested on our runs", "", *c]
-    lines += ["", "### Departures from the papers", "", *departures(metrics)]
+    cfg = current_config(Path(ctx.root))
+    lrs = {r: run.train.lr for r, run in cfg.models.items() if run.learned} if cfg else {}
+    lines += ["", "### Departures from the papers", "", *departures(metrics, lrs)]
     # depth-map metrics
     thr = sorted({k for m in metrics.values() for k in m if k.startswith("within_")}, key=lambda k: float(k[7:-2]))
     lines += ["", "### Depth maps (synthetic test views)", ""]
@@ -555,7 +570,7 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
                   "error falls with more training was measured once, longer (`benchmarks/bench_mvs_steps.py`): each "
                   "learned model trained alone through the shared loop, the synthetic test scenes fused and scored "
                   f"with this section's fusion and metrics ({how}).", "",
-                  *budget_lines(curves, metrics, current_curve_hashes(Path(ctx.root))), "",
+                  *budget_lines(curves, metrics, current_curve_hashes(cfg)), "",
                   f"![training budget]({rel}/budget_curves.png)"]
     study = study_lines(Path(ctx.root))
     if study:
