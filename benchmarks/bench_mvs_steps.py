@@ -50,7 +50,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{dataset}: no MVS dataset; run `dvc repro dataset@mvs` first", file=sys.stderr)
         return 2
     name = f"{a.run}_{a.tag}" if a.tag else a.run
-    rec = measure(cfg, a.run, dataset, scenes, a.work / name if a.tag else a.work, a.steps, a.every, a.lr_schedule, a.threads,
+    work = a.work / name if a.tag else a.work
+    rec = measure(cfg, a.run, dataset, scenes, work, a.steps, a.every, a.lr_schedule, a.threads,
                   lr=a.lr, batch_size=a.batch_size, options=json.loads(a.options))
     rec["profile"] = a.profile or "params.yaml default"
     write_json(a.out / f"{name}.json", rec)

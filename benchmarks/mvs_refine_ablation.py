@@ -31,7 +31,6 @@ from reconbench.families.mvs.config import MVSConfig
 from reconbench.families.mvs.curve import test_scorer
 
 ROOT = Path(__file__).resolve().parents[1]
-EXACT = {"rmvsnet": True, "rmvsnet_paper": True, "mvsnet": False}
 
 
 def without_refinement(model: torch.nn.Module) -> torch.nn.Module:
@@ -65,7 +64,8 @@ def main(argv: list[str] | None = None) -> int:
     for run in a.runs.split(","):
         with_ref = score(load_model(data / "models" / "mvs" / run))
         without = score(without_refinement(load_model(data / "models" / "mvs" / run)))
-        rows[run] = {"refine": cfg.models[run].options.refine, "exact": EXACT.get(run, False),
+        # exact for R-MVSNet (its refinement never reaches the backbone), approximate for MVSNet
+        rows[run] = {"refine": cfg.models[run].options.refine, "exact": cfg.models[run].model == "rmvsnet",
                      "steps": cfg.models[run].train.steps, "with": with_ref, "without": without}
         print(f"{run}: overall {with_ref['overall'] * 1000:.2f} mm with its refinement, "
               f"{without['overall'] * 1000:.2f} mm without; depth MAE {with_ref['mae'] * 1000:.1f} vs "

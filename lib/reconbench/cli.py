@@ -50,7 +50,7 @@ def set_profile(params_path: Path, profile: str) -> None:
     if n == 0:
         new = f"profile: {profile}\n" + text
     if new != text:
-        params_path.write_text(new)
+        _write_atomic(params_path, new)
         print(f"[reconbench] params.yaml: profile set to {profile!r}")
 
 
@@ -204,14 +204,19 @@ def plan_source(params_path: Path, raw: dict, entry: dict[str, str]) -> tuple[Pa
     return file, new, label if file != params_path else f"params.yaml {label}"
 
 
+def _write_atomic(file: Path, text: str) -> None:
+    """Replace `file` by `text` through a temporary file (a crash leaves the old file whole)."""
+    from reconbench.atomic import atomic_path
+
+    with atomic_path(file) as tmp:
+        tmp.write_text(text)
+
+
 def add_source(params_path: Path, name: str, kind: str, path: str) -> Path:
     """Append a source where the active profile reads `ingest.sources` (params.yaml, or the profile's own
     file); only one line of that file changes. Returns the file edited."""
-    from reconbench.atomic import atomic_path
-
     file, new, _ = plan_source(params_path, load_raw(params_path), {"name": name, "kind": kind, "path": path})
-    with atomic_path(file) as tmp:
-        tmp.write_text(new)
+    _write_atomic(file, new)
     return file
 
 
@@ -270,10 +275,7 @@ def cmd_ingest(args: argparse.Namespace) -> int:
     raw = check_sections(load_raw(params_path), str(params_path))
     file, new, where = plan_source(params_path, raw, entry)   # refuses before the reader check where it cannot go in
     names = check_source(entry, root)
-    from reconbench.atomic import atomic_path
-
-    with atomic_path(file) as tmp:
-        tmp.write_text(new)
+    _write_atomic(file, new)
     print(f"[reconbench] added source {name!r} (kind {kind}, {len(names)} scene(s)) -> {where}")
     if args.no_run:
         return 0

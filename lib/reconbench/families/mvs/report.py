@@ -335,66 +335,68 @@ def study_lines(root: Path) -> list[str]:
             refine = rec
         elif rec.get("points"):
             recs[p.stem] = rec
-    out: list[str] = []
-    if recs:
-        rows = []
-        for name, r in recs.items():
-            opts = ", ".join(f"{k}={v}" for k, v in (r.get("options_changed") or {}).items()) or "-"
-            rows.append([name, r["run"], r["steps"], r["batch_size"], r["steps"] * r["batch_size"], f"{r['lr']:g}",
-                         r["lr_schedule"], opts, _f(_final(r), 1000), _f(_final(r, "mae"), 1000),
-                         _f(r["baseline"]["overall"], 1000)])
-        samples = {r["steps"] * r["batch_size"] for r in recs.values()}
-        out += ["", "Training runs of `benchmarks/bench_mvs_steps.py --tag` (one CPU thread each, the default "
-                    "profile's data; samples = steps x batch, "
-                    + ("equal in every row):" if len(samples) == 1 else "**not equal across rows**: compare with care):"),
-                ""]
-        out += md_table(["Study run", "model", "steps", "batch", "samples", "lr", "schedule", "options changed",
-                         "Overall (mm)", "depth MAE (mm)", "plane sweep (mm)"], rows)
-        by_run: dict[str, dict[str, dict]] = {}
-        for name, r in recs.items():
-            by_run.setdefault(r["run"], {})[name] = r
-        for run, group in by_run.items():
-            plain = {n: r for n, r in group.items() if not r.get("options_changed")}
-            by_samples: dict[int, dict[str, float]] = {}
-            for n, r in plain.items():
-                if _final(r) is not None:
-                    by_samples.setdefault(r["steps"] * r["batch_size"], {})[n] = _final(r)
-            out += [""]
-            for samples, scored in sorted(by_samples.items()):
-                best = min(scored, key=scored.get)
-                base = group[best]["baseline"]["overall"]
-                what = (f"best {esc(best)} at {scored[best] * 1000:.2f} mm (range {min(scored.values()) * 1000:.2f}-"
-                        f"{max(scored.values()) * 1000:.2f} mm over {len(scored)} settings)" if len(scored) > 1
-                        else f"{esc(best)} at {scored[best] * 1000:.2f} mm")
-                out += [f"- Schedule and batch size ({esc(run)}, {samples} training samples): {what}; below the plane "
-                        f"sweep's {base * 1000:.2f} mm: **{'holds' if scored[best] < base else 'does not hold'}**."]
-            for n, r in group.items():
-                ch = r.get("options_changed") or {}
-                twin = next((m for m, q in plain.items() if (q["lr"], q["lr_schedule"], q["batch_size"], q["steps"])
-                             == (r["lr"], r["lr_schedule"], r["batch_size"], r["steps"])), None)
-                if ch and twin and _final(r) is not None and _final(plain[twin]) is not None:
-                    a, b = _final(plain[twin]), _final(r)
-                    what = ", ".join(f"{k}={v}" for k, v in ch.items())
-                    out += [f"- Ablation ({esc(run)}): {esc(what)} instead of the run's own option: overall "
-                            f"{b * 1000:.2f} vs {a * 1000:.2f} mm ({esc(twin)}): the run's own setting is "
-                            f"**{'better' if a < b else 'not better'}**."]
-    if refine and refine.get("runs"):
-        rows, verdicts = [], []
-        for run, r in refine["runs"].items():
-            w, wo = r["with"]["overall"], r["without"]["overall"]
-            r = {**r, "refine": {True: "learned", False: "none"}.get(r["refine"], r["refine"])}   # MVSNet's is a bool
-            rows.append([run, r.get("steps"), str(r["refine"]), "exact" if r.get("exact") else "approximate",
-                         _f(w, 1000), _f(wo, 1000), _f(r["with"].get("mae"), 1000), _f(r["without"].get("mae"), 1000)])
-            verdicts.append(f"- Refinement helps {esc(run)} ({r['refine']}): **{'holds' if w < wo else 'does not hold'}** "
-                            f"(overall {w * 1000:.2f} with vs {wo * 1000:.2f} mm without).")
-        out += ["", "Refinement ablation (`benchmarks/mvs_refine_ablation.py`): the pipeline's trained weights scored "
-                    "with and without their refinement. Exact where the backbone trains the same without it (R-MVSNet's "
-                    "refinement net learns from a detached input; the paper's variational refinement runs at test time "
-                    "only); approximate for MVSNet, whose refinement loss reaches the backbone.", ""]
-        out += md_table(["Run", "steps", "refinement", "ablation", "Overall with (mm)", "Overall without (mm)",
-                         "MAE with (mm)", "MAE without (mm)"], rows)
-        out += ["", *verdicts]
+    out = schedule_lines(recs) if recs else []
+    return out + (refine_lines(refine["runs"]) if refine and refine.get("runs") else [])
+
+
+def schedule_lines(recs: dict[str, dict]) -> list[str]:
+    """The tagged bench_mvs_steps runs ({name: record}): their table, per model a verdict per sample budget
+    on the runs without changed options, and per option ablation a verdict against its otherwise equal run."""
+    final = {n: _final(r) for n, r in recs.items()}
+    samples = {n: r["steps"] * r["batch_size"] for n, r in recs.items()}
+    rows = [[n, r["run"], r["steps"], r["batch_size"], samples[n], f"{r['lr']:g}", r["lr_schedule"],
+             ", ".join(f"{k}={v}" for k, v in (r.get("options_changed") or {}).items()) or "-",
+             _f(final[n], 1000), _f(_final(r, "mae"), 1000), _f(r["baseline"]["overall"], 1000)]
+            for n, r in recs.items()]
+    equal = len(set(samples.values())) == 1
+    out = ["", "Training runs of `benchmarks/bench_mvs_steps.py --tag` (one CPU thread each, the default "
+               "profile's data; samples = steps x batch, "
+           + ("equal in every row):" if equal else "**not equal across rows**: compare with care):"), ""]
+    out += md_table(["Study run", "model", "steps", "batch", "samples", "lr", "schedule", "options changed",
+                     "Overall (mm)", "depth MAE (mm)", "plane sweep (mm)"], rows)
+    setting = lambda r: (r["lr"], r["lr_schedule"], r["batch_size"], r["steps"])   # noqa: E731
+    for run in dict.fromkeys(r["run"] for r in recs.values()):
+        group = {n: r for n, r in recs.items() if r["run"] == run}
+        plain = {n: r for n, r in group.items() if not r.get("options_changed") and final[n] is not None}
+        out += [""]
+        for budget in sorted({samples[n] for n in plain}):
+            scored = {n: final[n] for n in plain if samples[n] == budget}
+            best = min(scored, key=scored.get)
+            base = group[best]["baseline"]["overall"]
+            what = (f"best {esc(best)} at {scored[best] * 1000:.2f} mm (range {min(scored.values()) * 1000:.2f}-"
+                    f"{max(scored.values()) * 1000:.2f} mm over {len(scored)} settings)" if len(scored) > 1
+                    else f"{esc(best)} at {scored[best] * 1000:.2f} mm")
+            out += [f"- Schedule and batch size ({esc(run)}, {budget} training samples): {what}; below the plane "
+                    f"sweep's {base * 1000:.2f} mm: **{'holds' if scored[best] < base else 'does not hold'}**."]
+        for n, r in group.items():
+            ch = r.get("options_changed") or {}
+            twin = next((m for m, q in plain.items() if setting(q) == setting(r)), None)
+            if ch and twin and final[n] is not None:
+                a, b = final[twin], final[n]
+                what = ", ".join(f"{k}={v}" for k, v in ch.items())
+                out += [f"- Ablation ({esc(run)}): {esc(what)} instead of the run's own option: overall "
+                        f"{b * 1000:.2f} vs {a * 1000:.2f} mm ({esc(twin)}): the run's own setting is "
+                        f"**{'better' if a < b else 'not better'}**."]
     return out
+
+
+def refine_lines(runs: dict[str, dict]) -> list[str]:
+    """The refinement ablation (benchmarks/mvs_refine_ablation.py `runs`): its table and a verdict per run."""
+    rows, verdicts = [], []
+    for run, r in runs.items():
+        w, wo = r["with"]["overall"], r["without"]["overall"]
+        refine = {True: "learned", False: "none"}.get(r["refine"], r["refine"])   # MVSNet's option is a bool
+        rows.append([run, r.get("steps"), str(refine), "exact" if r.get("exact") else "approximate",
+                     _f(w, 1000), _f(wo, 1000), _f(r["with"].get("mae"), 1000), _f(r["without"].get("mae"), 1000)])
+        verdicts.append(f"- Refinement helps {esc(run)} ({refine}): **{'holds' if w < wo else 'does not hold'}** "
+                        f"(overall {w * 1000:.2f} with vs {wo * 1000:.2f} mm without).")
+    out = ["", "Refinement ablation (`benchmarks/mvs_refine_ablation.py`): the pipeline's trained weights scored "
+               "with and without their refinement. Exact where the backbone trains the same without it (R-MVSNet's "
+               "refinement net learns from a detached input; the paper's variational refinement runs at test time "
+               "only); approximate for MVSNet, whose refinement loss reaches the backbone.", ""]
+    out += md_table(["Run", "steps", "refinement", "ablation", "Overall with (mm)", "Overall without (mm)",
+                     "MAE with (mm)", "MAE without (mm)"], rows)
+    return out + ["", *verdicts]
 
 
 def current_config(root: Path):
