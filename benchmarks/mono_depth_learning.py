@@ -9,7 +9,8 @@ In-process, one thread, the family's own code (dataset.build, train_all, predict
    ({"data": {...}, "train": {...}, "options": {"<model>": {...}}, "loss": "l1"}), into R/<tag>/.
 3. Print one JSON line: per split of `--eval-root` (default R: its `test` rooms, `real` frames and
    `tabletop` views) and per run, [median-scaled AbsRel, raw AbsRel], beside the constant baseline
-   (the training split's median depth). Prints figures, asserts nothing.
+   (the training split's median depth) and the layout prior (evaluate.layout_prior). `--runs none`
+   trains nothing and prints the two baselines only. Prints figures, asserts nothing.
 
 Before / after on the same test frames: build a dataset with many rooms once (e.g. 64, 8 test) and
 pass it as --eval-root to runs trained on another root (the test rooms are the last ones, unseen by
@@ -51,7 +52,7 @@ def main() -> None:
     from reconbench.families.mono_depth import dataset
     from reconbench.families.mono_depth.config import MonoDepthConfig
     from reconbench.families.mono_depth.data import load_split
-    from reconbench.families.mono_depth.evaluate import frame_metrics, mean_metrics
+    from reconbench.families.mono_depth.evaluate import frame_metrics, layout_prior, mean_metrics
     from reconbench.families.mono_depth.train import TRAINING, predict
     from reconbench.ingest.config import SourceConfig
     from reconbench.ingest.readers.rgbd import read_rgbd
@@ -94,10 +95,12 @@ def main() -> None:
     ev = StageContext(root=a.eval_root or a.root, family="mono_depth", seed=0).dataset
     train = load_split(ctx.dataset, "train")
     median = float(np.nanmedian(train.depth))
+    prior = layout_prior(train.depth)
     models = {name: load_model(ctx.models / name) for name in cfg.models}
     for split in ("test", "real", "tabletop"):
         arr = load_split(ev, split)
-        preds = {"constant": np.full(arr.depth.shape, median, np.float32)}
+        preds = {"constant": np.full(arr.depth.shape, median, np.float32),
+                 "layout_prior": np.broadcast_to(prior, arr.depth.shape)}
         preds.update({n: predict(m, arr.rgb) for n, m in models.items()})
         for n, p in preds.items():
             rows = [frame_metrics(pi, gi, cfg.eval.min_depth, cfg.eval.max_depth) for pi, gi in zip(p, arr.depth)]

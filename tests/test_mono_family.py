@@ -82,7 +82,8 @@ def test_every_run_trained_and_the_metrics_have_the_issue_shape(tiny):
         assert r["ms_per_sample"] > 0 and r["peak_mem_mb"] > 0 and r["steps"] == 3
     assert set(m["digits"]) >= {"grid_lstm_digits", "lenet"} and 0 <= m["digits"]["lenet"]["acc"] <= 1
     assert set(m["addition"]) == {"grid_lstm_addition", "stacked_lstm"}
-    assert "constant_median" in m["baselines"]
+    assert "constant_median" in m["baselines"] and "layout_prior" in m["baselines"]
+    assert math.isfinite(m["baselines"]["layout_prior"]["real"]["rgbd_real_sun"]["median_scaled"]["abs_rel"])
 
 
 def test_constant_baseline_known_answers(tiny):
@@ -96,6 +97,24 @@ def test_constant_baseline_known_answers(tiny):
         v = g[np.isfinite(g) & (g > 0.05) & (g <= 10.0)]
         vals.append(np.mean(np.abs(c - v) / v))
     assert b["abs_rel"] == pytest.approx(float(np.mean(vals)), rel=1e-5)
+
+
+def test_layout_prior_known_answers():
+    """Frames that are one layout times a per-frame scale give that layout back (its median rescaled to the
+    median of all depths), mirrored; a pixel no frame sees gets that median; NaN / <= 0 count as unseen."""
+    layout = np.array([[1.0, 2.0, 4.0], [2.0, 2.0, 2.0]])           # its median is 2
+    frames = np.stack([layout * s for s in (0.5, 1.0, 3.0)])
+    frames[0, 0, 0], frames[1, 0, 0], frames[2, 0, 0] = np.nan, -1.0, 0.0   # pixel (0, 0) seen by no frame
+    frames[1, 1, 1] = np.nan                                         # another pixel seen by two frames
+    prior = evaluate.layout_prior(frames)
+    med = float(np.median(frames[np.isfinite(frames) & (frames > 0)]))
+    rel = np.log(layout / 2.0)
+    rel[0, 0] = 0.0
+    want = np.exp(0.5 * (rel + rel[:, ::-1])) * med
+    assert prior.shape == (2, 3) and np.allclose(prior, want, rtol=1e-6)
+    assert np.isclose(prior[0, 0], prior[0, 2]) and np.isclose(prior[0, 0], np.sqrt(2.0) * med)
+    with pytest.raises(ValueError, match="no valid depth"):
+        evaluate.layout_prior(np.full((2, 2, 2), np.nan))
 
 
 def test_report_section_renders(tiny):

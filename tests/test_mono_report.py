@@ -1,6 +1,7 @@
 """The mono_depth report section on hand-written metrics: verdicts follow the numbers, user-named runs are
 escaped, unequal budgets are bold, and the seed's NYU and Make3D reference tables appear."""
 
+from pathlib import Path
 from types import SimpleNamespace
 
 from reconbench.families.mono_depth import report
@@ -63,11 +64,31 @@ def test_seed_replicates_are_averaged_in_the_verdicts():
         m[f"eigen_s{seed}"] = {**_depth(ms, {"nyu": nyu, "sun": 0.33}, "eigen"), "seed": seed, "replicate_of": "eigen"}
     m["eigen"]["seed"] = 0
     rows = {(r[0], r[1]): r[2:] for r in report.seed_spread(m)}
-    seeds, mean, lo, hi, const = rows[("eigen", "nyu")]
-    assert seeds == "0, 1, 2" and abs(mean - 0.37) < 1e-9 and (lo, hi, const) == (0.30, 0.50, 0.35)
+    seeds, mean, lo, hi, const, prior = rows[("eigen", "nyu")]
+    assert seeds == "0, 1, 2" and abs(mean - 0.37) < 1e-9 and (lo, hi, const, prior) == (0.30, 0.50, 0.35, None)
     assert abs(rows[("eigen", "room test")][1] - 0.20) < 1e-9       # (0.20 + 0.10 + 0.30) / 3
     assert ("grid<b>", "nyu") not in rows                            # a single run is no group
     c = "\n".join(report.claims(m))
     assert ("eigen over 3 training seeds on the real frame nyu (median-scaled AbsRel): mean 0.370 (range "
             "0.300-0.500) vs the constant baseline 0.350: does not beat it on average (2 of 3 seeds beat it)") in c
     assert "mean over 1 and 3 training seeds): 0.250 vs 0.200: the CNN is better" in c
+
+
+def test_layout_prior_baseline_is_shown_and_compared():
+    m = metrics()
+    m["eigen"]["replicate_of"] = "eigen"
+    m["eigen_s1"] = {**_depth(0.2, {"nyu": 0.29, "sun": 0.33}, "eigen"), "seed": 1, "replicate_of": "eigen"}
+    m["baselines"]["layout_prior"] = {**DEPTH, "median_scaled": {**DEPTH, "abs_rel": 0.22},
+                                      "real": {"nyu": {"median_scaled": {**DEPTH, "abs_rel": 0.28}},
+                                               "sun": {"median_scaled": {**DEPTH, "abs_rel": 0.36}}},
+                                      "tabletop": {"abs_rel": 0.3, "median_scaled": {"abs_rel": 0.15}}}
+    rows = {(r[0], r[1]): r[2:] for r in report.seed_spread(m)}
+    assert rows[("eigen", "nyu")][-1] == 0.28 and rows[("eigen", "room test")][-1] == 0.22
+    c = "\n".join(report.claims(m))
+    # eigen on nyu: mean 0.300 beats the constant 0.35, not the layout prior 0.28; on sun 0.330 beats both
+    assert "vs the constant baseline 0.350: beats it on average (2 of 2 seeds beat it); the layout prior scores " \
+           "0.280, which the mean does not beat" in c
+    assert "the layout prior scores 0.360, which the mean beats" in c
+    md = report.section(m, SimpleNamespace(root=Path("/nonexistent"), eval=Path("/nonexistent")), Path("/nonexistent"))
+    assert "| layout prior | median-scaled |" in md and "| layout\\_prior | nyu |" in md
+    assert "| mono: layout\\_prior | 0.300 | 0.150 |" in md

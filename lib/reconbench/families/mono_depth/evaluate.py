@@ -8,17 +8,21 @@
                      seed (train.seed), replicate_of (the first run of the same model, options and loss)},
      "digits":   {"<run>": {acc, ms_per_sample, steps, model, options}},
      "addition": {"<run>": {digit_acc, steps, model}},
-     "baselines": {"constant_median": {...the depth run's keys}}}
+     "baselines": {"constant_median": {...the depth run's keys}, "layout_prior": {...the same keys}}}
 
 Metrics are `reconbench.metrics.depth` per image, then the mean over images; "median_scaled" scores
-pred * median(gt) / median(pred) per image. The baseline predicts the training split's median depth
-everywhere (median-scaled, that is each image's own median depth).
+pred * median(gt) / median(pred) per image. Two baselines that look at no image: `constant_median`
+predicts the training split's median depth everywhere (median-scaled, that is each image's own median
+depth); `layout_prior` predicts one fixed depth map, the training frames' per-pixel median layout
+(function `layout_prior`): the score the scene layout alone gives (floor near at the bottom, far in
+the middle), which a model must beat to show it reads the image.
 """
 
 from __future__ import annotations
 
 import json
 import logging
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -60,6 +64,27 @@ def score_split(pred: np.ndarray, arrays: DepthArrays, ec) -> list[dict]:
             continue
         rows.append({"frame": name, **r})
     return rows
+
+
+def layout_prior(train_depth: np.ndarray) -> np.ndarray:
+    """The training frames' median depth layout: (N,H,W) metres (NaN or <= 0: no depth) -> (H,W) metres.
+
+    Per pixel, the median over frames of log depth minus the frame's own median log depth; averaged with
+    its left-right mirror (training frames are flipped at random); exp of it times the median of all
+    valid training depths. A pixel no frame sees gets that median. Each frame is normalised first so
+    that far and near rooms weigh the same."""
+    d = np.asarray(train_depth, dtype=np.float64)
+    valid = np.isfinite(d) & (d > 0)
+    if not valid.any():
+        raise ValueError("layout_prior: the training split has no valid depth")
+    logd = np.where(valid, np.log(np.where(valid, d, 1.0)), np.nan)
+    keep = valid.any(axis=(1, 2))
+    rel = logd[keep] - np.nanmedian(logd[keep].reshape(int(keep.sum()), -1), axis=1)[:, None, None]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)          # all-NaN pixels: filled below
+        med = np.nanmedian(rel, axis=0)
+    med = np.where(np.isfinite(med), med, 0.0)
+    return (np.exp(0.5 * (med + med[:, ::-1])) * float(np.median(d[valid]))).astype(np.float32)
 
 
 def evaluate_depth(pred_of, splits: dict[str, DepthArrays], ec) -> tuple[dict[str, Any], list[dict]]:
@@ -112,6 +137,13 @@ def depth_figure(path: Path, arrays: DepthArrays, preds: dict[str, np.ndarray], 
     plt.close(fig)
 
 
+def _broadcast_prior(prior: np.ndarray, shape: tuple) -> np.ndarray:
+    if tuple(shape[-2:]) != prior.shape:
+        raise ValueError(f"layout_prior is {prior.shape[1]}x{prior.shape[0]}, a split's frames are "
+                         f"{shape[-1]}x{shape[-2]}: dataset@mono_depth stores every split at data.width x data.height")
+    return np.broadcast_to(prior, shape).astype(np.float32)
+
+
 def evaluate_all(cfg: MonoDepthConfig, ctx) -> dict[str, Any]:
     from reconbench.families.base import model_for_eval
     from reconbench.families.mono_depth.bench import measure_in_subprocess
@@ -126,6 +158,10 @@ def evaluate_all(cfg: MonoDepthConfig, ctx) -> dict[str, Any]:
     base, rows = evaluate_depth(lambda sp, a: np.full(a.depth.shape, train_median, np.float32), splits, ec)
     metrics["baselines"]["constant_median"] = {**base, "depth_m": train_median}
     per_frame += [{"run": "constant_median", **r} for r in rows]
+    prior = layout_prior(splits["train"].depth)
+    base, rows = evaluate_depth(lambda sp, a: _broadcast_prior(prior, a.depth.shape), splits, ec)
+    metrics["baselines"]["layout_prior"] = base
+    per_frame += [{"run": "layout_prior", **r} for r in rows]
     digits = load_digits_split(cfg.digits.test_fraction, cfg.digits.seed)
     addition = AdditionData(cfg.addition.digits, cfg.addition.n_test, cfg.addition.seed)
     import torch

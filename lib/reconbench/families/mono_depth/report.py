@@ -30,20 +30,24 @@ def replicates(metrics: dict) -> dict[str, list[str]]:
     return {g: rs for g, rs in groups.items() if len(rs) > 1}
 
 
+def _ms_abs_rel(m: dict, frame: str | None = None) -> float | None:
+    """Median-scaled AbsRel of a run's (or baseline's) metrics: the room test frames, or one real frame."""
+    m = m.get("real", {}).get(frame, {}) if frame is not None else m
+    return m.get("median_scaled", {}).get("abs_rel")
+
+
 def seed_spread(metrics: dict) -> list[list]:
-    """Rows [group, split/frame, seeds, mean, min, max, constant] of median-scaled AbsRel over each
-    replicate group: the room test frames and every real frame."""
-    base = metrics.get("baselines", {}).get("constant_median", {})
+    """Rows [group, split/frame, seeds, mean, min, max, constant, layout prior] of median-scaled AbsRel over
+    each replicate group: the room test frames and every real frame (None where a baseline is missing)."""
+    bl = metrics.get("baselines", {})
+    base, prior = bl.get("constant_median", {}), bl.get("layout_prior", {})
     rows = []
     for g, rs in sorted(replicates(metrics).items()):
-        cols = [("room test", lambda m: m["median_scaled"]["abs_rel"], base.get("median_scaled", {}).get("abs_rel"))]
-        for frame in sorted(metrics[g].get("real", {})):
-            cols.append((frame, lambda m, f=frame: m["real"][f]["median_scaled"]["abs_rel"],
-                         base.get("real", {}).get(frame, {}).get("median_scaled", {}).get("abs_rel")))
-        for label, get, b in cols:
-            vals = np.array([get(metrics[r]) for r in rs], dtype=float)
+        for label, frame in [("room test", None)] + [(f, f) for f in sorted(metrics[g].get("real", {}))]:
+            vals = np.array([_ms_abs_rel(metrics[r], frame) for r in rs], dtype=float)
             seeds = ", ".join(str(metrics[r].get("seed")) for r in rs)
-            rows.append([g, label, seeds, vals.mean(), vals.min(), vals.max(), b])
+            rows.append([g, label, seeds, vals.mean(), vals.min(), vals.max(), _ms_abs_rel(base, frame),
+                         _ms_abs_rel(prior, frame)])
     return rows
 
 
@@ -89,14 +93,16 @@ def claims(metrics: dict) -> list[str]:
         out.append(f"- Depth, Grid LSTM vs CNN (room test frames, median-scaled AbsRel{over}): {gm:.3f} vs "
                    f"{cm:.3f}: {'the Grid LSTM is better' if gm < cm else 'the CNN is better'}.")
     base = metrics.get("baselines", {}).get("constant_median", {})
-    for g, label, seeds, mean, lo, hi, b in seed_spread(metrics):
+    for g, label, seeds, mean, lo, hi, b, lp in seed_spread(metrics):
         if label != "room test" and b is not None:
             n = len(reps[g])
             k = sum(metrics[r]["real"][label]["median_scaled"]["abs_rel"] < b for r in reps[g])
+            prior = (f"; the layout prior scores {lp:.3f}, which the mean "
+                     f"{'beats' if mean < lp else 'does not beat'}") if lp is not None else ""
             out.append(f"- {esc(metrics[g]['model'])} over {n} training seeds on the real frame {esc(label)} "
                        f"(median-scaled AbsRel): mean {mean:.3f} (range {lo:.3f}-{hi:.3f}) vs the constant "
                        f"baseline {b:.3f}: {'beats it' if mean < b else 'does not beat it'} on average "
-                       f"({k} of {n} seeds beat it).")
+                       f"({k} of {n} seeds beat it){prior}.")
     for r in runs:
         real = metrics[r].get("real", {})
         wins = []
@@ -152,6 +158,10 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
                         [[r, m["model"], m["digit_acc"], steps[r]] for r, m in sorted(add.items())]), ""]
     runs = depth_runs(metrics)
     base = metrics.get("baselines", {}).get("constant_median")
+    prior = metrics.get("baselines", {}).get("layout_prior")
+    # every depth run and then each baseline present, with its metrics (a run may share a baseline's name)
+    scored = [(r, metrics[r]) for r in runs] + [(k, v) for k, v in (("constant_median", base),
+                                                                     ("layout_prior", prior)) if v]
     if runs:
         steps = bold_if_unequal({r: metrics[r].get("steps") for r in runs})
         rows = []
@@ -162,12 +172,18 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
         if base:
             rows.append([f"constant {base['depth_m']:.2f} m (training median)", "raw", "", *_vals(base)])
             rows.append(["constant", "median-scaled", "", *_vals(base["median_scaled"])])
+        if prior:
+            rows.append(["layout prior (training median layout)", "raw", "", *_vals(prior)])
+            rows.append(["layout prior", "median-scaled", "", *_vals(prior["median_scaled"])])
         nyu = ref.get("mono_depth_nyu_v2", {})
         for method, vals in (nyu.get("rows") or {}).items():
             rows.append([Markup(f"*published, NYU v2:* {esc(method)}"), "as published", "",
                          *_vals(dict(zip(nyu["metrics"], vals)))])
         L += ["### Depth, room test frames", "", "Per image, then the mean over images; metres. `raw` = absolute "
-              "depth, `median-scaled` = pred·median(gt)/median(pred) per image. Loss per run in brackets.", "",
+              "depth, `median-scaled` = pred·median(gt)/median(pred) per image. Loss per run in brackets. Two "
+              "baselines that see no image: the constant (the training median depth everywhere) and the layout "
+              "prior (one fixed depth map, the training frames' per-pixel median layout, each frame normalised by "
+              "its median): what a model scores from the scene layout alone.", "",
               *md_table(["Run", "Scaling", "Steps", *HEAD], rows)]
         m3 = ref.get("mono_depth_make3d", {})
         if m3.get("rows"):
@@ -176,8 +192,7 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
                   *md_table(["Method", "AbsRel C1", "log10 C1", "RMSE C1", "AbsRel C2", "log10 C2", "RMSE C2"],
                             [[k, *v] for k, v in m3["rows"].items()])]
         rows = []
-        for r in runs + (["constant_median"] if base else []):
-            src_m = metrics[r] if r in metrics else base
+        for r, src_m in scored:
             for frame, m in sorted(src_m.get("real", {}).items()):
                 rows.append([r, frame, *_vals(m["median_scaled"])])
         L += ["", "### Depth, real RGB-D frames (never trained on; median-scaled)", "",
@@ -187,10 +202,11 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
             L += ["", "### Depth across training seeds (median-scaled AbsRel)", "",
                   "Each group: one model, options, loss and step count, trained at each listed `train.seed`. The "
                   "verdicts below use the mean; Min and Max show how far a frame moves with the training seed alone.",
-                  "", *md_table(["Group", "Frames", "Seeds", "Mean", "Min", "Max", "Constant baseline"], spread)]
+                  "", *md_table(["Group", "Frames", "Seeds", "Mean", "Min", "Max", "Constant baseline",
+                                 "Layout prior"], spread)]
         rows = []
-        for r in runs + (["constant_median"] if base else []):
-            t = (metrics[r] if r in metrics else base).get("tabletop", {})
+        for r, src_m in scored:
+            t = src_m.get("tabletop", {})
             rows.append([f"mono: {r}", t.get("abs_rel"), t.get("median_scaled", {}).get("abs_rel")])
         mvs_file = root / "reports" / "metrics" / "mvs.json"
         if mvs_file.is_file():
