@@ -9,7 +9,8 @@ In-process, one thread, the family's own code (dataset.build, train_all, predict
    ({"data": {...}, "train": {...}, "options": {"<model>": {...}}, "loss": "l1"}), into R/<tag>/.
 3. Print one JSON line: per split of `--eval-root` (default R: its `test` rooms, `real` frames and
    `tabletop` views) and per run, [median-scaled AbsRel, raw AbsRel], beside the constant baseline
-   (the training split's median depth) and the layout prior (evaluate.layout_prior). `--runs none`
+   (the training split's median depth) and the layout prior (evaluate.layout_prior); `<run>+flip` is the
+   same run with flip averaging (`predict(flip_average=True)`, eval.flip_average). `--runs none`
    trains nothing and prints the two baselines only. Prints figures, asserts nothing.
 
 Before / after on the same test frames: build a dataset with many rooms once (e.g. 64, 8 test) and
@@ -102,6 +103,7 @@ def main() -> None:
         preds = {"constant": np.full(arr.depth.shape, median, np.float32),
                  "layout_prior": np.broadcast_to(prior, arr.depth.shape)}
         preds.update({n: predict(m, arr.rgb) for n, m in models.items()})
+        preds.update({f"{n}+flip": predict(m, arr.rgb, flip_average=True) for n, m in models.items()})
         for n, p in preds.items():
             rows = [frame_metrics(pi, gi, cfg.eval.min_depth, cfg.eval.max_depth) for pi, gi in zip(p, arr.depth)]
             mm = mean_metrics(rows)

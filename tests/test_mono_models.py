@@ -127,3 +127,21 @@ def test_frame_metrics_raw_and_median_scaled_known_answers():
     assert m["abs_rel"] == pytest.approx(1.0) and m["delta1"] == 0.0
     assert m["median_scaled"]["abs_rel"] == pytest.approx(0.0, abs=1e-7) and m["median_scaled"]["delta1"] == 1.0
     np.testing.assert_allclose(median_scale(np.full((2, 2), 5.0), g)[0], [2.0, 2.0])  # the median of 1, 2, 4
+
+
+def test_flip_average_is_the_geometric_mean_of_frame_and_mirror():
+    from reconbench.families.mono_depth.train import predict
+
+    torch.manual_seed(0)
+    cnn = build_depth("eigen", {}, 16, 24, init_depth=3.0)
+    for p in cnn.parameters():                      # leave the zero init: a model that sees the image
+        torch.nn.init.normal_(p, std=0.1)
+    rgb = np.random.default_rng(0).integers(0, 256, (3, 16, 24, 3), dtype=np.uint8)
+    plain, mirrored = predict(cnn, rgb), predict(cnn, rgb[:, :, ::-1])
+    assert not np.allclose(plain, mirrored[:, :, ::-1])           # the model is not mirror-symmetric
+    want = np.sqrt(plain * mirrored[:, :, ::-1])
+    np.testing.assert_allclose(predict(cnn, rgb, flip_average=True), want, rtol=1e-5)
+    # a mirror-symmetric scene gives a mirror-symmetric depth
+    sym = np.concatenate([rgb[:, :, :12], rgb[:, :, :12][:, :, ::-1]], axis=2)
+    d = predict(cnn, sym, flip_average=True)
+    np.testing.assert_allclose(d, d[:, :, ::-1], rtol=1e-5)

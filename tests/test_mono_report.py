@@ -92,3 +92,14 @@ def test_layout_prior_baseline_is_shown_and_compared():
     md = report.section(m, SimpleNamespace(root=Path("/nonexistent"), eval=Path("/nonexistent")), Path("/nonexistent"))
     assert "| layout prior | median-scaled |" in md and "| layout\\_prior | nyu |" in md
     assert "| mono: layout\\_prior | 0.300 | 0.150 |" in md
+
+
+def test_flip_averaging_is_stated_per_run():
+    m = metrics()
+    runs = report.depth_runs(m)
+    assert report.flip_note(m, runs) == " No test-time flip averaging."
+    for r in runs:
+        m[r]["flip_average"] = True
+    assert report.flip_note(m, runs).startswith(" Every depth run predicts with flip averaging")
+    m[runs[0]]["flip_average"] = False
+    assert report.flip_note(m, runs).startswith(" The runs " + report.esc(runs[1]))

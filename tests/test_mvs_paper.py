@@ -39,6 +39,25 @@ def test_rmvsnet_inverse_sampling_option_changes_the_hypotheses():
     assert torch.allclose(1 / hyp, torch.linspace(1 / lo, 1 / hi, 12, dtype=torch.float64), rtol=1e-5)
 
 
+def test_rmvsnet_trains_at_train_num_depth_and_tests_at_num_depth():
+    """The paper's D = 128 for training, 512 at test over the same range: the same weights sweep either count."""
+    s = toy_samples(1, V=3, H=32, W=32, seed=8)
+    model = MODELS["rmvsnet"].create({**TINY_R, "train_num_depth": 5, "refine": "none"})
+    lo, hi = float(s["depth_min"][0]), float(s["depth_max"][0])
+    out = model(*tensors(s))                                     # training mode
+    assert out["logits"].shape[1] == 5
+    assert torch.allclose(out["hypotheses"][0, :, 0, 0], torch.linspace(lo, hi, 5), rtol=1e-5)
+    batch = {k: torch.as_tensor(s[k]) for k in ("depth_gt", "depth_min", "depth_max")}
+    loss, _ = L.loss_for("rmvsnet", model.opt)(out, batch)
+    loss.backward()
+    assert all(p.grad is not None for p in model.regularize.parameters())
+    model.eval()
+    with torch.no_grad():
+        assert model(*tensors(s))["logits"].shape[1] == 12
+    # 0 = train at num_depth
+    assert MODELS["rmvsnet"].create({**TINY_R, "refine": "none"})(*tensors(s))["logits"].shape[1] == 12
+
+
 def test_two_hot_targets_on_non_uniform_hypotheses():
     hyp = torch.tensor([1.0, 1.25, 2.0, 4.0])[None, :, None, None].expand(1, 4, 1, 4)
     gt = torch.tensor([[[1.5, 3.0, 0.5, 4.0]]])
@@ -185,6 +204,7 @@ def test_mvsnet_refinement_at_the_cost_resolution():
     (RMVSNetOptions, {"sampling": "log"}, "sampling"),
     (RMVSNetOptions, {"refine": "bilateral"}, "refine"),
     (RMVSNetOptions, {"variational_lr": 0.0}, "variational"),
+    (RMVSNetOptions, {"train_num_depth": 1}, "train_num_depth"),
     (CasMVSNetOptions, {"loss_resolution": "half"}, "loss_resolution"),
     (MVSNetOptions, {"refine_resolution": "quarter"}, "refine_resolution"),
 ])

@@ -72,6 +72,8 @@ class AdditionConfig:
 class EvalConfig:
     min_depth: float = 0.05             # valid ground truth: min_depth < g <= max_depth (metres)
     max_depth: float = 10.0
+    # depth = geometric mean of the frame's and its mirror's (mirrored back) prediction, for every model
+    flip_average: bool = False
     bench_batch: int = 16               # ms_per_sample / peak_mem_mb: inference at the data size, fresh process
     bench_runs: int = 3
     bench_threads: int = 1

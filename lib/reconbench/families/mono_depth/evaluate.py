@@ -189,7 +189,7 @@ def evaluate_all(cfg: MonoDepthConfig, ctx) -> dict[str, Any]:
             first = arch not in benches    # only the first run of an architecture goes into the figures
 
             def pred_of(sp, a, model=model, name=name, first=first):
-                p = predict(model, a.rgb)
+                p = predict(model, a.rgb, flip_average=ec.flip_average)
                 if sp in preds and first:
                     preds[sp][name] = p
                 return p
@@ -200,7 +200,8 @@ def evaluate_all(cfg: MonoDepthConfig, ctx) -> dict[str, Any]:
                                                              cfg.data.width, ec.bench_batch, False, ec.bench_runs,
                                                              ec.bench_threads))
             group, b = benches[arch]
-            metrics[name] = {**common, "loss": run.loss, "seed": run.train.seed, "replicate_of": group, **res,
+            metrics[name] = {**common, "loss": run.loss, "seed": run.train.seed, "replicate_of": group,
+                             "flip_average": ec.flip_average, **res,
                              "ms_per_sample": b["cpu_ms_per_sample_best"],
                              "ms_per_sample_wall": b["ms_per_sample"],
                              "peak_mem_mb": b["peak_mem_mb"],

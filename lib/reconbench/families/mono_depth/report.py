@@ -36,6 +36,16 @@ def _ms_abs_rel(m: dict, frame: str | None = None) -> float | None:
     return m.get("median_scaled", {}).get("abs_rel")
 
 
+def flip_note(metrics: dict, runs: list[str]) -> str:
+    """The depth table's sentence on test-time flip averaging: which runs predict with it (eval.flip_average)."""
+    on = [r for r in runs if metrics[r].get("flip_average")]
+    if not on:
+        return " No test-time flip averaging."
+    which = "Every depth run" if len(on) == len(runs) else "The runs " + ", ".join(esc(r) for r in on)
+    return (f" {which} predicts with flip averaging (`eval.flip_average`): the geometric mean of a frame's depth "
+            "and the mirrored depth of its mirror image; the baselines are mirror-symmetric.")
+
+
 def seed_spread(metrics: dict) -> list[list]:
     """Rows [group, split/frame, seeds, mean, min, max, constant, layout prior] of median-scaled AbsRel over
     each replicate group: the room test frames and every real frame (None where a baseline is missing)."""
@@ -183,7 +193,7 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
               "depth, `median-scaled` = pred·median(gt)/median(pred) per image. Loss per run in brackets. Two "
               "baselines that see no image: the constant (the training median depth everywhere) and the layout "
               "prior (one fixed depth map, the training frames' per-pixel median layout, each frame normalised by "
-              "its median): what a model scores from the scene layout alone.", "",
+              "its median): what a model scores from the scene layout alone." + flip_note(metrics, runs), "",
               *md_table(["Run", "Scaling", "Steps", *HEAD], rows)]
         m3 = ref.get("mono_depth_make3d", {})
         if m3.get("rows"):

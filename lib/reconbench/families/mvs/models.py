@@ -111,10 +111,11 @@ class RMVSNet(_Padded):
         self.refiner = M.RefineNet(opt.refine_channels) if opt.refine == "learned" else None
 
     def hypotheses(self, depth_min, depth_max, h: int, w: int) -> torch.Tensor:
-        """(B,D,h,w) hypotheses by the `sampling` option."""
+        """(B,D,h,w) hypotheses by the `sampling` option; D = train_num_depth while training (if set)."""
+        D = self.opt.train_num_depth if self.training and self.opt.train_num_depth else self.opt.num_depth
         if self.opt.sampling == "inverse_depth":
-            return M.inverse_depth_hypotheses(depth_min, depth_max, self.opt.num_depth, h, w)
-        return M.plane_hypotheses(depth_min, depth_max, self.opt.num_depth, h, w)
+            return M.inverse_depth_hypotheses(depth_min, depth_max, D, h, w)
+        return M.plane_hypotheses(depth_min, depth_max, D, h, w)
 
     def _forward(self, images, intrinsics, extrinsics, depth_min, depth_max):
         B, V, _, H, W = images.shape

@@ -71,6 +71,11 @@ class RMVSNetOptions:
     expectation); `paper` below lists the options of the published network."""
 
     num_depth: int = 48
+    # hypotheses while training (0: num_depth). The paper trains at D = 128 and tests at 512 over the
+    # same range: the GRUs share weights along depth, so D is free at test time; fewer training slices
+    # make a step cheaper (time per step is about linear in D). Off by default: trained at 24 and tested
+    # at 48 on the tabletops, both R-MVSNet runs scored far worse than at 48 throughout (README)
+    train_num_depth: int = 0
     feat_base: int = 8
     feat_out: int = 16
     gru_channels: list[int] = field(default_factory=lambda: [16, 4, 2])   # R-MVSNet: 16, 4, 2
@@ -97,6 +102,8 @@ class RMVSNetOptions:
     def __post_init__(self) -> None:
         if self.num_depth < 2:
             raise ValueError(f"num_depth must be >= 2, got {self.num_depth}")
+        if self.train_num_depth != 0 and self.train_num_depth < 2:
+            raise ValueError(f"train_num_depth must be 0 (= num_depth) or >= 2, got {self.train_num_depth}")
         if self.label not in ("nearest", "two_hot"):
             raise ValueError(f"label must be 'nearest' or 'two_hot', got {self.label!r}")
         if self.subhypothesis_window < 0:
