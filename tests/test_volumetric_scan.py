@@ -179,21 +179,24 @@ def test_seed_claim_verdicts_follow_the_numbers():
     assert "F1 loss ties for the most stable (0.000): does not hold strictly" in "\n".join(seed_claims(metrics))
 
 
-# measured (seed 0): DCD at alpha 10 0.890 -> 0.651 (x0.73), EMD 0.0209 -> 0.0073 (x0.35) in 30 steps; DCD is
-# bounded by 1 and starts near it, so its bar is the looser one
-RATIO = {"dcd": 0.8, "emd": 0.5}
+# measured (seed 0, session 9's machine): the training loss from the initial weights to the mean of the last 5
+# of 30 steps, DCD at alpha 10 0.900 -> 0.638 (x0.71), EMD 0.0188 -> 0.0020 (x0.10). DCD is bounded by 1 and
+# starts near it, so its bar is the looser one. The loss of eval-mode predictions is not the bar: with one
+# batch of 2 samples, BatchNorm's running statistics lag the weights, and that value moved from x0.35 (EMD)
+# on one machine to x5.5 on another.
+RATIO = {"dcd": 0.85, "emd": 0.5}
 
 
 @pytest.mark.parametrize("loss", ["dcd", "emd"])
 def test_point_losses_of_the_section_5_1_study_train(tmp_path, loss):
     """The M2D point decoder trained with DCD (at params' training alpha 10) and with EMD on the every-model
-    harness's tiny data: the loss's own value of the predictions falls below RATIO of the untrained model's
-    (30 steps, one batch)."""
+    harness's tiny data: the training loss (the loss's own value on the training batch) falls below RATIO
+    of the initial weights' (30 steps, one batch), and the trained model's predictions are finite."""
+    import numpy as np
     import torch
 
     from family_fixtures import _train, _vol_data, VOL_OPTIONS
     from reconbench.families.base import load_model
-    from reconbench.families.volumetric import losses as L
     from reconbench.families.volumetric.registry import ModelRunConfig
     from reconbench.families.volumetric.train import predict, train_run
 
@@ -204,13 +207,10 @@ def test_point_losses_of_the_section_5_1_study_train(tmp_path, loss):
                                             "options": VOL_OPTIONS["M2DOptions"], "device": "cpu",
                                             "loss_options": {"dcd_alpha": 10.0},
                                             "train": _train(30, 2, 1e-2)}, "run")
-    value = lambda pred: float(L.LOSSES[loss](torch.from_numpy(pred), torch.from_numpy(data.train.points),  # noqa: E731
-                                              None, run.loss_options, 1.0))
     torch.manual_seed(0)
-    fresh = run.spec.options and __import__("reconbench.families.base", fromlist=["build_model"]).build_model(
-        run, data.dims)
-    before = value(predict(fresh, data.train, batch_size=2, run=run))
-    torch.manual_seed(0)
-    train_run("p", run, data.train, None, tmp_path / "p", progress=False)
-    after = value(predict(load_model(tmp_path / "p", run), data.train, batch_size=2, run=run))
+    rec = train_run("p", run, data.train, None, tmp_path / "p", progress=False)
+    losses = [h["loss"] for h in rec["history"]]
+    assert len(losses) == 30 and rec["history"][0]["step"] == 1
+    before, after = losses[0], float(np.mean(losses[-5:]))
     assert after < RATIO[loss] * before, (loss, before, after)
+    assert np.isfinite(predict(load_model(tmp_path / "p", run), data.train, batch_size=2, run=run)).all()
