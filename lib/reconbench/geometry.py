@@ -1,7 +1,7 @@
 """Small pure geometry helpers: Sim(3) alignment, projection, reprojection error, triangulation,
 intrinsics and nearest-pixel resizing for resized images, and area-uniform mesh surface sampling.
 
-Conventions (DESIGN.md): world-to-camera `x_cam = R @ x_world + t`, OpenCV camera axes
+Conventions (docs/design.md): world-to-camera `x_cam = R @ x_world + t`, OpenCV camera axes
 (x right, y down, z forward), pixel coordinates with the centre of the top-left pixel at (0, 0).
 Every function takes numpy arrays; `scale_intrinsics`, `fold_to_triangle` and `triangle_points` also
 take torch tensors (and keep autograd), without this module importing torch.

@@ -1,6 +1,6 @@
 """More than one machine: what a worker clone does around one DVC stage, and how the pipeline splits.
 
-Each engine keeps its own job (DESIGN.md "Beyond one machine"):
+Each engine keeps its own job (docs/design.md, "More than one machine"):
 
 - DVC carries data: a default remote (`reconbench remote add URL`) holds every stage's cached outputs; a
   worker `dvc pull`s the outputs its stage depends on, runs `dvc repro -s --single-item <stage>` and

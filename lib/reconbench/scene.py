@@ -1,4 +1,4 @@
-"""The canonical scene format (`data/scenes/<name>/`), see DESIGN.md.
+"""The canonical scene format (`data/scenes/<name>/`), see docs/design.md.
 
 ```
 scene.json          name, kind, units, up axis, provenance, license, extra metadata

@@ -1,4 +1,4 @@
-"""Metrics, one implementation each, with the formula in the docstring (DESIGN.md, Metrics).
+"""Metrics, one implementation each, with the formula in the docstring (docs/design.md, Metrics).
 
 Submodules: `depth` (per-image depth errors), `points` (Chamfer, density-aware Chamfer, F-score,
 DTU accuracy / completeness, EMD), `voxels` (IoU / F1 over thresholds), `poses` (rotation /

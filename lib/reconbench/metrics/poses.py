@@ -1,4 +1,4 @@
-"""Camera pose metrics (DESIGN.md, Metrics / Poses).
+"""Camera pose metrics (docs/design.md, Metrics).
 
 Cameras follow reconbench.scene.Camera: world-to-camera `x_cam = R x_world + t`.
 All angles are in degrees.
