@@ -5,6 +5,23 @@ import sys
 from pathlib import Path
 
 import pytest
+import torch
+
+# The thread count of every in-process test, set once here and not per test file: a `-k` subset, a
+# single file and the whole suite then run each test with the same count and so the same floats (a
+# file that set it at import changed it for every file collected after it). Subprocesses the tests start
+# (dvc repro, the reload check of test_every_model) set their own.
+TEST_THREADS = 1
+torch.set_num_threads(TEST_THREADS)
+
+
+@pytest.fixture(autouse=True)
+def _pinned_threads():
+    """Every test starts at TEST_THREADS, whatever code an earlier test ran (a training loop or a bench
+    may set its own count)."""
+    if torch.get_num_threads() != TEST_THREADS:
+        torch.set_num_threads(TEST_THREADS)
+    yield
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared"

@@ -34,7 +34,6 @@ import torch
 from family_fixtures import FIXTURES, FamilyFixture
 from reconbench.families import FAMILIES, base, family_module
 
-torch.set_num_threads(1)
 
 TESTS = Path(__file__).resolve().parent
 

@@ -16,7 +16,6 @@ from reconbench.families.volumetric import train as vt
 from reconbench.families.volumetric.registry import ModelRunConfig
 from test_volumetric_models import SMALL_M3D, toy_split
 
-torch.set_num_threads(1)
 
 
 def _run(loss="bce", **options):

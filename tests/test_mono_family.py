@@ -13,7 +13,6 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-import torch
 
 from reconbench import config
 from reconbench.families import StageContext
@@ -24,7 +23,6 @@ from reconbench.families.mono_depth.data import load_split
 from reconbench.families.mono_depth.train import TRAINING
 from reconbench.ingest.config import SourceConfig
 
-torch.set_num_threads(1)
 
 
 @pytest.fixture(scope="module")

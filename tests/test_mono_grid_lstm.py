@@ -10,7 +10,6 @@ import torch
 from reconbench.families.mono_depth.grid_lstm import (GridBlock, GridLSTM, GridLSTMConfig, check_patch,
                                                       lstm_update, patchify, wavefront_plan)
 
-torch.set_num_threads(1)
 
 COMBOS_2D = list(itertools.product(["sequential", "parallel"], [False, True], [False, True], ["paper", "seed"],
                                    [1, 2, 4]))

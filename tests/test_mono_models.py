@@ -16,7 +16,6 @@ from reconbench.families.mono_depth.models import (EigenDepth, EigenOptions, Gri
 from reconbench.families.mono_depth.sanity import train_digits
 from reconbench.training import TrainConfig
 
-torch.set_num_threads(1)
 
 
 # ----------------------------------------------------------------------------- losses

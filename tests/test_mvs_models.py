@@ -21,7 +21,6 @@ from reconbench.families.mvs.registry import MODELS, CasMVSNetOptions, ModelRunC
 from reconbench.families.mvs.train import depth_errors, train_run
 from reconbench.training import TrainConfig
 
-torch.set_num_threads(1)
 
 
 # ----------------------------------------------------------------------------- a tiny analytic MVS world

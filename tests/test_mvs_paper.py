@@ -12,7 +12,6 @@ from reconbench.families.mvs import modules as M
 from reconbench.families.mvs.registry import MODELS, CasMVSNetOptions, MVSNetOptions, RMVSNetOptions
 from test_mvs_models import plane_sample, tensors, toy_samples
 
-torch.set_num_threads(1)
 
 TINY_R = {"num_depth": 12, "feat_base": 4, "feat_out": 8, "gru_channels": [4, 2], "refine_channels": 8}
 

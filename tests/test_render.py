@@ -11,14 +11,13 @@ import math
 import sys
 import types
 
+import gsplat.cuda._torch_impl as T   # gsplat is pinned (requirements.lock): a broken reference must fail, not skip
 import pytest
 import torch
 
 from reconbench.render import (RasterConfig, composite_tiles, covariance_3d, isect_tiles, project_gaussians,
                                rasterize, sh_to_rgb, tile_grid)
 
-torch.set_num_threads(1)
-T = pytest.importorskip("gsplat.cuda._torch_impl")
 
 ALL = RasterConfig(alpha_min=0.0, transmittance_min=0.0, backend="torch")  # composite every intersection
 
@@ -75,6 +74,28 @@ def test_one_gaussian_peak_and_footprint():
     expected = sum(1 for dx in range(-16, 17) for dy in range(-16, 17) if dx * dx + dy * dy <= r2_max)
     assert int((a[0, ..., 0] > 0).sum()) == expected
     assert torch.all(d[0][a[0] > 0] - z < 1e-5)
+
+
+def test_jacobian_clamp_near_the_image_edge():
+    """The EWA Jacobian is taken at the mean clamped to the frustum plus 0.3 x tan(fov / 2) on each side
+    (3DGS's 1.3x field of view). f = 100, a 100 x 100 image, principal point (50, 50): tan(fov/2) = 0.5, so
+    x/z is clamped to [-0.65, 0.65]. An isotropic Gaussian (variance s^2, depth z) at x/z = a has
+    Sigma'_xx = (f s / z)^2 (1 + a'^2) + eps2d, a' = clamp(a) (J's row 0 is f/z (1, 0, -a')), and
+    Sigma'_yy = (f s / z)^2 + eps2d on the row y = 0 (no tilt in y)."""
+    f, s, z, eps = 100.0, 0.05, 2.0, 0.3
+    K = torch.tensor([[f, 0, 50.0], [0, f, 50.0], [0, 0, 1.0]])[None]
+    ratios = [0.0, 0.4, 0.6, 0.7, 1.0, -1.0]        # inside the image; inside the margin; past it (u = 120, 150, -50)
+    means = torch.tensor([[a * z, 0.0, z] for a in ratios])
+    covars = torch.eye(3).expand(len(ratios), 3, 3) * s * s
+    p = project_gaussians(means, covars, torch.eye(4)[None], K, 100, 100, eps2d=eps)
+    base = (f * s / z) ** 2
+    for i, a in enumerate(ratios):
+        a_clamped = max(-0.65, min(0.65, a))
+        assert math.isclose(float(p.cov2d[0, i, 0, 0]), base * (1 + a_clamped ** 2) + eps, rel_tol=1e-5), (a, p.cov2d[0, i])
+        assert math.isclose(float(p.cov2d[0, i, 1, 1]), base + eps, rel_tol=1e-5)
+        assert math.isclose(float(p.means2d[0, i, 0]), 50 + f * a, rel_tol=1e-6)     # the mean itself is not clamped
+    # the Gaussian just past the right edge (u = 120, radius 3.33 sigma < 20 px) is culled; at u = 60 it is not
+    assert int(p.radii[0, 3].max()) == 0 and int(p.radii[0, 1].min()) > 0
 
 
 def _two(front_colour, back_colour, order):

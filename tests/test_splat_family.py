@@ -24,7 +24,6 @@ from reconbench.families.splat.train import TRAINING
 from reconbench.synthetic.tabletop import ingest
 
 REPO = Path(__file__).resolve().parents[1]
-torch.set_num_threads(1)
 
 
 @pytest.fixture(scope="module")

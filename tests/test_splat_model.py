@@ -12,7 +12,6 @@ from reconbench.families.splat.nets.heads import HeadConfig
 from reconbench.families.splat.nets.model import SplatNet, SplatNetConfig
 from reconbench.scene import look_at
 
-torch.set_num_threads(1)
 
 
 def _viewmat(eye):

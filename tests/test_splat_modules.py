@@ -14,7 +14,6 @@ from reconbench.families.splat.nets.backbone import (Block, CrossViewConfig, LoR
 from reconbench.families.splat.nets.heads import HeadConfig, Heads, gaussians_from_maps
 from reconbench.families.splat.nets.rays import camera_rays, pose_from_rays, project
 
-torch.set_num_threads(1)
 SMALL = ViTConfig(dim=32, depth=4, heads=2)
 
 

@@ -200,7 +200,6 @@ def test_point_losses_of_the_section_5_1_study_train(tmp_path, loss):
     from reconbench.families.volumetric.registry import ModelRunConfig
     from reconbench.families.volumetric.train import predict, train_run
 
-    torch.set_num_threads(1)
     torch.manual_seed(0)
     data = _vol_data()
     run = config.from_dict(ModelRunConfig, {"model": "m2d_points", "loss": loss, "image": "leafy",
