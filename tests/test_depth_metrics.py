@@ -41,6 +41,20 @@ def test_holes_and_range_limits():
     assert math.isnan(dm.abs_rel(np.full(4, np.nan), gt))
 
 
+def test_valid_range_is_open_below_and_closed_above():
+    """GT in (min_depth, max_depth]: a pixel exactly at min_depth is not scored, one exactly at max_depth
+    is. With the default min_depth 0 a zero-depth GT pixel (the RGB-D 'no reading' value) is a hole."""
+    gt = np.array([0.0, 1.0, 2.0, 2.5, 3.0])
+    pred = np.array([1.0, 1.5, 2.0, 2.5, 3.5])
+    np.testing.assert_array_equal(dm.valid_mask(pred, gt), [False, True, True, True, True])
+    np.testing.assert_array_equal(dm.valid_mask(pred, gt, min_depth=1.0, max_depth=2.5),
+                                  [False, False, True, True, False])
+    assert dm.mae(pred, gt, min_depth=1.0, max_depth=2.5) == pytest.approx(0.0)   # only g = 2, 2.5 count
+    assert dm.mae(pred, gt) == pytest.approx((0.5 + 0.5) / 4)
+    assert dm.abs_rel(pred, gt) == pytest.approx((0.5 / 1.0 + 0.5 / 3.0) / 4)      # finite: g = 0 not scored
+    assert dm.coverage(pred, gt, min_depth=1.0) == pytest.approx(1.0)               # of 3 valid GT pixels
+
+
 def test_mean_over_images_skips_nan():
     assert dm.mean_over_images([{"a": 1.0}, {"a": float("nan")}, {"a": 3.0}]) == {"a": 2.0}
 
