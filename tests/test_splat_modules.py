@@ -50,6 +50,33 @@ def test_lora_starts_at_base_and_merges():
         LoRALinear(base, 0)
 
 
+def test_merge_lora_of_a_trained_adapter():
+    """merge_lora on a backbone whose B is not 0 (as after training; at B = 0 merging is the identity):
+    every qkv / proj becomes a plain Linear with weight W + (alpha / r) B A and the base bias, and the
+    merged backbone computes what the adapted one does, not what the base does."""
+    torch.manual_seed(0)
+    base = ViT(SMALL)
+    vit = set_mode(copy.deepcopy(base), "lora", rank=2)
+    with torch.no_grad():
+        for blk in vit.blocks:
+            for layer in (blk.attn.qkv, blk.attn.proj):
+                layer.B.normal_(std=0.2)
+    expect = {(i, n): (getattr(b.attn, n).base.weight + getattr(b.attn, n).scale * getattr(b.attn, n).B
+                       @ getattr(b.attn, n).A).detach().clone() for i, b in enumerate(vit.blocks) for n in ("qkv", "proj")}
+    img = torch.rand(2, 3, 64, 64)
+    adapted, original = vit(img), base(img)
+    merged = merge_lora(copy.deepcopy(vit))
+    for (i, n), w in expect.items():
+        layer = getattr(merged.blocks[i].attn, n)
+        assert type(layer) is torch.nn.Linear, (i, n, type(layer))
+        torch.testing.assert_close(layer.weight, w)
+        torch.testing.assert_close(layer.bias, getattr(base.blocks[i].attn, n).bias)
+    out = merged(img)
+    for a, b, c in zip(out, adapted, original):
+        torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-4)
+        assert (a - c).abs().max() > 1e-2          # the adapter changed the features: merging kept it
+
+
 @pytest.mark.parametrize("mode", ["frozen", "full", "lora"])
 def test_modes_trainable_share(mode):
     vit = set_mode(ViT(SMALL), mode, rank=2)
