@@ -13,13 +13,23 @@ With x the prediction, y the target, both (H, W, C) in [0, data_range]:
            not scored; this is scikit-image's `structural_similarity(gaussian_weights=True,
            sigma=1.5, use_sample_covariance=False)`, which crops that border.
 
-LPIPS needs network weights that do not ship here: callers report it as "n/a".
-`ssim_torch` is the same SSIM as a differentiable batched function (the D-SSIM loss uses it).
+    LPIPS v0.1 (Zhang et al. 2018), variants "vgg" and "alex":
+           LPIPS(x, y) = sum_l 1/(H_l W_l) sum_{h,w} sum_c w_{l,c} (xh_{l,hwc} - yh_{l,hwc})^2,
+           f_l the ImageNet backbone's activations at LPIPS's five taps (VGG16 relu1_2, relu2_2,
+           relu3_3, relu4_3, relu5_3; AlexNet relu1..relu5) of the image normalised as LPIPS does
+           ((2x - 1 - shift) / scale, the same as ImageNet mean / std on [0, 1]), xh = f / (||f||_2 + 1e-10)
+           unit-normalised over channels, w_l >= 0 LPIPS's learned linear heads. 0 for identical
+           images; lower is more similar. Weights: `reconbench.pretrained` (installed by scripts/setup.sh).
+
+`ssim_torch` is the same SSIM as a differentiable batched function (the D-SSIM loss uses it);
+`lpips_torch` is LPIPS batched and differentiable.
 """
 
 from __future__ import annotations
 
 from typing import Iterable
+
+import functools
 
 import numpy as np
 import torch
@@ -95,6 +105,54 @@ def ssim(pred, target, data_range: float = 1.0) -> float:
     tp = torch.from_numpy(p).permute(2, 0, 1)[None]
     tt = torch.from_numpy(t).permute(2, 0, 1)[None]
     return float(ssim_torch(tp, tt, data_range)[0])
+
+
+LPIPS_NETS = {"vgg": "vgg16", "alex": "alexnet"}
+LPIPS_MIN_SIDE = {"vgg": 16, "alex": 31}   # smallest image side whose last tap is still >= 1 px
+
+
+@functools.lru_cache(maxsize=4)
+def _lpips_net(net: str):
+    from reconbench import pretrained
+
+    return pretrained.features(LPIPS_NETS[net]), pretrained.lpips_heads(LPIPS_NETS[net])
+
+
+def lpips_torch(x: torch.Tensor, y: torch.Tensor, net: str = "vgg") -> torch.Tensor:
+    """LPIPS per image pair: x, y [B, 3, H, W] RGB in [0, 1] -> [B] (formula in the module docstring)."""
+    if net not in LPIPS_NETS:
+        raise ValueError(f"lpips: unknown net {net!r}; choose 'vgg' or 'alex'")
+    if x.shape != y.shape or x.dim() != 4 or x.shape[1] != 3:
+        raise ValueError(f"lpips: shapes {tuple(x.shape)} and {tuple(y.shape)}; expected equal [B, 3, H, W]")
+    if min(x.shape[-2:]) < LPIPS_MIN_SIDE[net]:
+        raise ValueError(f"lpips: image {x.shape[-2]}x{x.shape[-1]} is smaller than {net}'s "
+                         f"{LPIPS_MIN_SIDE[net]}-px minimum")
+    trunk, heads = _lpips_net(net)
+    trunk, taps = trunk.to(x.device), pretrained_taps(net)
+    fx, fy = trunk(x.float(), taps), trunk(y.float(), taps)
+    total = x.new_zeros(x.shape[0], dtype=torch.float32)
+    for tap, w in zip(taps, heads):
+        a = fx[tap] / (fx[tap].pow(2).sum(1, keepdim=True).sqrt() + 1e-10)
+        b = fy[tap] / (fy[tap].pow(2).sum(1, keepdim=True).sqrt() + 1e-10)
+        total = total + F.conv2d((a - b) ** 2, w.to(x.device)).mean(dim=(1, 2, 3))
+    return total
+
+
+def pretrained_taps(net: str) -> tuple[str, ...]:
+    from reconbench.pretrained import LPIPS_TAPS
+
+    return LPIPS_TAPS[LPIPS_NETS[net]]
+
+
+def lpips(pred, target, net: str = "vgg") -> float:
+    """LPIPS of one (H, W, 3) image pair in [0, 1] (formula in the module docstring)."""
+    p, t = _pair(pred, target)
+    if p.shape[2] != 3:
+        raise ValueError(f"lpips: images have {p.shape[2]} channels; expected RGB (3)")
+    tp = torch.from_numpy(p).permute(2, 0, 1)[None].float()
+    tt = torch.from_numpy(t).permute(2, 0, 1)[None].float()
+    with torch.no_grad():
+        return float(lpips_torch(tp, tt, net)[0])
 
 
 def mean_over_images(values: Iterable[float]) -> float:
