@@ -41,7 +41,7 @@ def shared_data() -> Path:
     return data
 
 
-IGNORE = shutil.ignore_patterns(".venv", "data", "mlflow.db", "mlartifacts", "mlruns", "cache", "tmp",
+IGNORE = shutil.ignore_patterns(".venv", ".cache", "data", "mlflow.db", "mlartifacts", "mlruns", "cache", "tmp",
                                 ".pytest_cache", "__pycache__", ".git", "index.html", "report.md", "figures",
                                 ".setup-stamp", "*.egg-info")
 
@@ -73,6 +73,8 @@ def repo_env(root: Path) -> dict[str, str]:
     env["PREFECT_SERVER_ANALYTICS_ENABLED"] = "false"
     env.setdefault("PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS", "180")
     env["PYTHONPATH"] = str(root / "lib")  # the copy's own code, not the editable install's
+    # the pretrained weights of this checkout (scripts/setup.sh), not copied into each temporary repo
+    env.setdefault("RECONBENCH_PRETRAINED_DIR", str(REPO / ".cache" / "pretrained"))
     return env
 
 

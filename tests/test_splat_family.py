@@ -71,7 +71,7 @@ def test_evaluate_and_report(trained, caplog):
     for run in ("frozen", "full", "lora", "per_scene_opt"):
         assert set(metrics[run]["views"]) == {"2", "4"}
         v = metrics[run]["views"]["2"]
-        for k in ("psnr", "ssim", "abs_rel", "delta1", "miou", "macc"):
+        for k in ("psnr", "ssim", "lpips", "abs_rel", "delta1", "miou", "macc"):
             assert v[k] is not None and math.isfinite(v[k]), (run, k)
     lora = metrics["lora"]
     assert set(lora["probe"]) == {"before", "after"} and lora["steps"] == 3 and lora["trainable_params"] > 0
@@ -82,6 +82,7 @@ def test_evaluate_and_report(trained, caplog):
     md = RP.section(metrics, ctx, ctx.root / "figs")
     assert "| lora | 2 |" in md and "Forgetting" in md and "| mean\\_context | 2 |" in md
     assert "lora beats the trivial baseline" in md
+    assert "| PSNR | SSIM | LPIPS |" in md and "*pixelSplat*" in md   # LPIPS-VGG column, published LPIPS rows
 
 
 def test_mean_context_baseline_known_answer(trained):
@@ -97,6 +98,10 @@ def test_mean_context_baseline_known_answer(trained):
     colour = img[ctx_rows].reshape(-1, 3).mean(0)
     mse = ((img[tgt_rows[0]] - colour) ** 2).mean()
     assert sc.psnr[0] == pytest.approx(-10 * np.log10(mse), abs=1e-3)
+    from reconbench.metrics.images import lpips
+
+    flat = np.broadcast_to(colour, img[tgt_rows[0]].shape)
+    assert sc.lpips[0] == pytest.approx(lpips(flat, img[tgt_rows[0]], "vgg"), rel=1e-5) and sc.lpips[0] > 0
     assert (ctx.eval / "targets.parquet").is_file() and (ctx.eval / "figures" / "renders_2views.png").is_file()
 
 

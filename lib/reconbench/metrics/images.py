@@ -149,8 +149,8 @@ def lpips(pred, target, net: str = "vgg") -> float:
     p, t = _pair(pred, target)
     if p.shape[2] != 3:
         raise ValueError(f"lpips: images have {p.shape[2]} channels; expected RGB (3)")
-    tp = torch.from_numpy(p).permute(2, 0, 1)[None].float()
-    tt = torch.from_numpy(t).permute(2, 0, 1)[None].float()
+    tp = torch.tensor(p, dtype=torch.float32).permute(2, 0, 1)[None]
+    tt = torch.tensor(t, dtype=torch.float32).permute(2, 0, 1)[None]
     with torch.no_grad():
         return float(lpips_torch(tp, tt, net)[0])
 

@@ -3,7 +3,8 @@
 For every splatnet run, the per-scene baseline and the trivial `mean_context` baseline (the context views'
 mean colour, median depth and most frequent class everywhere), and every context-view count of eval.views (the
 seed's Table 1), the same episodes (context + target views, drawn with eval.seed) are scored:
-PSNR / SSIM of the rendered targets (metrics/images.py), depth AbsRel and delta<1.25 of the
+PSNR / SSIM / LPIPS-VGG of the rendered targets (metrics/images.py; LPIPS v0.1 with the ImageNet VGG16
+installed by scripts/setup.sh, as pixelSplat, MVSplat and DepthSplat report it), depth AbsRel and delta<1.25 of the
 rendered target depth where the ground truth is finite (metrics/depth.py), mIoU / mAcc of the
 rendered semantics over the whole test split (metrics/segmentation.py), and the relative-pose AUC
 at 5/10/20 degrees of the context cameras recovered from the predicted ray maps (metrics/poses.py).
@@ -38,7 +39,7 @@ from reconbench.families.splat.nets.model import render_episode
 from reconbench.families.splat.nets.rays import pose_from_rays
 from reconbench.families.splat.train import dims_for, episode
 from reconbench.metrics import depth as D
-from reconbench.metrics.images import psnr, ssim
+from reconbench.metrics.images import LPIPS_MIN_SIDE, lpips, psnr, ssim
 from reconbench.metrics.poses import pair_errors, pose_auc, relative_pose_errors
 from reconbench.metrics.segmentation import confusion_matrix, scores
 from reconbench.render import RasterConfig
@@ -66,6 +67,7 @@ def episodes(v: Views, n_ctx: int, n_tgt: int, per_scene: int, seed: int) -> lis
 class Scores:
     psnr: list
     ssim: list
+    lpips: list
     abs_rel: list
     delta1: list
     conf: np.ndarray
@@ -74,17 +76,19 @@ class Scores:
 
     @classmethod
     def empty(cls) -> "Scores":
-        return cls([], [], [], [], np.zeros((NUM_CLASSES, NUM_CLASSES + 1), np.int64), [])
+        return cls([], [], [], [], [], np.zeros((NUM_CLASSES, NUM_CLASSES + 1), np.int64), [])
 
     def rows(self, method: str, views: int) -> list[dict]:
         """Per-target-view rows (the per-sample table)."""
-        return [{"method": method, "views": views, "target": i, "psnr": p, "ssim": q} for i, (p, q) in
-                enumerate(zip(self.psnr, self.ssim))]
+        return [{"method": method, "views": views, "target": i, "psnr": p, "ssim": q, "lpips": l} for i, (p, q, l) in
+                enumerate(zip(self.psnr, self.ssim, self.lpips))]
 
     def add_view(self, rgb: np.ndarray, gt_rgb: np.ndarray, depth: np.ndarray, gt_depth: np.ndarray,
                  sem: np.ndarray | None, gt_cls: np.ndarray) -> None:
         self.psnr.append(psnr(np.clip(rgb, 0, 1), gt_rgb))
         self.ssim.append(ssim(np.clip(rgb, 0, 1), gt_rgb))
+        self.lpips.append(lpips(np.clip(rgb, 0, 1), gt_rgb, "vgg") if min(rgb.shape[:2]) >= LPIPS_MIN_SIDE["vgg"]
+                          else None)
         if np.isfinite(gt_depth).any():
             self.abs_rel.append(D.abs_rel(np.where(depth > 0, depth, np.nan), gt_depth))
             self.delta1.append(D.delta_k(np.where(depth > 0, depth, np.nan), gt_depth, 1))
@@ -93,7 +97,8 @@ class Scores:
 
     def summary(self) -> dict[str, float | None]:
         s = scores(self.conf) if self.conf.sum() else None
-        out = {"psnr": _mean(self.psnr), "ssim": _mean(self.ssim), "abs_rel": _mean(self.abs_rel),
+        out = {"psnr": _mean(self.psnr), "ssim": _mean(self.ssim), "lpips": _mean(self.lpips),
+               "abs_rel": _mean(self.abs_rel),
                "delta1": _mean(self.delta1), "miou": s.miou if s else None, "macc": s.macc if s else None,
                "episodes_views": len(self.psnr)}
         if self.pose_errors:
@@ -355,7 +360,8 @@ def evaluate_all(cfg, ctx) -> dict[str, Any]:
                 log.warning("splat eval: real scene %s has fewer than %d views; skipped", scene, n_ctx + ec.targets)
                 continue
             sc, _ = eval_splatnet(net, real, eps, cfg.models[name].options.tile_size, scale)
-            out["real"][scene] = {"psnr": _mean(sc.psnr), "ssim": _mean(sc.ssim), "run": name, "context_views": n_ctx}
+            out["real"][scene] = {"psnr": _mean(sc.psnr), "ssim": _mean(sc.ssim), "lpips": _mean(sc.lpips), "run": name,
+                                  "context_views": n_ctx}
     write_outputs(Path(ctx.eval), table, firsts, test, view_eps)
     return out
 
@@ -372,7 +378,7 @@ def write_outputs(eval_dir: Path, table: list[dict], firsts: dict, test: Views, 
 
     eval_dir.mkdir(parents=True, exist_ok=True)
     with atomic_path(eval_dir / "targets.parquet") as tmp:
-        pd.DataFrame(table, columns=["method", "views", "target", "psnr", "ssim"]).to_parquet(tmp, index=False)
+        pd.DataFrame(table, columns=["method", "views", "target", "psnr", "ssim", "lpips"]).to_parquet(tmp, index=False)
     fig_dir = eval_dir / "figures"
     fig_dir.mkdir(exist_ok=True)
     for n, renders in firsts.items():

@@ -1,4 +1,5 @@
-"""The seed's Eq. 8 terms, where their inputs exist here (LPIPS needs weights that do not ship: n/a).
+"""The seed's Eq. 8 terms, where their inputs exist here (LPIPS is left out of the training loss: a VGG16 pass
+per rendered view would take most of the family's CPU budget; evaluation reports LPIPS-VGG).
 
 Shapes: images and maps [B, C, H, W]; `valid` masks [B, 1, H, W] (bool). Every term is a mean,
 so terms are comparable across image sizes; the total is a weighted sum (`LossWeights`).

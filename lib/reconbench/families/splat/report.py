@@ -53,6 +53,24 @@ def claims(metrics: dict) -> list[str]:
     return out
 
 
+def published_lpips(root: Path) -> list[str]:
+    """The seed's published novel-view rows that carry LPIPS-VGG (RealEstate10K, 2 context views, 256x256):
+    reference values for the scale of the metric, not comparable with our 64x64 tabletops."""
+    by_overlap = published(root, "nvs_realestate10k_by_overlap")
+    overall = published(root, "nvs_realestate10k_all")
+    if not by_overlap.get("rows") and not overall:
+        return []
+    rows = []
+    for name, cells in (by_overlap.get("rows") or {}).items():
+        for overlap, (p, q, l) in zip(by_overlap.get("overlaps") or [], cells):
+            rows.append([Markup(f"*{esc(name)}*"), overlap, Markup(fmt(p, nd=2)), q, l])
+    for name, m in overall.items():
+        rows.append([Markup(f"*{esc(name)}*"), "all", Markup(fmt(m.get("psnr"), nd=2)), m.get("ssim"), m.get("lpips")])
+    return ["", "Published novel-view synthesis with LPIPS-VGG (RealEstate10K, 2 context views, 256x256, by "
+                "context overlap; reference for the metric's scale, not comparable values):", ""] + \
+        md_table(["Method (published)", "Overlap", "PSNR", "SSIM", "LPIPS"], rows)
+
+
 def section(metrics: dict, ctx, fig_dir: Path) -> str:
     """Markdown of the splat section; copies the evaluate stage's figures into `fig_dir`."""
     root = Path(ctx.root)
@@ -63,10 +81,11 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
     for p in figs:
         shutil.copy2(p, fig_dir / p.name)
     lines = ["## Feed-forward Gaussian splatting (seed 004, DINOv3D at small scale)", "",
-             "Stand-ins (the weights of DINOv3, VGGT, LSeg, SAM, CLIP and LPIPS cannot be had here): the teacher is a "
+             "Stand-ins (the weights of DINOv3, VGGT, LSeg, SAM and CLIP cannot be had here): the teacher is a "
              "small ViT (patch 8, 64x64) pretrained in the pipeline on 2D semantic segmentation + depth of single "
              "tabletop views, then frozen; semantics are supervised by the procedural classes (not LSeg), instances "
-             "by the procedural instance masks (not SAM); LPIPS is n/a. Context views are posed (ground-truth "
+             "by the procedural instance masks (not SAM). LPIPS is LPIPS v0.1 with the ImageNet VGG16 (LPIPS-VGG, as "
+             "pixelSplat, MVSplat and DepthSplat report it; lower is better). Context views are posed (ground-truth "
              "cameras). Rendering uses this project's pure-PyTorch rasterizer, checked against gsplat's PyTorch "
              "reference. Published rows: ScanNet at 256x256 on GPUs, 2 views: context, not comparable values.", ""]
     runs = [r for r in ORDER if r in metrics] + [r for r in metrics if r not in ORDER and isinstance(metrics[r], dict)
@@ -79,13 +98,16 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
             auc = "/".join(fmt(m.get(k), nd=2) for k in ("pose_auc5", "pose_auc10", "pose_auc20")) if "pose_auc5" in m else "n/a"
             budget = steps.get(r, Markup("-" if metrics[r].get("model") == "constant"
                                          else f"{fmt(metrics[r].get('steps'))} opt. steps / scene"))
-            rows.append([r, int(n), Markup(fmt(m.get("psnr"), nd=2)), m.get("ssim"), m.get("abs_rel"), m.get("delta1"),
+            rows.append([r, int(n), Markup(fmt(m.get("psnr"), nd=2)), m.get("ssim"), m.get("lpips"), m.get("abs_rel"),
+                         m.get("delta1"),
                          m.get("miou"), m.get("macc"), auc, budget])
     pub = published(root, PUBLISHED).get("rows") or {}
     for name, p in pub.items():
-        rows.append([Markup(f"*{esc(name)} (published, ScanNet)*"), 2, Markup(fmt(p[0], nd=2)), p[1],
+        rows.append([Markup(f"*{esc(name)} (published, ScanNet)*"), 2, Markup(fmt(p[0], nd=2)), p[1], None,
                      None if p[4] is None else p[4] / 100, None if p[5] is None else p[5] / 100, p[2], p[3], "n/a", "n/a"])
-    lines += md_table(["Method", "Views", "PSNR", "SSIM", "AbsRel", "δ<1.25", "mIoU", "mAcc", "pose AUC@5/10/20", "steps"], rows)
+    lines += md_table(["Method", "Views", "PSNR", "SSIM", "LPIPS", "AbsRel", "δ<1.25", "mIoU", "mAcc", "pose AUC@5/10/20",
+                       "steps"], rows)
+    lines += published_lpips(root)
     lines += ["", "Fine-tuning strategy (the seed's Table 8 in shape). 2D column: linear-probe mIoU of the backbone on "
               "held-out single views (higher is better), before = the frozen teacher, after = the run's backbone "
               "(LoRA merged). The seed's Table 8 is not in published.yaml, so it has no published rows here.", ""]
@@ -101,8 +123,8 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
     if metrics.get("real"):
         lines += ["", "Cross-dataset (never trained on): rendered real target views, cameras rescaled to the tabletop "
                   "camera spacing.", ""]
-        lines += md_table(["Scene", "Run", "Context views", "PSNR", "SSIM"],
-                          [[s, m["run"], m["context_views"], Markup(fmt(m["psnr"], nd=2)), m["ssim"]]
+        lines += md_table(["Scene", "Run", "Context views", "PSNR", "SSIM", "LPIPS"],
+                          [[s, m["run"], m["context_views"], Markup(fmt(m["psnr"], nd=2)), m["ssim"], m.get("lpips")]
                            for s, m in metrics["real"].items()])
     lines += ["", "Claims:", ""] + (claims(metrics) or ["- (not enough runs to test the claims)"])
     bench = root / BENCH
