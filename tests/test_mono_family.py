@@ -19,7 +19,7 @@ from reconbench.families import StageContext
 from reconbench.families.base import train_all
 from reconbench.families.mono_depth import dataset, evaluate, report
 from reconbench.families.mono_depth.config import MonoDepthConfig
-from reconbench.families.mono_depth.data import load_split
+from reconbench.families.mono_depth.data import load_digits_split, load_split
 from reconbench.families.mono_depth.train import TRAINING
 from reconbench.ingest.config import SourceConfig
 
@@ -78,23 +78,42 @@ def test_every_run_trained_and_the_metrics_have_the_issue_shape(tiny):
         assert set(r["real"]) == {"rgbd_real_nyu", "rgbd_real_sun"}
         assert math.isfinite(r["real"]["rgbd_real_nyu"]["median_scaled"]["abs_rel"])
         assert r["ms_per_sample"] > 0 and r["peak_mem_mb"] > 0 and r["steps"] == 3
-    assert set(m["digits"]) >= {"grid_lstm_digits", "lenet"} and 0 <= m["digits"]["lenet"]["acc"] <= 1
+    assert set(m["digits"]) >= {"grid_lstm_digits", "lenet"}
+    # LeNet's accuracy counted here from its saved weights on the digits test images (the tiny run is too
+    # short for a bar on the value itself)
+    import torch
+
+    from reconbench.families.base import load_model
+
+    d = load_digits_split(tiny.cfg.digits.test_fraction, tiny.cfg.digits.seed)
+    net = load_model(Path(tiny.ctx.models) / "lenet", tiny.cfg.models["lenet"]).eval()
+    with torch.no_grad():
+        right = int((net(torch.from_numpy(d.x_test)).argmax(1).numpy() == d.y_test).sum())
+    assert m["digits"]["lenet"]["acc"] == pytest.approx(right / len(d.y_test))
     assert set(m["addition"]) == {"grid_lstm_addition", "stacked_lstm"}
     assert "constant_median" in m["baselines"] and "layout_prior" in m["baselines"]
     assert math.isfinite(m["baselines"]["layout_prior"]["real"]["rgbd_real_sun"]["median_scaled"]["abs_rel"])
 
 
 def test_constant_baseline_known_answers(tiny):
-    """Median-scaled, a constant prediction becomes each image's median depth: delta1 >= 0.5 is not
-    guaranteed, but AbsRel raw of the constant equals mean |c - g| / g, computed here independently."""
+    """The constant is the median of every finite training depth, computed here from the train split (not
+    read from the metrics it checks). Raw AbsRel: mean over test frames of mean |c - g| / g over the valid
+    pixels (min_depth < g <= max_depth). Median-scaled, the constant becomes each frame's median of its
+    finite positive depths m, so that AbsRel is the mean of |m - g| / g: independent of c."""
     b = tiny.metrics["baselines"]["constant_median"]
-    test = load_split(tiny.ctx.dataset, "test")
-    c = b["depth_m"]
-    vals = []
+    train, test = load_split(tiny.ctx.dataset, "train"), load_split(tiny.ctx.dataset, "test")
+    c = float(np.median(train.depth[np.isfinite(train.depth)]))
+    assert b["depth_m"] == pytest.approx(c, rel=1e-6)
+    lo, hi = tiny.cfg.eval.min_depth, tiny.cfg.eval.max_depth
+    raw, scaled = [], []
     for g in test.depth:
-        v = g[np.isfinite(g) & (g > 0.05) & (g <= 10.0)]
-        vals.append(np.mean(np.abs(c - v) / v))
-    assert b["abs_rel"] == pytest.approx(float(np.mean(vals)), rel=1e-5)
+        v = g[np.isfinite(g) & (g > lo) & (g <= hi)]
+        m = np.median(g[np.isfinite(g) & (g > 0)])
+        raw.append(np.mean(np.abs(c - v) / v))
+        scaled.append(np.mean(np.abs(m - v) / v))
+    assert len(raw) == 2
+    assert b["abs_rel"] == pytest.approx(float(np.mean(raw)), rel=1e-5)
+    assert b["median_scaled"]["abs_rel"] == pytest.approx(float(np.mean(scaled)), rel=1e-5)
 
 
 def test_layout_prior_known_answers():
