@@ -1,5 +1,5 @@
 # reconbench parameters. Base values below and in `params/<family>.yaml` (each model family's section) are
-# the `default` profile (CPU-sized: the whole pipeline in about 45 minutes on 2 cores); reconbench.config
+# the `default` profile (CPU-sized: the whole pipeline in about an hour on 2 cores); reconbench.config
 # merges them. `profiles/<name>.yaml` holds a profile's overrides, merged recursively into
 # the base sections (lists replace whole lists); switch with `reconbench run --profile tiny|default|large`
 # (rewrites the `profile:` line). Every profile lists every section (possibly `{}`) because each DVC
@@ -63,7 +63,7 @@ poses:
   rescue: true                  # a scene leaving views unregistered is rerun with a lower SIFT threshold + guided matching
   min_registered_ratio: 0.5     # the stage fails if any GT scene registers a smaller share of its views
   min_images: 3
-  abs_pose_min_num_inliers: 15  # COLMAP's 30 leaves 3 templeSparseRing views unregistered
+  abs_pose_min_num_inliers: 15  # COLMAP's 30 leaves templeSparseRing views unregistered
   num_threads: -1
   seed: 0
   sift:

@@ -2,7 +2,7 @@
 # into params.yaml's `mono_depth` section (which holds only what it shares with ingest).
 mono_depth:
   # procedural indoor rooms, rendered by dataset@mono_depth (RoomConfig, lib/reconbench/synthetic/room.py)
-  # 64 rooms (8 test): with 8 (5 training rooms) the depth models barely beat the constant baseline
+  # 64 rooms (8 test); why not fewer: docs/results/mono_depth.md
   rooms: {n_scenes: 64, views: 6, width: 128, height: 96, fov_deg: 58.0, room_size: [3.0, 7.0], room_height: [2.2, 3.1],
     pitch_deg: [-10.0, 25.0],
     furniture: [3, 8], lights: [1, 3], supersample: 2, seed: 0}
@@ -55,8 +55,8 @@ mono_depth:
       loss: si_log
       train: {steps: 1000, batch_size: 8, lr: 0.002, lr_schedule: cosine, checkpoint_every: 250, val_every: 250, log_every: 10, seed: 0, threads: 1}
       options: {coarse_channels: [16, 32, 32], coarse_fc: 48, fine_channels: 32}
-    # the same two depth models at training seeds 1 and 2: the one NYU frame's AbsRel moved between 0.18 and
-    # 0.34 across small changes of the training data, so the report's depth verdicts use the mean over seeds
+    # the same two depth models at training seeds 1 and 2: the report's depth verdicts use the mean over
+    # seeds (why: docs/results/mono_depth.md)
     grid_lstm_depth_seed1:
       model: grid_lstm_depth
       loss: si_log

@@ -28,11 +28,8 @@ mvs:
       train: {steps: 2500, batch_size: 2, lr: 0.001, lr_schedule: cosine, grad_clip: 1.0, checkpoint_every: 250, val_every: 500,
         log_every: 10, seed: 0, threads: 0}
       options: {num_depth: 48, feat_base: 8, feat_out: 16, reg_base: 8, refine: true, refine_channels: 16}
-    # lr 0.005 for both R-MVSNet runs (the others keep 0.001): at a 300-step budget the schedule study
-    # (README "Training schedule and ablations") measured the variant's test overall 9.56 mm at 0.001, 8.08 at
-    # 0.003, 7.82 at 0.005, 7.93 at 0.01, and the published network's 8.88 at 0.001 vs 6.96 at 0.005.
-    # 1000 steps (300 before): at 300 / 600 / 1000 steps the variant scored 7.82 / 7.11 / 6.46 mm and the
-    # published network 6.96 / - / 6.00 against the plane sweep's 6.47 (about 0.45 / 0.55 CPU s per step)
+    # lr 0.005 and 1000 steps for both R-MVSNet runs (the others keep lr 0.001), chosen by the training
+    # schedule study: docs/results/mvs.md
     rmvsnet:
       model: rmvsnet
       train: {steps: 1000, batch_size: 2, lr: 0.005, lr_schedule: cosine, grad_clip: 1.0, checkpoint_every: 250, val_every: 500,
@@ -83,7 +80,7 @@ mvs:
   eval:
     spacing: 0.002        # DTU procedure: the fused cloud thinned greedily by this radius, the GT as is
     thinning: radius      # radius (DTUeval-python) | grid (both clouds to one point per spacing-sized cell)
-    outlier_cut: 0.05     # ~10 pixel footprints at 128 x 96 (DTU's 20 mm is ~100 at its resolution); see the README
+    outlier_cut: 0.05     # ~10 pixel footprints at 128 x 96 (DTU's 20 mm is ~100 at its resolution); docs/results/mvs.md
     cut_sensitivity: [0.02, 0.1]   # also scored at these cuts: the report's "outlier cut" table
     fscore_tau: 0.005
     depth_thresholds: [0.002, 0.004, 0.008]

@@ -14,8 +14,7 @@ splat:
       options: {dim: 128, depth: 6, heads: 4, decoder_width: 32, depth_weight: 1.0}
     teacher_branch:
       model: splatnet
-      # 300 steps: at 120 the students' PSNR (16.1 dB at 2 views) was below the trivial mean-colour baseline's
-      # (16.75 dB), though their SSIM, depth and mIoU were above it; the family's share had ~4.6 min to spare
+      # 300 steps (why not fewer: docs/results/splat.md)
       train: &splat_train {steps: 300, batch_size: 1, lr: 0.0005, lr_schedule: cosine, grad_clip: 1.0,
         checkpoint_every: 100, val_every: 300, log_every: 10, seed: 0, threads: 0}
       options: &splat_opts {mode: frozen, rank: 8, teacher: teacher, init_from: "", freeze_reg_head: false, window: 4,

@@ -14,7 +14,7 @@ volumetric:
     depth_size: 160
     shard_size: 256
     export_binvox: false
-    # scan-like D3D inputs (simulated laser scans; ranges drawn per sample; measured on the real scans, README)
+    # scan-like D3D inputs (simulated laser scans; ranges drawn per sample; fitted to the real scans: docs/families/volumetric.md)
     scan:
       enabled: true
       positions: [2, 4]
@@ -155,8 +155,7 @@ volumetric:
         latent: 512
         hidden: [512, 1024]
       # alpha 10 (the eval metric uses 40): at 40 the untrained decoder's points are so far from the tree that
-      # exp(-alpha d) vanishes; measured on the tiny fixture, 100 steps at 40 only took DCD@40 from 0.98 to
-      # 0.82, 30 steps at 10 reached 0.83
+      # exp(-alpha d) vanishes (docs/results/volumetric.md)
       loss_options: {dcd_alpha: 10.0}
       train: {steps: 100, batch_size: 8, lr: 0.001, checkpoint_every: 50, val_every: 50, log_every: 10}
     m2d_mesh:
