@@ -75,13 +75,30 @@ def test_evaluate_and_report(trained, caplog):
             assert v[k] is not None and math.isfinite(v[k]), (run, k)
     lora = metrics["lora"]
     assert set(lora["probe"]) == {"before", "after"} and lora["steps"] == 3 and lora["trainable_params"] > 0
-    assert 0 <= lora["views"]["2"]["pose_auc20"] <= 1
+    # known answers of the 2D probe: the frozen run's backbone is the teacher's weights, so its probe is the
+    # teacher's to the bit (same seed, same thread count); every run is probed against the same "before"
+    before = metrics["teacher"]["probe"]["before"]
+    assert metrics["frozen"]["probe"] == {"before": before, "after": before}
+    assert lora["probe"]["before"] == before == metrics["full"]["probe"]["before"]
+    # AUC@t is the mean of a non-decreasing recall curve over [0, t]: it cannot fall as t grows
+    pa = lora["views"]["2"]
+    assert pa["pose_auc5"] <= pa["pose_auc10"] <= pa["pose_auc20"], pa
     assert math.isfinite(metrics["real"]["tabletop_00"]["psnr"]) and "missing_scene" not in metrics["real"]
     assert set(metrics["mean_context"]["views"]) == {"2", "4"} and metrics["mean_context"]["model"] == "constant"
-    json.dumps(metrics)  # the metrics file is plain JSON
+    assert json.loads(json.dumps(metrics)) == metrics  # plain JSON: it survives a round trip unchanged
     md = RP.section(metrics, ctx, ctx.root / "figs")
     assert "| lora | 2 |" in md and "Forgetting" in md and "| mean\\_context | 2 |" in md
-    assert "lora beats the trivial baseline" in md
+    # each verdict line says what its numbers say (computed here, not read from the report)
+    triv = metrics["mean_context"]["views"]["2"]["psnr"]
+    for run in ("frozen", "full", "lora"):
+        a = metrics[run]["views"]["2"]["psnr"]
+        word = "holds" if a > triv else "does not hold"
+        assert (f"- {run} beats the trivial baseline (the context's mean colour everywhere) at 2 views: "
+                f"**{word}** (PSNR {a:.2f} vs {triv:.2f} dB).") in md, (run, a, triv)
+    mf, ml = metrics["full"]["probe"], metrics["lora"]["probe"]
+    dl = ml["after"] - before
+    assert (f"LoRA {ml['after']:.3f} ({dl:+.3f}: "
+            f"{'within 1% or better' if dl >= -0.01 * before else 'more than 1% lower'})") in md
     assert "| PSNR | SSIM | LPIPS |" in md and "*pixelSplat*" in md   # LPIPS-VGG column, published LPIPS rows
 
 
