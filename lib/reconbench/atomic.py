@@ -7,11 +7,19 @@ directory is being swapped, `.<name>.old.<pid>-<start>`, where `<pid>-<start>` i
 start time (`procs.process_tag`). `sweep_stale(paths)` removes those whose writer is gone (a `kill -9`, OOM,
 power loss); the stage wiring calls it on a stage's outputs before the stage runs. A `.old.` left where its
 target is missing is the last good output (the crash fell between the two renames) and is moved back.
+
+`private_tmp(kind)` is a command's or stage's own temp folder (`$TMPDIR/.reconbench-<kind>.tmp.<pid>-<start>.<random>`):
+TMPDIR and TORCHINDUCTOR_CACHE_DIR point into it while it lives (children inherit them, so pycolmap's logs,
+torch's `torchinductor_*` and readers' scratch folders land there), and it is removed when the block ends;
+`sweep_tmp()` removes those whose process is gone (every `reconbench` command and stage calls it first).
+
+A full disk (ENOSPC) while writing raises `DiskFull`, one line naming the path being written.
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import logging
 import os
@@ -28,6 +36,44 @@ log = logging.getLogger("reconbench.atomic")
 TEMP_NAME = re.compile(r"^\.(?P<base>.+)\.(?P<kind>tmp|old)\.(?P<pid>\d+)-(?P<start>\d+)(?:\.[^.]*(?:\..*)?)?$")
 
 
+NO_SPACE = (errno.ENOSPC, errno.EDQUOT)
+
+
+class DiskFull(ValueError):
+    """No space left on the device (or quota) while writing a path; a user error: one line naming it."""
+
+    def __init__(self, path: str | os.PathLike, err: OSError) -> None:
+        where = Path(path)
+        try:
+            free = shutil.disk_usage(next(p for p in [where, *where.parents] if p.exists())).free
+            left = f", {free / 2**20:.0f} MiB free there"
+        except (OSError, StopIteration):
+            left = ""
+        super().__init__(f"{path}: no space left on the device ({os.strerror(err.errno)}{left}); free space "
+                         f"(or point the output elsewhere) and rerun; the previous outputs are unchanged")
+        self.path = str(path)
+
+
+def disk_full(e: BaseException, path: str | os.PathLike | None = None) -> DiskFull | None:
+    """`DiskFull` for an OSError that is ENOSPC/EDQUOT (naming its file, else `path`), else None."""
+    if isinstance(e, DiskFull):
+        return e
+    if isinstance(e, OSError) and e.errno in NO_SPACE:
+        return DiskFull(e.filename or path or "(unknown file)", e)
+    return None
+
+
+@contextlib.contextmanager
+def _naming_full_disk(path: str | os.PathLike) -> Iterator[None]:
+    try:
+        yield
+    except OSError as e:
+        full = disk_full(e, path)
+        if full is None:
+            raise
+        raise full from e
+
+
 @contextlib.contextmanager
 def atomic_path(target: str | os.PathLike, suffix: str = "") -> Iterator[Path]:
     """Yield a temporary file path next to `target`; on success rename it onto `target`.
@@ -42,7 +88,8 @@ def atomic_path(target: str | os.PathLike, suffix: str = "") -> Iterator[Path]:
     os.close(fd)
     tmp_path = Path(tmp)
     try:
-        yield tmp_path
+        with _naming_full_disk(target):
+            yield tmp_path
         os.replace(tmp_path, target)
     finally:
         if tmp_path.exists():
@@ -60,7 +107,8 @@ def atomic_dir(target: str | os.PathLike) -> Iterator[Path]:
     target.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp.{process_tag()}.", dir=target.parent))
     try:
-        yield tmp
+        with _naming_full_disk(target):
+            yield tmp
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
@@ -86,6 +134,62 @@ def scratch_dir(near: str | os.PathLike) -> Iterator[Path]:
         yield tmp
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+TMP_KIND = re.compile(r"^reconbench-[A-Za-z0-9_.@-]+$")
+TMP_ENV = ("TMPDIR", "TEMP", "TMP")
+
+
+@contextlib.contextmanager
+def private_tmp(kind: str, env: dict[str, str] | None = None) -> Iterator[Path]:
+    """A temp folder of this process, removed when the block ends (see the module docstring).
+
+    env: the environment to point at it (TMPDIR, TEMP, TMP; TORCHINDUCTOR_CACHE_DIR unless already set);
+    None: this process's own os.environ and `tempfile.tempdir`, restored afterwards."""
+    base = Path(tempfile.gettempdir())
+    name = "reconbench-" + re.sub(r"[^A-Za-z0-9_.@-]+", "_", kind)
+    sweep_tmp(base)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{name}.tmp.{process_tag()}.", dir=base))
+    target = os.environ if env is None else env
+    keys = TMP_ENV + ("TORCHINDUCTOR_CACHE_DIR",)
+    saved = {k: target.get(k) for k in keys}
+    saved_tempdir = tempfile.tempdir
+    for k in TMP_ENV:
+        target[k] = str(tmp)
+    if not saved["TORCHINDUCTOR_CACHE_DIR"] or f"{os.sep}.reconbench-" in saved["TORCHINDUCTOR_CACHE_DIR"]:
+        target["TORCHINDUCTOR_CACHE_DIR"] = str(tmp / "torchinductor")
+    if env is None:
+        tempfile.tempdir = str(tmp)
+    try:
+        yield tmp
+    finally:
+        if env is None:
+            tempfile.tempdir = saved_tempdir
+            for k, v in saved.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def sweep_tmp(base: str | os.PathLike | None = None) -> list[Path]:
+    """Remove the `private_tmp` folders in `base` (default: the temp dir) whose process is gone."""
+    base = Path(base or tempfile.gettempdir())
+    removed = []
+    try:
+        entries = list(base.iterdir())
+    except OSError:
+        return removed
+    for p in entries:
+        if not p.name.startswith(".reconbench-"):
+            continue
+        stale = stale_writer(p.name)
+        if stale is not None and TMP_KIND.match(stale[0]) and stale[1] == "tmp":
+            _remove(p)
+            removed.append(p)
+            log.info("removed %s (a temp folder left by a process that is gone)", p)
+    return removed
 
 
 def stale_writer(name: str) -> tuple[str, str] | None:

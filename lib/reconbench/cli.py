@@ -55,10 +55,36 @@ def set_profile(params_path: Path, profile: str) -> None:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    from reconbench.procs import run_lock
+
     root = Path(args.root)
-    if args.profile:
-        set_profile(root / "params.yaml", args.profile)
-    resolve(check_sections(load_raw(root / "params.yaml"), str(root / "params.yaml")))
+    # one run per checkout, taken before anything is written (the profile line included); every params file
+    # is checked with the profile this run will use before it is switched and before the first stage runs
+    with run_lock(root, "reconbench run"):
+        params_path = root / "params.yaml"
+        if args.profile:
+            profiles = load_raw(params_path).get("profiles", {}) or {}
+            if args.profile not in profiles:
+                raise ConfigError(f"--profile {args.profile!r} is not defined in {params_path}; valid: "
+                                  f"{sorted(profiles)}")
+        from reconbench.config import validate_params
+
+        validate_params(params_path, args.profile)
+        if args.profile:
+            _refuse_if_dvc_runs(root, f"switching params.yaml to profile {args.profile!r}")
+            set_profile(params_path, args.profile)
+        return _run_pipeline(root, args)
+
+
+def _refuse_if_dvc_runs(root: Path, what: str) -> None:
+    from reconbench.procs import Busy, dvc_lock_held
+
+    if dvc_lock_held(root):
+        raise Busy(f"{root.resolve()}: a DVC command (dvc repro?) holds the repo lock {root / '.dvc' / 'tmp' / 'lock'}; "
+                   f"refusing {what} under it: wait for it to finish, then retry")
+
+
+def _run_pipeline(root: Path, args: argparse.Namespace) -> int:
     env = _env(root)
     t0 = time.perf_counter()
     if args.flow:
@@ -260,7 +286,15 @@ def cmd_ingest(args: argparse.Namespace) -> int:
 
     root = Path(args.root)
     params_path = root / "params.yaml"
-    folder = Path(args.path).expanduser().resolve()
+    try:
+        folder = Path(args.path).expanduser().resolve()
+        folder.stat()
+    except (RuntimeError, OSError) as e:  # a symlink loop (RuntimeError before Python 3.13, ELOOP after)
+        if isinstance(e, FileNotFoundError):
+            folder = Path(args.path).expanduser().absolute()
+        else:
+            raise ConfigError(f"{args.path}: cannot be followed ({getattr(e, 'strerror', None) or e}; a symlink "
+                              f"loop?); pass the real folder") from None
     if not folder.exists():
         raise ConfigError(f"{folder}: does not exist; pass a folder of images, a dataset folder or a point cloud file")
     if args.kind and args.kind not in READERS:
@@ -272,9 +306,17 @@ def cmd_ingest(args: argparse.Namespace) -> int:
     except ValueError:
         rel = str(folder)
     entry = {"name": name, "kind": kind, "path": rel}
+    from reconbench.procs import run_lock
+
+    with run_lock(root, "reconbench ingest"):
+        return _ingest_locked(args, root, params_path, entry, name, kind)
+
+
+def _ingest_locked(args: argparse.Namespace, root: Path, params_path: Path, entry: dict, name: str, kind: str) -> int:
     raw = check_sections(load_raw(params_path), str(params_path))
     file, new, where = plan_source(params_path, raw, entry)   # refuses before the reader check where it cannot go in
     names = check_source(entry, root)
+    _refuse_if_dvc_runs(root, f"adding source {name!r} to {where}")
     _write_atomic(file, new)
     print(f"[reconbench] added source {name!r} (kind {kind}, {len(names)} scene(s)) -> {where}")
     if args.no_run:
@@ -323,7 +365,9 @@ def cmd_pull(args: argparse.Namespace) -> int:
     if not default_remote(root):
         raise MultiError(f"{root / '.dvc' / 'config'}: no default DVC remote; `reconbench remote add URL` "
                          f"(or `dvc remote add -d NAME URL`) first")
-    run_dvc(root, "pull", *args.targets)
+    from reconbench.multi import pull
+
+    pull(root, args.targets, timeout_s=args.timeout)
     return 0
 
 
@@ -439,6 +483,8 @@ def main(argv: list[str] | None = None) -> int:
     ra.set_defaults(fn=cmd_remote)
     pl = sub.add_parser("pull", help="fetch the outputs of the committed dvc.lock from the DVC remote")
     pl.add_argument("targets", nargs="*", help="only these stages or outputs (default: all)")
+    pl.add_argument("--timeout", type=float, default=1800.0,
+                    help="stop and fail after S seconds (default: 1800)")
     pl.set_defaults(fn=cmd_pull)
     dp = sub.add_parser("deploy", help="register the pipeline on a Prefect work pool (needs a Prefect server)")
     dp.add_argument("--pool", required=True, help="work pool name (created when missing)")
@@ -461,11 +507,22 @@ def main(argv: list[str] | None = None) -> int:
     ts.add_argument("--port", type=int, default=5000)
     ts.set_defaults(fn=cmd_tracking_server)
     args = p.parse_args(argv)
+    from reconbench.atomic import disk_full, private_tmp
+
     try:
         if args.cmd not in ("ui", "tracking-server"):
             _check_root(Path(args.root))
-        return args.fn(args)
+        if args.cmd in ("ui", "tracking-server", "worker"):  # these exec a server in this process
+            return args.fn(args)
+        # this command's own temp folder (readers' checks, pycolmap logs, torch caches of the stages it runs);
+        # removed at the end, and those of earlier commands that were killed are removed first
+        with private_tmp(f"cmd-{args.cmd}"):
+            return args.fn(args)
     except Exception as e:
+        full = disk_full(e)
+        if full is not None and not os.environ.get("RECONBENCH_DEBUG"):
+            print(f"error: {full}", file=sys.stderr)
+            return 2
         if not _is_user_error(e) or os.environ.get("RECONBENCH_DEBUG"):
             raise
         msg = " ".join(str(e).split())  # one line, whatever the message held

@@ -173,6 +173,46 @@ def check_sections(raw: dict, where: str = "params.yaml") -> dict:
     return raw
 
 
+def validate_params(params_path: str | Path = DEFAULT_PARAMS, profile: str | None = None) -> dict:
+    """Every params file (params.yaml, each `params/<family>.yaml`, the profile's file) checked as the
+    stages will read it, before any stage runs: the sections' typed configs (ingest with each source's
+    options, poses, flow, every family listed in `families`), with the profile `profile` (default: the
+    active one) applied. Returns the resolved params; ConfigError (one line naming the key) otherwise."""
+    from reconbench.families import FAMILIES
+    from reconbench.families.runner import family_config
+    from reconbench.flows import FlowConfig
+    from reconbench.ingest import IngestConfig
+    from reconbench.ingest.registry import check_options
+    from reconbench.poses import PosesConfig
+
+    params_path = Path(params_path)
+    raw = check_sections(load_raw(params_path), str(params_path))
+    params = resolve(raw, profile)
+    where = f"{params_path} (profile {params['profile']!r})"
+    seed = params.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int):
+        raise ConfigError(f"{where}: seed: expected an integer, got {_shown(seed)}")
+    families = params.get("families", list(FAMILIES))
+    if not isinstance(families, list) or any(not isinstance(f, str) or f not in FAMILIES for f in families):
+        raise ConfigError(f"{where}: families: expected a list of registered families {sorted(FAMILIES)}, "
+                          f"got {families!r}")
+
+    def check(what: str, build) -> Any:
+        try:
+            return build()
+        except ConfigError as e:
+            raise ConfigError(f"{where}: {e}") from e
+
+    ingest = check("ingest", lambda: from_dict(IngestConfig, params.get("ingest", {}), "ingest"))
+    for src in ingest.sources:
+        check("ingest", lambda: check_options(src))
+    check("poses", lambda: from_dict(PosesConfig, params.get("poses", {}), "poses"))
+    check("flow", lambda: from_dict(FlowConfig, params.get("flow", {}), "flow"))
+    for fam in families:
+        check(fam, lambda: family_config(fam, params))
+    return params
+
+
 def _is_dataclass_type(tp: Any) -> bool:
     return isinstance(tp, type) and dataclasses.is_dataclass(tp)
 
@@ -211,7 +251,12 @@ def _convert(tp: Any, value: Any, where: str) -> Any:
         non_none = [a for a in args if a is not type(None)]
         if len(non_none) == 1:
             return _convert(non_none[0], value, where)
-        return value
+        for a in non_none:  # the first member the value converts to
+            try:
+                return _convert(a, value, where)
+            except ConfigError:
+                continue
+        raise ConfigError(f"{where}: {value!r} is none of {[getattr(a, '__name__', str(a)) for a in non_none]}")
     if _is_dataclass_type(tp):
         return from_dict(tp, value, where)
     if origin in (list, tuple) and args:
@@ -223,14 +268,36 @@ def _convert(tp: Any, value: Any, where: str) -> Any:
         if not isinstance(value, dict):
             raise ConfigError(f"{where}: expected a mapping, got {value!r}")
         return {k: _convert(args[1], v, f"{where}.{k}") for k, v in value.items()}
-    if tp is float and isinstance(value, (int, float)) and not isinstance(value, bool):
-        return float(value)
-    if tp in (int, str, bool) and not isinstance(value, tp):
-        raise ConfigError(f"{where}: expected {tp.__name__}, got {value!r}")
+    if tp is float:
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            return float(value)
+        raise ConfigError(f"{where}: expected float (a number), got {_shown(value)}{_float_hint(value)}")
+    if tp is int and (isinstance(value, bool) or not isinstance(value, int)):
+        raise ConfigError(f"{where}: expected int, got {_shown(value)}")
+    if tp in (str, bool) and not isinstance(value, tp):
+        raise ConfigError(f"{where}: expected {tp.__name__}, got {_shown(value)}")
     if tp is typing.Literal or origin is typing.Literal:
         if value not in args:
             raise ConfigError(f"{where}: {value!r} is not one of {list(args)}")
     return value
+
+
+def _shown(value: Any) -> str:
+    """`value` as the error shows it, with its YAML type: 'true (a boolean)', "'fast' (a string)"."""
+    kind = {bool: "a boolean", str: "a string", int: "an integer", float: "a number", list: "a list",
+            dict: "a mapping", type(None): "null"}.get(type(value), type(value).__name__)
+    return f"{value!r} ({kind})"
+
+
+def _float_hint(value: Any) -> str:
+    """For a string that reads as a number: YAML 1.1 needs a dot in exponent notation (1e-3 is a string)."""
+    if isinstance(value, str):
+        try:
+            float(value)
+        except ValueError:
+            return ""
+        return f"; YAML reads it as a string: write it with a dot and no quotes, e.g. {float(value)!r}"
+    return ""
 
 
 def section(cls: type[T], name: str, params_path: str | Path = DEFAULT_PARAMS, profile: str | None = None) -> T:

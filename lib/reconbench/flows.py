@@ -12,8 +12,11 @@ Every Prefect client and server the project starts runs with telemetry off (`off
 
 from __future__ import annotations
 
+import contextlib
 import os
+import signal
 import sys
+import threading
 import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -126,19 +129,26 @@ def _make_flow():
     @flow(name="reconbench-pipeline", log_prints=True)
     def pipeline_flow(root: str = str(REPO_ROOT), stages: list[str] | None = None) -> list[str]:
         """Run the DVC pipeline stage by stage in graph order."""
-        cfg = flow_config(Path(root))
-        pid = os.environ.get("RECONBENCH_PIPELINE_ID") or f"prefect-{uuid.uuid4().hex[:12]}"
-        order = stage_order(Path(root))
-        if stages:
-            unknown = sorted(set(stages) - set(order))
-            if unknown:
-                raise ValueError(f"unknown stage(s) {unknown}; stages: {order}")
-            order = [s for s in order if s in stages]
-        done = []
-        task_fn = dvc_stage.with_options(retries=cfg.retries, retry_delay_seconds=cfg.retry_delay_s)
-        for st in order:
-            done.append(task_fn(st, root, pid))
-        return done
+        from reconbench.config import validate_params
+        from reconbench.procs import run_lock
+
+        # one run per checkout (a second run, or `reconbench run --profile X`, is refused while this one runs);
+        # every params file is checked before the first stage
+        with run_lock(Path(root), "the reconbench Prefect flow"):
+            validate_params(Path(root) / "params.yaml")
+            cfg = flow_config(Path(root))
+            pid = os.environ.get("RECONBENCH_PIPELINE_ID") or f"prefect-{uuid.uuid4().hex[:12]}"
+            order = stage_order(Path(root))
+            if stages:
+                unknown = sorted(set(stages) - set(order))
+                if unknown:
+                    raise ValueError(f"unknown stage(s) {unknown}; stages: {order}")
+                order = [s for s in order if s in stages]
+            done = []
+            task_fn = dvc_stage.with_options(retries=cfg.retries, retry_delay_seconds=cfg.retry_delay_s)
+            for st in order:
+                done.append(task_fn(st, root, pid))
+            return done
 
     return pipeline_flow
 
@@ -192,6 +202,63 @@ def server_url() -> str:
     return url
 
 
+SERVE_STOP_GRACE_S = 15.0   # how long `serve` waits for Prefect's runner to stop after SIGTERM / Ctrl-C
+
+
+def _exit_soon(signum: int, grace_s: float) -> None:
+    """Arm a daemon timer: if this process still runs `grace_s` after signal `signum` (Prefect's shutdown
+    waits on a server that has gone), stop its child processes and exit with 128 + signum."""
+    def _exit() -> None:
+        import psutil
+
+        try:
+            print(f"[reconbench] serve: the Prefect runner did not stop within {grace_s:g} s of "
+                  f"{signal.Signals(signum).name} (its server gone?); exiting", file=sys.stderr, flush=True)
+        except (OSError, ValueError):
+            pass
+        kids = psutil.Process().children(recursive=True)
+        for k in kids:
+            with contextlib.suppress(psutil.Error):
+                k.terminate()
+        psutil.wait_procs(kids, timeout=5)
+        for k in kids:
+            with contextlib.suppress(psutil.Error):
+                k.kill()
+        os._exit(128 + signum)
+
+    t = threading.Timer(grace_s, _exit)
+    t.daemon = True
+    t.start()
+
+
+@contextlib.contextmanager
+def stop_guard(grace_s: float = SERVE_STOP_GRACE_S):
+    """While serving: SIGTERM and Ctrl-C always end the process. Prefect's runner handles SIGTERM by stopping
+    its loops gracefully, which talks to the server; when that server stops at the same moment the
+    shutdown waits on it for minutes. Each signal first arms `_exit_soon`, then Prefect's own handling runs."""
+    from prefect.runner import Runner
+
+    original = Runner.handle_sigterm
+
+    def handle_sigterm(self, *args, **kwargs):
+        _exit_soon(signal.SIGTERM, grace_s)
+        return original(self, *args, **kwargs)
+
+    def on_interrupt(signum, frame):
+        _exit_soon(signum, grace_s)
+        raise KeyboardInterrupt
+
+    Runner.handle_sigterm = handle_sigterm
+    previous = signal.signal(signal.SIGINT, on_interrupt) if threading.current_thread() is threading.main_thread() \
+        else None
+    try:
+        yield
+    finally:
+        Runner.handle_sigterm = original
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
+
+
 def serve(root: Path = REPO_ROOT, cron: str | None = None, interval_s: float | None = None) -> None:
     """Serve the flow as a deployment on a cron schedule, or every `interval_s` seconds (blocks; Ctrl-C to stop).
 
@@ -212,5 +279,6 @@ def serve(root: Path = REPO_ROOT, cron: str | None = None, interval_s: float | N
     server_url()
     from prefect.types.entrypoint import EntrypointType
 
-    get_flow().serve(name=cfg.deployment, parameters={"root": str(root)}, entrypoint_type=EntrypointType.MODULE_PATH,
-                     **schedule)
+    with stop_guard():
+        get_flow().serve(name=cfg.deployment, parameters={"root": str(root)},
+                         entrypoint_type=EntrypointType.MODULE_PATH, **schedule)

@@ -320,43 +320,135 @@ def dvc_bin() -> str:
     return str(cand) if cand.exists() else "dvc"
 
 
-def run_dvc(root: Path, *args: str, echo=print) -> None:
-    """`dvc <args>` in `root`, its output passed to `echo` line by line; MultiError on a non-zero exit."""
-    from reconbench.procs import run_group
+def run_dvc(root: Path, *args: str, echo=print, timeout_s: float | None = None) -> list[str]:
+    """`dvc <args>` in `root`, its output passed to `echo` line by line (echo=None: kept quiet); MultiError
+    on a non-zero exit or past `timeout_s` (the command is stopped). Returns the output's non-empty lines."""
+    from reconbench.procs import TimedOut, run_group
 
     lines: list[str] = []
 
     def emit(line: str) -> None:
         if line.strip():
             lines.append(line)
-            echo(f"[dvc {args[0]}] {line.rstrip()}")
+            if echo is not None:
+                echo(f"[dvc {args[0]}] {line.rstrip()}")
 
     env = dict(os.environ, PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}")
-    rc = run_group([dvc_bin(), *args], cwd=root, env=env, on_line=emit)
+    try:
+        rc = run_group([dvc_bin(), *args], cwd=root, env=env, on_line=emit, grace_s=10.0, timeout_s=timeout_s)
+    except TimedOut as e:
+        raise MultiError(f"`dvc {' '.join(args)}` in {root} did not finish in {e.timeout_s:g} s and was stopped "
+                         f"({len(lines)} line(s) of output); check that the remote answers, or pass a longer "
+                         f"--timeout") from None
     if rc != 0:
         tail = " | ".join(x.strip() for x in lines[-3:])
         raise MultiError(f"`dvc {' '.join(args)}` failed in {root} (exit {rc}): {tail}")
+    return lines
 
 
-PLUGINS = {"s3": "dvc-s3", "ssh": "dvc-ssh"}   # remote URL scheme -> the DVC plugin it needs
+# remote URL scheme -> the DVC plugin (pip package) it needs
+PLUGINS = {"s3": "dvc-s3", "gs": "dvc-gs", "gcs": "dvc-gs", "azure": "dvc-azure", "ssh": "dvc-ssh",
+           "gdrive": "dvc-gdrive", "oss": "dvc-oss", "hdfs": "dvc-hdfs", "webhdfs": "dvc-webhdfs",
+           "http": "dvc-http", "https": "dvc-http", "webdav": "dvc-webdav", "webdavs": "dvc-webdav"}
+CHECK_TIMEOUT_S = 5.0   # how long `remote add` / `pull` wait for a network remote to answer
+
+
+def _looks_like_dvc_store(folder: Path) -> bool:
+    """True for an empty folder or one laid out as a DVC cache/remote (files/md5/.. or 2-hex-digit folders)."""
+    entries = [p for p in folder.iterdir() if not p.name.startswith(".")]
+    return not entries or (folder / "files" / "md5").is_dir() or \
+        all(p.is_dir() and re.fullmatch(r"[0-9a-f]{2}|files|runs|tmp", p.name) for p in entries)
+
+
+def check_remote_url(url: str, for_pull: bool = False) -> str:
+    """`url` as DVC should store it (a directory made absolute) once it is usable: a local folder (or file://)
+    that exists, is a folder, is writable and is empty or a DVC store; http(s) or ssh that answers within
+    CHECK_TIMEOUT_S; another scheme whose DVC plugin is installed. MultiError (one line, the fix) otherwise."""
+    import importlib.util
+    from urllib.parse import urlparse
+
+    if not url or url.strip() != url or "\n" in url:
+        raise MultiError(f"remote URL {url!r} is empty or has spaces around it; pass e.g. /srv/dvc-store, "
+                         f"ssh://host/path or s3://bucket/prefix")
+    scheme = url.split("://", 1)[0].lower() if "://" in url else None
+    if scheme is None or scheme == "file":
+        folder = Path(urlparse(url).path if scheme == "file" else url).expanduser()
+        try:
+            folder = folder.resolve()
+            is_dir, exists = folder.is_dir(), folder.exists()
+        except (RuntimeError, OSError) as e:
+            raise MultiError(f"remote {url}: cannot be followed ({e}); pass a real folder") from None
+        if not exists:
+            raise MultiError(f"remote folder {folder} does not exist; create it first (mkdir -p {folder}) or pass "
+                             f"an existing folder")
+        if not is_dir:
+            raise MultiError(f"remote {folder} is not a folder; pass a folder for DVC to store the outputs in")
+        if not for_pull and not os.access(folder, os.W_OK | os.X_OK):
+            raise MultiError(f"remote folder {folder} is not writable; pass a folder you can write to")
+        if not _looks_like_dvc_store(folder):
+            raise MultiError(f"remote folder {folder} holds other files and is not a DVC store; pass an empty "
+                             f"folder or an existing DVC remote")
+        return str(folder)
+    if scheme not in PLUGINS:
+        raise MultiError(f"remote URL {url!r}: unknown scheme {scheme}://; DVC remotes are a folder or "
+                         f"{', '.join(sorted({f'{k}://' for k in PLUGINS}))}")
+    plugin = PLUGINS[scheme]
+    if importlib.util.find_spec(plugin.replace("-", "_")) is None:
+        extra = f"'reconbench[{scheme}]' (or pip install {plugin})" if scheme in ("s3", "ssh") else plugin
+        raise MultiError(f"a {scheme}:// remote needs the DVC plugin {plugin}, which is not installed: "
+                         f"pip install {extra}")
+    parsed = urlparse(url)
+    if scheme in ("http", "https", "webdav", "webdavs"):
+        import httpx
+
+        probe = parsed._replace(scheme="https" if scheme.endswith("s") else "http").geturl()
+        try:
+            httpx.head(probe, timeout=CHECK_TIMEOUT_S, follow_redirects=True)
+        except httpx.HTTPError as e:
+            raise MultiError(f"remote {url} does not answer within {CHECK_TIMEOUT_S:g} s ({type(e).__name__}: "
+                             f"{' '.join(str(e).split())[:120]}); check the URL and the network") from None
+    elif scheme == "ssh":
+        import socket
+
+        try:
+            socket.create_connection((parsed.hostname or "", parsed.port or 22), timeout=CHECK_TIMEOUT_S).close()
+        except OSError as e:
+            raise MultiError(f"remote {url}: no SSH server answers at {parsed.hostname}:{parsed.port or 22} "
+                             f"within {CHECK_TIMEOUT_S:g} s ({e}); check the host name and the network") from None
+    return url
 
 
 def add_remote(root: Path, url: str, name: str = "storage", local: bool = False) -> None:
     """`dvc remote add -d -f [--local] NAME URL`: the default remote every stage pushes to and pulls from.
 
-    A directory URL is made absolute (DVC would read a relative one from .dvc/). `local` writes
-    .dvc/config.local (not committed: per-machine URLs or credentials) instead of .dvc/config."""
+    The URL is checked first (`check_remote_url`: the folder exists and is writable, a network remote answers,
+    the scheme's plugin is installed). A directory URL is made absolute (DVC would read a relative one from
+    .dvc/). `local` writes .dvc/config.local (not committed: per-machine URLs or credentials) instead of
+    .dvc/config."""
     check_name(name, "remote name")
-    if not url or url.strip() != url or "\n" in url:
-        raise MultiError(f"remote URL {url!r} is empty or has spaces around it; pass e.g. /srv/dvc-store, "
-                         f"ssh://host/path or s3://bucket/prefix")
-    scheme = url.split("://", 1)[0] if "://" in url else None
-    if scheme is None:
-        url = str(Path(url).expanduser().resolve())
-    elif scheme in PLUGINS:
-        import importlib.util
-
-        if importlib.util.find_spec(PLUGINS[scheme].replace("-", "_")) is None:
-            raise MultiError(f"a {scheme}:// remote needs the {PLUGINS[scheme]} plugin: pip install "
-                             f"'reconbench[{scheme}]' (or pip install {PLUGINS[scheme]})")
+    url = check_remote_url(url)
     run_dvc(root, "remote", "add", "-d", "-f", *(["--local"] if local else []), name, url)
+
+
+def remote_url(root: Path, name: str) -> str | None:
+    """The URL of DVC remote `name` of the clone at `root` (config.local wins), or None."""
+    from dvc.config import Config
+
+    return (Config(dvc_dir=str(root / ".dvc"))["remote"].get(name) or {}).get("url")
+
+
+def pull(root: Path, targets: list[str] | tuple[str, ...] = (), timeout_s: float | None = 1800.0, echo=print) -> None:
+    """`dvc pull [targets]` from the default remote, checked first (`check_remote_url`) and stopped past
+    `timeout_s`; prints one summary line. MultiError (one line: how many files failed, the remote) otherwise."""
+    name = default_remote(root)
+    url = remote_url(root, name) if name else None
+    if url is not None:  # a relative folder in .dvc/config is relative to .dvc/
+        local = "://" not in url and not Path(url).expanduser().is_absolute()
+        check_remote_url(str((root / ".dvc" / url).resolve()) if local else url, for_pull=True)
+    echo(f"[reconbench] dvc pull from remote {name!r} ({url}) ...")
+    try:
+        lines = run_dvc(root, "pull", *targets, echo=None, timeout_s=timeout_s)
+    except MultiError as e:
+        raise MultiError(f"pull from remote {name!r} ({url}) failed: {e}") from None
+    done = [ln.strip() for ln in lines if re.search(r"\d+ files? (fetched|added|modified|deleted)|up to date", ln)]
+    echo(f"[reconbench] pulled from {name!r}: {'; '.join(done) if done else (lines[-1].strip() if lines else 'done')}")

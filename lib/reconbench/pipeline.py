@@ -8,6 +8,11 @@ of a traceback, after marking the MLflow run FAILED.
 Before the body runs, a crashed earlier run is cleaned up: temp files/folders that a dead process left
 beside or inside this stage's outputs (dvc.yaml `outs` and `metrics`) are removed (`atomic.sweep_stale`), and
 its MLflow runs left RUNNING are ended as KILLED (`tracking.end_orphaned_runs`).
+
+A stage ends with `dvc repro` (it asks for SIGTERM when its parent dies, `procs.die_with_parent`), unwinds
+on SIGTERM and SIGHUP (a closed terminal), works in its own temp folder (`atomic.private_tmp`: pycolmap's
+logs, torch's inductor cache and any scratch go there and are removed at the end), and reports a full disk
+as one line naming the path.
 """
 
 from __future__ import annotations
@@ -22,7 +27,7 @@ from pathlib import Path
 from typing import Any, Iterator, TypeVar
 
 from reconbench import config
-from reconbench.atomic import sweep_stale
+from reconbench.atomic import disk_full, private_tmp, sweep_stale
 from reconbench.tracking import Tracker, stage_run
 
 T = TypeVar("T")
@@ -88,18 +93,28 @@ def stage(name: str, root: Path | None = None) -> Iterator[StageEnv]:
 
     register_at_exit(name)   # records this stage's imports when RECONBENCH_IMPORT_LOG is set (tests)
     sweep_stale(stage_outs(root, name))
-    # A stage killed by SIGTERM (Prefect cancel, `kill`, CI timeout) unwinds like an exception, so its
-    # MLflow run is marked FAILED and temporary outputs are cleaned up instead of left half-written.
-    signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(128 + signum))
+    # A stage killed by SIGTERM (Prefect cancel, `kill`, CI timeout) or SIGHUP (its terminal closed) unwinds
+    # like an exception, so its MLflow run is marked FAILED and temporary outputs are cleaned up instead of
+    # left half-written; it gets SIGTERM when `dvc repro` dies (kill -9 of the run).
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, lambda signum, frame: sys.exit(128 + signum))
+    from reconbench.procs import die_with_parent
+
+    die_with_parent(signal.SIGTERM)
     # The MLflow run carries the params the stage actually reads; the stage adds more via env.tracker.
     try:
         section = name.split("@")[-1]  # "train@mvs" reads section `mvs`; "poses" reads `poses`
         hashed = {"profile": env.profile, "seed": env.seed, section: params.get(section)}
-        with stage_run(name, {"profile": env.profile, "seed": env.seed}, env.profile, root, hashed) as tracker:
+        with private_tmp(f"stage-{name}"), \
+                stage_run(name, {"profile": env.profile, "seed": env.seed}, env.profile, root, hashed) as tracker:
             env.tracker = tracker
             yield env
     except Exception as e:
+        full = disk_full(e)
+        if full is not None and not os.environ.get("RECONBENCH_DEBUG"):
+            print(f"[{name}] error: {full}", file=sys.stderr)
+            sys.exit(2)
         if not is_user_error(e) or os.environ.get("RECONBENCH_DEBUG"):
             raise
-        print(f"[{name}] error: {e}", file=sys.stderr)
+        print(f"[{name}] error: {' '.join(str(e).split())}", file=sys.stderr)
         sys.exit(2)

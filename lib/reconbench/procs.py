@@ -1,10 +1,19 @@
 """Child processes that never outlive their parent, and liveness of recorded writers.
 
-`run_group(cmd, ...)` runs a command (e.g. `dvc repro`) in its own process group. While it runs, SIGTERM and
-SIGINT sent to this process are forwarded to the whole group (dvc and the stage it runs), and this process
+`run_group(cmd, ...)` runs a command (e.g. `dvc repro`) in its own process group. While it runs, SIGTERM,
+SIGINT and SIGHUP (a closed terminal) sent to this process are forwarded to the whole group (dvc and the
+stage it runs), and this process
 returns only once every process of the group has stopped (after `grace_s` it kills what is left with
 SIGKILL). If a signal was forwarded it then raises `Interrupted` (a SystemExit with code 128 + signal), so a
 caller does not go on to the next stage or retry: the run was stopped on purpose.
+
+If this process dies without forwarding anything (kill -9, OOM), the group still ends: the child gets
+SIGTERM from the kernel when its parent dies (`die_with_parent`, PR_SET_PDEATHSIG set before it execs), and
+a DVC stage (reconbench.pipeline) does the same for itself, so `dvc repro` and its stage stop with it.
+`timeout_s` bounds a command (e.g. `dvc pull`): past it the group is stopped and `TimedOut` raised.
+
+`run_lock(root)` is the one-run-at-a-time lock of a checkout: `reconbench run` and `ingest` take it before
+they write anything (params.yaml's profile line included), so a second one is refused in one line.
 
 The handlers are installed for the duration of the call when it runs in the main thread. A caller that runs
 children from worker threads (a Prefect task runner) calls `install_forwarding()` once from the main thread.
@@ -15,6 +24,9 @@ unrelated process after a crash is not mistaken for the original writer.
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
+import errno
 import logging
 import os
 import signal
@@ -22,11 +34,12 @@ import subprocess
 import sys
 import threading
 import time
-from typing import Any, Callable, Sequence
+from pathlib import Path
+from typing import Any, Callable, Iterator, Sequence
 
 log = logging.getLogger("reconbench.procs")
 
-FORWARDED = (signal.SIGTERM, signal.SIGINT)
+FORWARDED = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)
 _active: dict[int, float] = {}     # process groups of the children now running -> their grace period (s)
 _timers: dict[int, threading.Timer] = {}  # SIGKILL escalation per group, armed by the first forwarded signal
 _received: list[int] = []          # signals forwarded since the current runs began
@@ -40,6 +53,118 @@ class Interrupted(SystemExit):
     def __init__(self, signum: int) -> None:
         super().__init__(128 + signum)
         self.signum = signum
+
+
+class TimedOut(RuntimeError):
+    """A command run by `run_group(timeout_s=...)` ran past its limit; its process group was stopped."""
+
+    def __init__(self, cmd: Sequence[str], timeout_s: float) -> None:
+        super().__init__(f"`{' '.join(map(str, cmd))}` did not finish in {timeout_s:g} s and was stopped")
+        self.timeout_s = timeout_s
+
+
+class Busy(ValueError):
+    """Another reconbench run holds the checkout's run lock (a user error: one line, exit code 2)."""
+
+
+PR_SET_PDEATHSIG = 1
+_prctl: list = []   # libc's prctl, looked up in the parent: a preexec_fn must not dlopen (threads may hold locks)
+
+
+def _get_prctl():
+    if not _prctl and sys.platform.startswith("linux"):
+        try:
+            _prctl.append(ctypes.CDLL(None, use_errno=True).prctl)
+        except (OSError, AttributeError):
+            _prctl.append(None)
+    return _prctl[0] if _prctl else None
+
+
+def die_with_parent(sig: int = signal.SIGTERM) -> None:
+    """Ask the kernel to send `sig` to this process when its parent dies (Linux PR_SET_PDEATHSIG; no-op
+    elsewhere). Safe in a `preexec_fn` once `_get_prctl()` ran in the parent; if the parent died while this
+    was being set, `sig` is sent now. The setting is per process and not inherited by children, so each
+    level sets its own (run_group for its child, reconbench.pipeline for a DVC stage)."""
+    prctl = _prctl[0] if _prctl else _get_prctl()
+    if prctl is None:
+        return
+    parent = os.getppid()
+    prctl(PR_SET_PDEATHSIG, int(sig), 0, 0, 0)
+    if os.getppid() != parent:
+        os.kill(os.getpid(), sig)
+
+
+_held_locks: dict[str, Any] = {}   # lock path -> open file of the run lock this process holds
+_held_depth: dict[str, int] = {}
+
+
+def lock_file(root: Path) -> Path:
+    """Where the run lock of the checkout at `root` lives (.dvc/tmp/, which DVC and git ignore)."""
+    root = Path(root)
+    return root / ".dvc" / "tmp" / "reconbench-run.lock" if (root / ".dvc").is_dir() else \
+        root / ".reconbench-run.lock"
+
+
+def dvc_lock_held(root: Path) -> bool:
+    """True when a DVC command holds the repo lock of `root` (.dvc/tmp/lock; a `dvc repro` is running)."""
+    import fcntl
+
+    path = Path(root) / ".dvc" / "tmp" / "lock"
+    try:
+        fh = open(path, "r")
+    except OSError:
+        return False
+    with fh:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as e:
+            return e.errno in (errno.EAGAIN, errno.EACCES, errno.EWOULDBLOCK)
+        fcntl.flock(fh, fcntl.LOCK_UN)
+    return False
+
+
+@contextlib.contextmanager
+def run_lock(root: Path, what: str = "reconbench run") -> Iterator[None]:
+    """Hold the run lock of the checkout at `root` (an exclusive flock, released when this process ends, even
+    by kill -9); re-entrant within one process. Raises `Busy` (one line: who holds it) when another process
+    does. Take it before writing anything."""
+    import fcntl
+
+    path = lock_file(root)
+    key = str(path.resolve()) if path.parent.exists() else str(path)
+    if key in _held_locks:
+        _held_depth[key] += 1
+        try:
+            yield
+        finally:
+            _held_depth[key] -= 1
+        return
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fh = open(path, "a+")
+    try:
+        fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError as e:
+        fh.seek(0)
+        holder = fh.read().strip() or "another process"
+        fh.close()
+        if e.errno not in (errno.EAGAIN, errno.EACCES, errno.EWOULDBLOCK):
+            raise
+        raise Busy(f"{Path(root).resolve()}: {holder} is running in this checkout (lock {path}); wait for it "
+                   f"to finish or stop it, then retry") from None
+    fh.seek(0)
+    fh.truncate()
+    fh.write(f"`{what}` (pid {os.getpid()}, since {time.strftime('%H:%M:%S')})\n")
+    fh.flush()
+    _held_locks[key], _held_depth[key] = fh, 1
+    try:
+        yield
+    finally:
+        _held_depth[key] -= 1
+        if _held_depth[key] == 0:
+            del _held_locks[key], _held_depth[key]
+            with contextlib.suppress(OSError):
+                fh.truncate(0)
+            fh.close()
 
 
 def run_json_child(cmd: list[str], what: str, threads: int, timeout: float,
@@ -96,9 +221,12 @@ def _send(pgid: int, grace: float, signum: int) -> None:
             _timers[pgid] = threading.Timer(grace, _killpg, (pgid, signal.SIGKILL))
             _timers[pgid].daemon = True
             _timers[pgid].start()
-    print(f"[reconbench] {signal.Signals(signum).name}: forwarded to process group {pgid}; waiting for it to "
-          f"stop (SIGKILL after {grace:.0f} s)", file=sys.stderr, flush=True)
     _killpg(pgid, signum)
+    try:  # after SIGHUP the terminal may be gone: writing to it must not stop the forwarding
+        print(f"[reconbench] {signal.Signals(signum).name}: forwarded to process group {pgid}; waiting for it "
+              f"to stop (SIGKILL after {grace:.0f} s)", file=sys.stderr, flush=True)
+    except (OSError, ValueError):
+        pass
 
 
 def _forward(signum: int, frame) -> None:  # noqa: ARG001 (signal handler signature)
@@ -148,13 +276,16 @@ def _wait_group(pgid: int, deadline: float) -> bool:
 
 
 def run_group(cmd: Sequence[str], cwd: str | os.PathLike | None = None, env: dict[str, str] | None = None,
-              on_line: Callable[[str], None] | None = None, grace_s: float = 60.0) -> int:
+              on_line: Callable[[str], None] | None = None, grace_s: float = 60.0,
+              timeout_s: float | None = None) -> int:
     """Run `cmd` in a new process group; return its exit code once the whole group has stopped.
 
     on_line: if given, stdout+stderr are merged and passed to it line by line (without the newline);
     otherwise the child inherits this process's stdout/stderr. Raises `Interrupted` after the group has
-    stopped if SIGTERM/SIGINT was forwarded to it; what is left of the group `grace_s` after that signal (or
-    after the direct child exited) gets SIGKILL.
+    stopped if SIGTERM/SIGINT/SIGHUP was forwarded to it; what is left of the group `grace_s` after that
+    signal (or after the direct child exited) gets SIGKILL. The child gets SIGTERM if this process dies
+    (`die_with_parent`). timeout_s: past it the group gets SIGTERM (SIGKILL `grace_s` later) and, once it
+    has stopped, `TimedOut` is raised.
     """
     main = threading.current_thread() is threading.main_thread()
     previous = {}
@@ -163,16 +294,33 @@ def run_group(cmd: Sequence[str], cwd: str | os.PathLike | None = None, env: dic
         for sig in FORWARDED:
             signal.signal(sig, _forward)
     pipe = subprocess.PIPE if on_line else None
+    _get_prctl()
     with _lock:
         n_before = len(_received)
     proc = subprocess.Popen(list(cmd), cwd=cwd, env=env, process_group=0, stdout=pipe,
-                            stderr=subprocess.STDOUT if on_line else None, text=True, bufsize=1)
+                            stderr=subprocess.STDOUT if on_line else None, text=True, bufsize=1,
+                            preexec_fn=die_with_parent)
     pgid = proc.pid
     with _lock:
         _active[pgid] = grace_s
         early = _received[n_before:]
     if early:  # a signal came while the child was being started
         _send(pgid, grace_s, early[0])
+    expired: list[bool] = []
+    deadline = None
+    if timeout_s is not None:
+        def _expire() -> None:
+            expired.append(True)
+            with _lock:
+                if pgid not in _timers:
+                    _timers[pgid] = threading.Timer(grace_s, _killpg, (pgid, signal.SIGKILL))
+                    _timers[pgid].daemon = True
+                    _timers[pgid].start()
+            _killpg(pgid, signal.SIGTERM)
+
+        deadline = threading.Timer(timeout_s, _expire)
+        deadline.daemon = True
+        deadline.start()
     try:
         if on_line:
             assert proc.stdout is not None
@@ -197,6 +345,8 @@ def run_group(cmd: Sequence[str], cwd: str | os.PathLike | None = None, env: dic
         _killpg(pgid, signal.SIGKILL)
         raise
     finally:
+        if deadline is not None:
+            deadline.cancel()
         with _lock:
             _active.pop(pgid, None)
             timer = _timers.pop(pgid, None)
@@ -206,4 +356,6 @@ def run_group(cmd: Sequence[str], cwd: str | os.PathLike | None = None, env: dic
             signal.signal(sig, handler)
     if got:
         raise Interrupted(got[0])
+    if expired:
+        raise TimedOut(cmd, timeout_s)
     return rc

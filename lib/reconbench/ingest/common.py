@@ -21,6 +21,7 @@ from reconbench.geometry import resize_nearest  # noqa: F401 (the readers import
 log = logging.getLogger("reconbench.ingest")
 
 IMAGE_EXTENSIONS = (".jpg", ".jpeg", ".png", ".ppm", ".pgm", ".bmp", ".tif", ".tiff", ".webp")
+MIN_IMAGE_SIDE = 16   # px; smaller photos hold nothing SfM or a model can use (the ingest max_image_size floor)
 
 
 class IngestError(ValueError):
@@ -73,17 +74,24 @@ def list_images(folder: Path) -> list[Path]:
 def load_rgb(path: Path, exif_transpose: bool = True) -> Image.Image:
     """Open an image fully (so truncation is detected now), honour EXIF orientation, convert to RGB.
 
-    Raises IngestError naming the file if it is unreadable, corrupt or truncated.
+    Raises IngestError naming the file if it is unreadable, corrupt or truncated, or smaller than
+    MIN_IMAGE_SIDE pixels on a side.
     """
     try:
         with Image.open(path) as im:
             im.load()  # decodes every byte: a truncated JPEG/PNG raises here, not later
             if exif_transpose:
                 im = ImageOps.exif_transpose(im)
-            return im.convert("RGB")
+            rgb = im.convert("RGB")
     except (OSError, SyntaxError, ValueError, Image.DecompressionBombError) as e:
         raise IngestError(f"{path}: cannot read image ({e}); replace or remove the file "
                           f"(or set option skip_bad: true for an `images` source)") from e
+    if min(rgb.size) < MIN_IMAGE_SIDE:
+        err = IngestError(f"{path}: image is {rgb.width}x{rgb.height} pixels, smaller than {MIN_IMAGE_SIDE} on a "
+                          f"side; replace or remove the file (or set option skip_bad: true for an `images` source)")
+        err.__cause__ = ValueError(f"{rgb.width}x{rgb.height} pixels, below {MIN_IMAGE_SIDE} on a side")
+        raise err
+    return rgb
 
 
 def fit_scale(width: int, height: int, max_size: int) -> float:

@@ -30,6 +30,50 @@ PROCEDURAL_KINDS: frozenset[str] = frozenset({"synthetic_ring", "synthetic_trees
                                               "synthetic_dark_ring", "synthetic_room"})
 
 
+# The typed options dataclass of each kind (what its reader builds from `options`), so params can be
+# checked before the ingest stage runs; a dict value maps option keys to their own dataclasses.
+OPTIONS: dict[str, str | dict[str, str]] = {
+    "images": "reconbench.ingest.readers.images:ImagesOptions",
+    "strecha": "reconbench.ingest.readers.strecha:StrechaOptions",
+    "middlebury_mvs": "reconbench.ingest.readers.middlebury:MiddleburyMVSOptions",
+    "middlebury_stereo": "reconbench.ingest.readers.middlebury:MiddleburyStereoOptions",
+    "rgbd": "reconbench.ingest.readers.rgbd:RGBDOptions",
+    "pointcloud": "reconbench.ingest.readers.pointcloud:PointCloudOptions",
+    "colmap": "reconbench.ingest.readers.colmap:ColmapOptions",
+    "synthetic_ring": "reconbench.synthetic.ring_scene:RingSceneConfig",
+    "synthetic_trees": {"trees": "reconbench.synthetic.trees:TreeGenConfig",
+                        "render": "reconbench.synthetic.trees:RenderConfig"},
+    "synthetic_tabletop": "reconbench.synthetic.tabletop:TabletopConfig",
+    "synthetic_dark_ring": "reconbench.synthetic.dark_ring:DarkRingConfig",
+    "synthetic_room": "reconbench.synthetic.room:RoomConfig",
+}
+
+
+def _import(ref: str):
+    module_name, name = ref.split(":")
+    return getattr(importlib.import_module(module_name), name)
+
+
+def check_options(src) -> None:
+    """Build the typed options of source `src` (a SourceConfig) as its reader will: ConfigError (one line,
+    naming the source and key) for an unknown key or a value of the wrong type."""
+    from reconbench.config import ConfigError, from_dict
+
+    ref = OPTIONS.get(src.kind)
+    where = f"ingest source {src.name!r} ({src.kind}) options"
+    if ref is None:
+        return
+    if isinstance(ref, str):
+        from_dict(_import(ref), dict(src.options or {}), where)
+        return
+    opts = src.options or {}
+    unknown = sorted(set(opts) - set(ref))
+    if unknown:
+        raise ConfigError(f"{where}: unknown key(s) {unknown}; valid keys: {sorted(ref)}")
+    for key, sub in ref.items():
+        from_dict(_import(sub), opts.get(key, {}), f"{where}.{key}")
+
+
 def get_reader(kind: str) -> Callable:
     """Import and return the reader function of `kind`; unknown kind -> KeyError listing valid kinds."""
     if kind not in READERS:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import shutil
 import sqlite3
+import tempfile
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -293,6 +294,8 @@ def run_sfm(image_dir: str | Path, image_names: list[str], work_dir: str | Path,
         SfmResult of the reconstruction with the most registered images; `reason` says why
         views failed (or why there is no model at all).
     """
+    # COLMAP's glog writes a log file per run; keep it in the stage's own temp folder (removed with it)
+    pycolmap.logging.log_dir = tempfile.gettempdir()
     with glog_level(cfg.colmap_log_level):
         res = _run_sfm(Path(image_dir), image_names, Path(work_dir), cfg, priors or {}, priors_exact, log, reuse_db)
         if not (cfg.rescue and len(res.cameras) < len(image_names)):

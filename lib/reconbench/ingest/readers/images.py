@@ -72,9 +72,25 @@ class Calibration:
                 "cy": (self.cy + 0.5) * sy - 0.5, "dist": list(d) if any(d) else [], "width": width, "height": height}
 
 
+class _MatrixError(ValueError):
+    """An `!!opencv-matrix` node that is not a matrix; read_opencv_yaml names the file."""
+
+
 def _opencv_matrix(loader, node):
     m = loader.construct_mapping(node, deep=True)
-    return np.asarray(m["data"], dtype=float).reshape(int(m["rows"]), int(m["cols"]))
+    line = node.start_mark.line + 1
+    missing = [k for k in ("rows", "cols", "data") if k not in m]
+    if missing:
+        raise _MatrixError(f"the opencv-matrix at line {line} has no {' / '.join(f'`{k}:`' for k in missing)} "
+                           f"key; it needs rows, cols and data")
+    try:
+        rows, cols = int(m["rows"]), int(m["cols"])
+        data = np.asarray(m["data"], dtype=float).ravel()
+    except (TypeError, ValueError):
+        raise _MatrixError(f"the opencv-matrix at line {line} has a non-numeric entry (rows, cols or data)") from None
+    if data.size != rows * cols:
+        raise _MatrixError(f"the opencv-matrix at line {line} is {rows}x{cols} but holds {data.size} numbers")
+    return data.reshape(rows, cols)
 
 
 class _OpenCVLoader(yaml.SafeLoader):
@@ -85,25 +101,51 @@ _OpenCVLoader.add_constructor("tag:yaml.org,2002:opencv-matrix", _opencv_matrix)
 _OpenCVLoader.add_constructor("!opencv-matrix", _opencv_matrix)
 
 
+def _yaml_problem(e: yaml.YAMLError) -> str:
+    """A YAML error as one short phrase with its line: 'line 3, column 5: mapping values are not allowed here'."""
+    mark = getattr(e, "problem_mark", None) or getattr(e, "context_mark", None)
+    what = getattr(e, "problem", None) or str(e).splitlines()[0]
+    return f"line {mark.line + 1}, column {mark.column + 1}: {what}" if mark is not None else what
+
+
+def _numbers(value, path: Path, key: str) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise IngestError(f"{path}: `{key}` has a non-numeric entry; write numbers only") from None
+    return arr
+
+
 def read_opencv_yaml(path: Path) -> Calibration:
     """An OpenCV calibration file (cv::FileStorage YAML: camera_matrix, distortion_coefficients,
     image_width, image_height; also K/D and cameraMatrix/distCoeffs spellings)."""
     text = path.read_text(errors="replace")
     if text.startswith("%YAML"):  # OpenCV's "%YAML:1.0" directive is not valid YAML 1.1
-        text = text.split("\n", 1)[1]
+        text = "\n" + text.split("\n", 1)[1]   # (a blank line keeps the line numbers)
     try:
         data = yaml.load(text, Loader=_OpenCVLoader)  # noqa: S506 - a SafeLoader subclass
+    except _MatrixError as e:
+        raise IngestError(f"{path}: {e}; fix the calibration file") from None
     except yaml.YAMLError as e:
-        raise IngestError(f"{path}: not a readable OpenCV calibration YAML ({e})") from e
+        raise IngestError(f"{path}: not valid YAML ({_yaml_problem(e)}); fix the calibration file") from None
     data = data if isinstance(data, dict) else {}
-    K = next((data[k] for k in ("camera_matrix", "K", "cameraMatrix", "intrinsics") if k in data), None)
-    if K is None:
+    key = next((k for k in ("camera_matrix", "K", "cameraMatrix", "intrinsics") if k in data), None)
+    if key is None:
         raise IngestError(f"{path}: no camera_matrix (or K / cameraMatrix) in the calibration file")
-    K = np.asarray(K, dtype=float).reshape(3, 3)
-    D = next((data[k] for k in ("distortion_coefficients", "D", "distCoeffs", "dist_coeffs") if k in data), [])
-    size = (int(data["image_width"]), int(data["image_height"])) if "image_width" in data and "image_height" in data \
-        else None
-    return Calibration(K[0, 0], K[1, 1], K[0, 2], K[1, 2], tuple(np.asarray(D, float).ravel().tolist()), size)
+    K = _numbers(data[key], path, key)
+    if K.size != 9:
+        raise IngestError(f"{path}: `{key}` must be the 3x3 camera matrix, got {K.size} number(s) "
+                          f"(shape {list(K.shape)})")
+    K = K.reshape(3, 3)
+    dkey = next((k for k in ("distortion_coefficients", "D", "distCoeffs", "dist_coeffs") if k in data), None)
+    D = _numbers(data[dkey], path, dkey).ravel() if dkey else np.zeros(0)
+    size = None
+    if "image_width" in data and "image_height" in data:
+        w, h = data["image_width"], data["image_height"]
+        if not all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in (w, h)):
+            raise IngestError(f"{path}: image_width / image_height must be positive integers, got {w!r} / {h!r}")
+        size = (w, h)
+    return Calibration(float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]), tuple(D.tolist()), size)
 
 
 def read_colmap_cameras_txt(path: Path) -> Calibration:
@@ -114,9 +156,31 @@ def read_colmap_cameras_txt(path: Path) -> Calibration:
     if len(rows) != 1:
         raise IngestError(f"{path}: expected exactly one camera in the COLMAP cameras.txt, found {len(rows)}; "
                           f"keep the one these photos were taken with")
+    if len(rows[0]) < 5:
+        raise IngestError(f"{path}: a camera line is `CAMERA_ID MODEL WIDTH HEIGHT PARAMS...`, got {' '.join(rows[0])!r}")
     _, model, w, h, *params = rows[0]
-    fx, fy, cx, cy, dist = colmap_intrinsics(model, np.asarray(params, dtype=float))
-    return Calibration(fx, fy, cx, cy, tuple(dist), (int(w), int(h)))
+    try:
+        width, height, values = int(w), int(h), np.asarray(params, dtype=float)
+    except ValueError:
+        raise IngestError(f"{path}: the camera line has a non-numeric width, height or parameter") from None
+    try:
+        fx, fy, cx, cy, dist = colmap_intrinsics(model, values)
+    except (ValueError, IndexError, KeyError) as e:
+        raise IngestError(f"{path}: camera model {model} with {values.size} parameter(s): {e}") from None
+    return Calibration(fx, fy, cx, cy, tuple(dist), (width, height))
+
+
+def check_calibration(calib: Calibration, where: str) -> Calibration:
+    """`calib` if its focal lengths are finite and positive, the principal point and distortion finite and
+    the size (if any) positive; IngestError naming `where` otherwise."""
+    if not all(np.isfinite(v) and v > 0 for v in (calib.fx, calib.fy)):
+        raise IngestError(f"{where}: focal lengths must be finite and positive, got fx={calib.fx:g}, fy={calib.fy:g}")
+    if not all(np.isfinite(v) for v in (calib.cx, calib.cy, *calib.dist)):
+        raise IngestError(f"{where}: the principal point and distortion must be finite numbers, got cx={calib.cx:g}, "
+                          f"cy={calib.cy:g}, dist={list(calib.dist)}")
+    if calib.size is not None and not all(isinstance(v, int) and v > 0 for v in calib.size):
+        raise IngestError(f"{where}: the calibration size must be two positive integers, got {list(calib.size)}")
+    return calib
 
 
 def user_calibration(opts: ImagesOptions, ctx) -> Calibration | None:
@@ -127,17 +191,17 @@ def user_calibration(opts: ImagesOptions, ctx) -> Calibration | None:
             raise IngestError(f"calibration file {path} does not exist; fix option `calibration`")
         text = path.read_text(errors="replace")
         calib = read_colmap_cameras_txt(path) if path.suffix == ".txt" and "%YAML" not in text else read_opencv_yaml(path)
+        where = str(path)
     elif opts.K:
         k = [float(v) for v in opts.K]
         fx, fy, cx, cy = (k[0], k[4], k[2], k[5]) if len(k) == 9 else k
         calib = Calibration(fx, fy, cx, cy, tuple(float(v) for v in opts.dist))
+        where = f"option K {list(opts.K)}"
     else:
         return None
     if opts.calibration_size:
         calib = Calibration(calib.fx, calib.fy, calib.cx, calib.cy, calib.dist, tuple(opts.calibration_size))
-    if not (calib.fx > 0 and calib.fy > 0):
-        raise IngestError(f"calibration {opts.calibration or opts.K}: focal lengths must be positive")
-    return calib
+    return check_calibration(calib, where)
 
 
 def exif_focal(path: Path) -> dict:

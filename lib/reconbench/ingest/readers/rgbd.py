@@ -200,6 +200,16 @@ def read_raw_depth(path: Path) -> np.ndarray:
     if arr.ndim != 2:
         raise IngestError(f"{path}: depth must be one channel, got shape {arr.shape}; save a single-channel "
                           f"16-bit PNG or a float32 (H, W) array")
+    if arr.dtype == bool or (np.issubdtype(arr.dtype, np.integer) and arr.dtype.itemsize == 1):
+        raise IngestError(f"{path}: 8-bit depth (at most 256 levels: a visualisation, not a measurement); save "
+                          f"the sensor's 16-bit PNG (millimetres, TUM or SUN) or float32 metres (.npy, .tif, .pfm)")
+    if np.issubdtype(arr.dtype, np.integer) and arr.size and (int(arr.min()) < 0 or int(arr.max()) > 0xFFFF):
+        raise IngestError(f"{path}: integer depth outside 0-65535 (values {int(arr.min())}..{int(arr.max())}); "
+                          f"save a 16-bit PNG or float32 metres")
+    if np.issubdtype(arr.dtype, np.integer) and arr.dtype != np.uint16:
+        arr = arr.astype(np.uint16)
+    if not (np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating)):
+        raise IngestError(f"{path}: depth samples of type {arr.dtype} are neither 16-bit integers nor floats")
     return arr
 
 
@@ -302,6 +312,12 @@ def decode_frame(src_name: str, prefix: str, depth_path: Path, opts: RGBDOptions
     if problem:
         alt = [f for f in plausible_formats(raw) if f != fmt]
         hint = f"it looks like {' or '.join(repr(a) for a in alt)}" if alt else "no format decodes it plausibly"
+        forced = why.startswith("option")
+        if not np.isfinite(depth).any() or not forced:
+            # detected formats must decode plausibly; a frame without one valid depth is never usable
+            raise IngestError(f"{depth_path}: decoded as {fmt!r} ({why}): {problem}; {hint}; "
+                              + (f"set option formats: {{{prefix}: {alt[0]}}} of source {src_name!r} if that is "
+                                 f"its encoding" if alt else "check the depth file (wrong units, or not depth?)"))
         log.warning("rgbd source %r: %s decoded as %r (%s): %s; %s; if wrong, set option formats: {%s: %s} "
                     "(one of %s)", src_name, depth_path, fmt, why, problem, hint, prefix,
                     alt[0] if alt else "<format>", "|".join(DEPTH_FORMATS))
