@@ -445,10 +445,14 @@ def test_training_learns_toy_scenes_and_resumes(tmp_path):
 
 
 def test_bench_measure_in_process_and_subprocess():
-    r = measure("mvsnet", SMALL["mvsnet"], 32, 40, 3, runs=1, warmup=0)
-    assert r["sec_per_view"] > 0 and r["peak_mem_mb"] > 50 and r["forward_mem_mb"] >= 0
+    r = measure("mvsnet", SMALL["mvsnet"], 32, 40, 3, runs=2, warmup=0)
+    # the figures' definitions: the median of the timed runs; the forward pass's share of the peak RSS
+    assert r["runs"] == 2 and len(r["sec_all"]) == 2 and r["threads"] == 1
+    assert r["sec_per_view"] == pytest.approx(sum(r["sec_all"]) / 2) and min(r["sec_all"]) > 0
+    assert r["peak_mem_mb"] > 50 and r["forward_mem_mb"] <= r["peak_mem_mb"] - 50   # Python + torch alone > 50 MB
     sub = measure_in_subprocess("casmvsnet", SMALL["casmvsnet"], 32, 40, 3, runs=1)
     assert sub["model"] == "casmvsnet" and sub["height"] == 32 and sub["peak_mem_mb"] > 50
+    assert sub["forward_mem_mb"] <= sub["peak_mem_mb"] - 50
     with pytest.raises(RuntimeError, match="failed"):
         measure_in_subprocess("mvsnet", {"num_depth": 1}, 32, 40, 3, runs=1)
 

@@ -3,6 +3,7 @@
 import dataclasses
 import json
 import shutil
+import time
 from pathlib import Path
 
 import numpy as np
@@ -111,13 +112,16 @@ def test_unregistrable_scenes_fail_with_reason_and_do_not_stop_others(tmp_path):
     render_ring(tmp_path / "scenes" / "e_ring", views=range(4))
     # sequential matching (each image with its successors) also covers the large-scene matcher
     cfg = PosesConfig(matcher="sequential", sequential_overlap=3)
+    t0 = time.perf_counter()
     m = run_poses(cfg, tmp_path / "scenes", tmp_path / "out")["scenes"]
+    wall = time.perf_counter() - t0
     assert m["a_blank"]["status"] == "failed" and "no SIFT features" in m["a_blank"]["reason"]
     assert m["b_noise"]["status"] == "failed" and "verified matches" in m["b_noise"]["reason"]
     assert m["a_blank"]["registered_ratio"] == 0.0
     assert set(m["c_two"]) == {"status", "reason", "num_images", "overhead_s"}
     assert m["c_two"]["status"] == "skipped" and m["c_two"]["num_images"] == 2
-    assert isinstance(m["c_two"]["overhead_s"], float) and m["c_two"]["overhead_s"] >= 0   # a measured figure, not a bound
+    # a measured figure: part of the stage's wall time, so between 0 and what the test timed around it
+    assert isinstance(m["c_two"]["overhead_s"], float) and 0 <= m["c_two"]["overhead_s"] <= wall
     assert "at least 3" in m["c_two"]["reason"]
     assert "d_off" not in m  # run_sfm: false scenes are left out of the metrics
     assert m["e_ring"]["status"] == "ok"
@@ -125,7 +129,7 @@ def test_unregistrable_scenes_fail_with_reason_and_do_not_stop_others(tmp_path):
     log = (tmp_path / "out" / "b_noise" / "log.txt").read_text()
     assert "status failed" in log and "view 0 (0000.png): not registered" in log
     assert not (tmp_path / "out" / "b_noise" / "cameras.parquet").exists()
-    json.dumps(m)  # the metrics are plain JSON
+    assert json.loads(json.dumps(m)) == m  # the metrics are plain JSON: a round trip changes nothing
 
 
 def test_check_registration_judges_each_scene_with_ground_truth():
