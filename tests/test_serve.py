@@ -7,7 +7,6 @@ starts is stopped by PID (each in its own session, so the server's children go w
 
 from __future__ import annotations
 
-import json
 import os
 import signal
 import socket
@@ -130,7 +129,8 @@ def test_serve_runs_a_scheduled_flow_on_a_real_server(tmp_path):
         run = done[0]
         assert run["auto_scheduled"] is True  # created by the server's scheduler, not by hand
         deployment = api(url, f"/deployments/{run['deployment_id']}")
-        assert deployment["name"] == "toy-every-5s"
+        assert deployment["name"] == "toy-every-5s" and deployment["id"] == run["deployment_id"]
+        assert run["state_name"] == "Completed" and run["flow_id"] == deployment["flow_id"]
         assert deployment["schedules"][0]["schedule"]["interval"] == 5.0
         assert (root / "telemetry.txt").read_text() == "DO_NOT_TRACK=1\nPREFECT_SERVER_ANALYTICS_ENABLED=false\n"
         settings = api(url, "/admin/settings")
@@ -142,4 +142,3 @@ def test_serve_runs_a_scheduled_flow_on_a_real_server(tmp_path):
         server_log.close()
         serve_log.close()
     assert "Failed to send telemetry" not in (tmp_path / "server.log").read_text()
-    assert json.dumps(run)  # the run record is plain JSON (sanity of the API answer)
