@@ -144,7 +144,7 @@ def test_grid_thinning_is_the_option():
 
 
 def test_against_open3d_point_to_point_distances():
-    o3d = pytest.importorskip("open3d")
+    import open3d as o3d   # a pinned dependency (open3d-cpu, requirements.lock): missing must fail, not skip
     rng = np.random.default_rng(1)
     a, b = rng.normal(size=(500, 3)), rng.normal(size=(700, 3)) + 0.1
     pa, pb = o3d.geometry.PointCloud(), o3d.geometry.PointCloud()
