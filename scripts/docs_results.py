@@ -78,7 +78,10 @@ def fmt(x, digits: int = 3) -> str:
 
 
 def mm(x, digits: int = 2) -> str:
-    return "-" if x is None else fmt(1000.0 * x, digits)
+    """Metres shown in millimetres."""
+    if not isinstance(x, (int, float)) or isinstance(x, bool):
+        return fmt(x)
+    return fmt(1000.0 * x, digits)
 
 
 def table(header: list[str], rows: list[list[str]]) -> str:
@@ -423,14 +426,13 @@ def splat_runs(root):
 
 def splat_real(root):
     d = load(SPLAT, root)
-    rows = [[s, r.get("run", "-"), fmt(r.get("context_views")), fmt(r.get("psnr"), 2), fmt(r.get("ssim"))]
-            + ([fmt(r.get("lpips"))] if "lpips" in r else [])
-            for s, r in sorted(d.get("real", {}).items())]
-    cols = ["scene", "run", "context views", "PSNR", "SSIM"]
-    if any("lpips" in r for r in d.get("real", {}).values()):
-        cols.append("LPIPS")
-        rows = [r + ["-"] * (len(cols) - len(r)) for r in rows]
-    return [SPLAT], table(cols, rows)
+    real = {k: v for k, v in sorted(d.get("real", {}).items()) if isinstance(v, dict)}
+    keys = {k for r in real.values() for k, x in r.items()
+            if isinstance(x, (int, float)) and not isinstance(x, bool) and k != "context_views"}
+    cols = [k for k in SPLAT_ORDER if k in keys] + sorted(keys - set(SPLAT_ORDER))
+    rows = [[s, r.get("run", "-"), fmt(r.get("context_views"))] + [fmt(r.get(k), 2 if k == "psnr" else 3) for k in cols]
+            for s, r in real.items()]
+    return [SPLAT], table(["scene", "run", "context views"] + cols, rows)
 
 
 # --------------------------------------------------------------------------------- shared pieces
