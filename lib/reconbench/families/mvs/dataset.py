@@ -14,6 +14,7 @@ skipped with a warning naming the sample, and the skips are listed in the return
 from __future__ import annotations
 
 import logging
+import os
 from pathlib import Path
 
 import numpy as np
@@ -401,9 +402,21 @@ def build(cfg: MVSConfig, ctx) -> dict:
             rows += [{**x, "split": name} for x in r]
             _finish_split(tmp, name, "stereo", [arr], rows, splits)
             splits[name]["orig_scale"] = orig_scale  # stored / original pixel size, for EPE in original px
+        # paths relative to the repo root: the summary is the same in every clone
+        skipped = [_repo_relative(m, ctx) for m in skipped]
         write_manifest(tmp, rows, splits)
         write_json(tmp / "summary.json", {"splits": splits, "skipped": skipped})
     return {"splits": splits, "skipped": skipped}
+
+
+def _repo_relative(text: str, ctx) -> str:
+    """`text` with the clone's absolute root (and its data/scenes) written relative to the repo root."""
+    root = getattr(ctx, "root", None)
+    if root is None:
+        return text
+    for r in {str(Path(root)), str(Path(root).resolve())}:
+        text = text.replace(r + os.sep, "").replace(r, ".")
+    return text
 
 
 def _real_points(sc: Scene, cams: list[Camera], images: list[np.ndarray], dc: DataConfig, poses_root: Path,

@@ -27,6 +27,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import os
 from dataclasses import asdict
 from pathlib import Path
 
@@ -419,7 +420,9 @@ def build(cfg, ctx) -> None:
                 rows.append({"sample": sid, "split": split, "shard": f"{split}_{shard_count[split]:03d}.npz",
                              "index": len(buffers[split]), "tree": scene.name, "tree_id": ti,
                              "species": tree.species, "flushes": tree.flushes, "view": view,
-                             "mesh": str(scene.root / "geometry" / "leafy.ply"),
+                             # relative to the repo root, so the manifest is the same in every clone
+                             "mesh": Path(os.path.relpath(scene.root / "geometry" / "leafy.ply",
+                                                          getattr(ctx, "root", Path.cwd()))).as_posix(),
                              **{k: smp[k] for k in ("view_angle", "n_target", "n_occupied", "n_seen", "n_foliage",
                                                     "n_unknown", "n_target_free", "n_target_unknown")},
                              **{k: smp[k] for k in ("n_scan_points", "n_scan_visible", "n_scan_occupied",
