@@ -213,3 +213,48 @@ def test_point_losses_of_the_section_5_1_study_train(tmp_path, loss):
     before, after = losses[0], float(np.mean(losses[-5:]))
     assert after < RATIO[loss] * before, (loss, before, after)
     assert np.isfinite(predict(load_model(tmp_path / "p", run), data.train, batch_size=2, run=run)).all()
+
+
+# The eval-mode check at the default profile's batch (8) and schedule (cosine): the study reports the loss of
+# eval-mode predictions, which use BatchNorm's running statistics, not the batch's. Measured (seeds 0-3, 40
+# steps, lr 1e-2, one thread): eval-mode loss / training loss at the initial weights EMD 0.07-0.17, DCD
+# 0.81-0.86; eval-mode loss / mean of the last 5 training losses EMD 0.71-0.88, DCD 0.99-1.02.
+# The BatchNorm finding (the x0.35 -> x5.5 of the batch-of-2 test above): the running statistics lag the
+# weights while the weights still move at the end of training. At batch 8 with a *constant* lr 1e-2 for 60
+# steps (seed 1) the EMD of eval-mode predictions was 0.0195 against 0.0050 with the batch's statistics, and
+# 0.0057 after one pass that recomputed the running statistics: 3.9x from BatchNorm alone. A schedule that
+# ends at a small lr (cosine, every default run) lets them catch up, which EVAL_LAG bounds.
+EVAL_RATIO = {"dcd": 0.92, "emd": 0.3}
+EVAL_LAG = 1.25
+
+
+@pytest.mark.parametrize("loss", ["dcd", "emd"])
+def test_point_losses_eval_mode_predictions_at_a_realistic_batch(tmp_path, loss):
+    import numpy as np
+    import torch
+
+    from family_fixtures import VOL_OPTIONS, _train, sphere_points
+    from reconbench.families.base import load_model
+    from reconbench.families.volumetric import losses as L
+    from reconbench.families.volumetric.registry import ModelRunConfig
+    from reconbench.families.volumetric.train import predict, train_run, training_data
+    from test_volumetric_models import toy_split
+
+    n = 8
+    split = toy_split(n, g=8, s=32, p=48, seed=21)
+    split.points[:] = sphere_points(n, 48, seed=21)
+    data = training_data(split, None)
+    run = config.from_dict(ModelRunConfig, {"model": "m2d_points", "loss": loss, "image": "leafy",
+                                            "options": VOL_OPTIONS["M2DOptions"], "device": "cpu",
+                                            "loss_options": {"dcd_alpha": 10.0},
+                                            "train": {**_train(40, n, 1e-2), "lr_schedule": "cosine"}}, "run")
+    torch.manual_seed(0)
+    rec = train_run("p", run, data.train, None, tmp_path / "p", progress=False)
+    losses = [h["loss"] for h in rec["history"]]
+    model = load_model(tmp_path / "p", run)
+    assert not model.training
+    pred = predict(model, data.train, batch_size=n, run=run)
+    value = float(L.LOSSES[loss](torch.from_numpy(pred), torch.from_numpy(data.train.points), None,
+                                 run.loss_options, 1.0))
+    assert value < EVAL_RATIO[loss] * losses[0], (loss, losses[0], value)
+    assert value < EVAL_LAG * float(np.mean(losses[-5:])), (loss, "eval-mode lags training", losses[-5:], value)
