@@ -125,6 +125,7 @@ def test_run_group_timeout_stops_the_group_and_raises():
 
 
 def test_run_lock_refuses_a_second_holder_and_is_reentrant(tmp_path):
+    (tmp_path / ".dvc").mkdir()   # the holder is described in .dvc/tmp/
     code = textwrap.dedent("""
         import sys, time
         from reconbench.procs import run_lock
@@ -145,6 +146,11 @@ def test_run_lock_refuses_a_second_holder_and_is_reentrant(tmp_path):
     with run_lock(tmp_path):          # released by the holder's death (even kill -9)
         with run_lock(tmp_path):      # re-entrant in one process (cmd_run -> the Prefect flow)
             pass
+    assert not (tmp_path / ".dvc" / "tmp" / "reconbench-run.lock").exists()
+    plain = tmp_path / "plain"        # without .dvc/: the lock writes nothing at all
+    plain.mkdir()
+    with run_lock(plain):
+        assert list(plain.iterdir()) == []
 
 
 def _repo(tmp_path: Path) -> Path:

@@ -94,15 +94,14 @@ def die_with_parent(sig: int = signal.SIGTERM) -> None:
         os.kill(os.getpid(), sig)
 
 
-_held_locks: dict[str, Any] = {}   # lock path -> open file of the run lock this process holds
+_held_locks: dict[str, int] = {}   # checkout root -> fd of the run lock this process holds
 _held_depth: dict[str, int] = {}
 
 
-def lock_file(root: Path) -> Path:
-    """Where the run lock of the checkout at `root` lives (.dvc/tmp/, which DVC and git ignore)."""
+def lock_info_file(root: Path) -> Path | None:
+    """Where the run lock's holder is described (.dvc/tmp/, which DVC and git ignore), or None without .dvc/."""
     root = Path(root)
-    return root / ".dvc" / "tmp" / "reconbench-run.lock" if (root / ".dvc").is_dir() else \
-        root / ".reconbench-run.lock"
+    return root / ".dvc" / "tmp" / "reconbench-run.lock" if (root / ".dvc").is_dir() else None
 
 
 def dvc_lock_held(root: Path) -> bool:
@@ -125,13 +124,13 @@ def dvc_lock_held(root: Path) -> bool:
 
 @contextlib.contextmanager
 def run_lock(root: Path, what: str = "reconbench run") -> Iterator[None]:
-    """Hold the run lock of the checkout at `root` (an exclusive flock, released when this process ends, even
-    by kill -9); re-entrant within one process. Raises `Busy` (one line: who holds it) when another process
-    does. Take it before writing anything."""
+    """Hold the run lock of the checkout at `root`: an exclusive flock on the checkout's folder itself (so
+    taking it writes nothing; the kernel releases it when this process ends, even by kill -9); re-entrant
+    within one process. Raises `Busy` (one line: who holds it) when another process does. Take it before
+    writing anything. The holder is described in .dvc/tmp/reconbench-run.lock for that message."""
     import fcntl
 
-    path = lock_file(root)
-    key = str(path.resolve()) if path.parent.exists() else str(path)
+    key = str(Path(root).resolve())
     if key in _held_locks:
         _held_depth[key] += 1
         try:
@@ -139,32 +138,36 @@ def run_lock(root: Path, what: str = "reconbench run") -> Iterator[None]:
         finally:
             _held_depth[key] -= 1
         return
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fh = open(path, "a+")
+    fd = os.open(key, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
     try:
-        fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except OSError as e:
-        fh.seek(0)
-        holder = fh.read().strip() or "another process"
-        fh.close()
+        os.close(fd)
         if e.errno not in (errno.EAGAIN, errno.EACCES, errno.EWOULDBLOCK):
             raise
-        raise Busy(f"{Path(root).resolve()}: {holder} is running in this checkout (lock {path}); wait for it "
-                   f"to finish or stop it, then retry") from None
-    fh.seek(0)
-    fh.truncate()
-    fh.write(f"`{what}` (pid {os.getpid()}, since {time.strftime('%H:%M:%S')})\n")
-    fh.flush()
-    _held_locks[key], _held_depth[key] = fh, 1
+        info = lock_info_file(root)
+        try:
+            holder = info.read_text().strip() if info is not None else ""
+        except OSError:
+            holder = ""
+        raise Busy(f"{key}: {holder or 'another reconbench run'} is running in this checkout; wait for it to "
+                   f"finish or stop it, then retry") from None
+    info = lock_info_file(root)
+    if info is not None:
+        with contextlib.suppress(OSError):
+            info.parent.mkdir(exist_ok=True)
+            info.write_text(f"`{what}` (pid {os.getpid()}, since {time.strftime('%H:%M:%S')})\n")
+    _held_locks[key], _held_depth[key] = fd, 1
     try:
         yield
     finally:
         _held_depth[key] -= 1
         if _held_depth[key] == 0:
             del _held_locks[key], _held_depth[key]
-            with contextlib.suppress(OSError):
-                fh.truncate(0)
-            fh.close()
+            if info is not None:
+                with contextlib.suppress(OSError):
+                    info.unlink()
+            os.close(fd)
 
 
 def run_json_child(cmd: list[str], what: str, threads: int, timeout: float,
