@@ -129,6 +129,7 @@ stages:
         - lib/reconbench/families/runner.py
         - lib/reconbench/training/__init__.py
         - lib/reconbench/training/config.py
+        - lib/reconbench/pretrained.py           # the frozen ImageNet backbones (weights pinned by digest)
         - lib/reconbench/families/${key}/__init__.py
         - lib/reconbench/families/${key}/config.py
         - lib/reconbench/families/${key}/registry.py
@@ -172,6 +173,7 @@ stages:
         - lib/reconbench/families/runner.py
         - lib/reconbench/training/__init__.py
         - lib/reconbench/training/config.py
+        - lib/reconbench/pretrained.py           # the frozen ImageNet backbones (weights pinned by digest)
         - lib/reconbench/families/${key}/__init__.py
         - lib/reconbench/families/${key}/config.py
         - lib/reconbench/families/${key}/registry.py
@@ -219,6 +221,7 @@ stages:
         - lib/reconbench/families/runner.py
         - lib/reconbench/training/__init__.py
         - lib/reconbench/training/config.py
+        - lib/reconbench/pretrained.py           # the frozen ImageNet backbones (weights pinned by digest)
         - lib/reconbench/families/${key}/__init__.py
         - lib/reconbench/families/${key}/config.py
         - lib/reconbench/families/${key}/registry.py

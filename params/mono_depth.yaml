@@ -8,7 +8,7 @@ mono_depth:
     furniture: [3, 8], lights: [1, 3], supersample: 2, seed: 0}
   data: {height: 48, width: 64, room_test: 8, room_val: 1, tabletop_kind: synthetic_tabletop, tabletop_test: 2,
     tabletop_val: 1, train_kinds: [synthetic_ring], real_kind: rgbd, min_valid_share: 0.05, max_depth: 10.0,
-    color_jitter: 0.4}
+    color_jitter: 0.4, pretrained_features: true}
   digits: {test_fraction: 0.2, seed: 0, max_shift: -1}     # -1: the seed's 0-4 px on 28 px, scaled (1 px)
   addition: {digits: 15, n_test: 100, seed: 0}
   # digits: the seed's 3-LSTM (4 sequential corner layers) and its ablations; depth: Grid LSTM vs Eigen CNN
@@ -55,6 +55,38 @@ mono_depth:
       loss: si_log
       train: {steps: 1000, batch_size: 8, lr: 0.002, lr_schedule: cosine, checkpoint_every: 250, val_every: 250, log_every: 10, seed: 0, threads: 1}
       options: {coarse_channels: [16, 32, 32], coarse_fc: 48, fine_channels: 32}
+    # the seed's question on equal pretrained features: a frozen ImageNet VGG16 encoder under a convolutional
+    # or a Grid LSTM context module (the decoder trains on the dataset's cached encoder maps)
+    pretrained_conv:
+      model: pretrained_depth
+      loss: si_log
+      train: {steps: 1000, batch_size: 8, lr: 0.002, lr_schedule: cosine, checkpoint_every: 250, val_every: 250, log_every: 10, seed: 0, threads: 1}
+      options: {context: conv, width: 32, conv_layers: 2, refine_channels: 8, feature_cache: true}
+    pretrained_grid_lstm:
+      model: pretrained_depth
+      loss: si_log
+      train: {steps: 1000, batch_size: 8, lr: 0.002, lr_schedule: cosine, checkpoint_every: 250, val_every: 250, log_every: 10, seed: 0, threads: 1}
+      options: {context: grid_lstm, width: 32, grid: {hidden: 32, layers: 2, directions: 4, multidir: sequential, priority: false, cell_output: paper}, refine_channels: 8, feature_cache: true}
+    pretrained_conv_seed1:
+      model: pretrained_depth
+      loss: si_log
+      train: {steps: 1000, batch_size: 8, lr: 0.002, lr_schedule: cosine, checkpoint_every: 250, val_every: 250, log_every: 10, seed: 1, threads: 1}
+      options: {context: conv, width: 32, conv_layers: 2, refine_channels: 8, feature_cache: true}
+    pretrained_grid_lstm_seed1:
+      model: pretrained_depth
+      loss: si_log
+      train: {steps: 1000, batch_size: 8, lr: 0.002, lr_schedule: cosine, checkpoint_every: 250, val_every: 250, log_every: 10, seed: 1, threads: 1}
+      options: {context: grid_lstm, width: 32, grid: {hidden: 32, layers: 2, directions: 4, multidir: sequential, priority: false, cell_output: paper}, refine_channels: 8, feature_cache: true}
+    pretrained_conv_seed2:
+      model: pretrained_depth
+      loss: si_log
+      train: {steps: 1000, batch_size: 8, lr: 0.002, lr_schedule: cosine, checkpoint_every: 250, val_every: 250, log_every: 10, seed: 2, threads: 1}
+      options: {context: conv, width: 32, conv_layers: 2, refine_channels: 8, feature_cache: true}
+    pretrained_grid_lstm_seed2:
+      model: pretrained_depth
+      loss: si_log
+      train: {steps: 1000, batch_size: 8, lr: 0.002, lr_schedule: cosine, checkpoint_every: 250, val_every: 250, log_every: 10, seed: 2, threads: 1}
+      options: {context: grid_lstm, width: 32, grid: {hidden: 32, layers: 2, directions: 4, multidir: sequential, priority: false, cell_output: paper}, refine_channels: 8, feature_cache: true}
     # the same two depth models at training seeds 1 and 2: the report's depth verdicts use the mean over
     # seeds (why: docs/results/mono_depth.md)
     grid_lstm_depth_seed1:

@@ -156,6 +156,12 @@ mono_depth:
     eigen_seed1: {train: {steps: 3, batch_size: 4, checkpoint_every: 2, val_every: 3, log_every: 1}, options: {coarse_channels: [4, 4, 4], coarse_fc: 8, fine_channels: 4}}
     grid_lstm_depth_seed2: {train: {steps: 3, batch_size: 4, checkpoint_every: 2, val_every: 3, log_every: 1}, options: {grid: {hidden: 4, layers: 2, directions: 2}, refine_channels: 2}}
     eigen_seed2: {train: {steps: 3, batch_size: 4, checkpoint_every: 2, val_every: 3, log_every: 1}, options: {coarse_channels: [4, 4, 4], coarse_fc: 8, fine_channels: 4}}
+    pretrained_conv: {train: {steps: 3, batch_size: 4, checkpoint_every: 2, val_every: 3, log_every: 1}, options: {width: 4, refine_channels: 2}}
+    pretrained_grid_lstm: {train: {steps: 3, batch_size: 4, checkpoint_every: 2, val_every: 3, log_every: 1}, options: {width: 4, grid: {hidden: 4, layers: 1, directions: 2}, refine_channels: 2}}
+    pretrained_grid_lstm_seed1: {train: {steps: 3, batch_size: 4, checkpoint_every: 2, val_every: 3, log_every: 1}, options: {width: 4, grid: {hidden: 4, layers: 1, directions: 2}, refine_channels: 2}}
+    pretrained_grid_lstm_seed2: {train: {steps: 3, batch_size: 4, checkpoint_every: 2, val_every: 3, log_every: 1}, options: {width: 4, grid: {hidden: 4, layers: 1, directions: 2}, refine_channels: 2}}
+    pretrained_conv_seed1: {train: {steps: 3, batch_size: 4, checkpoint_every: 2, val_every: 3, log_every: 1}, options: {width: 4, refine_channels: 2}}
+    pretrained_conv_seed2: {train: {steps: 3, batch_size: 4, checkpoint_every: 2, val_every: 3, log_every: 1}, options: {width: 4, refine_channels: 2}}
 splat:
   data: {image_size: 32, val_scenes: 1, test_scenes: 1, real_scenes: []}
   models:

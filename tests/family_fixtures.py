@@ -227,6 +227,9 @@ MONO_OPTIONS = {
     "stacked_lstm": {"hidden": 16, "layers": 2},
     "grid_lstm_depth": {"grid": MONO_GRID, "patch": 4, "refine_channels": 4},
     "eigen": {"coarse_channels": [4, 8, 8], "coarse_fc": 16, "fine_channels": 8},
+    # the live frozen encoder (the feature cache is a dataset output; test_mono_pretrained checks the cached path)
+    "pretrained_depth": {"context": "grid_lstm", "grid": MONO_GRID, "width": 8, "refine_channels": 4,
+                         "feature_cache": False},
 }
 MONO_SAMPLES = 8
 MONO_STEPS = 80

@@ -26,7 +26,7 @@ from reconbench.ingest.config import SourceConfig
 
 
 @pytest.fixture(scope="module")
-def tiny(tmp_path_factory, shared_data_module):
+def tiny(tmp_path_factory, shared_data):
     from reconbench.ingest.readers.rgbd import read_rgbd
     from reconbench.synthetic.tabletop import ingest as tabletop_ingest
 
@@ -38,20 +38,13 @@ def tiny(tmp_path_factory, shared_data_module):
     scenes.mkdir(parents=True)
     ctx_ingest = SimpleNamespace(seed=0, png_compress_level=1, max_image_size=640, resolve=lambda p: Path(p))
     tabletop_ingest(SourceConfig(**tab), scenes, ctx_ingest)
-    read_rgbd(SourceConfig(name="rgbd_real", kind="rgbd", path=str(shared_data_module / "rgbd_real")), scenes,
+    read_rgbd(SourceConfig(name="rgbd_real", kind="rgbd", path=str(shared_data / "rgbd_real")), scenes,
               ctx_ingest)
     ctx = StageContext(root=root, family="mono_depth", seed=0)
     counts = dataset.build(cfg, ctx)
     summary = train_all(TRAINING, cfg, ctx, tracker=None, progress=False)
     metrics = json.loads(json.dumps(evaluate.evaluate_all(cfg, ctx)))
     return SimpleNamespace(cfg=cfg, ctx=ctx, counts=counts, summary=summary, metrics=metrics)
-
-
-@pytest.fixture(scope="module")
-def shared_data_module():
-    data = Path(__file__).resolve().parents[1].parent / "shared" / "data"
-    assert data.is_dir(), f"{data} is missing: real-data tests need ../shared/data beside the repo"
-    return data
 
 
 def test_dataset_splits_by_scene(tiny):
@@ -70,7 +63,7 @@ def test_dataset_splits_by_scene(tiny):
 def test_every_run_trained_and_the_metrics_have_the_issue_shape(tiny):
     assert set(tiny.summary) == set(tiny.cfg.models)
     m = tiny.metrics
-    for run in ("grid_lstm_depth", "eigen"):
+    for run in ("grid_lstm_depth", "eigen", "pretrained_conv", "pretrained_grid_lstm"):
         r = m[run]
         for k in ("abs_rel", "sq_rel", "rmse", "rmse_log", "log10", "delta1", "delta2", "delta3"):
             assert math.isfinite(r[k]) and math.isfinite(r["median_scaled"][k]), (run, k)
@@ -139,6 +132,27 @@ def test_report_section_renders(tiny):
     # run and frame names are user text: escaped for Markdown (underscores backslashed)
     assert "## Monocular depth" in md and r"grid\_lstm\_depth" in md and r"rgbd\_real\_nyu" in md
     assert "not MNIST" in md and "nan" not in md.lower().replace("n/a", "")
+    assert "equal frozen ImageNet VGG16 features, Grid LSTM vs convolutional context" in md
+    assert "mean over 3 and 3 training seeds" in md
+
+
+def test_pretrained_runs_train_on_the_feature_cache(tiny):
+    """The pretrained runs trained on the dataset's cached encoder maps; their checkpoints hold only the
+    trained head (the frozen VGG16 is not saved 6 times), and `parameters` counts the head alone."""
+    import torch
+
+    from reconbench.families.mono_depth.data import FEATURES
+
+    assert (Path(tiny.ctx.dataset) / FEATURES).is_file()
+    for run in ("pretrained_conv", "pretrained_grid_lstm"):
+        r = tiny.metrics[run]
+        assert r["feature_cache"] is True and r["encoder"].startswith("vgg16") and r["encoder_params"] > 1e7
+        assert r["replicate_of"] == run and tiny.metrics[f"{run}_seed1"]["replicate_of"] == run
+        sd = torch.load(Path(tiny.ctx.models) / run / "model.pt", map_location="cpu", weights_only=False)
+        sd = sd.get("model", sd) if isinstance(sd, dict) else sd
+        keys = list(sd.keys()) if isinstance(sd, dict) else []
+        assert keys and not any("encoder" in k and "body" in k for k in keys), keys[:5]
+        assert r["parameters"] < 1e6
 
 
 def test_frame_without_valid_depth_is_skipped_not_nan(tmp_path, caplog):

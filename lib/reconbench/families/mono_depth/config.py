@@ -38,6 +38,9 @@ class DataConfig:
     min_valid_share: float = 0.05       # a frame with less valid depth than this is skipped (logged)
     max_depth: float = 10.0             # depth above this (m) counts as unknown
     color_jitter: float = 0.0           # training frames: brightness x exp(U(-j, j)), each channel x exp(U(-j/4, j/4))
+    # store the frozen ImageNet VGG16's maps of every training frame (and its mirror) once, for the
+    # pretrained_depth runs with options.feature_cache (train_features_vgg16.npz)
+    pretrained_features: bool = False
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.color_jitter <= 1.0:
@@ -100,6 +103,9 @@ class MonoDepthConfig:
                     check_patch(self.data.height, self.data.width, run.options.patch)
                 except ValueError as e:
                     raise ValueError(f"run {name!r}: {e} (mono_depth.data height/width)") from e
-            if run.model == "eigen" and (self.data.height % 8 or self.data.width % 8):
-                raise ValueError(f"run {name!r}: the Eigen CNN needs mono_depth.data height and width divisible "
+            if run.model == "pretrained_depth" and run.options.feature_cache and not self.data.pretrained_features:
+                raise ValueError(f"run {name!r}: options.feature_cache needs mono_depth.data.pretrained_features: "
+                                 "true (the dataset stage stores the encoder's features), or set feature_cache: false")
+            if run.model in ("eigen", "pretrained_depth") and (self.data.height % 8 or self.data.width % 8):
+                raise ValueError(f"run {name!r}: the {run.model} model needs mono_depth.data height and width divisible "
                                  f"by 8, got {self.data.width}x{self.data.height}")

@@ -152,6 +152,8 @@ def digit_accuracy(logits: torch.Tensor, targets: torch.Tensor) -> float:
 SPLITS = ("train", "val", "test", "tabletop", "real")
 
 
+FEATURES = "train_features_vgg16.npz"   # dataset@mono_depth's frozen-VGG16 maps of the train split (data.pretrained_features)
+
 @dataclass
 class DepthArrays:
     """One split of depth samples: rgb (N, H, W, 3) uint8, depth (N, H, W) float32 metres (NaN unknown),

@@ -8,6 +8,8 @@ ingested real RGB-D frames (kind `rgbd`), resizes each to `data.height x data.wi
 
     <dataset>/{train,val,test,tabletop,real}.npz    rgb uint8, depth float32 (NaN unknown), scene, view
     <dataset>/manifest.parquet                       one row per frame: split, scene, kind, view, valid_share
+    <dataset>/train_features_vgg16.npz               (data.pretrained_features) the frozen VGG16's relu3_3 /
+                                                     relu4_3 maps of each training frame and its mirror
 
 Splits are by scene (no scene in two splits): rooms -> train / val / test; tabletops -> train / val /
 `tabletop` (the MVS test scenes); train_kinds -> train; real frames -> `real` (never trained on).
@@ -26,7 +28,7 @@ from tqdm.auto import tqdm
 
 from reconbench.atomic import atomic_dir, atomic_path
 from reconbench.families.mono_depth.config import MonoDepthConfig
-from reconbench.families.mono_depth.data import SPLITS, DepthArrays, clean_depth, resize_sample, save_split
+from reconbench.families.mono_depth.data import FEATURES, SPLITS, DepthArrays, clean_depth, load_split, resize_sample, save_split
 from reconbench.scene import Scene, list_scenes
 from reconbench.synthetic.room import write_room
 
@@ -69,6 +71,18 @@ def scene_frames(scene: Scene, height: int, width: int, max_depth: float, min_va
             continue
         out.append((i, rgb, d, share))
     return out
+
+
+def write_feature_cache(folder, train: DepthArrays) -> None:
+    """The frozen VGG16's encoder maps of every training frame and its mirror (pretrained.extract_features)."""
+    from reconbench import pretrained
+    from reconbench.families.mono_depth.registry import ENCODER_TAPS
+
+    net = pretrained.vgg16_features()
+    feats = pretrained.extract_features(net, train.rgb, ENCODER_TAPS, progress=True)
+    pretrained.save_feature_cache(folder / FEATURES, "vgg16", feats, train.rgb)
+    log.info("mono_depth dataset: frozen VGG16 features of %d training frames (%.0f MB)", len(train),
+             sum(v.nbytes for v in feats.values()) / 2**20)
 
 
 def build(cfg: MonoDepthConfig, ctx) -> dict[str, int]:
@@ -117,6 +131,8 @@ def build(cfg: MonoDepthConfig, ctx) -> dict[str, int]:
                                  np.array([f[0] for f in frames], dtype=str), np.array([f[1] for f in frames], np.int64))
             save_split(tmp, sp, arrays)
             counts[sp] = len(frames)
+        if dc.pretrained_features:
+            write_feature_cache(tmp, load_split(tmp, "train"))
         with atomic_path(tmp / "manifest.parquet") as p:
             pd.DataFrame(rows, columns=["split", "scene", "kind", "view", "valid_share"]).to_parquet(p, index=False)
         shutil.rmtree(rooms_root)

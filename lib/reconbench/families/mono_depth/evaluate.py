@@ -173,6 +173,10 @@ def evaluate_all(cfg: MonoDepthConfig, ctx) -> dict[str, Any]:
         model = model_for_eval(run, Path(ctx.models) / name).cpu()
         common = {"model": run.model, "steps": run.train.steps,
                   "parameters": int(sum(p.numel() for p in model.parameters()))}
+        if hasattr(model, "encode"):      # a frozen pretrained encoder, not trained and not in `parameters`
+            common.update({"encoder": "vgg16 (ImageNet, frozen)", "context": run.options.context,
+                           "feature_cache": bool(run.options.feature_cache),
+                           "encoder_params": int(sum(p.numel() for p in model._encoder[0].parameters()))})
         if run.task == "digits":
             metrics["digits"][name] = {**common, "acc": digits_accuracy(model, digits.x_test, digits.y_test),
                                        "ms_per_sample": ms_per_sample(model, torch.from_numpy(digits.x_test[:128]))}
@@ -184,7 +188,9 @@ def evaluate_all(cfg: MonoDepthConfig, ctx) -> dict[str, Any]:
         else:
             from reconbench.families.base import jsonable
 
-            short = "grid_lstm" if run.model == "grid_lstm_depth" else "eigen"
+            from reconbench.families.mono_depth.models import DEPTH_MODELS
+
+            short = next(k for k, v in DEPTH_MODELS.items() if v == run.model)
             arch = json.dumps([short, jsonable(run.options), run.loss], sort_keys=True)
             first = arch not in benches    # only the first run of an architecture goes into the figures
 

@@ -16,10 +16,12 @@ import torch.nn.functional as F
 
 from reconbench.families.mono_depth.grid_lstm import GridLSTM, check_patch, patchify
 from reconbench.families.mono_depth.registry import (MODELS, AdditionOptions, EigenOptions, GridDepthOptions,
-                                                     GridDigitsOptions, GridLSTMConfig, LeNetOptions, MonoDims)
+                                                     GridDigitsOptions, GridLSTMConfig, LeNetOptions, MonoDims,
+                                                     ENCODER_TAPS, PretrainedDepthOptions)
 
 
 def n_params(model: nn.Module) -> int:
+    """Trained parameters (a frozen pretrained encoder held outside the module is not counted)."""
     return sum(p.numel() for p in model.parameters())
 
 
@@ -129,6 +131,61 @@ class EigenDepth(nn.Module):
         return F.interpolate(fine, size=(H, W), mode="bilinear", align_corners=False)
 
 
+class PretrainedDepth(nn.Module):
+    """Frozen VGG16 -> context over relu4_3 (conv or Grid LSTM) -> fused with relu3_3 at 1/4 -> log-depth,
+    bilinearly upsampled and refined with the RGB at full resolution.
+
+    forward(rgb (B, 3, H, W) in [0, 1]) -> log-depth (B, 1, H, W); `decode(f3, f4, rgb)` is the trained part
+    alone, on the encoder's maps f3 (B, 256, H/4, W/4) and f4 (B, 512, H/8, W/8), so training can read them
+    from the dataset's feature cache instead of running the encoder every step.
+    """
+
+    def __init__(self, opts: PretrainedDepthOptions, height: int, width: int, init_depth: float = 2.0):
+        super().__init__()
+        if height % 8 or width % 8:
+            raise ValueError(f"pretrained_depth needs image sides divisible by 8, got {width}x{height}")
+        from reconbench.pretrained import vgg16_features
+
+        # held in a list, not as a submodule: frozen weights stay out of state_dict, the optimiser and
+        # the parameter count (every checkpoint would otherwise carry 30 MB of ImageNet weights)
+        self._encoder = [vgg16_features()]
+        self.opts, c = opts, opts.width
+        self.proj4, self.proj3 = nn.Conv2d(512, c, 1), nn.Conv2d(256, c, 1)
+        if opts.context == "conv":
+            layers: list[nn.Module] = []
+            for _ in range(opts.conv_layers):
+                layers += [nn.Conv2d(c, c, 3, padding=1), nn.ReLU()]
+            self.context = nn.Sequential(*layers)
+        else:
+            self.context = GridLSTM(c, opts.grid, spatial=2)
+            self.context_out = nn.Linear(self.context.out_features, c)
+        self.fuse = nn.Sequential(nn.Conv2d(2 * c, c, 3, padding=1), nn.ReLU(), nn.Conv2d(c, 1, 3, padding=1))
+        nn.init.zeros_(self.fuse[-1].weight)
+        nn.init.constant_(self.fuse[-1].bias, math.log(init_depth))
+        self.refine = Refine(opts.refine_channels)
+
+    def encode(self, rgb: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """rgb (B, 3, H, W) -> the frozen encoder's (relu3_3, relu4_3) maps, without gradients."""
+        enc = self._encoder[0].to(rgb.device)
+        with torch.no_grad():
+            f = enc(rgb, taps=ENCODER_TAPS)
+        return f["relu3_3"], f["relu4_3"]
+
+    def decode(self, f3: torch.Tensor, f4: torch.Tensor, rgb: torch.Tensor) -> torch.Tensor:
+        x = F.relu(self.proj4(f4))
+        if self.opts.context == "conv":
+            x = self.context(x)
+        else:
+            x = self.context_out(self.context(x.permute(0, 2, 3, 1))).permute(0, 3, 1, 2)
+        x = F.interpolate(x, size=f3.shape[-2:], mode="bilinear", align_corners=False)
+        logd = self.fuse(torch.cat([x, F.relu(self.proj3(f3))], 1))
+        logd = F.interpolate(logd, size=rgb.shape[-2:], mode="bilinear", align_corners=False)
+        return self.refine(logd, rgb)
+
+    def forward(self, rgb: torch.Tensor) -> torch.Tensor:
+        return self.decode(*self.encode(rgb), rgb)
+
+
 # ----------------------------------------------------------------------------- 15-digit addition
 
 class GridLSTMAddition(nn.Module):
@@ -188,7 +245,12 @@ def build_eigen(opts: EigenOptions, dims: MonoDims | None) -> nn.Module:
     return EigenDepth(opts, dims.height, dims.width, dims.init_depth)
 
 
-DEPTH_MODELS = {"grid_lstm": "grid_lstm_depth", "eigen": "eigen"}
+def build_pretrained_depth(opts: PretrainedDepthOptions, dims: MonoDims | None) -> nn.Module:
+    dims = dims or MonoDims()
+    return PretrainedDepth(opts, dims.height, dims.width, dims.init_depth)
+
+
+DEPTH_MODELS = {"grid_lstm": "grid_lstm_depth", "eigen": "eigen", "pretrained": "pretrained_depth"}
 DIGIT_MODELS = {"grid_lstm": "grid_lstm_digits", "lenet": "lenet"}
 ADDITION_MODELS = {"grid_lstm": "grid_lstm_addition", "stacked_lstm": "stacked_lstm"}
 
@@ -200,7 +262,7 @@ def _create(table: dict[str, str], kind: str, model: str, options: dict | None, 
 
 
 def build_depth(model: str, options: dict | None, height: int, width: int, init_depth: float = 2.0) -> nn.Module:
-    """A depth model by short name ("grid_lstm" | "eigen") and options dict, for height x width inputs."""
+    """A depth model by short name ("grid_lstm" | "eigen" | "pretrained") and options dict, for height x width inputs."""
     return _create(DEPTH_MODELS, "depth", model, options, MonoDims(height, width, init_depth))
 
 

@@ -6,7 +6,7 @@ model is built. Three tasks share the registry, told apart by `input_kind`:
 
     digits  (8x8 grey digits -> 10 logits):            grid_lstm_digits, lenet
     tokens  (15-digit addition, tokens -> logits):     grid_lstm_addition, stacked_lstm
-    rgb     (RGB (B,3,H,W) -> log-depth (B,1,H,W)):    grid_lstm_depth, eigen
+    rgb     (RGB (B,3,H,W) -> log-depth (B,1,H,W)):    grid_lstm_depth, eigen, pretrained_depth
 """
 
 from __future__ import annotations
@@ -97,6 +97,32 @@ class EigenOptions:
 
 
 
+CONTEXTS = ("conv", "grid_lstm")
+ENCODER_TAPS = ("relu3_3", "relu4_3")   # the frozen VGG16 maps pretrained_depth reads: 1/4 and 1/8 of the input
+
+
+@dataclass
+class PretrainedDepthOptions:
+    """A frozen ImageNet VGG16 encoder (reconbench.pretrained; relu3_3 at 1/4, relu4_3 at 1/8 of the input)
+    under a trained context module and decoder, in the manner of Eigen & Fergus 2015 (a pretrained encoder,
+    depth predicted coarse to fine). `context` asks the seed's question on equal features: "conv" (3x3
+    convolutions over the relu4_3 map) or "grid_lstm" (the seed's multi-directional Grid LSTM over its cells)."""
+
+    context: str = "conv"
+    width: int = 32                  # channels the features are projected to (context and decoder)
+    conv_layers: int = 2             # context "conv": 3x3 conv + ReLU layers
+    grid: GridLSTMConfig = field(default_factory=lambda: GridLSTMConfig(hidden=32, layers=2))  # context "grid_lstm"
+    refine_channels: int = 8         # the full-resolution refinement over [log-depth, RGB]
+    feature_cache: bool = True       # train on dataset@mono_depth's cached encoder features (data.pretrained_features)
+
+    def __post_init__(self) -> None:
+        if self.context not in CONTEXTS:
+            raise ValueError(f"context must be one of {list(CONTEXTS)}, got {self.context!r}")
+        if min(self.width, self.conv_layers, self.refine_channels) < 1:
+            raise ValueError(f"width, conv_layers and refine_channels must be >= 1, got {self.width}, "
+                             f"{self.conv_layers}, {self.refine_channels}")
+
+
 @dataclass
 class AdditionOptions:
     hidden: int = 64
@@ -147,6 +173,9 @@ MODELS: dict[str, ModelSpec] = {
                                  losses=LOSSES),
     "eigen": ModelSpec("eigen", "Eigen et al. 2014 multi-scale CNN (coarse global + fine local)",
                        lazy(f"{_M}:build_eigen"), EigenOptions, "rgb", "depth", losses=LOSSES),
+    "pretrained_depth": ModelSpec("pretrained_depth", "frozen ImageNet VGG16 encoder + conv or Grid LSTM context + "
+                                  "coarse-to-fine decoder (Eigen & Fergus 2015 style)", lazy(f"{_M}:build_pretrained_depth"),
+                                  PretrainedDepthOptions, "rgb", "depth", losses=LOSSES),
 }
 
 

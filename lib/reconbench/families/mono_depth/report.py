@@ -61,6 +61,26 @@ def seed_spread(metrics: dict) -> list[list]:
     return rows
 
 
+def pretrained_context_claim(metrics: dict, runs: list[str], reps: dict[str, list[str]]) -> list[str]:
+    """The seed's question on equal features: Grid LSTM vs convolutional context over the same frozen VGG16
+    maps (room test frames, median-scaled AbsRel, mean over the training seeds, with each seed's value)."""
+    by_ctx: dict[str, list[str]] = {}
+    for r in runs:
+        m = metrics[r]
+        if m["model"] == "pretrained_depth" and (m.get("replicate_of") or r) == r:
+            by_ctx.setdefault(m.get("context"), reps.get(r, [r]))
+    if "conv" not in by_ctx or "grid_lstm" not in by_ctx:
+        return []
+    vals = {c: [metrics[r]["median_scaled"]["abs_rel"] for r in rs] for c, rs in by_ctx.items()}
+    g, c = float(np.mean(vals["grid_lstm"])), float(np.mean(vals["conv"]))
+    steps = sorted({metrics[r]["steps"] for rs in by_ctx.values() for r in rs})
+    each = lambda v: ", ".join(f"{x:.3f}" for x in v)  # noqa: E731
+    return [f"- Depth on equal frozen ImageNet VGG16 features, Grid LSTM vs convolutional context (room test "
+            f"frames, median-scaled AbsRel, mean over {len(vals['grid_lstm'])} and {len(vals['conv'])} training "
+            f"seeds, {'/'.join(map(str, steps))} steps each): {g:.3f} ({each(vals['grid_lstm'])}) vs {c:.3f} "
+            f"({each(vals['conv'])}): {'the Grid LSTM context is better' if g < c else 'the convolutional context is better'}."]
+
+
 def claims(metrics: dict) -> list[str]:
     """The issue's claims, each answered with numbers from these metrics (run and frame names escaped)."""
     out = []
@@ -102,6 +122,7 @@ def claims(metrics: dict) -> list[str]:
                 if len(grid_reps) > 1 or len(cnn_reps) > 1 else "")
         out.append(f"- Depth, Grid LSTM vs CNN (room test frames, median-scaled AbsRel{over}): {gm:.3f} vs "
                    f"{cm:.3f}: {'the Grid LSTM is better' if gm < cm else 'the CNN is better'}.")
+    out += pretrained_context_claim(metrics, runs, reps)
     base = metrics.get("baselines", {}).get("constant_median", {})
     for g, label, seeds, mean, lo, hi, b, lp in seed_spread(metrics):
         if label != "room test" and b is not None:
