@@ -1,4 +1,6 @@
+import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -33,7 +35,7 @@ os.environ.setdefault("PREFECT_LOGGING_LEVEL", "INFO")
 os.environ.setdefault("PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS", "180")
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")
 def shared_data() -> Path:
     """../shared/data; real-data tests FAIL (not skip) when it is missing, as DESIGN.md requires."""
     data = SHARED / "data"
@@ -54,8 +56,6 @@ def copy_repo(dst_parent: Path, profile: str = "tiny") -> Path:
     if SHARED.exists() and not (dst_parent / "shared").exists():
         (dst_parent / "shared").symlink_to(SHARED)
     text = (dst / "params.yaml").read_text()
-    import re
-
     (dst / "params.yaml").write_text(re.sub(r"(?m)^profile:\s*\S+", f"profile: {profile}", text, count=1))
     env = repo_env(dst)
     subprocess.run(["git", "init", "-q"], cwd=dst, check=True)
@@ -103,3 +103,18 @@ def tiny_volumetric_run(tmp_path_factory) -> Path:
                           text=True)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     return root
+
+
+def tiny_metrics(root: Path) -> dict:
+    """The metrics files a TINY_TARGET run writes (poses and volumetric)."""
+    return {f: json.loads((root / "reports" / "metrics" / f).read_text()) for f in ("poses.json", "volumetric.json")}
+
+
+def without_timings(m):
+    """Metrics with wall-clock fields (seconds, throughput) dropped: they differ between any two runs."""
+    if isinstance(m, dict):
+        return {k: without_timings(v) for k, v in m.items()
+                if not re.search(r"^sec_|(_s|seconds|_sec|per_second|throughput|_time)$", k)}
+    if isinstance(m, list):
+        return [without_timings(v) for v in m]
+    return m

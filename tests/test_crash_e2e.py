@@ -1,7 +1,6 @@
 """kill -9 a real tiny pipeline once in `ingest` and once in training, rerun it, and get the uninterrupted
 run's metrics, no temp leftovers and no MLflow run left RUNNING (issue 9 item 7)."""
 
-import json
 import os
 import re
 import signal
@@ -12,7 +11,7 @@ from pathlib import Path
 import psutil
 import pytest
 
-from conftest import TINY_TARGET, copy_repo, repo_env, shrink_tiny
+from conftest import TINY_TARGET, copy_repo, repo_env, shrink_tiny, tiny_metrics, without_timings
 
 pytestmark = pytest.mark.slow
 
@@ -94,20 +93,6 @@ def runs(root: Path):
     return mlflow.search_runs(experiment_names=["reconbench"])
 
 
-def metrics(root: Path) -> dict:
-    return {f: json.loads((root / "reports" / "metrics" / f).read_text()) for f in ("poses.json", "volumetric.json")}
-
-
-def without_timings(m):
-    """Metrics with wall-clock fields (seconds, throughput) dropped: they differ between any two runs."""
-    if isinstance(m, dict):
-        return {k: without_timings(v) for k, v in m.items()
-                if not re.search(r"^sec_|(_s|seconds|_sec|per_second|throughput|_time)$", k)}
-    if isinstance(m, list):
-        return [without_timings(v) for v in m]
-    return m
-
-
 def test_sigkill_in_ingest_and_in_training_then_rerun(tiny_volumetric_run, tmp_path):
     t0 = time.perf_counter()
     root = copy_repo(tmp_path)
@@ -142,7 +127,7 @@ def test_sigkill_in_ingest_and_in_training_then_rerun(tiny_volumetric_run, tmp_p
     print(f"kill/rerun test (after the shared uninterrupted run): {time.perf_counter() - t0:.1f} s")
 
     # bit-identical apart from wall-clock fields: training resumed exactly, SfM runs on one thread
-    assert without_timings(metrics(root)) == without_timings(metrics(tiny_volumetric_run))
+    assert without_timings(tiny_metrics(root)) == without_timings(tiny_metrics(tiny_volumetric_run))
     assert temp_leftovers(root) == []
     r = runs(root)
     assert "RUNNING" not in set(r["status"]), r[["tags.stage", "status"]]

@@ -1,5 +1,6 @@
 """The Prefect flow runs DVC stages in graph order, streams logs, fails on a non-zero exit, retries."""
 
+import json
 import os
 import subprocess
 import sys
@@ -8,22 +9,22 @@ from pathlib import Path
 
 import pytest
 
-from conftest import copy_repo, repo_env
+from conftest import copy_repo, repo_env, shrink_tiny, tiny_metrics, without_timings
 
 pytestmark = pytest.mark.slow
 
 FLOW_SCRIPT = textwrap.dedent("""
-    import sys
+    import json, sys
     from reconbench.flows import get_flow
-    state = get_flow()(root=sys.argv[1], return_state=True)
+    state = get_flow()(root=sys.argv[1], stages=json.loads(sys.argv[2]) or None, return_state=True)
     print("FLOW_STATE", state.type.value)
     print("FLOW_RESULT", state.result(raise_on_failure=False))
 """)
 
 
-def run_flow(root: Path, env: dict) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-c", FLOW_SCRIPT, str(root)], cwd=root, env=env,
-                          capture_output=True, text=True, timeout=1200)
+def run_flow(root: Path, env: dict, stages: list[str] | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-c", FLOW_SCRIPT, str(root), json.dumps(stages or [])], cwd=root,
+                          env=env, capture_output=True, text=True, timeout=1200)
 
 
 def toy_repo(tmp_path: Path, params_flow: str) -> Path:
@@ -67,17 +68,25 @@ def test_flow_fails_on_nonzero_exit_without_retries(tmp_path):
     assert not (root / "b.txt").exists()
 
 
-def test_flow_runs_the_tiny_pipeline(tmp_path):
+# One family's chain of the tiny pipeline (the whole tiny pipeline runs once, in tests/test_pipeline_e2e.py)
+FLOW_STAGES = ["ingest", "poses", "dataset@volumetric", "train@volumetric", "evaluate@volumetric"]
+
+
+def test_flow_runs_one_family_of_the_tiny_pipeline_as_dvc_does(tiny_volumetric_run, tmp_path):
+    """The flow runs the stages it is given in graph order (listed here out of order), each as its DVC
+    stage: the metrics equal those of the session's `dvc repro evaluate@volumetric` (conftest, shared with
+    the crash test) but for wall-clock fields, and every stage has its MLflow run under the flow's id."""
     root = copy_repo(tmp_path)
+    shrink_tiny(root, ["volumetric"])
     env = repo_env(root) | {"PREFECT_HOME": str(tmp_path / "prefect"), "RECONBENCH_PIPELINE_ID": "flow-test"}
-    proc = run_flow(root, env)
+    proc = run_flow(root, env, stages=list(reversed(FLOW_STAGES)))
     out = proc.stdout + proc.stderr
     assert "FLOW_STATE COMPLETED" in out, out[-5000:]
-    assert (root / "reports" / "index.html").exists()
     order = [line.split("[")[1].split("]")[0] for line in out.splitlines() if "Running stage" in line and "[" in line]
-    assert order.index("ingest") < order.index("poses") < order.index("report"), order
+    assert order == FLOW_STAGES, order
+    assert without_timings(tiny_metrics(root)) == without_timings(tiny_metrics(tiny_volumetric_run))
     import mlflow
 
     mlflow.set_tracking_uri(env["MLFLOW_TRACKING_URI"])
     runs = mlflow.search_runs(experiment_names=["reconbench"], filter_string="tags.pipeline_id = 'flow-test'")
-    assert {"ingest", "poses", "report"} <= set(runs["tags.stage"])
+    assert set(FLOW_STAGES) <= set(runs["tags.stage"]), sorted(set(runs["tags.stage"]))
