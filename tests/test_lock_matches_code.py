@@ -86,7 +86,7 @@ def test_every_source_dependency_in_dvc_lock_matches_the_working_tree():
             got = _file_md5(path)
         if got != d["md5"]:
             stale.setdefault(f"{d['path']} (dvc.lock {d['md5']}, working tree {got})", []).append(stage)
-    lines = [f"{k}: read by {', '.join(v)}" for k, v in stale.items()]
+    lines = [f"{k}: read by {', '.join(dict.fromkeys(v))}" for k, v in stale.items()]
     assert not stale, f"{REGENERATE}.\n{len(stale)} changed dependencies:\n  " + "\n  ".join(lines[:40])
 
 
