@@ -16,7 +16,7 @@ import pytest
 from PIL import Image
 
 from reconbench import cli
-from reconbench.config import ConfigError, from_dict, validate_params
+from reconbench.config import ConfigError, from_dict
 from reconbench.ingest import IngestContext, IngestError, SourceConfig
 from reconbench.ingest.readers.images import read_images
 from reconbench.ingest.readers.rgbd import read_rgbd
@@ -106,11 +106,15 @@ def test_run_refuses_bad_params_before_the_first_stage(tmp_path, monkeypatch, ca
 
 
 def test_the_repo_params_validate_in_every_profile():
+    from reconbench.config import validate_params
+
     for profile in ("tiny", "default", "large"):
         validate_params(REPO / "params.yaml", profile)
 
 
 def test_reader_options_are_checked_before_ingest(tmp_path):
+    from reconbench.config import validate_params
+
     root = _repo_copy(tmp_path)
     p = root / "params.yaml"
     p.write_text(p.read_text().replace("options: {n_views: 24,", "options: {n_views: 24.5,", 1))

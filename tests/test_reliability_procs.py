@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from reconbench import cli
-from reconbench.procs import Busy, TimedOut, is_alive, run_group, run_lock
+from reconbench.procs import is_alive, run_group
 
 LIB = str(Path(__file__).resolve().parents[1] / "lib")
 
@@ -118,6 +118,8 @@ def test_a_stage_unwinds_on_sighup(tmp_path):
 
 
 def test_run_group_timeout_stops_the_group_and_raises():
+    from reconbench.procs import TimedOut
+
     t0 = time.monotonic()
     with pytest.raises(TimedOut, match="did not finish in 1 s"):
         run_group([sys.executable, "-c", "import time; time.sleep(60)"], timeout_s=1.0, grace_s=2.0)
@@ -125,6 +127,8 @@ def test_run_group_timeout_stops_the_group_and_raises():
 
 
 def test_run_lock_refuses_a_second_holder_and_is_reentrant(tmp_path):
+    from reconbench.procs import Busy, run_lock
+
     (tmp_path / ".dvc").mkdir()   # the holder is described in .dvc/tmp/
     code = textwrap.dedent("""
         import sys, time

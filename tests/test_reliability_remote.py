@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from reconbench import cli
-from reconbench.multi import MultiError, check_remote_url
+from reconbench.multi import MultiError
 
 DVC = str(Path(sys.executable).with_name("dvc"))
 
@@ -56,6 +56,8 @@ def test_remote_add_refuses_a_scheme_without_its_plugin(tmp_path, capsys):
 
 
 def test_remote_add_accepts_an_empty_or_dvc_folder(tmp_path):
+    from reconbench.multi import check_remote_url
+
     empty = tmp_path / "store"
     empty.mkdir()
     assert check_remote_url(str(empty)) == str(empty)
@@ -77,6 +79,8 @@ class _Silent(BaseHTTPRequestHandler):
 
 
 def test_remote_add_accepts_an_http_server_that_answers():
+    from reconbench.multi import check_remote_url
+
     server = HTTPServer(("127.0.0.1", 0), _Silent)
     t = threading.Thread(target=server.serve_forever, daemon=True)
     t.start()
