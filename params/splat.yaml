@@ -17,9 +17,9 @@ splat:
       # 300 steps (why not fewer: docs/results/splat.md)
       train: &splat_train {steps: 300, batch_size: 1, lr: 0.0005, lr_schedule: cosine, grad_clip: 1.0,
         checkpoint_every: 100, val_every: 300, log_every: 10, seed: 0, threads: 0}
-      options: &splat_opts {mode: frozen, rank: 8, teacher: teacher, init_from: "", freeze_reg_head: false, window: 4,
+      options: &splat_opts {mode: frozen, rank: 8, teacher: teacher, init_from: "", freeze_reg_head: false, window: 3,
         intra_layers: 2, n_local: 2, decoder_width: 32, sem_dim: 8, ins_dim: 8, reg_dim: 32, gaussian_stride: 2,
-        scale_max: 0.06, depth_min: 0.2, depth_max: 1.5, context: 2, targets: 2, tile_size: 8}
+        scale_max: 0.06, depth_min: 0.2, depth_max: 1.5, context: 2, context_max: 8, targets: 2, tile_size: 8}
     frozen:
       model: splatnet
       train: *splat_train
@@ -35,4 +35,4 @@ splat:
     per_scene_opt:
       model: per_scene
       options: {steps: 50, lr: 0.01, stride: 2, scale: 0.01, opacity: 0.5, w_dssim: 0.2, w_sem: 0.2, tile_size: 8}
-  eval: {views: [2, 4, 8], targets: 2, episodes: 2, probe_steps: 150, probe_lr: 0.05, seed: 0}
+  eval: {views: [2, 4, 8, 16], targets: 2, episodes: 2, probe_steps: 150, probe_lr: 0.05, seed: 0}

@@ -191,11 +191,12 @@ splat:
     teacher_branch: &large_splat
       device: auto
       train: {steps: 20000, checkpoint_every: 1000, val_every: 1000, log_every: 50, lr: 0.0001}
-      options: {decoder_width: 64, sem_dim: 64, ins_dim: 8, reg_dim: 64, rank: 16, window: 16, context: 8,
+      options: {decoder_width: 64, sem_dim: 64, ins_dim: 8, reg_dim: 64, rank: 16, window: 16, context: 2,
+        context_max: 32,
         gaussian_stride: 1}
     frozen: *large_splat
     full: *large_splat
     lora: *large_splat
     per_scene_opt:
       options: {steps: 2000, stride: 1}
-  eval: {views: [2, 8, 16], episodes: 8, probe_steps: 1000}
+  eval: {views: [2, 4, 8, 16], episodes: 8, probe_steps: 1000}

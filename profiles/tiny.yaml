@@ -170,10 +170,11 @@ splat:
       options: {dim: 32, depth: 4, heads: 2, decoder_width: 8}
     teacher_branch: &tiny_splat
       train: {steps: 3, checkpoint_every: 2, val_every: 3, log_every: 1}
-      options: {decoder_width: 8, sem_dim: 4, ins_dim: 4, reg_dim: 8, rank: 2, window: 2, intra_layers: 1}
+      options: {decoder_width: 8, sem_dim: 4, ins_dim: 4, reg_dim: 8, rank: 2, window: 2, intra_layers: 1,
+        context_max: 3}
     frozen: *tiny_splat
     full: *tiny_splat
     lora: *tiny_splat
     per_scene_opt:
       options: {steps: 3}
-  eval: {views: [2, 4, 8], targets: 2, episodes: 1, probe_steps: 5}
+  eval: {views: [2, 4, 8, 16], targets: 2, episodes: 1, probe_steps: 5}

@@ -68,6 +68,7 @@ def test_evaluate_and_report(trained, caplog):
     with caplog.at_level(logging.WARNING):
         metrics = EV.evaluate_all(cfg, ctx)
     assert "8 views skipped" in caplog.text  # 8 context + 2 targets > 8 views: a logged skip, not a crash
+    assert "16 views skipped" in caplog.text
     for run in ("frozen", "full", "lora", "per_scene_opt"):
         assert set(metrics[run]["views"]) == {"2", "4"}
         v = metrics[run]["views"]["2"]

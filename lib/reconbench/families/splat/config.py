@@ -35,7 +35,7 @@ class DataConfig:
 
 @dataclass
 class EvalConfig:
-    views: list[int] = field(default_factory=lambda: [2, 4, 8])  # context views (the seed's Table 1)
+    views: list[int] = field(default_factory=lambda: [2, 4, 8, 16])  # context views (the seed's Table 1)
     targets: int = 2               # held-out target views per test scene
     episodes: int = 2              # context/target draws per test scene
     probe_steps: int = 150         # linear probe on the frozen backbone (2D, single views)
@@ -43,8 +43,12 @@ class EvalConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        if not self.views or min(self.views) < 1 or self.targets < 1 or self.episodes < 1:
-            raise ValueError("splat eval: views must be >= 1, targets and episodes >= 1")
+        if not self.views:
+            raise ValueError("splat eval: views is empty; list the context-view counts to score, e.g. [2, 4, 8, 16]")
+        if min(self.views) < 1:
+            raise ValueError(f"splat eval: views {self.views}: a view count of {min(self.views)}; every count must be >= 1")
+        if self.targets < 1 or self.episodes < 1:
+            raise ValueError("splat eval: targets and episodes must be >= 1")
 
 
 def _default_models() -> dict[str, SplatRunConfig]:

@@ -55,6 +55,8 @@ def episodes(v: Views, n_ctx: int, n_tgt: int, per_scene: int, seed: int) -> lis
     for s in range(len(v.names)):
         rows = v.scene_views(s)
         if len(rows) < n_ctx + n_tgt:
+            log.info("splat eval: scene %s has %d views, fewer than %d context + %d target views; skipped at %d views",
+                     v.names[s], len(rows), n_ctx, n_tgt, n_ctx)
             continue
         rng = np.random.default_rng([seed, s])
         for a in rng.choice(len(rows), size=min(per_scene, len(rows)), replace=False):
@@ -321,7 +323,7 @@ def evaluate_all(cfg, ctx) -> dict[str, Any]:
         row: dict[str, Any] = {"model": run.model, "mode": run.options.mode, "views": {}}
         for n, eps in view_eps.items():
             sc, ms = eval_splatnet(net, test, eps, run.options.tile_size)
-            row["views"][str(n)] = sc.summary()
+            row["views"][str(n)] = {**sc.summary(), "ms_per_scene": ms}
             table += sc.rows(name, n)
             firsts.setdefault(n, {})[name] = sc.first
             if n == min(view_eps):
@@ -341,7 +343,7 @@ def evaluate_all(cfg, ctx) -> dict[str, Any]:
         row = {"model": run.model, "views": {}, "steps": run.options.steps}
         for n, eps in view_eps.items():
             sc, ms = eval_per_scene(model, test, eps, ec.seed)
-            row["views"][str(n)] = sc.summary()
+            row["views"][str(n)] = {**sc.summary(), "ms_per_scene": ms}
             table += sc.rows(name, n)
             firsts.setdefault(n, {})[name] = sc.first
             if n == min(view_eps):

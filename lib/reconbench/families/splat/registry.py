@@ -49,7 +49,9 @@ class SplatNetOptions:
     scale_max: float = 0.03        # Gaussian scale <= scale_max x depth
     depth_min: float = 0.1
     depth_max: float = 3.0
-    context: int = 2               # context views per training episode
+    context: int = 2               # the fewest context views of a training episode
+    context_max: int = 0           # the most (0: = context); each step draws its count uniformly in
+                                   # [context, context_max] from the step's seeded generator
     targets: int = 2               # target views rendered per episode
     tile_size: int = 8             # rasterizer tile edge (px)
     w_rgb: float = 1.0
@@ -64,10 +66,25 @@ class SplatNetOptions:
     def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise ValueError(f"splatnet: mode {self.mode!r}; valid: {', '.join(MODES)}")
-        if self.rank < 1 or self.context < 1 or self.targets < 1 or self.gaussian_stride < 1:
-            raise ValueError("splatnet: rank, context, targets and gaussian_stride must be >= 1")
+        if self.context < 1:
+            raise ValueError(f"splatnet: context {self.context}: a view count must be >= 1")
+        if self.context_max and self.context_max < self.context:
+            raise ValueError(f"splatnet: context_max {self.context_max} < context {self.context} (the range is "
+                             "[context, context_max]; 0 = context)")
+        if self.window > self.longest:
+            raise ValueError(f"splatnet: window {self.window} is larger than the longest context sequence "
+                             f"({self.longest} views): cross-view attention would be global in every layer; "
+                             "set window < context_max")
+        if self.rank < 1 or self.targets < 1 or self.gaussian_stride < 1:
+            raise ValueError("splatnet: rank, targets and gaussian_stride must be >= 1")
         if not 0 < self.depth_min < self.depth_max:
             raise ValueError(f"splatnet: need 0 < depth_min < depth_max, got {self.depth_min}, {self.depth_max}")
+
+
+    @property
+    def longest(self) -> int:
+        """The most context views a training step sees."""
+        return max(self.context, self.context_max)
 
 
 @dataclass

@@ -46,10 +46,30 @@ def dims_for(cfg: Any, num_classes: int) -> SplatDims:
     return SplatDims(cfg.data.image_size, num_classes, t.dim, t.depth, t.heads)
 
 
+def check_views(cfg: Any, train: Views) -> None:
+    """Bad input, before anything trains (one line each): a splatnet run asking for more context views than
+    a training scene has (`context_max` larger than the scene), or a scene with fewer views than its
+    context + targets. (A view count of 0 and a window larger than the sequence fail when params load:
+    `SplatNetOptions`.)"""
+    for name, run in cfg.models.items():
+        if run.model != "splatnet":
+            continue
+        o = run.options
+        for s, scene in enumerate(train.names):
+            n = len(train.scene_views(s))
+            if o.longest > n:
+                raise ConfigError(f"splat.models.{name}.options: {o.longest} context views is larger than training "
+                                  f"scene {scene!r} ({n} views); lower context_max")
+            if o.longest + o.targets > n:
+                raise ConfigError(f"splat.models.{name}.options: training scene {scene!r} has {n} views, fewer than "
+                                  f"the {o.longest} context + {o.targets} target views asked; lower context_max or targets")
+
+
 def load_data(cfg: Any, ctx: Any) -> TrainData:
     train = load_views(ctx.dataset, "train")
     if len(train.view) == 0:
         raise ValueError(f"{ctx.dataset}: the splat train split is empty; check dataset@splat")
+    check_views(cfg, train)
     val = load_views(ctx.dataset, "val")
     files = [Path(ctx.dataset) / f for f in ("manifest.json", "train.npz", "val.npz")]
     return TrainData(Splits(train, val if len(val.view) else None, Path(ctx.models)), None,
@@ -162,19 +182,28 @@ def hooks(name: str, run: SplatRunConfig, model, data: TrainData, device) -> Run
     if o.freeze_reg_head:
         model.heads.reg.requires_grad_(False)
     model.to(device)
-    if draw_episode(sp.train, np.random.default_rng(0), o.context, o.targets) is None:
-        raise ValueError(f"run {name!r}: no train scene has {o.context} context + {o.targets} target views")
+    lo, hi = o.context, o.longest
+    if draw_episode(sp.train, np.random.default_rng(0), hi, o.targets) is None:
+        raise ValueError(f"run {name!r}: no train scene has {hi} context + {o.targets} target views")
+    if o.window >= hi:
+        log.warning("run %s: window %d >= the longest context (%d views): its cross-view attention is global in "
+                    "every step (no shifted windows)", name, o.window, hi)
 
     def sample(rng, bs):
         if bs != 1:
             raise ValueError(f"run {name!r}: splatnet trains one scene episode per step; set train.batch_size: 1")
-        ctx_rows, tgt_rows = draw_episode(sp.train, rng, o.context, o.targets)
+        # the step's context-view count, drawn from the step's generator (seeded by (seed, step)): a resumed
+        # run sees the same counts
+        n_ctx = int(rng.integers(lo, hi + 1))
+        ctx_rows, tgt_rows = draw_episode(sp.train, rng, n_ctx, o.targets)
         # the pixels L_ins samples: drawn from the step's generator, so a resumed run sees the same ones
         return {**episode(sp.train, ctx_rows, tgt_rows, device), "seed": int(rng.integers(1 << 31))}
 
     validate = None
-    if sp.val is not None and draw_episode(sp.val, np.random.default_rng(0), o.context, o.targets) is not None:
-        eps = [draw_episode(sp.val, np.random.default_rng([7, i]), o.context, o.targets) for i in range(VAL_EPISODES)]
+    if sp.val is not None and draw_episode(sp.val, np.random.default_rng(0), hi, o.targets) is not None:
+        # the fewest and the most context views of training, VAL_EPISODES / 2 draws each
+        eps = [draw_episode(sp.val, np.random.default_rng([7, i]), lo if i % 2 == 0 else hi, o.targets)
+               for i in range(VAL_EPISODES)]
         raster = RasterConfig(tile_size=o.tile_size)
 
         def validate(m):
