@@ -9,9 +9,11 @@ import torch
 from torch import Tensor
 
 from .projection import camera_centres, covariance_3d, project_gaussians, sh_to_rgb, tighten_radii, tile_grid
+from .pairs import composite_pairs
 from .raster import composite_tiles, isect_tiles
 
 Backend = Literal["auto", "torch", "gsplat"]
+Method = Literal["pairs", "tiles"]
 
 
 @dataclass(frozen=True)
@@ -20,7 +22,11 @@ class RasterConfig:
 
     tile_size: tile edge in pixels. eps2d: added to the 2D covariance diagonal (low-pass filter,
     pixels^2). near_plane / far_plane: camera-z culling range. alpha_min / transmittance_min: the
-    skip and early-stop thresholds of the compositing kernel. budget: elements per tile batch.
+    skip and early-stop thresholds of the compositing kernel. method (torch backend): `pairs` = the
+    fast path (`pairs.composite_pairs`: sparse pixel-Gaussian pairs, depth chunks with early stopping,
+    analytic backward), `tiles` = the reference (`raster.composite_tiles`: dense per-tile batches,
+    autograd); same result. chunk: candidate pairs per depth chunk of `pairs` (None = automatic).
+    budget: elements per tile batch of `tiles`.
     backend: `torch` (this file), `gsplat` (CUDA kernels), `auto` = gsplat when the tensors are on
     CUDA and gsplat's CUDA extension loads, else torch.
     """
@@ -33,6 +39,8 @@ class RasterConfig:
     transmittance_min: float = 1e-4
     budget: int = 1 << 22
     backend: Backend = "auto"
+    method: Method = "pairs"
+    chunk: int | None = None
 
 
 def _check(name: str, x: Tensor, shape: tuple) -> None:
@@ -114,8 +122,6 @@ def _rasterize_torch(means, quats, scales, opacities, features, viewmats, Ks, wi
                              cfg.eps2d, cfg.near_plane, cfg.far_plane)
     op = opacities[None].expand(C, N)
     radii = tighten_radii(proj.radii, proj.cov2d, op, cfg.alpha_min)
-    tw, th = tile_grid(width, height, cfg.tile_size)
-    isects = isect_tiles(proj.means2d, radii, proj.depths, cfg.tile_size, tw, th)
     if sh_degree is not None:
         dirs = means[None] - camera_centres(viewmats)[:, None]  # [C, N, 3]
         feats = sh_to_rgb(features[None].expand(C, -1, -1, -1), dirs)
@@ -124,8 +130,16 @@ def _rasterize_torch(means, quats, scales, opacities, features, viewmats, Ks, wi
     else:
         feats = features
     feats = torch.cat([feats, proj.depths[..., None]], dim=-1)  # depth rides as the last channel
-    out, alpha = composite_tiles(isects, proj.means2d, proj.conics, op, feats, width, height, cfg.tile_size,
-                                 cfg.alpha_min, cfg.transmittance_min, cfg.budget)
+    if cfg.method == "tiles":
+        tw, th = tile_grid(width, height, cfg.tile_size)
+        isects = isect_tiles(proj.means2d, radii, proj.depths, cfg.tile_size, tw, th)
+        out, alpha = composite_tiles(isects, proj.means2d, proj.conics, op, feats, width, height, cfg.tile_size,
+                                     cfg.alpha_min, cfg.transmittance_min, cfg.budget)
+    elif cfg.method == "pairs":
+        out, alpha = composite_pairs(proj.means2d, proj.conics, op, feats, radii, proj.depths, width, height,
+                                     cfg.tile_size, cfg.alpha_min, cfg.transmittance_min, cfg.chunk)
+    else:
+        raise ValueError(f"rasterize: method={cfg.method!r}; supported: 'pairs', 'tiles'")
     render, depth = out[..., :-1], out[..., -1:] / alpha.clamp(min=1e-10)
     if backgrounds is not None:
         render = render + backgrounds[:, None, None, :] * (1.0 - alpha)
