@@ -21,6 +21,10 @@ ingest:
     - {name: temple_sparse_ring, kind: middlebury_mvs, path: ../shared/data/middlebury_mvs/templeSparseRing, optional: true}
     - {name: cones, kind: middlebury_stereo, path: ../shared/data/middlebury_stereo/cones, optional: true}
     - {name: rgbd_real, kind: rgbd, path: ../shared/data/rgbd_real, optional: true}
+    - {name: osd_tabletop, kind: rgbd, path: ../shared/data/rgbd_osd_tabletop, optional: true,
+       options: {provenance: "mOSD learn split (Richtsfeld et al., IROS 2012), via PointCloudLibrary/data"}}
+    - {name: nyu_frames, kind: rgbd, path: ../shared/data/rgbd_nyu_frames, optional: true,
+       options: {provenance: "NYU Depth v2 (Silberman et al., ECCV 2012), via Metric3D's demo data"}}
     - {name: sacre_coeur, kind: images, path: ../shared/data/sacre_coeur_unposed/mapping, optional: true,
        options: {provenance: "Image Matching Challenge 2021 / YFCC100M, via hloc"}}
     - {name: trees_real, kind: pointcloud, path: ../shared/data/tree_pointclouds_real, optional: true,

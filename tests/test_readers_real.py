@@ -209,8 +209,10 @@ def test_repo_params_sources_all_ingest(data, tmp_path):
     ring = next(s for s in base["sources"] if s["kind"] == "synthetic_ring")
     ring["options"].update(n_views=3, width=64, height=48)
     names = run_ingest(from_dict(IngestConfig, base, "params.yaml default"), tmp_path / "scenes", seed=0)
-    assert len(names) == 14 and {"ring", "fountain_p11", "herzjesu_p8", "temple_sparse_ring", "cones",
-                                 "rgbd_real_nyu", "rgbd_real_sun", "sacre_coeur", "trees_real_tree1"} <= set(names)
+    # 14 scenes + 45 mOSD tabletop frames + 3 NYU frames (one scene per RGB-D frame)
+    assert len(names) == 62 and {"ring", "fountain_p11", "herzjesu_p8", "temple_sparse_ring", "cones",
+                                 "rgbd_real_nyu", "rgbd_real_sun", "sacre_coeur", "trees_real_tree1",
+                                 "osd_tabletop_learn0", "osd_tabletop_learn44", "nyu_frames_00100"} <= set(names)
     for name in names:
         scene = Scene.open(tmp_path / "scenes" / name)
         assert scene.name == name and scene.info.units == "metres"

@@ -34,6 +34,10 @@ def detect_format(path: str | Path) -> str:
     if any(f.name.lower().rsplit(".", 1)[0].endswith("_depth") for f in files) and \
             any(f.name.lower().rsplit(".", 1)[0].endswith("_color") for f in files):
         return "rgbd"
+    from reconbench.ingest.readers.rgbd import frame_layout
+
+    if frame_layout(p) in ("subfolders", "nyu"):
+        return "rgbd"
     suffixes = {f.suffix.lower() for f in files}
     if suffixes & set(CLOUD_EXTENSIONS) and not suffixes & set(IMAGE_EXTENSIONS):
         return "pointcloud"

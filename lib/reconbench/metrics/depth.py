@@ -16,6 +16,13 @@ many valid GT pixels a prediction covered). With g = gt, d = pred over the valid
     mae      = mean |d - g|
     within_t = mean [|d - g| < t]           (absolute threshold t in scene units)
     coverage = |V| / |valid GT pixels|
+    si_log   = 100 sqrt(mean e^2 - (mean e)^2),  e = ln d - ln g   (scale-invariant log error as
+               KITTI's benchmark and BTS report it; invariant to a global scale of d)
+
+"Per image" means are the mean of each image's value (the seed's tables); `pooled_metrics` instead
+takes all valid pixels of all images as one set (the field's other convention). `nyu_eigen_crop` is
+NYU Depth v2's evaluation crop as BTS / AdaBins apply it (rows 45-471, columns 41-601 of 480 x 640,
+depth in (1e-3, 10] m, predictions clamped to that range).
 """
 
 from __future__ import annotations
@@ -104,6 +111,68 @@ def coverage(pred, gt, min_depth: float = 0.0, max_depth: float = np.inf) -> flo
     return float(valid_mask(pred, gt, min_depth, max_depth).sum() / n) if n else float("nan")
 
 
+def si_log(pred, gt, min_depth: float = 0.0, max_depth: float = np.inf) -> float:
+    """100 sqrt(mean e^2 - (mean e)^2), e = ln d - ln g: 0 for a prediction off by a global scale.
+
+    >>> si_log(np.array([2.0, 4.0]), np.array([1.0, 2.0]))          # d = 2 g: scale only
+    0.0
+    >>> round(si_log(np.array([1.0, np.e]), np.array([1.0, 1.0])), 6)   # e = (0, 1): std 0.5
+    50.0
+    """
+    d, g = _pairs(pred, gt, min_depth, max_depth)
+    if not d.size:
+        return float("nan")
+    e = np.log(d) - np.log(g)
+    return float(100.0 * np.sqrt(max(float(np.mean(e**2) - np.mean(e) ** 2), 0.0)))
+
+
+def pooled_metrics(preds: Iterable[np.ndarray], gts: Iterable[np.ndarray], min_depth: float = 0.0,
+                   max_depth: float = np.inf) -> dict[str, float]:
+    """`depth_metrics` (no within_t) over the valid pixels of all images taken together, plus si_log.
+
+    >>> p = [np.array([1.1]), np.array([2.0, 2.0, 2.0])]; g = [np.array([1.0]), np.array([2.0, 2.0, 2.0])]
+    >>> round(pooled_metrics(p, g)["abs_rel"], 6)      # 0.1 over 4 pixels (per image: mean(0.1, 0) = 0.05)
+    0.025
+    """
+    ds, gs = [], []
+    for pred, gt in zip(preds, gts):
+        m = valid_mask(pred, gt, min_depth, max_depth)
+        ds.append(np.asarray(pred, np.float64)[m])
+        gs.append(np.asarray(gt, np.float64)[m])
+    d = np.concatenate(ds) if ds else np.zeros(0)
+    g = np.concatenate(gs) if gs else np.zeros(0)
+    out = depth_metrics(d, g, (), min_depth, max_depth)
+    out["si_log"] = si_log(d, g, min_depth, max_depth)
+    return out
+
+
+def nyu_eigen_crop(shape: tuple[int, int]) -> np.ndarray:
+    """Boolean (H, W) mask of NYU's evaluation crop (rows 45-471, columns 41-601 of 480 x 640; half-open
+    [45, 471) x [41, 601)), scaled to an image of `shape` (rounded to the nearest pixel edge).
+
+    >>> m = nyu_eigen_crop((480, 640)); int(m.sum()) == (471 - 45) * (601 - 41), bool(m[45, 41]), bool(m[44, 41])
+    (True, True, False)
+    """
+    h, w = shape
+    mask = np.zeros((h, w), bool)
+    r0, r1 = int(round(45 * h / 480)), int(round(471 * h / 480))
+    c0, c1 = int(round(41 * w / 640)), int(round(601 * w / 640))
+    mask[r0:r1, c0:c1] = True
+    return mask
+
+
+NYU_MIN_DEPTH, NYU_MAX_DEPTH = 1e-3, 10.0
+
+
+def nyu_protocol(pred: np.ndarray, gt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(pred, gt) as NYU's protocol scores them: gt outside the Eigen crop or outside (1e-3, 10] m set to
+    NaN, the prediction clamped to [1e-3, 10] m. (H, W) -> (H, W), (H, W)."""
+    gt = np.asarray(gt, np.float64).copy()
+    with np.errstate(invalid="ignore"):
+        gt[~nyu_eigen_crop(gt.shape) | ~(gt > NYU_MIN_DEPTH) | ~(gt <= NYU_MAX_DEPTH)] = np.nan
+    return np.clip(np.asarray(pred, np.float64), NYU_MIN_DEPTH, NYU_MAX_DEPTH), gt
+
+
 def depth_metrics(pred, gt, thresholds: Iterable[float] = (0.002, 0.004, 0.008), min_depth: float = 0.0,
                   max_depth: float = np.inf) -> dict[str, float]:
     """All metrics above for one image -> {name: value}; `within_<t*1000:g>mm` per threshold."""
@@ -118,6 +187,7 @@ def depth_metrics(pred, gt, thresholds: Iterable[float] = (0.002, 0.004, 0.008),
         "delta3": delta_k(pred, gt, 3, min_depth, max_depth),
         "mae": mae(pred, gt, min_depth, max_depth),
         "coverage": coverage(pred, gt, min_depth, max_depth),
+        "si_log": si_log(pred, gt, min_depth, max_depth),
     }
     for t in thresholds:
         out[f"within_{t * 1000:g}mm"] = within(pred, gt, t, min_depth, max_depth)

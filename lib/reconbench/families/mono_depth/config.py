@@ -81,6 +81,10 @@ class EvalConfig:
     bench_runs: int = 3
     bench_threads: int = 1
     figure_views: int = 3
+    # real frames scored by NYU Depth v2's protocol (Eigen crop, depth in (1e-3, 10] m, predictions clamped):
+    # fnmatch patterns of scene names
+    nyu_protocol: list[str] = field(default_factory=lambda: ["nyu_frames_*", "rgbd_real_nyu"])
+    bootstrap: int = 2000               # resamples of the frames for each 95% interval
 
 
 def _default_models() -> dict[str, MonoRunConfig]:

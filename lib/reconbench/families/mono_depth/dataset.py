@@ -7,7 +7,8 @@ tabletops (the MVS family's scenes) and of the other procedural scenes in `data.
 ingested real RGB-D frames (kind `rgbd`), resizes each to `data.height x data.width` and writes
 
     <dataset>/{train,val,test,tabletop,real}.npz    rgb uint8, depth float32 (NaN unknown), scene, view
-    <dataset>/manifest.parquet                       one row per frame: split, scene, kind, view, valid_share
+    <dataset>/manifest.parquet                       one row per frame: split, scene, kind, view, valid_share,
+                                                     source (the ingest source that made the scene)
     <dataset>/train_features_vgg16.npz               (data.pretrained_features) the frozen VGG16's relu3_3 /
                                                      relu4_3 maps of each training frame and its mirror
 
@@ -119,7 +120,8 @@ def build(cfg: MonoDepthConfig, ctx) -> dict[str, int]:
             sp, sc = split_of[name]
             for view, rgb, d, share in scene_frames(sc, dc.height, dc.width, dc.max_depth, dc.min_valid_share):
                 per_split[sp].append((name, view, rgb, d))
-                rows.append({"split": sp, "scene": name, "kind": sc.info.kind, "view": view, "valid_share": share})
+                rows.append({"split": sp, "scene": name, "kind": sc.info.kind, "view": view, "valid_share": share,
+                             "source": str((sc.info.extra or {}).get("source") or name)})
         if not per_split["train"]:
             raise ValueError("mono_depth: no training frames (no rooms, tabletops or train_kinds scenes with depth); "
                              "check mono_depth.rooms.n_scenes and the ingest sources")
@@ -134,7 +136,7 @@ def build(cfg: MonoDepthConfig, ctx) -> dict[str, int]:
         if dc.pretrained_features:
             write_feature_cache(tmp, load_split(tmp, "train"))
         with atomic_path(tmp / "manifest.parquet") as p:
-            pd.DataFrame(rows, columns=["split", "scene", "kind", "view", "valid_share"]).to_parquet(p, index=False)
+            pd.DataFrame(rows, columns=["split", "scene", "kind", "view", "valid_share", "source"]).to_parquet(p, index=False)
         shutil.rmtree(rooms_root)
     log.info("mono_depth dataset: %s", ", ".join(f"{k} {v}" for k, v in counts.items()))
     return counts

@@ -66,6 +66,18 @@ def score_split(pred: np.ndarray, arrays: DepthArrays, ec) -> list[dict]:
     return rows
 
 
+def real_sources(dataset: Path) -> dict[str, str]:
+    """Real scene -> the ingest source that made it, from the dataset manifest (scene name if unknown)."""
+    p = Path(dataset) / "manifest.parquet"
+    if not p.is_file():
+        return {}
+    m = pd.read_parquet(p)
+    if "source" not in m.columns:
+        return {}
+    m = m[m["split"] == "real"]
+    return {str(s): str(src) for s, src in zip(m["scene"], m["source"])}
+
+
 def layout_prior(train_depth: np.ndarray) -> np.ndarray:
     """The training frames' median depth layout: (N,H,W) metres (NaN or <= 0: no depth) -> (H,W) metres.
 
@@ -87,13 +99,68 @@ def layout_prior(train_depth: np.ndarray) -> np.ndarray:
     return (np.exp(0.5 * (med + med[:, ::-1])) * float(np.median(d[valid]))).astype(np.float32)
 
 
-def evaluate_depth(pred_of, splits: dict[str, DepthArrays], ec) -> tuple[dict[str, Any], list[dict]]:
-    """pred_of(split name, arrays) -> (N,H,W) metres; -> (metrics of one run, per-frame rows)."""
+SOURCE_KEYS = KEYS + ("si_log",)
+
+
+def source_metrics(pred: np.ndarray, arrays: DepthArrays, sources: dict[str, str], ec) -> dict[str, Any]:
+    """The real frames grouped by the ingest source that made them, each group scored as the field reports:
+    per-image means (raw and median-scaled) with a 95% bootstrap interval over frames, and pooled means
+    (all valid pixels together); frames matching `ec.nyu_protocol` are scored by NYU's protocol
+    (`metrics.depth.nyu_protocol`: the Eigen crop at this resolution, (1e-3, 10] m, clamped predictions).
+
+    pred (N, H, W) metres -> {source: {frames, nyu_protocol_frames, per_image, per_image_median_scaled,
+    ci95: {abs_rel, median_scaled_abs_rel}, pooled, pooled_median_scaled, scenes, frame_median_scaled_abs_rel}}."""
+    from fnmatch import fnmatch
+
+    from reconbench.metrics.stats import bootstrap_ci
+
+    groups: dict[str, list[int]] = {}
+    for i, scene in enumerate(arrays.scene):
+        groups.setdefault(sources.get(str(scene), str(scene)), []).append(i)
+    out = {}
+    for src, idx in sorted(groups.items()):
+        raw_rows, ms_rows, pairs, ms_pairs, nyu, scenes = [], [], [], [], 0, []
+        for i in idx:
+            p, g = np.asarray(pred[i], np.float64), np.asarray(arrays.depth[i], np.float64)
+            lo, hi = ec.min_depth, ec.max_depth
+            if any(fnmatch(str(arrays.scene[i]), pat) for pat in ec.nyu_protocol):
+                p, g = dm.nyu_protocol(p, g)
+                lo, hi, nyu = dm.NYU_MIN_DEPTH, dm.NYU_MAX_DEPTH, nyu + 1
+            ps = median_scale(p, g)
+            r = dm.depth_metrics(p, g, (), lo, hi)
+            if not np.isfinite(r["abs_rel"]):
+                continue
+            raw_rows.append({k: r[k] for k in SOURCE_KEYS})
+            scenes.append(str(arrays.scene[i]))
+            rs = dm.depth_metrics(ps, g, (), lo, hi)
+            ms_rows.append({k: rs[k] for k in SOURCE_KEYS})
+            m = dm.valid_mask(p, g, lo, hi)
+            pairs.append((p[m], g[m]))
+            ms_pairs.append((ps[m], g[m]))
+        if not raw_rows:
+            continue
+        out[src] = {
+            "frames": len(raw_rows), "nyu_protocol_frames": nyu, "scenes": scenes,
+            "frame_median_scaled_abs_rel": [r["abs_rel"] for r in ms_rows],
+            "per_image": dm.mean_over_images(raw_rows), "per_image_median_scaled": dm.mean_over_images(ms_rows),
+            "ci95": {"abs_rel": list(bootstrap_ci([r["abs_rel"] for r in raw_rows], n_boot=ec.bootstrap)),
+                     "median_scaled_abs_rel": list(bootstrap_ci([r["abs_rel"] for r in ms_rows], n_boot=ec.bootstrap))},
+            "pooled": {k: v for k, v in dm.pooled_metrics(*zip(*pairs)).items() if k in SOURCE_KEYS},
+            "pooled_median_scaled": {k: v for k, v in dm.pooled_metrics(*zip(*ms_pairs)).items() if k in SOURCE_KEYS},
+        }
+    return out
+
+
+def evaluate_depth(pred_of, splits: dict[str, DepthArrays], ec, sources: dict[str, str] | None = None
+                   ) -> tuple[dict[str, Any], list[dict]]:
+    """pred_of(split name, arrays) -> (N,H,W) metres; -> (metrics of one run, per-frame rows).
+    sources: real scene -> ingest source (the dataset manifest's), for the per-source table."""
     out: dict[str, Any] = {}
     flat = []
     for sp in ("test", "tabletop", "real"):
         arr = splits[sp]
-        rows = score_split(pred_of(sp, arr), arr, ec) if len(arr) else []
+        pred = pred_of(sp, arr) if len(arr) else None
+        rows = score_split(pred, arr, ec) if len(arr) else []
         flat += [{"split": sp, **{k: v for k, v in r.items() if k != "median_scaled"},
                   **{f"ms_{k}": v for k, v in r["median_scaled"].items()}} for r in rows]
         if sp == "test":
@@ -102,6 +169,7 @@ def evaluate_depth(pred_of, splits: dict[str, DepthArrays], ec) -> tuple[dict[st
             out["tabletop"] = mean_metrics(rows) if rows else {}
         else:
             out["real"] = {r["frame"].split("/")[0]: {k: v for k, v in r.items() if k != "frame"} for r in rows}
+            out["sources"] = source_metrics(pred, arr, sources or {}, ec) if len(arr) else {}
     return out, flat
 
 
@@ -151,15 +219,17 @@ def evaluate_all(cfg: MonoDepthConfig, ctx) -> dict[str, Any]:
 
     ec = cfg.eval
     splits = {sp: load_split(ctx.dataset, sp) for sp in ("train", "test", "tabletop", "real")}
+    sources = real_sources(Path(ctx.dataset))
     finite = splits["train"].depth[np.isfinite(splits["train"].depth)]
     train_median = float(np.median(finite))
     metrics: dict[str, Any] = {"digits": {}, "addition": {}, "baselines": {}}
     per_frame = []
-    base, rows = evaluate_depth(lambda sp, a: np.full(a.depth.shape, train_median, np.float32), splits, ec)
+    base, rows = evaluate_depth(lambda sp, a: np.full(a.depth.shape, train_median, np.float32), splits, ec,
+                                sources)
     metrics["baselines"]["constant_median"] = {**base, "depth_m": train_median}
     per_frame += [{"run": "constant_median", **r} for r in rows]
     prior = layout_prior(splits["train"].depth)
-    base, rows = evaluate_depth(lambda sp, a: _broadcast_prior(prior, a.depth.shape), splits, ec)
+    base, rows = evaluate_depth(lambda sp, a: _broadcast_prior(prior, a.depth.shape), splits, ec, sources)
     metrics["baselines"]["layout_prior"] = base
     per_frame += [{"run": "layout_prior", **r} for r in rows]
     digits = load_digits_split(cfg.digits.test_fraction, cfg.digits.seed)
@@ -200,7 +270,7 @@ def evaluate_all(cfg: MonoDepthConfig, ctx) -> dict[str, Any]:
                     preds[sp][name] = p
                 return p
 
-            res, rows = evaluate_depth(pred_of, splits, ec)
+            res, rows = evaluate_depth(pred_of, splits, ec, sources)
             if first:
                 benches[arch] = (name, measure_in_subprocess(short, jsonable(run.options), cfg.data.height,
                                                              cfg.data.width, ec.bench_batch, False, ec.bench_runs,

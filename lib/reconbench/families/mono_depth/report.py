@@ -46,6 +46,93 @@ def flip_note(metrics: dict, runs: list[str]) -> str:
             "and the mirrored depth of its mirror image; the baselines are mirror-symmetric.")
 
 
+DETAIL_MAX_FRAMES = 3   # a real source with at most this many frames is also listed frame by frame
+
+
+def detail_frames(m: dict) -> list[str]:
+    """The real frames of a run's (or baseline's) metrics listed one by one: those of the small sources
+    (every frame when the metrics predate the per-source table)."""
+    real = sorted(m.get("real", {}))
+    if "sources" not in m:
+        return real
+    keep = {s for src in m["sources"].values() if src["frames"] <= DETAIL_MAX_FRAMES for s in src["scenes"]}
+    return [f for f in real if f in keep]
+
+
+def source_groups(metrics: dict) -> list[tuple[str, list[str]]]:
+    """(label, runs) per depth model group (a replicate group or a single run) and per baseline."""
+    reps = replicates(metrics)
+    groups = []
+    for r in depth_runs(metrics):
+        if (metrics[r].get("replicate_of") or r) == r:
+            groups.append((r, reps.get(r, [r])))
+    return groups
+
+
+def source_rows(metrics: dict) -> list[list]:
+    """Per real source and model group: frames, the seed-mean per-image median-scaled AbsRel with its 95%
+    bootstrap interval over frames (of the per-frame seed means), the seeds' range, pooled AbsRel, SI-log, δ1."""
+    from reconbench.metrics.stats import bootstrap_ci
+
+    bl = metrics.get("baselines", {})
+    entries = [(g, [metrics[r] for r in rs]) for g, rs in source_groups(metrics)]
+    entries += [(name, [bl[name]]) for name in ("constant_median", "layout_prior") if name in bl]
+    sources = sorted({s for _, ms in entries for m in ms for s in m.get("sources", {})})
+    rows = []
+    for src in sources:
+        for label, ms in entries:
+            per = [m["sources"][src] for m in ms if src in m.get("sources", {})]
+            if not per or len({len(p["frame_median_scaled_abs_rel"]) for p in per}) != 1:
+                continue
+            frame_means = np.mean([p["frame_median_scaled_abs_rel"] for p in per], axis=0)
+            lo, hi = bootstrap_ci(frame_means)
+            seed_vals = [p["per_image_median_scaled"]["abs_rel"] for p in per]
+            spread = f"{min(seed_vals):.3f}-{max(seed_vals):.3f}" if len(per) > 1 else "-"
+            proto = f" (NYU protocol: {per[0]['nyu_protocol_frames']})" if per[0]["nyu_protocol_frames"] else ""
+            rows.append([f"{src}{proto}", label, per[0]["frames"], len(per), float(frame_means.mean()),
+                         Markup(f"{lo:.3f}-{hi:.3f}"), Markup(spread),
+                         float(np.mean([p["pooled_median_scaled"]["abs_rel"] for p in per])),
+                         float(np.mean([p["per_image"]["si_log"] for p in per])),
+                         float(np.mean([p["per_image_median_scaled"]["delta1"] for p in per])),
+                         float(np.mean([p["per_image"]["abs_rel"] for p in per]))])
+    return rows
+
+
+def source_claims(metrics: dict, min_frames: int = 10) -> list[str]:
+    """For each real source of at least `min_frames` frames: does the best model group beat the constant and
+    the layout prior by the issue's bar (15% below the constant, below the prior, the interval excluding both)?"""
+    from reconbench.metrics.stats import bootstrap_ci
+
+    bl = metrics.get("baselines", {})
+    out = []
+    for src in sorted({s for r in depth_runs(metrics) for s in metrics[r].get("sources", {})}):
+        base = {k: bl.get(k, {}).get("sources", {}).get(src) for k in ("constant_median", "layout_prior")}
+        if any(v is None for v in base.values()) or base["constant_median"]["frames"] < min_frames:
+            continue
+        best = None
+        for g, rs in source_groups(metrics):
+            per = [metrics[r]["sources"][src] for r in rs if src in metrics[r].get("sources", {})]
+            if not per:
+                continue
+            fm = np.mean([p["frame_median_scaled_abs_rel"] for p in per], axis=0)
+            if best is None or fm.mean() < best[1].mean():
+                best = (g, fm, len(per), metrics[rs[0]].get("steps"))
+        if best is None:
+            continue
+        g, fm, n_seeds, steps = best
+        lo, hi = bootstrap_ci(fm)
+        c = base["constant_median"]["per_image_median_scaled"]["abs_rel"]
+        p = base["layout_prior"]["per_image_median_scaled"]["abs_rel"]
+        below = 1 - fm.mean() / c
+        holds = below >= 0.15 and fm.mean() < p and hi < min(c, p)
+        out.append(f"- Real source {esc(src)} ({len(fm)} frames, never trained on): the best model, {esc(g)} "
+                   f"({n_seeds} seed(s), {steps} steps), median-scaled AbsRel {fm.mean():.3f} (95% interval "
+                   f"{lo:.3f}-{hi:.3f}) vs the constant {c:.3f} ({100 * below:+.0f}% below it) and the layout prior "
+                   f"{p:.3f}; at least 15% below the constant, below the prior, interval excluding both: "
+                   f"**{'holds' if holds else 'does not hold'}**.")
+    return out
+
+
 def seed_spread(metrics: dict) -> list[list]:
     """Rows [group, split/frame, seeds, mean, min, max, constant, layout prior] of median-scaled AbsRel over
     each replicate group: the room test frames and every real frame (None where a baseline is missing)."""
@@ -53,7 +140,7 @@ def seed_spread(metrics: dict) -> list[list]:
     base, prior = bl.get("constant_median", {}), bl.get("layout_prior", {})
     rows = []
     for g, rs in sorted(replicates(metrics).items()):
-        for label, frame in [("room test", None)] + [(f, f) for f in sorted(metrics[g].get("real", {}))]:
+        for label, frame in [("room test", None)] + [(f, f) for f in detail_frames(metrics[g])]:
             vals = np.array([_ms_abs_rel(metrics[r], frame) for r in rs], dtype=float)
             seeds = ", ".join(str(metrics[r].get("seed")) for r in rs)
             rows.append([g, label, seeds, vals.mean(), vals.min(), vals.max(), _ms_abs_rel(base, frame),
@@ -123,6 +210,7 @@ def claims(metrics: dict) -> list[str]:
         out.append(f"- Depth, Grid LSTM vs CNN (room test frames, median-scaled AbsRel{over}): {gm:.3f} vs "
                    f"{cm:.3f}: {'the Grid LSTM is better' if gm < cm else 'the CNN is better'}.")
     out += pretrained_context_claim(metrics, runs, reps)
+    out += source_claims(metrics)
     base = metrics.get("baselines", {}).get("constant_median", {})
     for g, label, seeds, mean, lo, hi, b, lp in seed_spread(metrics):
         if label != "room test" and b is not None:
@@ -137,7 +225,7 @@ def claims(metrics: dict) -> list[str]:
     for r in runs:
         real = metrics[r].get("real", {})
         wins = []
-        for frame, m in sorted(real.items()):
+        for frame, m in sorted((f, real[f]) for f in detail_frames(metrics[r])):
             b = base.get("real", {}).get(frame, {}).get("median_scaled", {}).get("abs_rel")
             v = m["median_scaled"]["abs_rel"]
             if b is not None:
@@ -222,11 +310,22 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
                   "pixels). No Make3D data is available here, so no row of ours.", "",
                   *md_table(["Method", "AbsRel C1", "log10 C1", "RMSE C1", "AbsRel C2", "log10 C2", "RMSE C2"],
                             [[k, *v] for k, v in m3["rows"].items()])]
+        srows = source_rows(metrics)
+        if srows:
+            L += ["", "### Depth by real RGB-D source (never trained on)", "",
+                  "Every ingested RGB-D source, one row per model group (the mean over its training seeds) and "
+                  "baseline. Median-scaled AbsRel per image, then the mean over frames, with the 95% percentile-"
+                  "bootstrap interval over frames (of each frame's seed mean) and the range of the seeds' means; "
+                  "pooled = all valid pixels of the source as one set; SI-log (KITTI / BTS, ×100) and AbsRel raw "
+                  "are metric-scale. NYU frames follow NYU's protocol (the Eigen crop scaled to this resolution, "
+                  "depth in (1e-3, 10] m, predictions clamped).", "",
+                  *md_table(["Source", "Model", "Frames", "Seeds", "AbsRel (ms)", "95% interval", "Seed range",
+                             "Pooled AbsRel (ms)", "SI-log", "δ<1.25 (ms)", "AbsRel raw"], srows)]
         rows = []
         for r, src_m in scored:
-            for frame, m in sorted(src_m.get("real", {}).items()):
-                rows.append([r, frame, *_vals(m["median_scaled"])])
-        L += ["", "### Depth, real RGB-D frames (never trained on; median-scaled)", "",
+            for frame in detail_frames(src_m):
+                rows.append([r, frame, *_vals(src_m["real"][frame]["median_scaled"])])
+        L += ["", "### Depth, real RGB-D frames of the small sources (never trained on; median-scaled)", "",
               *md_table(["Run", "Frame", *HEAD], rows)]
         spread = seed_spread(metrics)
         if spread:

@@ -278,8 +278,49 @@ def plausible_formats(raw: np.ndarray) -> list[str]:
     return out
 
 
+def _image_files(folder: Path) -> dict[str, Path]:
+    return {p.stem: p for p in sorted(folder.iterdir()) if p.is_file() and p.suffix.lower() in IMAGE_EXTENSIONS}
+
+
+def frame_layout(folder: Path) -> str:
+    """Which RGB-D layout `folder` holds: "pairs" (`<P>_color.*` + `<P>_depth.*`), "subfolders" (`rgb/NAME`
+    + `depth/NAME`, as TUM-style exports and mOSD), "nyu" (`rgb_N.*` + `sync_depth_N.png`, NYU Depth v2 as
+    BTS and Metric3D ship it), or "" for none."""
+    if not folder.is_dir():
+        return ""
+    if any(folder.glob("*_depth.*")):
+        return "pairs"
+    if (folder / "rgb").is_dir() and (folder / "depth").is_dir():
+        return "subfolders"
+    if any(folder.glob("sync_depth_*")) and any(folder.glob("rgb_*")):
+        return "nyu"
+    return ""
+
+
+def _natural(name: str) -> list:
+    return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", name)]
+
+
 def find_frames(folder: Path) -> list[tuple[str, Path, Path]]:
-    """[(prefix, color path, depth path)] for every `<P>_depth.*` with a matching `<P>_color.*`."""
+    """[(prefix, color path, depth path)] of every frame of the folder's layout (`frame_layout`), in
+    natural name order; a depth map without its colour image is an error naming both."""
+    layout = frame_layout(folder)
+    if layout == "subfolders":
+        colors, frames = _image_files(folder / "rgb"), []
+        for stem, depth in sorted(_image_files(folder / "depth").items(), key=lambda kv: _natural(kv[0])):
+            if stem not in colors:
+                raise IngestError(f"{depth}: no matching {folder / 'rgb'}/{stem}.<ext> colour image")
+            frames.append((stem, colors[stem], depth))
+        return frames
+    if layout == "nyu":
+        colors, frames = _image_files(folder), []
+        for depth in sorted(folder.glob("sync_depth_*.png"), key=lambda p: _natural(p.name)):
+            num = depth.stem[len("sync_depth_"):]
+            color = colors.get(f"rgb_{num}")
+            if color is None:
+                raise IngestError(f"{depth}: no matching rgb_{num}.<ext> colour image")
+            frames.append((num, color, depth))
+        return frames
     frames = []
     for depth in sorted(folder.glob("*_depth.*")):
         prefix = depth.name[: depth.name.rindex("_depth.")]
@@ -324,12 +365,37 @@ def decode_frame(src_name: str, prefix: str, depth_path: Path, opts: RGBDOptions
     return depth, fmt, why
 
 
+def shipped_intrinsics(folder: Path) -> tuple[tuple[float, float, float, float], str] | None:
+    """((fx, fy, cx, cy), where) from an annotations file beside the frames (Metric3D / BTS-style
+    `*annotations*.json` with `files[].cam_in`, one camera for all frames), else None."""
+    import json
+
+    for p in sorted(folder.glob("*annotations*.json")):
+        try:
+            cams = {tuple(float(v) for v in f["cam_in"]) for f in json.loads(p.read_text())["files"]}
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+        if len(cams) == 1:
+            cam = next(iter(cams))
+            if len(cam) == 4 and all(np.isfinite(cam)) and cam[0] > 0 and cam[1] > 0:
+                return cam, p.name
+    return None
+
+
 def read_rgbd(src, scenes_root: Path, ctx) -> list[str]:
     opts = parse_options(RGBDOptions, src)
     root = ctx.resolve(src.path)
     frames = find_frames(root)
     if not frames:
-        raise IngestError(f"{root}: no RGB-D frames (expected <P>_color.<ext> + <P>_depth.<ext> pairs)")
+        raise IngestError(f"{root}: no RGB-D frames (expected <P>_color.<ext> + <P>_depth.<ext> pairs, rgb/ + "
+                          f"depth/ subfolders, or NYU's rgb_N + sync_depth_N)")
+    intr, intr_from = (opts.fx, opts.fy, opts.cx, opts.cy), "nominal Kinect (fx=fy=525 at 640x480)"
+    shipped = shipped_intrinsics(root)
+    explicit = any(k in (src.options or {}) for k in ("fx", "fy", "cx", "cy"))
+    if shipped and not explicit:
+        intr, intr_from = shipped[0], f"{shipped[1]} (cam_in)"
+    elif explicit:
+        intr_from = "source options fx/fy/cx/cy"
     unknown = sorted(set(opts.formats) - {p for p, _, _ in frames})
     if unknown:
         raise IngestError(f"rgbd source {src.name!r}: option formats names frame(s) {unknown} not in {root}; "
@@ -341,8 +407,7 @@ def read_rgbd(src, scenes_root: Path, ctx) -> list[str]:
         if depth.shape != (rgb.height, rgb.width):
             raise IngestError(f"{depth_path}: depth is {depth.shape[1]}x{depth.shape[0]}, colour "
                               f"{color_path.name} is {rgb.width}x{rgb.height}")
-        cam = Camera(0, rgb.width, rgb.height, opts.fx, opts.fy, opts.cx, opts.cy, np.eye(3), np.zeros(3),
-                     image_rel(0), source="gt")
+        cam = Camera(0, rgb.width, rgb.height, *intr, np.eye(3), np.zeros(3), image_rel(0), source="gt")
         s = fit_scale(rgb.width, rgb.height, ctx.max_image_size)
         if s != 1.0:
             cam = cam.scaled(s)
@@ -357,8 +422,8 @@ def read_rgbd(src, scenes_root: Path, ctx) -> list[str]:
             name=name, kind="rgbd", up="-y",
             provenance=opts.provenance or PROVENANCE,
             license=license_note(root), has_gt_cameras=True,
-            extra={"source_path": src.path, "run_sfm": False, "depth_format": fmt, "depth_format_from": why,
-                   "files": [color_path.name, depth_path.name], "intrinsics": "nominal Kinect (fx=fy=525 at 640x480)",
+            extra={"source_path": src.path, "source": src.name, "run_sfm": False, "depth_format": fmt,
+                   "depth_format_from": why, "files": [color_path.name, depth_path.name], "intrinsics": intr_from,
                    "valid_depth_fraction": float(valid.mean()),
                    "depth_median_m": float(np.median(depth[valid])) if valid.any() else None,
                    "depth_range_m": [float(np.nanmin(depth)), float(np.nanmax(depth))] if valid.any() else None}))
