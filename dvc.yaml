@@ -53,6 +53,10 @@ vars:
         train_extra2: lib/reconbench/metrics                          # the D-SSIM loss (metrics/images.py)
         eval_extra: lib/reconbench/render
         eval_extra2: lib/reconbench/families/splat/nets
+  # the ingest sources that are captures (a user's photos, posed sets, RGB-D frames, point-cloud trees): each gets
+  # `reconstruct@<source>` (docs/families/reconstruct.md); a source `reconbench ingest` adds belongs here too.
+  # Procedural sources (ring, tabletop, trees) and the rectified stereo pair (cones) are benchmark data, not captures.
+  - reconstruct_sources: [fountain_p11, herzjesu_p8, temple_sparse_ring, sacre_coeur, rgbd_real, trees_real]
 
 stages:
   ingest:
@@ -258,6 +262,52 @@ stages:
       metrics:
         - reports/metrics/${key}.json:
             cache: false
+            persist: true
+
+  reconstruct:   # per capture: depth, fused clouds, mesh (reads the trained MVS models; nothing reads it but the report)
+    foreach: ${reconstruct_sources}
+    do:
+      cmd: scripts/python stages/reconstruct.py ${item}
+      deps:
+        - stages/reconstruct.py
+        - lib/reconbench/__init__.py
+        - lib/reconbench/atomic.py
+        - lib/reconbench/config.py
+        - lib/reconbench/pipeline.py
+        - lib/reconbench/tracking.py
+        - lib/reconbench/depcheck.py
+        - lib/reconbench/procs.py
+        - lib/reconbench/scene.py
+        - lib/reconbench/geometry.py
+        - lib/reconbench/reconstruct
+        - lib/reconbench/families/__init__.py
+        - lib/reconbench/families/base.py
+        - lib/reconbench/families/runner.py
+        - lib/reconbench/families/mvs/__init__.py
+        - lib/reconbench/families/mvs/config.py
+        - lib/reconbench/families/mvs/registry.py
+        - lib/reconbench/families/mvs/data.py
+        - lib/reconbench/families/mvs/dataset.py
+        - lib/reconbench/families/mvs/fusion.py
+        - lib/reconbench/families/mvs/models.py
+        - lib/reconbench/families/mvs/modules.py
+        - lib/reconbench/families/mvs/plane_sweep.py
+        - lib/reconbench/metrics/__init__.py
+        - lib/reconbench/metrics/poses.py
+        - lib/reconbench/synthetic/__init__.py
+        - lib/reconbench/synthetic/ring_scene.py
+        - lib/reconbench/synthetic/tabletop.py
+        - lib/reconbench/training/__init__.py
+        - lib/reconbench/training/config.py
+        - data/scenes/.contents.json
+        - data/poses
+        - data/models/mvs
+      params:
+        - reconstruct
+        - profiles/${profile}.yaml:
+            - reconstruct
+      outs:
+        - data/reconstructions/${item}:
             persist: true
 
   report:

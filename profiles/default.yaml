@@ -6,3 +6,4 @@ volumetric: {}
 mvs: {}
 mono_depth: {}
 splat: {}
+reconstruct: {}

@@ -23,7 +23,7 @@ def test_stage_imports_are_declared_deps(name):
     stage = STAGES[name]
     script = stage["cmd"].split()[1]
     code = _entry_imports(script)
-    if "@" in name:
+    if "@" in name and not name.startswith("reconstruct@"):   # reconstruct@<source>: not a family stage
         step, family = name.split("@")
         code += (f"\nfrom reconbench.families.runner import load_family_config"
                  f"\nimport reconbench.families.{family}.{step}")
@@ -39,7 +39,7 @@ def test_families_in_dvc_yaml_match_params():
 
 
 def test_report_of_one_family_is_not_a_dep_of_its_training():
-    for fam in {n.split("@")[1] for n in STAGES if "@" in n}:
+    for fam in {n.split("@")[1] for n in STAGES if n.startswith("train@")}:
         report = f"lib/reconbench/families/{fam}/report.py"
         assert undeclared([report], STAGES["report"]["deps"], REPO) == []
         for step in ("dataset", "train"):
@@ -55,12 +55,14 @@ def test_each_stage_tracks_its_section_in_params_and_in_the_active_profile_file(
     and re-runs the stage), the global seed where it reads it, and nothing of other stages (an edit of
     another family's params must not re-run it)."""
     section = name.split("@")[1] if "@" in name else name
+    if name.startswith("reconstruct@"):   # one stage per capture source, all reading section `reconstruct`
+        section = "reconstruct"
     params = STAGES[name]["params"]
     keys = {p for p in params if isinstance(p, str)}
     assert section in keys and keys <= {"seed", section}, params     # poses has its own poses.seed
     files = [p for p in params if isinstance(p, dict)]
     assert files[-1] == {"profiles/${profile}.yaml": [section]}, files
-    if "@" in name:
+    if "@" in name and section != "reconstruct":
         own = [f for f in files if f"params/{section}.yaml" in f]
         assert len(own) == 1 and len(files) == 2, files
         keys = own[0][f"params/{section}.yaml"]

@@ -150,7 +150,7 @@ def resolve(raw: dict, profile: str | None = None) -> dict:
 
 
 # Top-level params.yaml keys besides the registered model families (reconbench.families.FAMILIES).
-KNOWN_SECTIONS: tuple[str, ...] = ("profile", "seed", "families", "ingest", "poses", "flow", "profiles")
+KNOWN_SECTIONS: tuple[str, ...] = ("profile", "seed", "families", "ingest", "poses", "reconstruct", "flow", "profiles")
 
 
 def check_sections(raw: dict, where: str = "params.yaml") -> dict:

@@ -1,0 +1,22 @@
+"""DVC stage `reconstruct@<source>`: the products of one ingested capture (reconbench.reconstruct.run)."""
+
+import sys
+
+from reconbench.families.runner import family_config
+from reconbench.pipeline import stage
+from reconbench.reconstruct import ReconstructConfig
+from reconbench.reconstruct.run import reconstruct_source, summary_line
+
+source = sys.argv[1]
+with stage(f"reconstruct@{source}") as s:
+    import torch
+
+    torch.set_num_threads(1)
+    cfg = s.section(ReconstructConfig, "reconstruct")
+    mvs_cfg = family_config("mvs", s.params)
+    d = s.root / "data"
+    manifest = reconstruct_source(source, cfg, mvs_cfg, d / "scenes", d / "poses", d / "models" / "mvs",
+                                  d / "reconstructions" / source)
+    print(summary_line(manifest), flush=True)
+    s.tracker.log_metrics({f"{n}/fused_points_{k}": v for n, sc in manifest["scenes"].items()
+                           for k, v in (sc.get("fused_points") or {}).items()})
