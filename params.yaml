@@ -84,6 +84,13 @@ mvs:
 mono_depth: {}
 splat: {}
 
+# per-capture products (`reconstruct@<source>`, sources in dvc.yaml vars.reconstruct_sources; fields:
+# lib/reconbench/reconstruct/config.py): depth maps at this long side, fused clouds, a Poisson mesh
+reconstruct:
+  long_side: 320
+  num_depth: 48
+  poisson_depth: 8
+
 flow:
   retries: 1              # a failed DVC stage is retried this many times by the Prefect flow
   retry_delay_s: 10

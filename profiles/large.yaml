@@ -204,3 +204,4 @@ splat:
     per_scene_opt:
       options: {steps: 2000, stride: 1}
   eval: {views: [2, 4, 8, 16], episodes: 8, probe_steps: 1000}
+reconstruct: {}
