@@ -8,7 +8,7 @@ mono_depth:
     furniture: [3, 8], lights: [1, 3], supersample: 2, seed: 0}
   data: {height: 48, width: 64, room_test: 8, room_val: 1, tabletop_kind: synthetic_tabletop, tabletop_test: 2,
     tabletop_val: 1, train_kinds: [synthetic_ring], real_kind: rgbd, min_valid_share: 0.05, max_depth: 10.0,
-    color_jitter: 0.4, pretrained_features: true}
+    color_jitter: 0.4, pretrained_features: true, real_train_sources: [osd_tabletop], real_holdout_every: 3}
   digits: {test_fraction: 0.2, seed: 0, max_shift: -1}     # -1: the seed's 0-4 px on 28 px, scaled (1 px)
   addition: {digits: 15, n_test: 100, seed: 0}
   # digits: the seed's 3-LSTM (4 sequential corner layers) and its ablations; depth: Grid LSTM vs Eigen CNN

@@ -139,3 +139,18 @@ def test_source_claim_follows_the_numbers():
     assert source_claims(few) == []                                      # too few frames for a verdict
     rows = source_rows(good)
     assert [r[1] for r in rows] == ["eigen", "constant_median", "layout_prior"] and rows[0][2] == 12
+
+
+def test_real_holdout_split_is_by_frame_order_within_the_source():
+    from reconbench.families.mono_depth.dataset import real_splits
+
+    def scene(name, source):
+        return SimpleNamespace(name=name, info=SimpleNamespace(extra={"source": source}))
+
+    scenes = [scene(f"osd_learn{i}", "osd") for i in (0, 1, 2, 3, 10, 11)] + [scene("nyu_1", "nyu")]
+    out = real_splits(scenes, ["osd"], 3)
+    # natural order learn0, 1, 2, 3, 10, 11: k = 0 and 3 held out (learn0, learn3)
+    assert {n: sp for n, (sp, _) in out.items()} == {
+        "osd_learn0": "real", "osd_learn1": "train", "osd_learn2": "train", "osd_learn3": "real",
+        "osd_learn10": "train", "osd_learn11": "train", "nyu_1": "real"}
+    assert all(sp == "real" for sp, _ in real_splits(scenes, [], 3).values())

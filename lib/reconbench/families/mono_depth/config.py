@@ -41,6 +41,10 @@ class DataConfig:
     # store the frozen ImageNet VGG16's maps of every training frame (and its mirror) once, for the
     # pretrained_depth runs with options.feature_cache (train_features_vgg16.npz)
     pretrained_features: bool = False
+    # real RGB-D sources partly trained on: frame k (natural name order) of such a source trains unless
+    # k % real_holdout_every == 0; the held-out frames stay in the `real` test split
+    real_train_sources: list[str] = field(default_factory=list)
+    real_holdout_every: int = 3
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.color_jitter <= 1.0:
@@ -49,6 +53,9 @@ class DataConfig:
             raise ValueError(f"depth samples must be >= 8 px per side, got {self.width}x{self.height}")
         if min(self.room_test, self.room_val, self.tabletop_test, self.tabletop_val) < 0:
             raise ValueError("room_test, room_val, tabletop_test and tabletop_val must be >= 0")
+        if self.real_holdout_every < 2:
+            raise ValueError(f"mono_depth.data.real_holdout_every must be >= 2 (1 would hold out every frame), "
+                             f"got {self.real_holdout_every}")
         if not 0.0 <= self.min_valid_share < 1.0:
             raise ValueError(f"min_valid_share must be in [0, 1), got {self.min_valid_share}")
 

@@ -74,6 +74,27 @@ def scene_frames(scene: Scene, height: int, width: int, max_depth: float, min_va
     return out
 
 
+def _source(sc: Scene) -> str:
+    return str((sc.info.extra or {}).get("source") or sc.name)
+
+
+def real_splits(real: list[Scene], train_sources: list[str], every: int) -> dict[str, tuple[str, Scene]]:
+    """Real RGB-D scenes -> {name: (split, scene)}: "real" (a test set), except that frame k (natural name
+    order) of a source in `train_sources` goes to "train" unless k % every == 0 (held out)."""
+    import re
+
+    def natural(name: str) -> list:
+        return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", name)]
+
+    out, by_source = {}, {}
+    for sc in real:
+        by_source.setdefault(_source(sc), []).append(sc)
+    for src, scenes in by_source.items():
+        for k, sc in enumerate(sorted(scenes, key=lambda s: natural(s.name))):
+            out[sc.name] = ("train" if src in train_sources and k % every else "real", sc)
+    return out
+
+
 def write_feature_cache(folder, train: DepthArrays) -> None:
     """The frozen VGG16's encoder maps of every training frame and its mirror (pretrained.extract_features)."""
     from reconbench import pretrained
@@ -108,11 +129,11 @@ def build(cfg: MonoDepthConfig, ctx) -> dict[str, int]:
             split_of[s] = (sp, next(r for r in rooms if r.name == s))
         for s, sp in split_by_scene([t.name for t in tabletops], dc.tabletop_test, dc.tabletop_val).items():
             split_of[s] = ("tabletop" if sp == "test" else sp, next(t for t in tabletops if t.name == s))
+        real = [sc for sc in ingested if sc.info.kind == dc.real_kind and sc.info.kind not in dc.train_kinds]
         for sc in ingested:
             if sc.info.kind in dc.train_kinds:
                 split_of[sc.name] = ("train", sc)
-            elif sc.info.kind == dc.real_kind:
-                split_of[sc.name] = ("real", sc)
+        split_of.update(real_splits(real, dc.real_train_sources, dc.real_holdout_every))
         if not any(sp == "real" for sp, _ in split_of.values()):
             log.warning("no ingested scene of kind %r: the real-frame test set is empty", dc.real_kind)
         rows, per_split = [], {k: [] for k in SPLITS}
@@ -121,7 +142,7 @@ def build(cfg: MonoDepthConfig, ctx) -> dict[str, int]:
             for view, rgb, d, share in scene_frames(sc, dc.height, dc.width, dc.max_depth, dc.min_valid_share):
                 per_split[sp].append((name, view, rgb, d))
                 rows.append({"split": sp, "scene": name, "kind": sc.info.kind, "view": view, "valid_share": share,
-                             "source": str((sc.info.extra or {}).get("source") or name)})
+                             "source": _source(sc)})
         if not per_split["train"]:
             raise ValueError("mono_depth: no training frames (no rooms, tabletops or train_kinds scenes with depth); "
                              "check mono_depth.rooms.n_scenes and the ingest sources")

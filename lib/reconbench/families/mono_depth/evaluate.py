@@ -66,16 +66,19 @@ def score_split(pred: np.ndarray, arrays: DepthArrays, ec) -> list[dict]:
     return rows
 
 
-def real_sources(dataset: Path) -> dict[str, str]:
-    """Real scene -> the ingest source that made it, from the dataset manifest (scene name if unknown)."""
+def real_sources(dataset: Path) -> tuple[dict[str, str], dict[str, int]]:
+    """(real scene -> the ingest source that made it, source -> its frames in the training split), from the
+    dataset manifest ({} when it predates the source column)."""
     p = Path(dataset) / "manifest.parquet"
     if not p.is_file():
-        return {}
+        return {}, {}
     m = pd.read_parquet(p)
     if "source" not in m.columns:
-        return {}
-    m = m[m["split"] == "real"]
-    return {str(s): str(src) for s, src in zip(m["scene"], m["source"])}
+        return {}, {}
+    real = m[m["split"] == "real"]
+    trained = m[(m["split"] == "train") & m["source"].isin(set(real["source"]))]
+    return ({str(s): str(src) for s, src in zip(real["scene"], real["source"])},
+            {str(k): int(v) for k, v in trained.groupby("source").size().items()})
 
 
 def layout_prior(train_depth: np.ndarray) -> np.ndarray:
@@ -219,10 +222,11 @@ def evaluate_all(cfg: MonoDepthConfig, ctx) -> dict[str, Any]:
 
     ec = cfg.eval
     splits = {sp: load_split(ctx.dataset, sp) for sp in ("train", "test", "tabletop", "real")}
-    sources = real_sources(Path(ctx.dataset))
+    sources, trained_frames = real_sources(Path(ctx.dataset))
     finite = splits["train"].depth[np.isfinite(splits["train"].depth)]
     train_median = float(np.median(finite))
-    metrics: dict[str, Any] = {"digits": {}, "addition": {}, "baselines": {}}
+    metrics: dict[str, Any] = {"digits": {}, "addition": {}, "baselines": {},
+                               "real_sources_trained_frames": trained_frames}
     per_frame = []
     base, rows = evaluate_depth(lambda sp, a: np.full(a.depth.shape, train_median, np.float32), splits, ec,
                                 sources)

@@ -89,6 +89,9 @@ def source_rows(metrics: dict) -> list[list]:
             seed_vals = [p["per_image_median_scaled"]["abs_rel"] for p in per]
             spread = f"{min(seed_vals):.3f}-{max(seed_vals):.3f}" if len(per) > 1 else "-"
             proto = f" (NYU protocol: {per[0]['nyu_protocol_frames']})" if per[0]["nyu_protocol_frames"] else ""
+            trained = metrics.get("real_sources_trained_frames", {}).get(src)
+            if trained:
+                proto += f" (held out; {trained} other frames trained on)"
             rows.append([f"{src}{proto}", label, per[0]["frames"], len(per), float(frame_means.mean()),
                          Markup(f"{lo:.3f}-{hi:.3f}"), Markup(spread),
                          float(np.mean([p["pooled_median_scaled"]["abs_rel"] for p in per])),
@@ -125,7 +128,10 @@ def source_claims(metrics: dict, min_frames: int = 10) -> list[str]:
         p = base["layout_prior"]["per_image_median_scaled"]["abs_rel"]
         below = 1 - fm.mean() / c
         holds = below >= 0.15 and fm.mean() < p and hi < min(c, p)
-        out.append(f"- Real source {esc(src)} ({len(fm)} frames, never trained on): the best model, {esc(g)} "
+        trained = metrics.get("real_sources_trained_frames", {}).get(src)
+        held = (f"held out of training, {trained} other frames of it trained on" if trained
+                else "never trained on")
+        out.append(f"- Real source {esc(src)} ({len(fm)} frames, {held}): the best model, {esc(g)} "
                    f"({n_seeds} seed(s), {steps} steps), median-scaled AbsRel {fm.mean():.3f} (95% interval "
                    f"{lo:.3f}-{hi:.3f}) vs the constant {c:.3f} ({100 * below:+.0f}% below it) and the layout prior "
                    f"{p:.3f}; at least 15% below the constant, below the prior, interval excluding both: "
@@ -312,7 +318,7 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
                             [[k, *v] for k, v in m3["rows"].items()])]
         srows = source_rows(metrics)
         if srows:
-            L += ["", "### Depth by real RGB-D source (never trained on)", "",
+            L += ["", "### Depth by real RGB-D source (frames never trained on)", "",
                   "Every ingested RGB-D source, one row per model group (the mean over its training seeds) and "
                   "baseline. Median-scaled AbsRel per image, then the mean over frames, with the 95% percentile-"
                   "bootstrap interval over frames (of each frame's seed mean) and the range of the seeds' means; "
