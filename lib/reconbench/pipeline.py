@@ -118,3 +118,8 @@ def stage(name: str, root: Path | None = None) -> Iterator[StageEnv]:
             raise
         print(f"[{name}] error: {' '.join(str(e).split())}", file=sys.stderr)
         sys.exit(2)
+    finally:
+        # the work is done (or unwound): a late signal (e.g. the parent-death SIGTERM while the interpreter
+        # shuts down) just ends the process instead of raising inside its finalisation
+        for sig in (signal.SIGTERM, signal.SIGHUP):
+            signal.signal(sig, signal.SIG_DFL)
