@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 import sys
 import types
+from dataclasses import replace
 
 import gsplat.cuda._torch_impl as T   # gsplat is pinned (requirements.lock): a broken reference must fail, not skip
 import pytest
@@ -20,6 +21,7 @@ from reconbench.render import (RasterConfig, composite_tiles, covariance_3d, ise
 
 
 ALL = RasterConfig(alpha_min=0.0, transmittance_min=0.0, backend="torch")  # composite every intersection
+METHODS = ["pairs", "tiles"]  # the fast path (the default) and the dense per-tile reference
 
 
 def _camera(f=60.0, w=48, h=40, cx=None, cy=None):
@@ -260,12 +262,13 @@ def _reference_render(means, quats, scales, opac, feats, viewmats, Ks, W, H, mon
     return r[..., :-1], a, r[..., -1:] / a.clamp(min=1e-10)
 
 
-def test_full_render_and_gradients_match_gsplat_reference(monkeypatch):
+@pytest.mark.parametrize("method", METHODS)
+def test_full_render_and_gradients_match_gsplat_reference(monkeypatch, method):
     args = _scene(n=40)
     W, H = 48, 40
     ins1 = [x.clone().requires_grad_() for x in args]
     ins2 = [x.clone().requires_grad_() for x in args]
-    out1 = rasterize(*ins1, W, H, config=ALL)
+    out1 = rasterize(*ins1, W, H, config=replace(ALL, method=method))
     out2 = _reference_render(*ins2, W, H, monkeypatch)
     assert float(out1[1][0].detach().max()) > 0.5 and float(out1[1][1].detach().max()) > 0.5  # both cameras see it
     for a, b in zip(out1, out2):
@@ -307,14 +310,15 @@ def _kernel_reference(means, quats, scales, opac, feats, viewmats, Ks, W, H):
     return out[..., :-1], alpha, out[..., -1:] / alpha.clamp(min=1e-10)
 
 
-def test_default_thresholds_match_gsplat_kernel_semantics():
+@pytest.mark.parametrize("method", METHODS)
+def test_default_thresholds_match_gsplat_kernel_semantics(method):
     """Skip (alpha < 1/255), early stop (T <= 1e-4) and the tightened tile boxes change nothing."""
     args = _scene(n=60, seed=5)
     args[3] = torch.where(torch.arange(60) % 3 == 0, torch.full((60,), 0.99), args[3])  # opaque ones: early stops
     args[2] = args[2] * 2
-    out = rasterize(*args, 48, 40)
+    out = rasterize(*args, 48, 40, config=RasterConfig(method=method))
     ref = _kernel_reference(*args, 48, 40)
-    no_stop = rasterize(*args, 48, 40, config=RasterConfig(transmittance_min=0.0))
+    no_stop = rasterize(*args, 48, 40, config=RasterConfig(transmittance_min=0.0, method=method))
     assert bool((no_stop[1] > out[1] + 1e-6).any())  # some pixels do stop early
     for a, b in zip(out, ref):
         _close(a, b, 1e-5)
@@ -334,19 +338,73 @@ def test_sh_degree1_render_matches_reference_colours():
 
 def test_small_batches_give_the_same_render():
     args = _scene(n=40)
-    a = rasterize(*args, 48, 40)
-    b = rasterize(*args, 48, 40, config=RasterConfig(budget=1))  # one tile per batch
+    a = rasterize(*args, 48, 40, config=RasterConfig(method="tiles"))
+    b = rasterize(*args, 48, 40, config=RasterConfig(method="tiles", budget=1))  # one tile per batch
     for x, y in zip(a, b):
         _close(x, y, 1e-6)
 
 
-def test_gradcheck_float64():
+def _stop_scene(n=300, seed=7):
+    """Many overlapping, partly opaque Gaussians: pixels stop early, some Gaussians have only stopped pixels."""
+    args = _scene(n=n, seed=seed)
+    args[3] = torch.where(torch.arange(n) % 4 == 0, torch.full((n,), 0.995), args[3])
+    args[2] = args[2] * 1.5
+    args[1][::7] = torch.tensor([1.0, 0.0, 0.0, 0.0])  # some axis-aligned, some very flat ones
+    args[2][::5, 0] = 0.004
+    return args
+
+
+@pytest.mark.parametrize("cfg", [RasterConfig(), RasterConfig(chunk=1), RasterConfig(chunk=500),
+                                 RasterConfig(alpha_min=0.0), RasterConfig(transmittance_min=0.0),
+                                 RasterConfig(tile_size=8, chunk=2000)],
+                         ids=["default", "chunk1", "chunk500", "no-skip", "no-stop", "tile8"])
+def test_pairs_match_tiles_outputs_and_gradients(cfg):
+    """The fast path (sparse pairs, depth chunks, early stop, analytic backward) against the dense autograd
+    reference, at every chunk size (chunk=1: one Gaussian per chunk), with early stops and without."""
+    args = _stop_scene()
+    ins1 = [x.clone().requires_grad_() for x in args[:6]]
+    ins2 = [x.clone().requires_grad_() for x in args[:6]]
+    out1 = rasterize(*ins1, args[6], 48, 40, config=cfg)
+    out2 = rasterize(*ins2, args[6], 48, 40, config=replace(cfg, method="tiles"))
+    if cfg.transmittance_min > 0:
+        assert float(out2[1].detach().max()) > 1 - 1e-3  # some pixels reach the early stop
+    for a, b in zip(out1, out2):
+        _close(a, b, 1e-5)
+    for name, a, b in zip(["means", "quats", "scales", "opacities", "features", "viewmats"],
+                          _grads(out1, ins1), _grads(out2, ins2)):
+        assert float(b.abs().max()) > 0, name
+        _close(a, b, 1e-4 * max(1.0, float(b.abs().max())))
+
+
+def test_pairs_sh_and_background_match_tiles():
+    means, quats, scales, opac, _, viewmats, Ks = _scene(n=30)
+    sh = torch.randn(30, 4, 3, generator=torch.Generator().manual_seed(4)) * 0.5
+    bg = torch.tensor([[0.1, 0.2, 0.3], [0.3, 0.2, 0.1]])
+    a = rasterize(means, quats, scales, opac, sh, viewmats, Ks, 48, 40, sh_degree=1, backgrounds=bg)
+    b = rasterize(means, quats, scales, opac, sh, viewmats, Ks, 48, 40, sh_degree=1, backgrounds=bg,
+                  config=RasterConfig(method="tiles"))
+    for x, y in zip(a, b):
+        _close(x, y, 1e-5)
+
+
+def test_pairs_nothing_visible_has_zero_gradients():
+    args = _scene(n=5)
+    args[0][:, 2] = -50.0  # behind both cameras: all culled
+    ins = [x.clone().requires_grad_() for x in args[:5]]
+    r, a, d = rasterize(*ins, args[5], args[6], 48, 40)
+    assert float(a.abs().max()) == 0.0
+    (r.sum() + a.sum() + d.sum()).backward()
+    assert all(x.grad is None or float(x.grad.abs().max()) == 0.0 for x in ins)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_gradcheck_float64(method):
     args = _scene(n=6, seed=2, dtype=torch.float64)
     args[3] = args[3].clamp(max=0.8)
     ins = [x.clone().requires_grad_() for x in args[:5]]
 
     def f(*xs):
-        r, a, d = rasterize(*xs, args[5], args[6], 20, 18, config=ALL)
+        r, a, d = rasterize(*xs, args[5], args[6], 20, 18, config=replace(ALL, method=method))
         return r.sum(), (a * torch.linspace(0, 1, 20, dtype=torch.float64)).sum(), d.sum()
 
     assert torch.autograd.gradcheck(f, ins, eps=1e-6, atol=1e-5, rtol=1e-4)
