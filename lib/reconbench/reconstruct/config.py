@@ -19,10 +19,10 @@ CAPTURE_KINDS = ("images", "strecha", "middlebury_mvs", "colmap", "rgbd", "point
 
 @dataclass
 class ReconstructConfig:
-    long_side: int = 384            # depth maps at this long side (multiple of 32), the scene's images downscaled
+    long_side: int = 320            # depth maps at this long side (multiple of 32), the scene's images downscaled
     max_views: int = 40             # views beyond this are subsampled evenly (time)
     n_src: int = 2                  # source views per reference
-    num_depth: int = 64             # plane-sweep hypotheses
+    num_depth: int = 48             # plane-sweep hypotheses
     window: int = 7                 # plane-sweep NCC window
     learned: bool = True            # also run the best learned MVS model (data/models/mvs) when one is trained
     min_views: int = 3              # fewer registered views: no multi-view products (monocular fallback)
@@ -32,12 +32,12 @@ class ReconstructConfig:
     rel_depth: float = 0.01
     min_confidence: float = 0.2
     # mesh: open3d screened Poisson, vertices whose density is below this quantile trimmed
-    poisson_depth: int = 9
+    poisson_depth: int = 8
     density_quantile: float = 0.08
-    max_mesh_points: int = 400000   # the fused cloud is voxel-thinned to at most this many points for meshing
+    max_mesh_points: int = 120000   # the fused cloud is voxel-thinned to at most this many points for meshing
     # RGB-D frames: TSDF
-    tsdf_voxel: float = 0.01        # metres
-    tsdf_trunc: float = 0.04
+    tsdf_voxel: float = 0.02        # metres
+    tsdf_trunc: float = 0.08
     tsdf_max_depth: float = 6.0
 
     def __post_init__(self) -> None:

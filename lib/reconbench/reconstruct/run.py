@@ -264,10 +264,12 @@ def multi_view(scene: Scene, out: Products, cfg: ReconstructConfig, mvs_cfg, pos
         if not np.isfinite(depth).any():
             out.miss(f"fused cloud ({name})", "every depth map is empty")
             continue
+        tf = time.perf_counter()
         cloud = fusion.fuse(depth, conf, arrays.images[:, 0], arrays.intrinsics[:, 0].astype(np.float64),
                             arrays.extrinsics[:, 0].astype(np.float64), nbrs, cfg.min_consistent, cfg.reproj_px,
                             cfg.rel_depth, cfg.min_confidence, 6)
-        print(f"reconstruct {scene.name}: {name} fused {len(cloud.points)} points", flush=True)
+        print(f"reconstruct {scene.name}: {name} fused {len(cloud.points)} points "
+              f"({time.perf_counter() - tf:.1f} s)", flush=True)
         if len(cloud.points) == 0:
             out.miss(f"fused cloud ({name})", "no pixel is consistent across views (empty fused cloud)")
             continue
@@ -288,7 +290,10 @@ def multi_view(scene: Scene, out: Products, cfg: ReconstructConfig, mvs_cfg, pos
             p, c, v = p[k], c[k], v[k]
         if len(p) < 100:
             raise ValueError(f"{len(p)} fused points: too few for a mesh")
+        tm = time.perf_counter()
         mesh = poisson_mesh(p, c, centers, v, cfg)
+        print(f"reconstruct {scene.name}: mesh {len(mesh.triangles)} triangles ({time.perf_counter() - tm:.1f} s)",
+              flush=True)
         if len(mesh.triangles) == 0:
             raise ValueError("Poisson gave no triangle after trimming (degenerate mesh)")
         write_mesh(out.path("mesh.ply"), mesh)
@@ -302,41 +307,46 @@ def multi_view(scene: Scene, out: Products, cfg: ReconstructConfig, mvs_cfg, pos
 
 
 def rgbd(scene: Scene, out: Products, cfg: ReconstructConfig) -> None:
-    """TSDF fusion (open3d) of the scene's measured depth maps into a cloud and a mesh."""
+    """TSDF fusion (open3d's VoxelBlockGrid) of the scene's measured depth maps into a cloud and a mesh."""
     import open3d as o3d
+    import open3d.core as o3c
 
     cams = scene.cameras()
     out.info.update({"cameras": "gt" if cams else "none", "scale": "metric (depth sensor)", "views": len(cams)})
-    vol = o3d.pipelines.integration.ScalableTSDFVolume(
-        voxel_length=cfg.tsdf_voxel, sdf_trunc=cfg.tsdf_trunc,
-        color_type=o3d.pipelines.integration.TSDFVolumeColorType.RGB8)
+    dev = o3c.Device("CPU:0")
+    vbg = o3d.t.geometry.VoxelBlockGrid(attr_names=("tsdf", "weight", "color"),
+                                        attr_dtypes=(o3c.float32, o3c.float32, o3c.float32),
+                                        attr_channels=((1), (1), (3)), voxel_size=cfg.tsdf_voxel,
+                                        block_resolution=16, block_count=50000, device=dev)
     n = 0
+    t0 = time.perf_counter()
     for c in cams:
         d = scene.load_depth(c.view)
         if d is None or not np.isfinite(d).any():
             out.miss(f"depth of view {c.view}", "no finite measured depth")
             continue
         img = scene.load_image(c.view)
-        d = np.where(np.isfinite(d), d, 0).astype(np.float32)
         if d.shape != img.shape[:2]:
             out.miss(f"depth of view {c.view}", f"depth {d.shape} and image {img.shape[:2]} sizes differ")
             continue
-        rgbd_img = o3d.geometry.RGBDImage.create_from_color_and_depth(
-            o3d.geometry.Image(np.ascontiguousarray(img)), o3d.geometry.Image(d), depth_scale=1.0,
-            depth_trunc=cfg.tsdf_max_depth, convert_rgb_to_intensity=False)
-        intr = o3d.camera.PinholeCameraIntrinsic(c.width, c.height, c.fx, c.fy, c.cx, c.cy)
-        vol.integrate(rgbd_img, intr, c.world_to_cam)
+        depth = o3d.t.geometry.Image(o3c.Tensor(np.where(np.isfinite(d), d, 0).astype(np.float32)))
+        color = o3d.t.geometry.Image(o3c.Tensor(np.ascontiguousarray(img.astype(np.float32) / 255)))
+        K, E = o3c.Tensor(c.K, o3c.float64), o3c.Tensor(c.world_to_cam, o3c.float64)
+        blocks = vbg.compute_unique_block_coordinates(depth, K, E, 1.0, cfg.tsdf_max_depth, cfg.tsdf_trunc / cfg.tsdf_voxel)
+        vbg.integrate(blocks, depth, color, K, E, 1.0, cfg.tsdf_max_depth, cfg.tsdf_trunc / cfg.tsdf_voxel)
         n += 1
     if n == 0:
         out.miss("TSDF cloud", "no view with measured depth")
         out.miss("mesh", "no view with measured depth")
         return
-    pc = vol.extract_point_cloud()
-    mesh = vol.extract_triangle_mesh()
+    w = min(3.0, float(n)) - 0.5      # open3d's default 3 would leave a single frame empty
+    pc = vbg.extract_point_cloud(weight_threshold=w).to_legacy()
+    mesh = vbg.extract_triangle_mesh(weight_threshold=w).to_legacy()
     print(f"reconstruct {scene.name}: TSDF of {n} frame(s): {len(pc.points)} points, "
-          f"{len(mesh.triangles)} triangles", flush=True)
+          f"{len(mesh.triangles)} triangles ({time.perf_counter() - t0:.1f} s)", flush=True)
     if len(pc.points):
-        write_ply(out.path("fused_tsdf.ply"), np.asarray(pc.points), np.asarray(pc.colors))
+        write_ply(out.path("fused_tsdf.ply"), np.asarray(pc.points),
+                  np.asarray(pc.colors) if pc.has_colors() else None)
         out.add("fused_tsdf.ply", "TSDF cloud of the measured depth", "PLY binary, float32 xyz + uint8 rgb",
                 "metres", points=len(pc.points))
         out.info["fused_points"] = {"tsdf": len(pc.points)}
