@@ -1,6 +1,8 @@
 """`reconbench` console script: the pipeline's operations in one place.
 
-    reconbench run [--profile tiny|default|large] [--flow]   run the pipeline (dvc repro, or the Prefect flow)
+    reconbench run [--profile tiny|default|large] [--flow] [--jobs N] [STAGE ...]
+                                                             run the pipeline (dvc repro, N family chains at once,
+                                                             or the Prefect flow)
     reconbench serve [--cron "0 3 * * *" | --interval S]     serve the Prefect flow on a schedule (needs a server)
     reconbench ingest PATH [--name N] [--kind K] [--no-run]  add a folder as a source, then pose + score it
     reconbench stages                                        list the DVC stages in graph order
@@ -58,6 +60,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     from reconbench.procs import run_lock
 
     root = Path(args.root)
+    if args.jobs is not None:
+        from reconbench.parallel import JobsError, check_jobs
+
+        check_jobs(args.jobs)
+        if args.flow and args.jobs > 1:
+            raise JobsError(f"--jobs {args.jobs} with --flow: the Prefect flow runs one stage at a time; drop "
+                            f"--flow, or pass --jobs 1")
     # one run per checkout, taken before anything is written (the profile line included); every params file
     # is checked with the profile this run will use before it is switched and before the first stage runs
     with run_lock(root, "reconbench run"):
@@ -94,10 +103,12 @@ def _run_pipeline(root: Path, args: argparse.Namespace) -> int:
         get_flow()(root=str(root))
         rc = 0
     else:
-        cmd = [str(Path(sys.executable).with_name("dvc")), "repro"] + (["--force"] if args.force else [])
-        from reconbench.procs import run_group
+        from reconbench.parallel import default_jobs, run_parallel
 
-        rc = run_group(cmd, cwd=root, env=env)  # own process group; SIGTERM/SIGINT reach dvc and its stage
+        jobs = args.jobs if args.jobs is not None else default_jobs()
+        # --jobs 1: one `dvc repro`; more: the family chains side by side in worktrees (reconbench.parallel),
+        # every `dvc repro` in its own process group (SIGTERM/SIGINT reach dvc and its stage)
+        rc = run_parallel(root, jobs, list(args.targets or []), args.force, env)
     dt = time.perf_counter() - t0
     print(f"[reconbench] pipeline {'finished' if rc == 0 else 'FAILED'} in {dt / 60:.1f} min "
           f"(pipeline_id {env['RECONBENCH_PIPELINE_ID']})")
@@ -458,6 +469,10 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--profile", choices=None, help="switch params.yaml to this profile first")
     r.add_argument("--flow", action="store_true", help="run through the Prefect flow instead of plain dvc repro")
     r.add_argument("--force", action="store_true", help="dvc repro --force")
+    r.add_argument("--jobs", "-j", type=int, default=None,
+                   help="family chains run at once, each in its own worktree (default: the cores, capped by "
+                        "memory; 1: one dvc repro, one stage at a time)")
+    r.add_argument("targets", nargs="*", help="only these stages and what they need (default: all)")
     r.set_defaults(fn=cmd_run)
     s = sub.add_parser("serve", help="serve the Prefect flow on a schedule (needs a running Prefect server)")
     when = s.add_mutually_exclusive_group()
