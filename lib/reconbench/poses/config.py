@@ -84,6 +84,10 @@ class PosesConfig:
     rescue: bool = True                        # scenes leaving views unregistered get a second, low-texture pass
     rescue_peak_threshold: float = 0.0015      # the rescue pass's sift.peak_threshold
     rescue_guided_matching: bool = True        # and its sift.guided_matching (other sift options as configured)
+    rescue_affine_dsp: bool = True             # and affine-shape + domain-size-pooled SIFT
+    rescue_denoise_sigma: float = 0.8          # and a Gaussian blur (px) of the images before extraction, 0 = none
+    gate_max_epipolar_px: float = 2.0          # pose gate: verified pairs must agree with the poses to this (0 = off)
+    failed_scene_policy: str = "continue"      # a failed GT scene: "continue" (marked failed) or "fail" the stage
     num_threads: int = -1               # -1 = all cores
     seed: int = 0
     colmap_log_level: int = 1           # COLMAP's own log on stderr: 0 info, 1 warnings, 2 errors only
@@ -96,6 +100,8 @@ class PosesConfig:
                                    ("intrinsics_prior", self.intrinsics_prior, INTRINSICS_PRIORS)):
             if value not in valid:
                 raise ValueError(f"poses.{name}={value!r} is not one of {list(valid)}")
+        if self.failed_scene_policy not in ("continue", "fail"):
+            raise ValueError(f"poses.failed_scene_policy={self.failed_scene_policy!r} is not one of ['continue', 'fail']")
         if not 0.0 <= self.min_registered_ratio <= 1.0:
             raise ValueError(f"poses.min_registered_ratio={self.min_registered_ratio}: must be in [0, 1]")
         if self.min_images < 2:

@@ -37,6 +37,7 @@ class SfmResult:
     num_models: int = 0
     seconds: dict[str, float] = field(default_factory=dict)   # extract / match / map / total
     reason: str | None = None                                 # why views or the scene failed
+    num_gated: int = 0                                        # registered views the pose gate dropped
     log: list[str] = field(default_factory=list)
 
 
@@ -263,6 +264,81 @@ def _diagnose(db_path: Path, image_names: list[str], registered: set[int]) -> tu
     return kps, pairs, lines
 
 
+def denoised_copies(image_dir: Path, image_names: list[str], dst: Path, sigma: float) -> Path:
+    """PNG copies of the images blurred by a Gaussian of `sigma` px (per channel), for the rescue pass.
+
+    On a dark, noisy capture SIFT at a low DoG threshold detects sensor noise (and upsampling by
+    first_octave -1 doubles it); a light blur before detection keeps the object's own features.
+    Deterministic: the same images give the same bytes.
+    """
+    from scipy import ndimage
+
+    dst.mkdir(parents=True, exist_ok=True)
+    for n in image_names:
+        a = np.asarray(Image.open(image_dir / n).convert("RGB"), dtype=np.float32)
+        b = ndimage.gaussian_filter(a, (sigma, sigma, 0), mode="nearest")
+        Image.fromarray(np.clip(np.round(b), 0, 255).astype(np.uint8)).save(dst / n)
+    return dst
+
+
+def _epipolar_px(rec: "pycolmap.Reconstruction", ia: "pycolmap.Image", ib: "pycolmap.Image",
+                 ka: np.ndarray, kb: np.ndarray) -> np.ndarray:
+    """Distances (px, in image b) of keypoints `kb` from the epipolar lines of `ka` under the model's poses."""
+    Ka, Kb = ia.camera.calibration_matrix(), ib.camera.calibration_matrix()
+    pa, pb = ia.cam_from_world(), ib.cam_from_world()
+    Ra, ta = pa.rotation.matrix(), np.asarray(pa.translation)
+    Rb, tb = pb.rotation.matrix(), np.asarray(pb.translation)
+    R = Rb @ Ra.T
+    t = tb - R @ ta
+    tx = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]])
+    F = np.linalg.inv(Kb).T @ tx @ R @ np.linalg.inv(Ka)
+    xa = np.c_[ka, np.ones(len(ka))]
+    xb = np.c_[kb, np.ones(len(kb))]
+    lines = xa @ F.T
+    return np.abs((xb * lines).sum(1)) / np.maximum(np.hypot(lines[:, 0], lines[:, 1]), 1e-12)
+
+
+def pose_gate(db_path: Path, rec: "pycolmap.Reconstruction", max_px: float, min_inliers: int,
+              ) -> tuple[set[str], list[str]]:
+    """Names of the registered images whose poses disagree with their verified neighbours, and a line each.
+
+    Every verified image pair of the database (two-view geometry with >= `min_inliers` inlier matches,
+    both images registered) is an independent check of the model: its inlier matches must lie on the
+    epipolar lines the two estimated poses imply. A pair agrees when the median distance is below
+    `max_px`. A view is dropped when the inlier matches of its agreeing pairs are fewer than those of its
+    disagreeing pairs (its neighbours, weighted by evidence, say its pose is wrong), or when no pair
+    checks it at all. A forced registration (low thresholds, wrong matches) is caught this way even
+    when it raises the view count.
+    """
+    reg = {im.name: im for im in rec.images.values() if im.has_pose}
+    db = pycolmap.Database.open(str(db_path))
+    try:
+        name_of = {im.image_id: im.name for im in db.read_all_images()}
+        kps: dict[str, np.ndarray] = {}
+        agree = {n: 0 for n in reg}
+        disagree = {n: 0 for n in reg}
+        pair_ids, geoms = db.read_two_view_geometries()
+        for pid, g in zip(pair_ids, geoms):
+            m = np.asarray(g.inlier_matches)
+            if len(m) < min_inliers:
+                continue
+            a, b = (name_of.get(i) for i in pycolmap.pair_id_to_image_pair(pid))
+            if a not in reg or b not in reg:
+                continue
+            for n in (a, b):
+                if n not in kps:
+                    kps[n] = db.read_keypoints(reg[n].image_id)[:, :2]
+            e = float(np.median(_epipolar_px(rec, reg[a], reg[b], kps[a][m[:, 0]], kps[b][m[:, 1]])))
+            for n in (a, b):
+                (agree if e < max_px else disagree)[n] += len(m)
+    finally:
+        db.close()
+    bad = {n for n in reg if agree[n] == 0 or agree[n] < disagree[n]}
+    lines = [f"pose gate: {n} dropped: verified pairs agreeing with its pose {agree[n]} inliers, "
+             f"disagreeing {disagree[n]} (median epipolar distance limit {max_px:g} px)" for n in sorted(bad)]
+    return bad, lines
+
+
 @contextlib.contextmanager
 def glog_level(level: int):
     """Temporarily set COLMAP's glog threshold (0 info, 1 warning, 2 error)."""
@@ -301,15 +377,21 @@ def run_sfm(image_dir: str | Path, image_names: list[str], work_dir: str | Path,
         if not (cfg.rescue and len(res.cameras) < len(image_names)):
             return res
         sift = replace(cfg.sift, peak_threshold=cfg.rescue_peak_threshold, guided_matching=cfg.rescue_guided_matching,
-                       large_peak_threshold=min(cfg.sift.large_peak_threshold, cfg.rescue_peak_threshold))
+                       large_peak_threshold=min(cfg.sift.large_peak_threshold, cfg.rescue_peak_threshold),
+                       estimate_affine_shape=cfg.sift.estimate_affine_shape or cfg.rescue_affine_dsp,
+                       domain_size_pooling=cfg.sift.domain_size_pooling or cfg.rescue_affine_dsp)
         msg = (f"rescue pass: {len(res.cameras)}/{len(image_names)} registered; again with peak_threshold "
-               f"{sift.peak_threshold}, guided matching {sift.guided_matching}")
+               f"{sift.peak_threshold}, guided matching {sift.guided_matching}, affine shape + DSP "
+               f"{cfg.rescue_affine_dsp}, denoise sigma {cfg.rescue_denoise_sigma:g} px")
         res.log.append(msg)
         if log:
             log(msg)
         rescue_dir = Path(work_dir) / "rescue"
         rescue_dir.mkdir(exist_ok=True)
-        again = _run_sfm(Path(image_dir), image_names, rescue_dir, replace(cfg, sift=sift, rescue=False),
+        src = Path(image_dir)
+        if cfg.rescue_denoise_sigma > 0:
+            src = denoised_copies(src, image_names, rescue_dir / "images", cfg.rescue_denoise_sigma)
+        again = _run_sfm(src, image_names, rescue_dir, replace(cfg, sift=sift, rescue=False),
                          priors or {}, priors_exact, log)
         keep = again if len(again.cameras) > len(res.cameras) else res
         keep.seconds = {k: res.seconds.get(k, 0.0) + again.seconds.get(k, 0.0) for k in res.seconds}
@@ -412,9 +494,15 @@ def _run_sfm(image_dir: Path, image_names: list[str], work_dir: Path, cfg: Poses
     say(f"mapping {t3 - t2:.1f} s: {len(models)} model(s), sizes "
         f"{sorted((r.num_reg_images() for r in models.values()), reverse=True)}")
     view_of = {n: k for k, n in enumerate(image_names)}
+    dropped: set[str] = set()
+    if best is not None and cfg.gate_max_epipolar_px > 0:
+        dropped, gate_lines = pose_gate(db, best, cfg.gate_max_epipolar_px, cfg.min_num_inliers)
+        for ln in gate_lines:
+            say(ln)
+        res.num_gated = len(dropped)
     if best is not None:
         for image in best.images.values():
-            if image.has_pose:
+            if image.has_pose and image.name not in dropped:
                 k = view_of[image.name]
                 res.cameras[k] = to_camera(k, f"images/{image.name}", image.camera, image.cam_from_world())
         pts = list(best.points3D.values())
@@ -437,5 +525,6 @@ def _run_sfm(image_dir: Path, image_names: list[str], work_dir: Path, cfg: Poses
                           "triangulation angle, or no model reached the minimum size")
     elif len(res.cameras) < len(image_names):
         missing = [k for k in range(len(image_names)) if k not in res.cameras]
-        res.reason = f"only {len(res.cameras)}/{len(image_names)} registered; unregistered views {missing}"
+        res.reason = (f"only {len(res.cameras)}/{len(image_names)} registered; unregistered views {missing}"
+                      + (f" ({len(dropped)} dropped by the pose gate)" if dropped else ""))
     return res

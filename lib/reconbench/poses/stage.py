@@ -37,7 +37,7 @@ from reconbench.scene import Camera, Scene, list_scenes, write_cameras, write_pl
 log = logging.getLogger("reconbench.poses")
 
 # Bump when a change here alters results, so cached scene results are recomputed.
-RESULT_VERSION = 5
+RESULT_VERSION = 6
 
 
 class PosesStageError(RuntimeError):
@@ -143,10 +143,14 @@ def scene_metrics(scene: Scene, res: SfmResult, gt: list[Camera], cfg: PosesConf
         m.update(gm)
     ok = bool(res.cameras) and ratio >= cfg.min_registered_ratio
     m["status"] = "ok" if ok else "failed"
+    m["num_gated"] = res.num_gated
     if res.reason:
         m["reason"] = res.reason
     elif not ok:
         m["reason"] = f"only {len(res.cameras)}/{n} registered"
+    if not ok and res.cameras:
+        m["reason"] += (f"; fewer than {cfg.min_registered_ratio:.0%} of the views posed: scene failed, its "
+                        f"{len(res.cameras)} partial poses are in partial/ and not used downstream")
     return m, pairs
 
 
@@ -183,8 +187,14 @@ def process_scene(scene: Scene, cfg: PosesConfig, out_dir: Path) -> dict:
                     metrics["uncalibrated"] = uncalibrated_metrics(scene, names, gt, cfg, priors, exact, metrics,
                                                                    lines, Path(work))
             if res.cameras:
-                write_cameras(tmp / "cameras.parquet", [res.cameras[k] for k in sorted(res.cameras)])
-                write_ply(tmp / "sparse.ply", res.points, res.colors)
+                # a failed scene's partial poses are kept for inspection under partial/, where no
+                # downstream reader looks (they read <scene>/cameras.parquet and sparse.ply)
+                dst = tmp if metrics["status"] == "ok" else tmp / "partial"
+                dst.mkdir(exist_ok=True)
+                write_cameras(dst / "cameras.parquet", [res.cameras[k] for k in sorted(res.cameras)])
+                write_ply(dst / "sparse.ply", res.points, res.colors)
+                if dst != tmp:
+                    lines.append(f"partial poses of {len(res.cameras)} view(s) kept in partial/ (not used downstream)")
             if pairs is not None:
                 write_pairs(tmp / "pairs.parquet", pairs)
                 write_centers(tmp / "centers.parquet", gt, res.cameras)
@@ -291,14 +301,22 @@ def failed_scenes(metrics: dict, cfg: PosesConfig, gt_only: bool = True) -> dict
 
 def check_registration(metrics: dict, cfg: PosesConfig) -> float | None:
     """Judge each scene with ground-truth cameras that was run (not skipped): every one must register at
-    least cfg.min_registered_ratio of its views, else PosesStageError naming each failing scene with its
-    count (a good scene never hides a failed one). Returns the pooled registered share, or None
-    without such scenes.
+    least cfg.min_registered_ratio of its views. A scene below it is failed (named with its count, its
+    partial poses out of the way downstream). With cfg.failed_scene_policy "continue" (default) the run
+    goes on unless every such scene failed; with "fail" any failed scene raises PosesStageError naming each
+    (a good scene never hides a failed one). Returns the pooled registered share of the scenes that
+    passed, or None without such scenes.
     """
     gt = {n: m for n, m in metrics["scenes"].items() if m.get("status") != "skipped" and "auc@5" in m}
     if not gt:
         return None
     bad = failed_scenes(metrics, cfg)
+    if bad and cfg.failed_scene_policy == "continue" and len(bad) < len(gt):
+        # the failed scenes are marked (status, reason, count) and left out downstream; the run goes on
+        log.warning("%d of %d scene(s) with ground truth failed registration (the run goes on): %s", len(bad),
+                    len(gt), "; ".join(f"{n}: {r}" for n, r in sorted(bad.items())))
+        ok = [m for n, m in gt.items() if n not in bad]
+        return sum(m["num_registered"] for m in ok) / sum(m["num_images"] for m in ok)
     if bad:
         raise PosesStageError(f"FAILED {len(bad)} of {len(gt)} scene(s) with ground truth below "
                               f"poses.min_registered_ratio={cfg.min_registered_ratio}: "
