@@ -304,8 +304,9 @@ def cmd_ingest(args: argparse.Namespace) -> int:
         if isinstance(e, FileNotFoundError):
             folder = Path(args.path).expanduser().absolute()
         else:
-            raise ConfigError(f"{args.path}: cannot be followed ({getattr(e, 'strerror', None) or e}; a symlink "
-                              f"loop?); pass the real folder") from None
+            why = "a symlink loop" if isinstance(e, RuntimeError) or getattr(e, "errno", None) == 40 else \
+                (getattr(e, "strerror", None) or str(e))
+            raise ConfigError(f"{args.path}: cannot be followed ({why}); pass the real folder") from None
     if not folder.exists():
         raise ConfigError(f"{folder}: does not exist; pass a folder of images, a dataset folder or a point cloud file")
     if args.kind and args.kind not in READERS:
