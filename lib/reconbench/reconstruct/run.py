@@ -342,6 +342,9 @@ def rgbd(scene: Scene, out: Products, cfg: ReconstructConfig) -> None:
     w = min(3.0, float(n)) - 0.5      # open3d's default 3 would leave a single frame empty
     pc = vbg.extract_point_cloud(weight_threshold=w).to_legacy()
     mesh = vbg.extract_triangle_mesh(weight_threshold=w).to_legacy()
+    if len(pc.points) == 0 and len(mesh.vertices):   # a surface exactly on voxel centres: the mesh vertices
+        pc = o3d.geometry.PointCloud(mesh.vertices)
+        pc.colors = mesh.vertex_colors
     print(f"reconstruct {scene.name}: TSDF of {n} frame(s): {len(pc.points)} points, "
           f"{len(mesh.triangles)} triangles ({time.perf_counter() - t0:.1f} s)", flush=True)
     if len(pc.points):

@@ -1,0 +1,188 @@
+"""reconstruct@<source>: products of a capture (depth, fused cloud, mesh, TSDF), the manifest for bad input, and the
+COLMAP / nerfstudio / PLY exports, on small scenes built here (a textured plane seen by SfM-like cameras)."""
+
+import json
+import os
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from reconbench.families.mvs.config import MVSConfig
+from reconbench.reconstruct import ReconstructConfig
+from reconbench.reconstruct.export import ExportError, export_scene
+from reconbench.reconstruct.run import MANIFEST, best_learned_run, reconstruct_source, summary_line
+from reconbench.scene import Camera, SceneInfo, look_at, write_cameras, write_ply, write_scene_info
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+W, H, F = 128, 96, 110.0
+CFG = ReconstructConfig(long_side=128, num_depth=32, window=5, poisson_depth=6, min_consistent=1, rel_depth=0.02)
+
+
+def _texture(rng):
+    from scipy.ndimage import zoom
+
+    return np.clip(zoom(rng.random((24, 24, 3)), (8, 8, 1), order=1), 0, 1)   # smooth random colours, 192 px
+
+
+def _render(tex, cam):
+    """The plane z = 0, |x|, |y| <= 1 textured with `tex`, seen by `cam`; outside: grey."""
+    v, u = np.mgrid[0:H, 0:W].astype(float)
+    rays = np.stack([u, v, np.ones_like(u)], -1) @ np.linalg.inv(cam.K).T @ cam.R     # world directions
+    C = cam.center
+    s = -C[2] / rays[..., 2]
+    X = C + s[..., None] * rays
+    n = tex.shape[0]
+    ij = np.clip(((X[..., :2] + 1) / 2 * (n - 1)).round().astype(int), 0, n - 1)
+    img = tex[ij[..., 1], ij[..., 0]]
+    out = (np.abs(X[..., 0]) > 1) | (np.abs(X[..., 1]) > 1) | (s <= 0)
+    img[out] = 0.5
+    return (img * 255).astype(np.uint8)
+
+
+def _cams(n):
+    cams = []
+    for k in range(n):
+        a = np.radians(360 * k / n)
+        eye = np.array([0.6 * np.cos(a), 0.6 * np.sin(a), 2.0])
+        R, t = look_at(eye, np.array([0.1 * np.cos(a), 0.1 * np.sin(a), 0.0]), np.array([0.0, 1.0, 0.0]))
+        cams.append(Camera(k, W, H, F, F, (W - 1) / 2, (H - 1) / 2, R, t, image=f"images/{k:04d}.png", source="sfm"))
+    return cams
+
+
+def make_capture(root, name="cap", n_views=6, registered=None, seed=0):
+    """data/scenes/<name> (unposed photos of a textured plane) and data/poses/<name> (its 'SfM' cameras and
+    sparse points), as ingest and poses write them; `registered` views of them have SfM cameras."""
+    rng = np.random.default_rng(seed)
+    tex = _texture(rng)
+    scenes, poses = root / "data" / "scenes", root / "data" / "poses"
+    d = scenes / name
+    (d / "images").mkdir(parents=True)
+    cams = _cams(n_views)
+    for c in cams:
+        Image.fromarray(_render(tex, c)).save(d / "images" / f"{c.view:04d}.png")
+    write_scene_info(d, SceneInfo(name=name, kind="images", extra={"source": name}))
+    (scenes / ".ingest_sources.json").write_text(json.dumps({name: {"key": "k", "scenes": [name]}}))
+    (poses / name).mkdir(parents=True)
+    write_cameras(poses / name / "cameras.parquet", cams[: registered or n_views])
+    pts = np.c_[rng.uniform(-0.8, 0.8, (400, 2)), np.zeros(400)]
+    write_ply(poses / name / "sparse.ply", pts, np.full((400, 3), 128, np.uint8))
+    return cams
+
+
+def run(root, name="cap", cfg=CFG):
+    d = root / "data"
+    return reconstruct_source(name, cfg, MVSConfig(), d / "scenes", d / "poses", d / "models" / "mvs",
+                              d / "reconstructions" / name)
+
+
+@pytest.fixture(scope="module")
+def plane(tmp_path_factory):
+    root = tmp_path_factory.mktemp("plane")
+    cams = make_capture(root)
+    return root, cams, run(root)
+
+
+def test_posed_images_give_depth_a_fused_cloud_and_a_mesh_on_the_plane(plane):
+    root, cams, m = plane
+    s = m["scenes"]["cap"]
+    out = root / "data" / "reconstructions" / "cap"
+    assert json.loads((out / MANIFEST).read_text())["scenes"]["cap"]["fused_points"] == s["fused_points"]
+    assert s["scale"] == "arbitrary" and s["cameras"] == "sfm" and s["registered_views"] == 6
+    paths = {f["path"] for f in s["files"]}
+    assert {"sparse.ply", "depth/plane_sweep/", "fused_plane_sweep.ply", "mesh.ply"} <= paths
+    assert all(f["units"] == "arbitrary (SfM)" for f in s["files"] if f["path"] != "depth/cameras.json")
+    assert len(list((out / "depth" / "plane_sweep").glob("*.npz"))) == 6
+    # the learned model is missing (nothing trained here) and the manifest says so
+    assert [x["product"] for x in s["missing"]] == ["learned MVS depth"]
+    import open3d as o3d
+
+    pc = np.asarray(o3d.io.read_point_cloud(str(out / "fused_plane_sweep.ply")).points)
+    assert len(pc) == s["fused_points"]["plane_sweep"] > 0.3 * 6 * W * H
+    assert np.median(np.abs(pc[:, 2])) < 0.01           # the fused points lie on the plane z = 0
+    mesh = o3d.io.read_triangle_mesh(str(out / "mesh.ply"))
+    assert len(mesh.triangles) > 100
+    q = s["mesh_quality"]
+    assert q["median_over_extent"] < 0.01 and q["points"] == 400
+    assert "cap (arbitrary scale)" in summary_line(m) and "mesh" in summary_line(m)
+
+
+def test_fewer_than_three_registered_views_writes_a_manifest_saying_what_is_missing(tmp_path):
+    make_capture(tmp_path, registered=2, n_views=4)
+    s = run(tmp_path)["scenes"]["cap"]
+    missing = {x["product"]: x["reason"] for x in s["missing"]}
+    assert {"depth", "fused cloud", "mesh", "monocular depth"} <= set(missing)
+    assert "2 registered view(s)" in missing["mesh"]
+    assert not (tmp_path / "data" / "reconstructions" / "cap" / "mesh.ply").exists()
+
+
+def test_a_source_the_profile_does_not_ingest_gets_a_manifest_not_an_error(tmp_path):
+    (tmp_path / "data" / "scenes").mkdir(parents=True)
+    (tmp_path / "data" / "scenes" / ".ingest_sources.json").write_text("{}")
+    m = run(tmp_path, "fountain_p11")
+    assert m["scenes"] == {} and "not ingested" in m["missing"][0]["reason"]
+    assert (tmp_path / "data" / "reconstructions" / "fountain_p11" / MANIFEST).is_file()
+
+
+def test_rgbd_frame_gives_a_tsdf_cloud_and_mesh_in_metres(tmp_path):
+    d = tmp_path / "data" / "scenes" / "room"
+    (d / "images").mkdir(parents=True)
+    (d / "depth").mkdir()
+    rng = np.random.default_rng(1)
+    Image.fromarray((rng.random((60, 80, 3)) * 255).astype(np.uint8)).save(d / "images" / "0000.png")
+    depth = np.full((60, 80), 1.5, np.float32)
+    depth[:5] = np.nan
+    np.save(d / "depth" / "0000.npy", depth)
+    write_cameras(d / "cameras.parquet", [Camera(0, 80, 60, 70.0, 70.0, 39.5, 29.5, np.eye(3), np.zeros(3))])
+    write_scene_info(d, SceneInfo(name="room", kind="rgbd", has_gt_cameras=True, extra={"source": "room"}))
+    (d.parent / ".ingest_sources.json").write_text(json.dumps({"room": {"key": "k", "scenes": ["room"]}}))
+    s = run(tmp_path, "room")["scenes"]["room"]
+    assert s["scale"].startswith("metric") and s["missing"] == []
+    import open3d as o3d
+
+    pc = np.asarray(o3d.io.read_point_cloud(str(tmp_path / "data/reconstructions/room/fused_tsdf.ply")).points)
+    assert len(pc) > 100 and abs(np.median(pc[:, 2]) - 1.5) < 0.03
+
+
+def test_best_learned_run_is_the_lowest_final_validation_abs_rel(tmp_path):
+    from reconbench.config import from_dict
+
+    cfg = from_dict(MVSConfig, {"models": {"plane_sweep": {"model": "plane_sweep"}, "a": {"model": "mvsnet"},
+                                           "b": {"model": "mvsnet"}, "c": {"model": "mvsnet"}}}, "mvs")
+    for run_name, vals in (("a", [0.5, 0.2]), ("b", [0.1, 0.3])):
+        (tmp_path / run_name).mkdir()
+        (tmp_path / run_name / "train.json").write_text(json.dumps(
+            {"val_history": [{"step": i, "abs_rel": v} for i, v in enumerate(vals)]}))
+    name, info = best_learned_run(cfg, tmp_path)
+    assert name == "a" and info["val_abs_rel"] == 0.2 and set(info["candidates"]) == {"a", "b"}
+    assert best_learned_run(cfg, tmp_path / "none")[0] is None
+
+
+def test_colmap_and_nerfstudio_exports_hold_every_image_with_its_camera(plane, tmp_path):
+    import pycolmap
+
+    root, cams, _ = plane
+    s = export_scene(root, "cap", "colmap", tmp_path / "colmap")
+    rec = pycolmap.Reconstruction(str(tmp_path / "colmap"))
+    assert s["images"] == len(rec.images) == 6 and len(rec.points3D) == 400
+    for img in rec.images.values():
+        c = cams[int(img.name[:4])]
+        w2c = img.cam_from_world() if callable(img.cam_from_world) else img.cam_from_world
+        assert np.allclose(w2c.matrix()[:3, :3], c.R, atol=1e-6) and np.allclose(w2c.matrix()[:3, 3], c.t, atol=1e-6)
+        cam = rec.cameras[img.camera_id]
+        assert (cam.width, cam.height) == (W, H) and np.isclose(cam.focal_length_x, F)
+        assert (tmp_path / "colmap" / "images" / img.name).is_file()
+    export_scene(root, "cap", "nerfstudio", tmp_path / "ns")
+    doc = json.loads((tmp_path / "ns" / "transforms.json").read_text())
+    assert len(doc["frames"]) == 6 and doc["reconbench"]["scale"].startswith("arbitrary")
+    for fr in doc["frames"]:
+        c = cams[int(fr["file_path"][7:11])]
+        T = np.array(fr["transform_matrix"])
+        assert np.allclose(T[:3, 3], c.center) and (fr["w"], fr["h"]) == (W, H)
+        assert np.allclose(-T[:3, 2], c.R[2]) and np.allclose(-T[:3, 1], c.R[1])   # OpenGL: looks down -z, y up
+        assert (tmp_path / "ns" / fr["file_path"]).is_file()
+    assert set(export_scene(root, "cap", "ply", tmp_path / "ply")["files"]) >= {"fused_plane_sweep.ply", "mesh.ply"}
+    with pytest.raises(ExportError, match="splat"):
+        export_scene(root, "cap", "splat", tmp_path / "sp")
+    with pytest.raises(ExportError, match="not found"):
+        export_scene(root, "nope", "colmap", tmp_path / "x")
