@@ -354,6 +354,13 @@ def _ingest_locked(args: argparse.Namespace, root: Path, params_path: Path, entr
     return rc
 
 
+def cmd_export(args: argparse.Namespace) -> int:
+    from reconbench.reconstruct.export import export_scene
+
+    print(json.dumps(export_scene(Path(args.root), args.scene, args.format, Path(args.dir))))
+    return 0
+
+
 def cmd_ui(args: argparse.Namespace) -> int:
     print("MLflow:  .venv/bin/mlflow ui --backend-store-uri sqlite:///mlflow.db   (http://127.0.0.1:5000)")
     print("Prefect: PREFECT_SERVER_ANALYTICS_ENABLED=false .venv/bin/prefect server start --host 127.0.0.1   "
@@ -522,6 +529,11 @@ def main(argv: list[str] | None = None) -> int:
     ts.add_argument("--host", default="127.0.0.1")
     ts.add_argument("--port", type=int, default=5000)
     ts.set_defaults(fn=cmd_tracking_server)
+    ex = sub.add_parser("export", help="write a scene as a COLMAP model, nerfstudio transforms.json or PLY files")
+    ex.add_argument("scene")
+    ex.add_argument("--format", required=True, choices=["colmap", "nerfstudio", "ply", "splat"])
+    ex.add_argument("dir")
+    ex.set_defaults(fn=cmd_export)
     args = p.parse_args(argv)
     from reconbench.atomic import disk_full, private_tmp
 
