@@ -1,6 +1,7 @@
 """reconstruct@<source>: products of a capture (depth, fused cloud, mesh, TSDF), the manifest for bad input, and the
 COLMAP / nerfstudio / PLY exports, on small scenes built here (a textured plane seen by SfM-like cameras)."""
 
+import dataclasses
 import json
 import os
 
@@ -186,3 +187,32 @@ def test_colmap_and_nerfstudio_exports_hold_every_image_with_its_camera(plane, t
         export_scene(root, "cap", "splat", tmp_path / "sp")
     with pytest.raises(ExportError, match="not found"):
         export_scene(root, "nope", "colmap", tmp_path / "x")
+
+
+def test_the_best_learned_model_gives_its_own_depth_and_fused_cloud(tmp_path):
+    """A trained run folder (run.json + model.pt + train.json, as train@mvs writes them; weights untrained
+    here) is picked, loaded and run on the capture: its depth maps and manifest entry exist."""
+    import torch
+
+    from reconbench.config import from_dict
+    from reconbench.families.base import build_model, jsonable
+
+    make_capture(tmp_path, n_views=4)
+    mvs = from_dict(MVSConfig, {"models": {"plane_sweep": {"model": "plane_sweep"}, "small": {
+        "model": "mvsnet", "options": {"num_depth": 8, "feat_base": 4, "feat_out": 4, "reg_base": 4,
+                                       "refine": False}}}}, "mvs")
+    run_dir = tmp_path / "data" / "models" / "mvs" / "small"
+    run_dir.mkdir(parents=True)
+    run = mvs.models["small"]
+    torch.save(build_model(run, None).state_dict(), run_dir / "model.pt")
+    (run_dir / "run.json").write_text(json.dumps({"run": "small", "run_config": jsonable(run), "dims_class": None,
+                                                  "run_class": f"{type(run).__module__}:{type(run).__qualname__}"}))
+    (run_dir / "train.json").write_text(json.dumps({"val_history": [{"step": 1, "abs_rel": 0.4}]}))
+    d = tmp_path / "data"
+    m = reconstruct_source("cap", dataclasses.replace(CFG, min_confidence=0.0), mvs, d / "scenes", d / "poses",
+                           d / "models" / "mvs", d / "reconstructions" / "cap")
+    s = m["scenes"]["cap"]
+    entry = next(f for f in s["files"] if f["path"] == "depth/small/")
+    assert entry["val_abs_rel"] == 0.4 and "tabletop" in entry["trained_on"]
+    assert len(list((d / "reconstructions" / "cap" / "depth" / "small").glob("*.npz"))) == 4
+    assert "learned MVS depth" not in {x["product"] for x in s["missing"]}
