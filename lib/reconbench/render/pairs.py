@@ -127,6 +127,10 @@ class _Composite(torch.autograd.Function):
         stop = transmittance_min > 0
         log_tmin = math.log(transmittance_min) if stop else 0.0
         any_done = False
+        spans = alpha_min > 0
+        if spans:  # q <= ln(o / alpha_min), with a little slack for float32 rounding of q
+            lr = torch.log(torch.clamp(op.detach().double() / alpha_min, min=1.0))
+            log_ratio = lr * (1 + 1e-5) + 1e-6
         saved = []
         for s, e in zip(bounds[:-1], bounds[1:]):
             gid = order[s:e]
@@ -144,22 +148,41 @@ class _Composite(torch.autograd.Function):
             if gid.numel() == 0:
                 continue
             x0, x1, y0, y1 = w4.unbind(1)
-            wx = x1 - x0
-            cnt = wx * (y1 - y0)
-            rep = torch.repeat_interleave(cnt)
-            first = torch.cumsum(cnt, 0) - cnt
-            local = torch.arange(rep.numel(), device=dev) - first.index_select(0, rep)
-            wxr = wx.index_select(0, rep)
-            ly = torch.div(local, wxr, rounding_mode="floor")
-            x = x0.index_select(0, rep) + (local - ly * wxr)
-            y = y0.index_select(0, rep) + ly
-            gg = gid.index_select(0, rep)
-            pix = torch.div(gg, N, rounding_mode="floor") * HW + y * width + x
-            mm = m2.index_select(0, gg)
-            cc = con.index_select(0, gg)
-            dx = (x.to(dt) + 0.5) - mm[:, 0]
-            dy = (y.to(dt) + 0.5) - mm[:, 1]
-            q = 0.5 * (cc[:, 0] * dx * dx + cc[:, 2] * dy * dy) + cc[:, 1] * dx * dy
+            # rows of each rectangle, then on each row the span where q <= ln(o / alpha_min) is possible
+            wy = y1 - y0
+            rg = torch.repeat_interleave(wy)  # row -> chunk-local Gaussian
+            ry = y0.index_select(0, rg) + torch.arange(rg.numel(), device=dev) - (torch.cumsum(wy, 0) - wy).index_select(0, rg)
+            gr = gid.index_select(0, rg)
+            mr = m2.index_select(0, gr)
+            cr = con.index_select(0, gr)
+            dy_r = (ry.to(dt) + 0.5) - mr[:, 1]
+            xs, xe = x0.index_select(0, rg), x1.index_select(0, rg)
+            if spans:
+                A, B, Cc = cr.double().unbind(1)
+                det = A * Cc - B * B
+                pd = (det > 0) & (A > 0) & (Cc > 0)
+                dyd = dy_r.double()
+                disc = 2 * A * log_ratio.index_select(0, gr) - det * dyd * dyd
+                sq = torch.sqrt(disc.clamp(min=0))
+                Ad = torch.where(pd, A, torch.ones_like(A))
+                mxd = mr[:, 0].double() - 0.5
+                lo = torch.ceil(mxd + (-B * dyd - sq) / Ad - 1e-3)
+                hi = torch.floor(mxd + (-B * dyd + sq) / Ad + 1e-3) + 1
+                lo = torch.nan_to_num(lo, nan=0.0).clamp(-1, width + 1).long()
+                hi = torch.nan_to_num(hi, nan=0.0).clamp(-1, width + 1).long()
+                ok = pd & (disc >= 0)
+                xs = torch.where(ok, torch.maximum(xs, lo), torch.where(pd, xe, xs))
+                xe = torch.where(ok, torch.minimum(xe, hi), xe)
+            rc = (xe - xs).clamp(min=0)
+            rep_row = torch.repeat_interleave(rc)  # pair -> row
+            x = (xs - (torch.cumsum(rc, 0) - rc)).index_select(0, rep_row) + torch.arange(rep_row.numel(), device=dev)
+            rep = rg.index_select(0, rep_row)
+            gg = gr.index_select(0, rep_row)
+            pix = (torch.div(gr, N, rounding_mode="floor") * HW + ry * width).index_select(0, rep_row) + x
+            dy = dy_r.index_select(0, rep_row)
+            dx = (x.to(dt) + 0.5) - mr[:, 0].index_select(0, rep_row)
+            A_p, B_p, C_p = (cr[:, i].contiguous().index_select(0, rep_row) for i in range(3))
+            q = 0.5 * (A_p * dx * dx + C_p * dy * dy) + B_p * dx * dy
             a = torch.clamp_max(op.index_select(0, gg) * torch.exp(-q), 0.999)
             keep = (q >= 0) & (a >= alpha_min)
             if any_done:
