@@ -340,6 +340,13 @@ stages:
       - data/scenes/.contents.json              # the Scenes table
       - data/poses
       - reports/metrics/poses.json
+      - lib/reconbench/reconstruct              # the "Your captures" lines (one per vars.reconstruct_sources)
+      - data/reconstructions/fountain_p11/manifest.json
+      - data/reconstructions/herzjesu_p8/manifest.json
+      - data/reconstructions/temple_sparse_ring/manifest.json
+      - data/reconstructions/sacre_coeur/manifest.json
+      - data/reconstructions/rgbd_real/manifest.json
+      - data/reconstructions/trees_real/manifest.json
       - data/eval/volumetric
       - reports/metrics/volumetric.json
       - data/eval/mvs

@@ -4,6 +4,7 @@ COLMAP / nerfstudio / PLY exports, on small scenes built here (a textured plane 
 import dataclasses
 import json
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -216,3 +217,21 @@ def test_the_best_learned_model_gives_its_own_depth_and_fused_cloud(tmp_path):
     assert entry["val_abs_rel"] == 0.4 and "tabletop" in entry["trained_on"]
     assert len(list((d / "reconstructions" / "cap" / "depth" / "small").glob("*.npz"))) == 4
     assert "learned MVS depth" not in {x["product"] for x in s["missing"]}
+
+
+def test_report_says_one_line_per_capture_and_tracks_every_manifest(plane, tmp_path):
+    import yaml
+
+    from reconbench.reconstruct.report import section
+
+    root, _, _ = plane
+    make_capture(tmp_path, name="bad", registered=1, n_views=3)
+    run(tmp_path, "bad")
+    text = section(root / "data" / "reconstructions")
+    assert text.count("\n- ") == 1 and "cap (arbitrary scale)" in text and "mesh" in text
+    bad = section(tmp_path / "data" / "reconstructions")
+    assert "no mesh: 1 registered view(s)" in bad
+    assert section(tmp_path / "none") is None
+    dvc = yaml.safe_load((Path(__file__).resolve().parents[1] / "dvc.yaml").read_text())
+    sources = next(v["reconstruct_sources"] for v in dvc["vars"] if "reconstruct_sources" in v)
+    assert {f"data/reconstructions/{s}/manifest.json" for s in sources} <= set(dvc["stages"]["report"]["deps"])

@@ -70,6 +70,11 @@ def build_sections(root: Path, params: dict[str, Any], fig_root: Path) -> list[s
     poses = load_metrics(root / "reports" / "metrics" / "poses.json")
     if poses is not None:
         sections.append(poses_section(poses, root / "data" / "poses", fig_root / "poses", root))
+    from reconbench.reconstruct.report import section as captures_section
+
+    captures = captures_section(root / "data" / "reconstructions")
+    if captures:
+        sections.append(captures)
     for fam in params.get("families", []) or []:
         if fam not in FAMILIES:
             raise ValueError(f"params families: unknown family {fam!r}; registered: {sorted(FAMILIES)}")
