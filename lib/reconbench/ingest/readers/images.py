@@ -274,6 +274,7 @@ def read_images(src, scenes_root: Path, ctx) -> list[str]:
         provenance=opts.provenance or f"photo folder {src.path}",
         license=license_note(folder), has_gt_cameras=False,
         extra={"source_path": src.path, "views": records, "skipped": skipped, "run_sfm": True,
+               "scale": "arbitrary: SfM of unposed photos fixes no metric scale (units are not metres)",
                **(calibration_extra(records, opts) if calib is not None else {})}))
     return [src.name]
 
