@@ -183,7 +183,9 @@ class _Composite(torch.autograd.Function):
             dx = (x.to(dt) + 0.5) - mr[:, 0].index_select(0, rep_row)
             A_p, B_p, C_p = (cr[:, i].contiguous().index_select(0, rep_row) for i in range(3))
             q = 0.5 * (A_p * dx * dx + C_p * dy * dy) + B_p * dx * dy
-            a = torch.clamp_max(op.index_select(0, gg) * torch.exp(-q), 0.999)
+            sig = torch.exp(-q)
+            raw = op.index_select(0, gg) * sig
+            a = torch.clamp_max(raw, 0.999)
             keep = (q >= 0) & (a >= alpha_min)
             if any_done:
                 keep &= ~done.index_select(0, pix)
@@ -191,6 +193,8 @@ class _Composite(torch.autograd.Function):
             if k.numel() == 0:
                 continue
             rep, pix, a = rep.index_select(0, k), pix.index_select(0, k), a.index_select(0, k)
+            # d a / d(o, q) is (sig, -o sig) below the 0.999 clamp and 0 above it
+            sig = torch.where(raw <= 0.999, sig, torch.zeros_like(sig)).index_select(0, k)
             # pixel-major, depth order inside each pixel (pairs were listed Gaussian by Gaussian, in depth order)
             pix_s, perm = torch.sort(pix.int(), stable=True)
             pix_s = pix_s.long()
@@ -215,7 +219,7 @@ class _Composite(torch.autograd.Function):
             g_p = rep.index_select(0, perm)  # chunk-local Gaussian index
             out += _csr(crow, gid.index_select(0, g_p), w_p, (CHW, C * N)) @ f_aug
             cnt_kept = torch.bincount(rep, minlength=gid.numel())  # pairs per Gaussian, Gaussian-major
-            saved.append((gid, cnt_kept, pix, perm, crow, pix_s, g_p, a_p, t_p))
+            saved.append((gid, cnt_kept, pix, perm, crow, pix_s, g_p, a_p, t_p, sig))
         ctx.saved = saved
         ctx.dims = (C, N, D, width, height)
         ctx.save_for_backward(means2d, conics, opacities, features)
@@ -228,15 +232,17 @@ class _Composite(torch.autograd.Function):
         C, N, D, width, height = ctx.dims
         HW, CHW = height * width, C * height * width
         dev, dt = means2d.device, means2d.dtype
-        m2 = means2d.reshape(C * N, 2)
-        con = conics.reshape(C * N, 3)
-        op = opacities.reshape(C * N)
         f_aug = torch.cat([features.reshape(C * N, D), torch.ones(C * N, 1, dtype=dt, device=dev)], 1)
         go = grad_out.contiguous()
+        # pixel-centre moments (1, x, y, x^2, xy, y^2): sum_i u_i dx_i^k dy_i^l per Gaussian from one product
+        ys, xs = torch.meshgrid(torch.arange(height, dtype=torch.float64, device=dev) + 0.5,
+                                torch.arange(width, dtype=torch.float64, device=dev) + 0.5, indexing="ij")
+        xs, ys = xs.reshape(-1).repeat(C), ys.reshape(-1).repeat(C)
+        basis = torch.stack([torch.ones_like(xs), xs, ys, xs * xs, xs * ys, ys * ys], 1)  # [CHW, 6]
         grad_f = torch.zeros(C * N, D + 1, dtype=dt, device=dev)
-        grad_g = torch.zeros(C * N, 6, dtype=torch.float64, device=dev)  # opacity, conic (3), mean (2)
-        later = torch.zeros(CHW, dtype=torch.float64, device=dev)      # sum of w G over later chunks
-        for gid, cnt, pix, perm, crow, pix_s, g_p, a_p, t_p in reversed(ctx.saved):
+        moments = torch.zeros(C * N, 6, dtype=torch.float64, device=dev)
+        later = torch.zeros(CHW, dtype=torch.float64, device=dev)  # sum of w G over later chunks
+        for gid, cnt, pix, perm, crow, pix_s, g_p, a_p, t_p, sig in reversed(ctx.saved):
             n = gid.numel()
             G = (f_aug.index_select(0, gid.index_select(0, g_p)) * go.index_select(0, pix_s)).sum(1)
             w_p = a_p * t_p
@@ -253,29 +259,22 @@ class _Composite(torch.autograd.Function):
             grow = torch.zeros(n + 1, dtype=torch.long, device=dev)
             grow[1:] = torch.cumsum(cnt, 0)
             grad_f.index_add_(0, gid, _csr(grow, pix, w_g, (n, CHW)) @ go)
-            rep = torch.repeat_interleave(torch.arange(n, device=dev), cnt)
-            gg = gid.index_select(0, rep)
-            mm = m2.index_select(0, gg)
-            cc = con.index_select(0, gg)
-            pl = pix - torch.div(gg, N, rounding_mode="floor") * HW
-            y = torch.div(pl, width, rounding_mode="floor")
-            x = pl - y * width
-            dx = (x.to(dt) + 0.5) - mm[:, 0]
-            dy = (y.to(dt) + 0.5) - mm[:, 1]
-            q = 0.5 * (cc[:, 0] * dx * dx + cc[:, 2] * dy * dy) + cc[:, 1] * dx * dy
-            sig = torch.exp(-q)
-            raw = op.index_select(0, gg) * sig
-            d_a_g = torch.where(raw <= 0.999, d_a_g, torch.zeros_like(d_a_g))
-            d_q = -d_a_g * raw
-            per = torch.stack([d_a_g * sig, 0.5 * d_q * dx * dx, d_q * dx * dy, 0.5 * d_q * dy * dy,
-                               -d_q * (cc[:, 0] * dx + cc[:, 1] * dy), -d_q * (cc[:, 1] * dx + cc[:, 2] * dy)], 1)
-            cs = torch.zeros(per.shape[0] + 1, 6, dtype=torch.float64, device=dev)
-            cs[1:] = torch.cumsum(per.double(), 0)
-            grad_g.index_add_(0, gid, cs.index_select(0, grow[1:]) - cs.index_select(0, grow[:-1]))
-        grad_g = grad_g.to(dt)
-        g_means = grad_g[:, 4:6].reshape(C, N, 2)
-        g_conics = grad_g[:, 1:4].reshape(C, N, 3)
-        g_op = grad_g[:, 0].reshape(C, N)
+            u = (d_a_g * sig).double()  # dL/do per pair; dL/dq = -o u
+            moments.index_add_(0, gid, _csr(grow, pix, u, (n, CHW)) @ basis)
+        # per Gaussian: U = sum u, Ux = sum u dx, ..., with dx = x - mx (moments about the mean)
+        m = means2d.detach().reshape(C * N, 2).double()
+        mx, my = m[:, 0], m[:, 1]
+        U, Sx, Sy, Sxx, Sxy, Syy = moments.unbind(1)
+        Ux, Uy = Sx - mx * U, Sy - my * U
+        Uxx = Sxx - 2 * mx * Sx + mx * mx * U
+        Uxy = Sxy - mx * Sy - my * Sx + mx * my * U
+        Uyy = Syy - 2 * my * Sy + my * my * U
+        o = opacities.detach().reshape(C * N).double()
+        A, B, Cc = conics.detach().reshape(C * N, 3).double().unbind(1)
+        # q = 0.5 (A dx^2 + C dy^2) + B dx dy; dq/dmean = -(A dx + B dy, B dx + C dy)
+        g_conics = torch.stack([-0.5 * o * Uxx, -o * Uxy, -0.5 * o * Uyy], 1).to(dt).reshape(C, N, 3)
+        g_means = torch.stack([o * (A * Ux + B * Uy), o * (B * Ux + Cc * Uy)], 1).to(dt).reshape(C, N, 2)
+        g_op = U.to(dt).reshape(C, N)
         g_feat = grad_f[:, :D].reshape(C, N, D)
         return g_means, g_conics, g_op, g_feat, None, None, None, None, None, None, None
 
