@@ -10,7 +10,8 @@ mono_depth:
     tabletop_val: 1, train_kinds: [synthetic_ring], real_kind: rgbd, min_valid_share: 0.05, max_depth: 10.0,
     color_jitter: 0.4, pretrained_features: true, real_train_sources: [osd_tabletop], real_holdout_every: 3}
   digits: {test_fraction: 0.2, seed: 0, max_shift: -1}     # -1: the seed's 0-4 px on 28 px, scaled (1 px)
-  addition: {digits: 15, n_test: 100, seed: 0}
+  # 2-digit sums (the seed: 15): at 15 and at 3 digits neither model leaves chance within the family's CPU budget
+  addition: {digits: 2, n_test: 100, seed: 0}
   # digits: the seed's 3-LSTM (4 sequential corner layers) and its ablations; depth: Grid LSTM vs Eigen CNN
   models:
     grid_lstm_digits:
@@ -21,10 +22,12 @@ mono_depth:
       model: grid_lstm_digits
       train: {steps: 1200, batch_size: 64, lr: 0.002, lr_schedule: cosine, checkpoint_every: 400, val_every: 1200, log_every: 10, seed: 0, threads: 1}
       options: {grid: {hidden: 32, layers: 4, directions: 4, multidir: sequential, priority: true, cell_output: paper}, patch: 2, width: 512}
-    grid_lstm_digits_parallel:      # 4 corner scans side by side in one layer (the same 4 scans as sequential)
+    # 4 corner scans side by side in one layer (the same 4 scans as sequential); its 4x wider cell output
+    # feeds a 128-wide head so that both have the same parameter count (within 1%)
+    grid_lstm_digits_parallel:
       model: grid_lstm_digits
       train: {steps: 1200, batch_size: 64, lr: 0.002, lr_schedule: cosine, checkpoint_every: 400, val_every: 1200, log_every: 10, seed: 0, threads: 1}
-      options: {grid: {hidden: 32, layers: 1, directions: 4, multidir: parallel, priority: false, cell_output: paper}, patch: 2, width: 512}
+      options: {grid: {hidden: 32, layers: 1, directions: 4, multidir: parallel, priority: false, cell_output: paper}, patch: 2, width: 128}
     grid_lstm_digits_dir1:
       model: grid_lstm_digits
       train: {steps: 1200, batch_size: 64, lr: 0.002, lr_schedule: cosine, checkpoint_every: 400, val_every: 1200, log_every: 10, seed: 0, threads: 1}
@@ -39,11 +42,27 @@ mono_depth:
       options: {channels: [16, 32], width: 128}
     grid_lstm_addition:
       model: grid_lstm_addition
-      train: {steps: 600, batch_size: 32, lr: 0.002, lr_schedule: cosine, checkpoint_every: 300, val_every: 600, log_every: 10, seed: 0, threads: 1}
+      train: {steps: 1000, batch_size: 32, lr: 0.002, lr_schedule: cosine, checkpoint_every: 500, val_every: 1000, log_every: 10, seed: 0, threads: 1}
       options: {hidden: 64, layers: 2, tie_depth: true, cell_output: paper}
     stacked_lstm:
       model: stacked_lstm
-      train: {steps: 600, batch_size: 32, lr: 0.002, lr_schedule: cosine, checkpoint_every: 300, val_every: 600, log_every: 10, seed: 0, threads: 1}
+      train: {steps: 1000, batch_size: 32, lr: 0.002, lr_schedule: cosine, checkpoint_every: 500, val_every: 1000, log_every: 10, seed: 0, threads: 1}
+      options: {hidden: 64, layers: 2}
+    grid_lstm_addition_seed1:
+      model: grid_lstm_addition
+      train: {steps: 1000, batch_size: 32, lr: 0.002, lr_schedule: cosine, checkpoint_every: 500, val_every: 1000, log_every: 10, seed: 1, threads: 1}
+      options: {hidden: 64, layers: 2, tie_depth: true, cell_output: paper}
+    stacked_lstm_seed1:
+      model: stacked_lstm
+      train: {steps: 1000, batch_size: 32, lr: 0.002, lr_schedule: cosine, checkpoint_every: 500, val_every: 1000, log_every: 10, seed: 1, threads: 1}
+      options: {hidden: 64, layers: 2}
+    grid_lstm_addition_seed2:
+      model: grid_lstm_addition
+      train: {steps: 1000, batch_size: 32, lr: 0.002, lr_schedule: cosine, checkpoint_every: 500, val_every: 1000, log_every: 10, seed: 2, threads: 1}
+      options: {hidden: 64, layers: 2, tie_depth: true, cell_output: paper}
+    stacked_lstm_seed2:
+      model: stacked_lstm
+      train: {steps: 1000, batch_size: 32, lr: 0.002, lr_schedule: cosine, checkpoint_every: 500, val_every: 1000, log_every: 10, seed: 2, threads: 1}
       options: {hidden: 64, layers: 2}
     grid_lstm_depth:
       model: grid_lstm_depth

@@ -164,15 +164,20 @@ mono_depth:
   rooms: {n_scenes: 60, views: 20, width: 256, height: 192}
   data: {height: 96, width: 128, room_test: 6, room_val: 4}
   eval: {bench_batch: 64, bench_threads: 0}
+  addition: {digits: 15}           # the seed's 15-digit sums
   models:
     grid_lstm_digits: {device: auto, train: {steps: 20000, batch_size: 128, checkpoint_every: 1000, val_every: 1000, log_every: 50}, options: {grid: {hidden: 100, layers: 4, directions: 4}, patch: 2, width: 4096}}
     grid_lstm_digits_priority: {device: auto, train: {steps: 20000, batch_size: 128, checkpoint_every: 1000, val_every: 1000, log_every: 50}, options: {grid: {hidden: 100, priority: true}, patch: 2, width: 4096}}
-    grid_lstm_digits_parallel: {device: auto, train: {steps: 20000, batch_size: 128, checkpoint_every: 1000, val_every: 1000, log_every: 50}, options: {grid: {hidden: 100, layers: 1}, patch: 2, width: 4096}}
+    grid_lstm_digits_parallel: {device: auto, train: {steps: 20000, batch_size: 128, checkpoint_every: 1000, val_every: 1000, log_every: 50}, options: {grid: {hidden: 100, layers: 1}, patch: 2, width: 1024}}
     grid_lstm_digits_dir1: {device: auto, train: {steps: 20000, batch_size: 128, checkpoint_every: 1000, val_every: 1000, log_every: 50}, options: {grid: {hidden: 100, directions: 1}, patch: 2, width: 4096}}
     grid_lstm_digits_dir2: {device: auto, train: {steps: 20000, batch_size: 128, checkpoint_every: 1000, val_every: 1000, log_every: 50}, options: {grid: {hidden: 100, directions: 2}, patch: 2, width: 4096}}
     lenet: {device: auto, train: {steps: 20000, batch_size: 128, checkpoint_every: 1000, val_every: 1000, log_every: 50}}
     grid_lstm_addition: {device: auto, train: {steps: 100000, batch_size: 15, checkpoint_every: 1000, val_every: 1000, log_every: 50}, options: {hidden: 128, layers: 4}}
     stacked_lstm: {device: auto, train: {steps: 100000, batch_size: 15, checkpoint_every: 1000, val_every: 1000, log_every: 50}, options: {hidden: 128, layers: 2}}
+    grid_lstm_addition_seed1: {device: auto, train: {steps: 100000, batch_size: 15, checkpoint_every: 1000, val_every: 1000, log_every: 50}, options: {hidden: 128, layers: 4}}
+    stacked_lstm_seed1: {device: auto, train: {steps: 100000, batch_size: 15, checkpoint_every: 1000, val_every: 1000, log_every: 50}, options: {hidden: 128, layers: 2}}
+    grid_lstm_addition_seed2: {device: auto, train: {steps: 100000, batch_size: 15, checkpoint_every: 1000, val_every: 1000, log_every: 50}, options: {hidden: 128, layers: 4}}
+    stacked_lstm_seed2: {device: auto, train: {steps: 100000, batch_size: 15, checkpoint_every: 1000, val_every: 1000, log_every: 50}, options: {hidden: 128, layers: 2}}
     grid_lstm_depth: {device: auto, train: {steps: 20000, batch_size: 32, checkpoint_every: 1000, val_every: 1000, log_every: 50}, options: {grid: {hidden: 64}, patch: 4, refine_channels: 16}}
     eigen: {device: auto, train: {steps: 20000, batch_size: 32, checkpoint_every: 1000, val_every: 1000, log_every: 50}, options: {coarse_channels: [32, 64, 64], coarse_fc: 512, fine_channels: 63}}
     grid_lstm_depth_seed1: {device: auto, train: {steps: 20000, batch_size: 32, checkpoint_every: 1000, val_every: 1000, log_every: 50}, options: {grid: {hidden: 64}, patch: 4, refine_channels: 16}}

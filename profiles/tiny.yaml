@@ -150,6 +150,10 @@ mono_depth:
     lenet: {train: {steps: 3, batch_size: 4, checkpoint_every: 2, val_every: 3, log_every: 1}, options: {channels: [4, 4], width: 8}}
     grid_lstm_addition: {train: {steps: 3, batch_size: 4, checkpoint_every: 2, val_every: 3, log_every: 1}, options: {hidden: 8}}
     stacked_lstm: {train: {steps: 3, batch_size: 4, checkpoint_every: 2, val_every: 3, log_every: 1}, options: {hidden: 8}}
+    grid_lstm_addition_seed1: {train: {steps: 3, batch_size: 4, checkpoint_every: 2, val_every: 3, log_every: 1}, options: {hidden: 8}}
+    stacked_lstm_seed1: {train: {steps: 3, batch_size: 4, checkpoint_every: 2, val_every: 3, log_every: 1}, options: {hidden: 8}}
+    grid_lstm_addition_seed2: {train: {steps: 3, batch_size: 4, checkpoint_every: 2, val_every: 3, log_every: 1}, options: {hidden: 8}}
+    stacked_lstm_seed2: {train: {steps: 3, batch_size: 4, checkpoint_every: 2, val_every: 3, log_every: 1}, options: {hidden: 8}}
     grid_lstm_depth: {train: {steps: 3, batch_size: 4, checkpoint_every: 2, val_every: 3, log_every: 1}, options: {grid: {hidden: 4, layers: 2, directions: 2}, refine_channels: 2}}
     eigen: {train: {steps: 3, batch_size: 4, checkpoint_every: 2, val_every: 3, log_every: 1}, options: {coarse_channels: [4, 4, 4], coarse_fc: 8, fine_channels: 4}}
     grid_lstm_depth_seed1: {train: {steps: 3, batch_size: 4, checkpoint_every: 2, val_every: 3, log_every: 1}, options: {grid: {hidden: 4, layers: 2, directions: 2}, refine_channels: 2}}

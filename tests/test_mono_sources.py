@@ -154,3 +154,14 @@ def test_real_holdout_split_is_by_frame_order_within_the_source():
         "osd_learn0": "real", "osd_learn1": "train", "osd_learn2": "train", "osd_learn3": "real",
         "osd_learn10": "train", "osd_learn11": "train", "nyu_1": "real"}
     assert all(sp == "real" for sp, _ in real_splits(scenes, [], 3).values())
+
+
+def test_addition_claim_over_seeds():
+    from reconbench.families.mono_depth.report import addition_claim
+
+    add = {f"{m}{s}": {"model": m, "digit_acc": a, "digits": 2} for m, accs in
+           (("grid_lstm_addition", (0.70, 0.66, 0.68)), ("stacked_lstm", (0.60, 0.62, 0.58))) for s, a in zip("abc", accs)}
+    line = addition_claim(add)[0]
+    assert "0.680 (0.660-0.700) vs 0.600 (0.580-0.620)" in line and "the Grid LSTM is better (every seed)" in line
+    add["stacked_lstma"]["digit_acc"] = 0.69
+    assert "no clear winner" in addition_claim(add)[0]

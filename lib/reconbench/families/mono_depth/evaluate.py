@@ -257,8 +257,8 @@ def evaluate_all(cfg: MonoDepthConfig, ctx) -> dict[str, Any]:
         elif run.task == "tokens":
             with torch.no_grad():
                 logits = model(torch.from_numpy(addition.test_tokens))
-            metrics["addition"][name] = {**common, "digit_acc": digit_accuracy(
-                logits, torch.from_numpy(addition.test_targets))}
+            metrics["addition"][name] = {**common, "seed": run.train.seed, "digits": cfg.addition.digits,
+                                         "digit_acc": digit_accuracy(logits, torch.from_numpy(addition.test_targets))}
         else:
             from reconbench.families.base import jsonable
 

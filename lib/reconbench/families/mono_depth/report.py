@@ -154,6 +154,26 @@ def seed_spread(metrics: dict) -> list[list]:
     return rows
 
 
+def addition_claim(add: dict) -> list[str]:
+    """The seed's "the Grid LSTM beats a stacked LSTM at addition", over the training seeds of each model,
+    with chance (0.1 per digit) and the spread of the seeds."""
+    by: dict[str, list[float]] = {}
+    for r, m in sorted(add.items()):
+        by.setdefault(m["model"], []).append(m["digit_acc"])
+    if "grid_lstm_addition" not in by or "stacked_lstm" not in by:
+        return []
+    g, s = by["grid_lstm_addition"], by["stacked_lstm"]
+    digits = next(iter(add.values())).get("digits")
+    gm, sm = float(np.mean(g)), float(np.mean(s))
+    apart = min(g) > max(s) or min(s) > max(g)
+    verdict = ("the Grid LSTM is better" if gm > sm else "the stacked LSTM is better") + \
+        (" (every seed)" if apart else " (the seeds overlap: no clear winner)")
+    return [f"- Addition ({digits}-digit sums; the seed: 15), Grid LSTM vs stacked LSTM, digit accuracy over "
+            f"{len(g)} and {len(s)} training seeds: {gm:.3f} ({min(g):.3f}-{max(g):.3f}) vs {sm:.3f} "
+            f"({min(s):.3f}-{max(s):.3f}), chance 0.100: {verdict}; "
+            f"{'at least one model leaves chance by far (> 0.5)' if max(gm, sm) > 0.5 else 'neither model passes 0.5'}."]
+
+
 def pretrained_context_claim(metrics: dict, runs: list[str], reps: dict[str, list[str]]) -> list[str]:
     """The seed's question on equal features: Grid LSTM vs convolutional context over the same frozen VGG16
     maps (room test frames, median-scaled AbsRel, mean over the training seeds, with each seed's value)."""
@@ -192,8 +212,10 @@ def claims(metrics: dict) -> list[str]:
             if alt:
                 a, base = grid_runs[alt[0]]["acc"], grid_runs[gr]["acc"]
                 verdict = (abs(a - base) <= 0.01) if key == "priority" else (base > a)
+                pa, pb = grid_runs[gr].get("parameters"), grid_runs[alt[0]].get("parameters")
+                params = f"; {pa:,} vs {pb:,} parameters" if pa and pb else ""
                 out.append(f"- {what} (seed): {esc(gr)} {base:.3f} vs {esc(alt[0])} {a:.3f} "
-                           f"({'holds' if verdict else 'does not hold'} here).")
+                           f"({'holds' if verdict else 'does not hold'} here{params}).")
         dirs = sorted((r, m["acc"]) for r, m in grid_runs.items() if "dir" in r)
         if dirs:
             out.append("- Directions (digits): " + ", ".join(f"{esc(r)} {a:.3f}" for r, a in dirs)
@@ -215,6 +237,7 @@ def claims(metrics: dict) -> list[str]:
                 if len(grid_reps) > 1 or len(cnn_reps) > 1 else "")
         out.append(f"- Depth, Grid LSTM vs CNN (room test frames, median-scaled AbsRel{over}): {gm:.3f} vs "
                    f"{cm:.3f}: {'the Grid LSTM is better' if gm < cm else 'the CNN is better'}.")
+    out += addition_claim(metrics.get("addition", {}))
     out += pretrained_context_claim(metrics, runs, reps)
     out += source_claims(metrics)
     base = metrics.get("baselines", {}).get("constant_median", {})
@@ -278,7 +301,8 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
     add = metrics.get("addition", {})
     if add:
         steps = bold_if_unequal({r: m.get("steps") for r, m in add.items()})
-        L += ["### 15-digit addition (100 held-out sums)", "",
+        nd = next(iter(add.values())).get("digits", 15)
+        L += [f"### {nd}-digit addition (100 held-out sums{'' if nd == 15 else '; the seed: 15 digits'})", "",
               *md_table(["Run", "Model", "Digit accuracy", "Steps"],
                         [[r, m["model"], m["digit_acc"], steps[r]] for r, m in sorted(add.items())]), ""]
     runs = depth_runs(metrics)
