@@ -10,7 +10,8 @@ mono_depth:
     tabletop_val: 1, train_kinds: [synthetic_ring], real_kind: rgbd, min_valid_share: 0.05, max_depth: 10.0,
     color_jitter: 0.4, pretrained_features: true, real_train_sources: [osd_tabletop], real_holdout_every: 3}
   digits: {test_fraction: 0.2, seed: 0, max_shift: -1}     # -1: the seed's 0-4 px on 28 px, scaled (1 px)
-  # 2-digit sums (the seed: 15): at 15 and at 3 digits neither model leaves chance within the family's CPU budget
+  # 2-digit sums (the seed: 15), sized so both models pass 0.5 digit accuracy in the family's CPU budget
+  # (the sizing runs: docs/results/mono_depth.md)
   addition: {digits: 2, n_test: 100, seed: 0}
   # digits: the seed's 3-LSTM (4 sequential corner layers) and its ablations; depth: Grid LSTM vs Eigen CNN
   models:
