@@ -235,3 +235,19 @@ def test_report_says_one_line_per_capture_and_tracks_every_manifest(plane, tmp_p
     dvc = yaml.safe_load((Path(__file__).resolve().parents[1] / "dvc.yaml").read_text())
     sources = next(v["reconstruct_sources"] for v in dvc["vars"] if "reconstruct_sources" in v)
     assert {f"data/reconstructions/{s}/manifest.json" for s in sources} <= set(dvc["stages"]["report"]["deps"])
+
+
+def test_scene_page_is_self_contained_with_cameras_points_and_mesh(plane, tmp_path):
+    """The report's 3D page: plotly.js inlined (no <script src>), the four traces present. (No browser here:
+    the headless-Chromium check is not done.)"""
+    import re
+
+    from reconbench.reconstruct.report import section
+
+    root, _, _ = plane
+    text = section(root / "data" / "reconstructions", tmp_path / "scenes")
+    assert "[3D view of cap](figures/scenes/cap.html)" in text
+    html = (tmp_path / "scenes" / "cap.html").read_text()
+    assert not re.search(r"<script[^>]+src=", html) and "Plotly.newPlot" in html
+    for name in ("sparse points", "fused points", "mesh", "cameras"):
+        assert f'"name":"{name}"' in html

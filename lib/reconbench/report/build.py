@@ -72,7 +72,7 @@ def build_sections(root: Path, params: dict[str, Any], fig_root: Path) -> list[s
         sections.append(poses_section(poses, root / "data" / "poses", fig_root / "poses", root))
     from reconbench.reconstruct.report import section as captures_section
 
-    captures = captures_section(root / "data" / "reconstructions")
+    captures = captures_section(root / "data" / "reconstructions", fig_root / "scenes")
     if captures:
         sections.append(captures)
     for fam in params.get("families", []) or []:
