@@ -67,3 +67,19 @@ def middlebury_scene(src: str | Path, dst: str | Path, max_size: int = 0, views:
     write_scene_info(dst, SceneInfo(name=dst.name, kind="middlebury_mvs", has_gt_cameras=True,
                                     provenance=f"{par} (Seitz et al., CVPR 2006)", license="research use"))
     return dst
+
+
+def darken_scene(scene_dir: str | Path, contrast: float = 0.2, brightness: float = -5.0, noise: float = 4.0,
+                 seed: int = 0) -> Path:
+    """Make a written scene's images darker, lower in contrast and noisier, in place (issue 29's hard case).
+
+    Each 8-bit value v becomes round(contrast * v + brightness + N(0, noise^2)), clipped to 0..255: the
+    defaults map the temple's 0..255 to about 0..46 with sensor-like noise of 4 levels (20 on the
+    original scale). Deterministic: one numpy generator seeded with `seed`, images in name order.
+    """
+    rng = np.random.default_rng(seed)
+    for p in sorted((Path(scene_dir) / "images").glob("*.png")):
+        a = np.asarray(Image.open(p).convert("RGB"), dtype=np.float64)
+        b = contrast * a + brightness + rng.normal(0.0, noise, a.shape)
+        Image.fromarray(np.clip(np.round(b), 0, 255).astype(np.uint8)).save(p)
+    return Path(scene_dir)
