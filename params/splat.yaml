@@ -34,5 +34,10 @@ splat:
       options: {<<: *splat_opts, mode: lora, init_from: teacher_branch, freeze_reg_head: true}
     per_scene_opt:
       model: per_scene
-      options: {steps: 50, lr: 0.01, stride: 2, scale: 0.01, opacity: 0.5, w_dssim: 0.2, w_sem: 0.2, tile_size: 8}
-  eval: {views: [2, 4, 8, 16], targets: 2, episodes: 2, probe_steps: 150, probe_lr: 0.05, seed: 0}
+      # the feed-forward model's inputs (context RGB + cameras): no ground-truth depth, no class masks;
+      # `curve`: the targets' PSNR after that many steps, with the fit's time so far (equal-time reading)
+      options: {steps: 50, lr: 0.01, stride: 2, max_gaussians: 4096, init: pose, labels: false, views_per_step: 2, curve: [0, 5, 20, 50],
+        scale: 0.01, opacity: 0.5, w_dssim: 0.2, w_sem: 0.2, tile_size: 8}
+  # probe_frames: real frames no model saw (read by path at evaluation; missing -> skipped with a log line)
+  eval: {views: [2, 4, 8, 16], targets: 2, episodes: 2, probe_steps: 150, probe_lr: 0.05,
+    probe_frames: ../shared/data/rgbd_osd_tabletop, probe_bootstrap: 500, seed: 0}

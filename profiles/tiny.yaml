@@ -180,6 +180,6 @@ splat:
     full: *tiny_splat
     lora: *tiny_splat
     per_scene_opt:
-      options: {steps: 3}
-  eval: {views: [2, 4, 8, 16], targets: 2, episodes: 1, probe_steps: 5}
+      options: {steps: 3, curve: [0, 3]}
+  eval: {views: [2, 4, 8, 16], targets: 2, episodes: 1, probe_steps: 5, probe_bootstrap: 50}
 reconstruct: {long_side: 128, num_depth: 32, poisson_depth: 7, max_views: 12}

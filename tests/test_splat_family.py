@@ -34,6 +34,7 @@ def trained(tmp_path_factory):
     ingest(src, root / "data" / "scenes", types.SimpleNamespace(seed=0))
     cfg = config.section(SplatConfig, "splat", REPO / "params.yaml", profile="tiny")
     cfg.data.real_scenes = ["tabletop_00", "missing_scene"]  # exercises the real-scene path (and a logged skip)
+    cfg.eval.probe_frames = str((REPO / ".." / "shared" / "data" / "rgbd_osd_tabletop").resolve())  # real frames
     ctx = StageContext(root=root, family="splat")
     manifest = DS.build(cfg, ctx)
     summary = train_all(TRAINING, cfg, ctx, tracker=None, progress=False)
@@ -72,7 +73,7 @@ def test_evaluate_and_report(trained, caplog):
     for run in ("frozen", "full", "lora", "per_scene_opt"):
         assert set(metrics[run]["views"]) == {"2", "4"}
         v = metrics[run]["views"]["2"]
-        for k in ("psnr", "ssim", "lpips", "abs_rel", "delta1", "miou", "macc"):
+        for k in ("psnr", "ssim", "lpips", "abs_rel", "delta1") + (("miou", "macc") if run != "per_scene_opt" else ()):
             assert v[k] is not None and math.isfinite(v[k]), (run, k)
     lora = metrics["lora"]
     assert set(lora["probe"]) == {"before", "after"} and lora["steps"] == 3 and lora["trainable_params"] > 0
@@ -87,7 +88,19 @@ def test_evaluate_and_report(trained, caplog):
     assert math.isfinite(metrics["real"]["tabletop_00"]["psnr"]) and "missing_scene" not in metrics["real"]
     assert set(metrics["mean_context"]["views"]) == {"2", "4"} and metrics["mean_context"]["model"] == "constant"
     assert json.loads(json.dumps(metrics)) == metrics  # plain JSON: it survives a round trip unchanged
+    fr = metrics["forgetting_real"]
+    assert fr["frames"]["n"] == 45 and set(fr) >= {"teacher", "frozen", "full", "lora", "pairs"}
+    # the frozen run's backbone is the teacher's weights: CKA 1 and the teacher's probe, to the bit
+    assert fr["frozen"]["cka"] == pytest.approx(1.0) and fr["frozen"]["probe_applied"] == fr["teacher"]["probe_applied"]
+    lo, hi = fr["lora"]["probe_applied_ci"]
+    assert lo <= fr["lora"]["probe_applied"] <= hi
+    # the per-scene baseline gets the feed-forward model's inputs (RGB + cameras): no semantics, a time curve
+    ps = metrics["per_scene_opt"]
+    assert ps["fair"] and ps["views"]["2"]["miou"] is None and ps["views"]["2"]["ms_per_scene"] > 0
+    assert [c["step"] for c in ps["views"]["2"]["curve"]] == cfg.models["per_scene_opt"].options.curve
+    assert all(metrics[r]["views"][n]["ms_per_scene"] > 0 for r in ("lora", "per_scene_opt") for n in ("2", "4"))
     md = RP.section(metrics, ctx, ctx.root / "figs")
+    assert "Forgetting on real frames no model saw" in md and "at equal time" in md
     assert "| lora | 2 |" in md and "Forgetting" in md and "| mean\\_context | 2 |" in md
     # each verdict line says what its numbers say (computed here, not read from the report)
     triv = metrics["mean_context"]["views"]["2"]["psnr"]

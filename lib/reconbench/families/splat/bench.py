@@ -5,7 +5,7 @@
 Ingests two tabletop scenes (30 views, the default profile's camera ring) into a temporary folder, builds the
 splat dataset at the default image size, and times one training step (forward, loss, backward, Adam) of a
 default-profile splatnet (LoRA; untrained weights, so the Gaussians' footprints are the initial ones) per
-context-view count, and optionally the per-scene baseline's fit per scene.
+context-view count, or (--per-scene) the per-scene baseline's fit per scene with its time / PSNR curve.
 """
 
 from __future__ import annotations
@@ -46,6 +46,7 @@ def main(argv=None) -> int:
     ap.add_argument("--views", type=int, nargs="+", default=[2, 4, 8])
     ap.add_argument("--run", default="lora")
     ap.add_argument("--per-scene", action="store_true")
+    ap.add_argument("--oracle", action="store_true", help="per-scene with ground-truth depth init and labels")
     a = ap.parse_args(argv)
     torch.set_num_threads(a.threads)
     from reconbench.families.base import build_model
@@ -62,7 +63,7 @@ def main(argv=None) -> int:
         opt = torch.optim.Adam([p for p in net.parameters() if p.requires_grad], lr=1e-4)
         print(f"splatnet {a.run} ({run.options.mode}), {a.threads} thread(s), image {cfg.data.image_size}, "
               f"stride {run.options.gaussian_stride}, window {run.options.window}, {run.options.targets} targets")
-        for n in a.views:
+        for n in ([] if a.per_scene else a.views):
             times, cpu = [], []
             for i in range(a.steps + 1):
                 c, t = draw_episode(train, np.random.default_rng([1, n, i]), n, run.options.targets)
@@ -80,11 +81,16 @@ def main(argv=None) -> int:
                   f"({n * (cfg.data.image_size // run.options.gaussian_stride) ** 2} Gaussians)")
         if a.per_scene:
             ps = next(r for r in cfg.models.values() if r.model == "per_scene")
+            if a.oracle:
+                ps.options.init, ps.options.labels = "depth", True
             model = build_model(ps, dims_for(cfg, 5))
             for n in a.views:
                 eps = EV.episodes(train, n, cfg.eval.targets, 1, 0)
-                _, ms = EV.eval_per_scene(model, train, eps[:1], 0)
-                print(f"  per-scene fit, {n:2d} context views, {ps.options.steps} steps: {ms:7.0f} ms / scene")
+                curves: list = []
+                sc, ms = EV.eval_per_scene(model, train, eps[:1], 0, curves)
+                pts = ", ".join(f"step {st}: {1000 * t:.0f} ms {p:.2f} dB" for st, t, p in (curves[0] if curves else []))
+                print(f"  per-scene fit ({'fair' if ps.options.fair else 'oracle'} inputs), {n:2d} context views, "
+                      f"{ps.options.steps} steps: {ms:7.0f} ms / scene, PSNR {sc.summary()['psnr']:.2f} ({pts})")
     return 0
 
 

@@ -40,6 +40,10 @@ class EvalConfig:
     episodes: int = 2              # context/target draws per test scene
     probe_steps: int = 150         # linear probe on the frozen backbone (2D, single views)
     probe_lr: float = 0.05
+    # real frames no model saw (mOSD tabletop: rgb/, labels/), read by path at evaluation time (relative to the
+    # repo root); "" or a missing folder: the real-image forgetting probe is skipped with one log line
+    probe_frames: str = "../shared/data/rgbd_osd_tabletop"
+    probe_bootstrap: int = 500     # resamples over frames for the intervals
     seed: int = 0
 
     def __post_init__(self) -> None:

@@ -129,9 +129,27 @@ def pose_errors(maps: dict[str, torch.Tensor], b: dict[str, torch.Tensor]) -> np
     return pair_errors(relative_pose_errors(gt, est))
 
 
-def fit_render_per_scene(model, b: dict[str, torch.Tensor], size: int, seed: int) -> dict[str, torch.Tensor]:
-    """The per-scene baseline on one episode: fit Gaussians to the context views, render the targets."""
-    g = model.fit(b["ctx_img"], b["ctx_depth"], b["ctx_cls"], b["ctx_vm"], b["ctx_K"], NUM_CLASSES, seed)
+def fit_render_per_scene(model, b: dict[str, torch.Tensor], size: int, seed: int, curve: dict | None = None
+                         ) -> dict[str, torch.Tensor]:
+    """The per-scene baseline on one episode: fit Gaussians to the context views, render the targets.
+
+    curve: when a dict, gets "points" [(step, fit seconds so far, mean target PSNR)] at every step of the
+    options' `curve`, and "pause", the seconds that scoring took (not part of the fit's time)."""
+    callback = None
+    if curve is not None:
+        t0 = time.perf_counter()
+        curve.update(points=[], pause=0.0)
+
+        def callback(step, g):
+            t1 = time.perf_counter()
+            with torch.no_grad():
+                r = render_per_scene(g, b["tgt_vm"], b["tgt_K"], size, model.options.tile_size)
+            p = [psnr(np.clip(_np(r["rgb"][i].permute(1, 2, 0)), 0, 1), _np(b["tgt_img"][i].permute(1, 2, 0)))
+                 for i in range(len(r["rgb"]))]
+            curve["points"].append((step, t1 - t0 - curve["pause"], float(np.mean(p))))
+            curve["pause"] += time.perf_counter() - t1
+    g = model.fit(b["ctx_img"], b["ctx_depth"], b["ctx_cls"], b["ctx_vm"], b["ctx_K"], NUM_CLASSES, seed,
+                  callback=callback)
     with torch.no_grad():
         return render_per_scene(g, b["tgt_vm"], b["tgt_K"], size, model.options.tile_size)
 
@@ -202,20 +220,27 @@ def eval_splatnet(net, v: Views, eps, tile_size: int, scale: dict[int, float] | 
     return sc, 1000 * float(np.mean(times)) if times else float("nan")
 
 
-def eval_per_scene(model, v: Views, eps, seed: int) -> tuple[Scores, float]:
+def eval_per_scene(model, v: Views, eps, seed: int, curves: list | None = None) -> tuple[Scores, float]:
+    """Scores and mean ms per scene (fit + render; the curve's scoring excluded). curves: when a list, gets
+    per episode the [(step, seconds, PSNR)] of the options' `curve`. Semantics are scored only when the fit
+    had labels (`labels: true`)."""
     sc, times = Scores.empty(), []
     S = v.images.shape[1]
     for s, c, t in eps:
         b = episode(v, c, t)
+        curve = {} if curves is not None and model.options.curve else None
         t0 = time.perf_counter()
-        out = fit_render_per_scene(model, b, S, seed)
-        times.append(time.perf_counter() - t0)
-        sem = out["sem_logits"].argmax(1)
+        out = fit_render_per_scene(model, b, S, seed, curve)
+        times.append(time.perf_counter() - t0 - (curve["pause"] if curve else 0.0))
+        if curve is not None:
+            curves.append(curve["points"])
+        sem = out["sem_logits"].argmax(1) if out["sem_logits"].shape[1] else None
         if sc.first is None:
             sc.first = _np(out["rgb"].clamp(0, 1).permute(0, 2, 3, 1))
         for i in range(len(t)):
             sc.add_view(_np(out["rgb"][i].permute(1, 2, 0)), _np(b["tgt_img"][i].permute(1, 2, 0)),
-                        _np(out["depth"][i, 0]), _np(b["tgt_depth"][i, 0]), _np(sem[i]), _np(b["tgt_cls"][i]))
+                        _np(out["depth"][i, 0]), _np(b["tgt_depth"][i, 0]), None if sem is None else _np(sem[i]),
+                        _np(b["tgt_cls"][i]))
     return sc, 1000 * float(np.mean(times)) if times else float("nan")
 
 
@@ -311,7 +336,7 @@ def evaluate_all(cfg, ctx) -> dict[str, Any]:
     teacher = load_model(Path(ctx.models) / teacher_run, cfg.models[teacher_run])
     probe_before = linear_probe(teacher.vit, train, test, ec.probe_steps, ec.probe_lr, ec.seed)
     main_run = None
-    table, firsts = [], {}
+    table, firsts, student_vits = [], {}, {}
     for name, run in cfg.models.items():
         if run.model == "teacher2d":
             out[name] = {"model": run.model, "probe": {"before": probe_before, "after": probe_before},
@@ -330,6 +355,7 @@ def evaluate_all(cfg, ctx) -> dict[str, Any]:
                 row["ms_per_scene"] = ms
         row["probe"] = {"before": probe_before,
                         "after": linear_probe(student_vit(net), train, test, ec.probe_steps, ec.probe_lr, ec.seed)}
+        student_vits[name] = student_vit(net)
         trainable, total = net.trainable_share()
         row.update({"trainable_params": trainable, "student_params": total, "trainable_share": trainable / total,
                     "steps": run.train.steps, "peak_mem_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024})
@@ -340,15 +366,30 @@ def evaluate_all(cfg, ctx) -> dict[str, Any]:
         if run.model != "per_scene":
             continue
         model = build_per_scene(run.options, dims)
-        row = {"model": run.model, "views": {}, "steps": run.options.steps}
+        row = {"model": run.model, "views": {}, "steps": run.options.steps, "fair": run.options.fair,
+               "init": run.options.init, "labels": run.options.labels}
         for n, eps in view_eps.items():
-            sc, ms = eval_per_scene(model, test, eps, ec.seed)
+            curves: list = []
+            sc, ms = eval_per_scene(model, test, eps, ec.seed, curves)
             row["views"][str(n)] = {**sc.summary(), "ms_per_scene": ms}
+            if curves:   # mean over episodes at each curve step: (step, ms, PSNR)
+                row["views"][str(n)]["curve"] = [
+                    {"step": int(pts[0][0]), "ms": 1000 * float(np.mean([p[1] for p in pts])),
+                     "psnr": float(np.mean([p[2] for p in pts]))} for pts in zip(*curves)]
             table += sc.rows(name, n)
             firsts.setdefault(n, {})[name] = sc.first
             if n == min(view_eps):
                 row["ms_per_scene"] = ms
         out["per_scene_opt" if "per_scene_opt" not in out else name] = row
+    out["forgetting_real"] = None
+    if ec.probe_frames:
+        from reconbench.families.splat.probe_real import forgetting, read_frames
+
+        vcfg = teacher.vit.cfg
+        frames = read_frames(Path(ctx.root) / ec.probe_frames, vcfg.image_size, vcfg.grid)
+        if frames is not None:
+            out["forgetting_real"] = {"source": ec.probe_frames,
+                                      **forgetting(teacher.vit, student_vits, frames, ec.probe_bootstrap, ec.seed)}
     out["mean_context"] = {"model": "constant", "views": {str(n): eval_mean_context(test, eps).summary()
                                                           for n, eps in view_eps.items()}}
     out["real"] = {}

@@ -106,10 +106,11 @@ class PerScene(nn.Module):
         self.options = options
 
     def fit(self, imgs: Tensor, depth: Tensor, cls: Tensor, viewmats: Tensor, Ks: Tensor, num_classes: int,
-            seed: int = 0) -> dict[str, Tensor]:
+            seed: int = 0, callback=None) -> dict[str, Tensor]:
+        """depth is read only with `init: depth`, cls only with `labels: true` (per_scene.optimise)."""
         from .nets.per_scene import optimise
 
-        return optimise(self.options, imgs, depth, cls, viewmats, Ks, num_classes, seed)
+        return optimise(self.options, imgs, depth, cls, viewmats, Ks, num_classes, seed, callback)
 
 
 def build_per_scene(options, dims) -> PerScene:

@@ -11,7 +11,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from reconbench.families.base import ModelSpec, RunConfig, lazy
 
@@ -87,11 +87,25 @@ class SplatNetOptions:
         return max(self.context, self.context_max)
 
 
+INITS = ("pose", "depth")
+
+
 @dataclass
 class PerSceneOptions:
+    """The per-scene baseline. Fair by default: it gets what the feed-forward model gets at test time, the
+    context views' RGB and cameras. `init: depth` (Gaussians from the ground-truth context depth, the SfM-point
+    stand-in) and `labels: true` (the context class masks as a loss) give it inputs the feed-forward model
+    does not have: an oracle reference, labelled so in the report."""
+
     steps: int = 150               # optimisation steps per test scene (on its context views only)
     lr: float = 0.01
-    stride: int = 2                # one Gaussian per stride x stride context pixels (from their depth)
+    stride: int = 2                # one Gaussian per stride x stride context pixels (at least)
+    max_gaussians: int = 4096      # the stride grows until V (S / stride)^2 fits (0: no cap): a time budget
+    init: str = "pose"             # "pose": on each pixel's ray at the z-depth of the point nearest to all
+                                   # context optical axes (cameras only); "depth": at the ground-truth depth
+    labels: bool = False           # cross-entropy against the context class masks (w_sem); else no semantics
+    views_per_step: int = 2        # context views rendered per step (a random subset; 3DGS renders one)
+    curve: list[int] = field(default_factory=list)   # steps at which the targets are also scored (time curve)
     scale: float = 0.01            # initial scale x depth
     opacity: float = 0.5
     w_dssim: float = 0.2
@@ -99,8 +113,24 @@ class PerSceneOptions:
     tile_size: int = 8
 
     def __post_init__(self) -> None:
-        if self.steps < 0 or self.lr <= 0 or self.stride < 1:
-            raise ValueError("per_scene: need steps >= 0, lr > 0, stride >= 1")
+        if self.steps < 0 or self.lr <= 0 or self.stride < 1 or self.views_per_step < 1 or self.max_gaussians < 0:
+            raise ValueError("per_scene: need steps >= 0, lr > 0, stride >= 1, views_per_step >= 1, max_gaussians >= 0")
+        if self.init not in INITS:
+            raise ValueError(f"per_scene: init {self.init!r}; valid: {', '.join(INITS)}")
+        if any(not 0 <= c <= self.steps for c in self.curve):
+            raise ValueError(f"per_scene: curve steps {self.curve} must lie in [0, steps={self.steps}]")
+
+    def stride_for(self, views: int, size: int) -> int:
+        """The Gaussian stride for `views` context views of size x size (`max_gaussians`)."""
+        s = self.stride
+        while self.max_gaussians and s < size and views * (-(-size // s)) ** 2 > self.max_gaussians:
+            s += 1
+        return s
+
+    @property
+    def fair(self) -> bool:
+        """Same inputs as the feed-forward model (RGB + cameras of the context views)."""
+        return self.init == "pose" and not self.labels
 
 
 MODELS: dict[str, ModelSpec] = {
@@ -110,7 +140,7 @@ MODELS: dict[str, ModelSpec] = {
     "splatnet": ModelSpec("splatnet", "feed-forward Gaussians from posed views (teacher-student, LoRA)",
                           lazy("reconbench.families.splat.models:build_splatnet"), SplatNetOptions,
                           input_kind="posed_views", output_kind="gaussians"),
-    "per_scene": ModelSpec("per_scene", "per-scene optimised Gaussians from context depth (Feature-3DGS-like)",
+    "per_scene": ModelSpec("per_scene", "per-scene optimised Gaussians on the context views (Feature-3DGS-like)",
                            lazy("reconbench.families.splat.models:build_per_scene"), PerSceneOptions,
                            input_kind="posed_views", output_kind="gaussians", learned=False),
 }

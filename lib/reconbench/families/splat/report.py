@@ -35,8 +35,13 @@ def claims(metrics: dict) -> list[str]:
     if "lora" in by_mode and pso.get("psnr") is not None and by_mode["lora"][1]["views"].get("2", {}).get("psnr") is not None:
         r, m = by_mode["lora"]
         a, b = m["views"]["2"]["psnr"], pso["psnr"]
-        out.append(f"- Feed-forward ({esc(r)}) {'beats' if round(a - b, 2) > 0 else 'does not beat'} per-scene optimisation at 2 views: "
-                   f"PSNR {a:.2f} vs {b:.2f} dB ({a - b:+.2f} dB; the seed: 25.67 vs 24.49 dB on ScanNet).")
+        po = metrics["per_scene_opt"]
+        inputs = "the same inputs (context RGB + cameras)" if po.get("fair") else "more inputs than it (" + \
+            ", ".join(w for w, on in (("GT depth", po.get("init") == "depth"), ("class masks", po.get("labels"))) if on) + ")"
+        out.append(f"- Feed-forward ({esc(r)}) {'beats' if round(a - b, 2) > 0 else 'does not beat'} per-scene optimisation "
+                   f"with {inputs} at 2 views: PSNR {a:.2f} vs {b:.2f} dB ({a - b:+.2f} dB; the seed: 25.67 vs 24.49 dB on "
+                   f"ScanNet), in {fmt(m['views']['2'].get('ms_per_scene'), nd=0)} vs {fmt(pso.get('ms_per_scene'), nd=0)} "
+                   "ms per scene.")
     if "full" in by_mode and "lora" in by_mode:
         mf, ml = by_mode["full"][1], by_mode["lora"][1]
         before = mf["probe"]["before"]
@@ -51,6 +56,83 @@ def claims(metrics: dict) -> list[str]:
                        f"{fmt(lo.get('abs_rel'))} vs {fmt(fz.get('abs_rel'))}, mIoU {fmt(lo.get('miou'))} vs "
                        f"{fmt(fz.get('miou'))} ({'LoRA improves' if round(lo['psnr'] - fz['psnr'], 2) > 0 else 'LoRA does not improve'} PSNR).")
     return out
+
+
+def _label(run: str, m: dict) -> str:
+    """Run name, with the per-scene baseline's inputs said (fair = the feed-forward model's: RGB + cameras)."""
+    if m.get("model") != "per_scene":
+        return run
+    extra = [w for w, on in (("GT depth init", m.get("init") == "depth"), ("class masks", m.get("labels"))) if on]
+    return f"{run} (RGB + cameras{', ' + ', '.join(extra) if extra else ''})"
+
+
+def equal_time(metrics: dict) -> list[str]:
+    """Feed-forward vs per-scene at equal time: each splatnet student's ms / scene and PSNR next to the per-scene
+    baseline's PSNR after each step of its curve (with the fit's ms so far), per view count."""
+    ps = {r: m for r, m in metrics.items() if isinstance(m, dict) and m.get("model") == "per_scene"}
+    nets = {r: m for r, m in _splatnets(metrics).items() if r != "teacher_branch"}
+    if not ps or not nets:
+        return []
+    rows = []
+    for r, m in ps.items():
+        for n, v in sorted(m["views"].items(), key=lambda kv: int(kv[0])):
+            ff = "; ".join(f"{esc(k)} {fmt(x['views'].get(n, {}).get('psnr'), nd=2)} dB in "
+                           f"{fmt(x['views'].get(n, {}).get('ms_per_scene'), nd=0)} ms" for k, x in nets.items())
+            curve = "; ".join(f"{c['step']} steps: {c['psnr']:.2f} dB in {c['ms']:.0f} ms" for c in v.get("curve", []))
+            rows.append([_label(r, m), int(n), Markup(ff), Markup(curve or "-"),
+                         Markup(f"{fmt(v.get('psnr'), nd=2)} dB in {fmt(v.get('ms_per_scene'), nd=0)} ms")])
+    return ["", "Feed-forward vs per-scene optimisation at equal time (wall time per scene on this machine's CPU, "
+                "one process; feed-forward: context views -> Gaussians -> target renders; per-scene: fit on the context "
+                "views + target renders; the curve's scoring excluded):", ""] + \
+        md_table(["Per-scene run", "Views", "Feed-forward (PSNR, time)", "Per-scene after k steps", "Per-scene final"], rows)
+
+
+def _ci(v: float | None, ci: list | None, nd: int = 3) -> str:
+    if v is None:
+        return "n/a"
+    return f"{v:.{nd}f} [{ci[0]:.{nd}f}, {ci[1]:.{nd}f}]" if ci else f"{v:.{nd}f}"
+
+
+def forgetting_verdict(pairs: dict, key: str = "probe_applied") -> list[str]:
+    """One line per student pair: the paired difference with its 95% interval, and whether it is measurable
+    (interval excludes 0 and is narrower than the difference it reports)."""
+    out = []
+    for pair, d in pairs.items():
+        v, ci = d[key]["diff"], d[key]["ci"]
+        width = ci[1] - ci[0]
+        measurable = (ci[0] > 0 or ci[1] < 0) and width < abs(v)
+        a, b = pair.split("-", 1)
+        out.append(f"- {esc(a)} - {esc(b)} ({key.replace('_', ' ')}): {v:+.3f}, 95% interval [{ci[0]:+.3f}, {ci[1]:+.3f}]: "
+                   + (f"**{esc(a) if v > 0 else esc(b)} keeps more**" if measurable else "**no difference measurable**") + ".")
+    return out
+
+
+def forgetting_real(metrics: dict) -> list[str]:
+    """Forgetting on real frames no model saw (metrics["forgetting_real"], probe_real.py)."""
+    fr = metrics.get("forgetting_real")
+    if not fr:
+        return ["", "Forgetting on real frames: not measured (probe frames missing; see the evaluate log)."]
+    info = fr.get("frames", {})
+    runs = [r for r in fr if r not in ("frames", "pairs", "source")]
+    rows = [[r, Markup(_ci(fr[r]["cka"], fr[r].get("cka_ci"))), Markup(_ci(fr[r]["probe_applied"], fr[r].get("probe_applied_ci"))),
+             Markup(_ci(fr[r].get("probe_applied_diff"), fr[r].get("probe_applied_diff_ci"))),
+             Markup(_ci(fr[r]["probe_refit"], fr[r].get("probe_refit_ci"))),
+             Markup(_ci(fr[r].get("instance_auc"), fr[r].get("instance_auc_ci")))] for r in runs]
+    lines = ["", f"Forgetting on real frames no model saw ({esc(fr.get('source', ''))}: {info.get('n')} mOSD tabletop frames, "
+             f"{info.get('tokens_per_frame')} tokens each, objects {100 * info.get('object_share', 0):.0f}% of the labelled "
+             f"tokens). CKA: linear CKA of each backbone's last-layer tokens with the frozen teacher's. Probe: object vs "
+             f"background, a logistic regression fit on the teacher's tokens of {info.get('train')} frames and applied "
+             f"unchanged to each run's tokens of the other {info.get('test')} (balanced accuracy; 'refit' = the standard "
+             f"probe fit on the run's own tokens). Instance AUC: token cosine similarity separating same-object from "
+             f"different-object pairs within a frame. Brackets: 95% intervals, bootstrap over frames "
+             f"({info.get('bootstrap')} resamples, paired across runs).", ""]
+    lines += md_table(["Run", "CKA to teacher", "Probe (teacher's, applied)", "vs teacher", "Probe (refit)", "Instance AUC"],
+                      rows)
+    pairs = fr.get("pairs") or {}
+    if pairs:
+        lines += ["", "Verdict (full vs LoRA vs frozen, paired bootstrap differences):", ""]
+        lines += forgetting_verdict(pairs, "probe_applied") + forgetting_verdict(pairs, "cka")
+    return lines
 
 
 def published_lpips(root: Path) -> list[str]:
@@ -98,15 +180,17 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
             auc = "/".join(fmt(m.get(k), nd=2) for k in ("pose_auc5", "pose_auc10", "pose_auc20")) if "pose_auc5" in m else "n/a"
             budget = steps.get(r, Markup("-" if metrics[r].get("model") == "constant"
                                          else f"{fmt(metrics[r].get('steps'))} opt. steps / scene"))
-            rows.append([r, int(n), Markup(fmt(m.get("psnr"), nd=2)), m.get("ssim"), m.get("lpips"), m.get("abs_rel"),
-                         m.get("delta1"),
-                         m.get("miou"), m.get("macc"), auc, budget])
+            rows.append([_label(r, metrics[r]), int(n), Markup(fmt(m.get("psnr"), nd=2)), m.get("ssim"), m.get("lpips"),
+                         m.get("abs_rel"), m.get("delta1"), m.get("miou"), m.get("macc"), auc, budget,
+                         Markup(fmt(m.get("ms_per_scene"), nd=0))])
     pub = published(root, PUBLISHED).get("rows") or {}
     for name, p in pub.items():
         rows.append([Markup(f"*{esc(name)} (published, ScanNet)*"), 2, Markup(fmt(p[0], nd=2)), p[1], None,
-                     None if p[4] is None else p[4] / 100, None if p[5] is None else p[5] / 100, p[2], p[3], "n/a", "n/a"])
+                     None if p[4] is None else p[4] / 100, None if p[5] is None else p[5] / 100, p[2], p[3], "n/a", "n/a",
+                     "n/a"])
     lines += md_table(["Method", "Views", "PSNR", "SSIM", "LPIPS", "AbsRel", "δ<1.25", "mIoU", "mAcc", "pose AUC@5/10/20",
-                       "steps"], rows)
+                       "steps", "ms / scene"], rows)
+    lines += equal_time(metrics)
     lines += published_lpips(root)
     lines += ["", "Fine-tuning strategy (the seed's Table 8 in shape). 2D column: linear-probe mIoU of the backbone on "
               "held-out single views (higher is better), before = the frozen teacher, after = the run's backbone "
@@ -120,6 +204,7 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
                         Markup(fmt(m["views"].get("2", {}).get("psnr"), nd=2)), m["views"].get("2", {}).get("abs_rel"),
                         m["probe"]["before"], m["probe"]["after"], st[r], Markup(fmt(m.get("ms_per_scene"), nd=0))]
                        for r, m in nets.items()])
+    lines += forgetting_real(metrics)
     if metrics.get("real"):
         lines += ["", "Cross-dataset (never trained on): rendered real target views, cameras rescaled to the tabletop "
                   "camera spacing.", ""]
