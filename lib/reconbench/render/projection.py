@@ -38,8 +38,11 @@ def covariance_3d(quats: Tensor, scales: Tensor) -> Tensor:
 
     quats: [..., 4], scales: [..., 3] -> [..., 3, 3]
     """
-    m = quat_to_rotmat(quats) * scales[..., None, :]
-    return m @ m.transpose(-1, -2)
+    m = (quat_to_rotmat(quats) * scales[..., None, :]).reshape(quats.shape[:-1] + (9,)).unbind(-1)  # R S
+    # sum_k m_ik m_lk entry by entry: elementwise, no batched 3x3 products (slow on the CPU)
+    rows = [m[3 * i] * m[3 * j] + m[3 * i + 1] * m[3 * j + 1] + m[3 * i + 2] * m[3 * j + 2]
+            for i in range(3) for j in range(3)]
+    return torch.stack(rows, -1).reshape(quats.shape[:-1] + (3, 3))
 
 
 @dataclass(frozen=True)
