@@ -318,6 +318,44 @@ def real_scales(real: Views, train: Views, n_ctx: int) -> dict[int, float]:
     return {s: ref / spacing(real, s) for s in range(len(real.names))}
 
 
+# The seed's values (004, Sec. 3.1 and 4.2, Eq. 8) that our config departs from, for the report's departures table.
+SEED_VALUES = {
+    "sh_degree": "3 (48 SH coefficients)", "gaussian_stride": "1 (pixel-aligned)", "sem_dim": 64, "ins_dim": 8,
+    "reg_dim": 64, "rank": 16, "lr": "1e-4 (AdamW, wd 0.05, cosine)", "loss_weights": "all 1 (Eq. 8)",
+    "image_size": 256, "window": 16, "context": "128 (Table 7: 8-144)", "backbone": "DINOv3 ViT-L (0.4B)",
+    "budget": "100 epochs, batch 1", "per_scene_steps": "Feature-3DGS (~30k steps)",
+}
+
+
+def departures(cfg) -> list[dict]:
+    """Rows (what, ours, seed) of the main student (`lora`, else the first splatnet run), every 'ours' read
+    from the config (the colour's SH degree from the rasterizer call: plain RGB channels, degree 0)."""
+    runs = {n: r for n, r in cfg.models.items() if r.model == "splatnet"}
+    if not runs:
+        return []
+    name = next((n for n, r in runs.items() if r.options.mode == "lora"), next(iter(runs)))
+    o, t = runs[name].options, runs[name].train
+    teacher = next((r for r in cfg.models.values() if r.model == "teacher2d"), None)
+    ps = next((r for r in cfg.models.values() if r.model == "per_scene"), None)
+    weights = ", ".join(f"{k} {getattr(o, 'w_' + k):g}" for k in ("rgb", "dssim", "depth", "ray", "sem", "ins", "align", "reg"))
+    rows = [("SH degree of the colour", "0 (plain RGB channels)", SEED_VALUES["sh_degree"]),
+            ("Gaussian stride (px)", o.gaussian_stride, SEED_VALUES["gaussian_stride"]),
+            ("f_sem / f_ins / f_reg sizes", f"{o.sem_dim} / {o.ins_dim} / {o.reg_dim}",
+             f"{SEED_VALUES['sem_dim']} / {SEED_VALUES['ins_dim']} / {SEED_VALUES['reg_dim']}"),
+            ("LoRA rank", o.rank, SEED_VALUES["rank"]),
+            ("learning rate", f"{t.lr:g} (Adam, {t.lr_schedule}, wd {t.weight_decay:g})", SEED_VALUES["lr"]),
+            ("loss weights", weights, SEED_VALUES["loss_weights"]),
+            ("image size", f"{cfg.data.image_size}x{cfg.data.image_size}", f"{SEED_VALUES['image_size']}x{SEED_VALUES['image_size']}"),
+            ("window (views)", o.window, SEED_VALUES["window"]),
+            ("context views in training", f"{o.context}-{o.longest} per step", SEED_VALUES["context"]),
+            ("backbone / teacher", f"ViT dim {teacher.options.dim}, {teacher.options.depth} blocks (pretrained in the "
+             "pipeline)" if teacher else "-", SEED_VALUES["backbone"]),
+            ("training budget", f"{t.steps} episode steps, batch {t.batch_size}", SEED_VALUES["budget"])]
+    if ps is not None:
+        rows.append(("per-scene baseline steps", ps.options.steps, SEED_VALUES["per_scene_steps"]))
+    return [{"what": w, "ours": str(a), "seed": str(b), "run": name} for w, a, b in rows]
+
+
 def evaluate_all(cfg, ctx) -> dict[str, Any]:
     ec = cfg.eval
     test = load_views(ctx.dataset, "test")
@@ -390,6 +428,7 @@ def evaluate_all(cfg, ctx) -> dict[str, Any]:
         if frames is not None:
             out["forgetting_real"] = {"source": ec.probe_frames,
                                       **forgetting(teacher.vit, student_vits, frames, ec.probe_bootstrap, ec.seed)}
+    out["departures"] = departures(cfg)
     out["mean_context"] = {"model": "constant", "views": {str(n): eval_mean_context(test, eps).summary()
                                                           for n, eps in view_eps.items()}}
     out["real"] = {}

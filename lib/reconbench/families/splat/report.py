@@ -205,6 +205,10 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
                         m["probe"]["before"], m["probe"]["after"], st[r], Markup(fmt(m.get("ms_per_scene"), nd=0))]
                        for r, m in nets.items()])
     lines += forgetting_real(metrics)
+    if metrics.get("departures"):
+        lines += ["", f"Departures from the seed (run {esc(metrics['departures'][0]['run'])}; 'ours' read from the "
+                      "config the evaluation ran with):", ""]
+        lines += md_table(["Setting", "Ours", "Seed (004)"], [[d["what"], d["ours"], d["seed"]] for d in metrics["departures"]])
     if metrics.get("real"):
         lines += ["", "Cross-dataset (never trained on): rendered real target views, cameras rescaled to the tabletop "
                   "camera spacing.", ""]
