@@ -48,16 +48,18 @@ def test_darkened_temple_registers_all_views_accurately(dark_temple):
 
 def test_ring_with_most_views_noise_fails_keeps_partial_poses_and_the_run_goes_on(shared_data, tmp_path):
     src = shared_data / "middlebury_mvs" / "templeSparseRing"
-    bad = middlebury_scene(src, tmp_path / "scenes" / "a_half_noise", views=NEIGHBOURS + [2, 3, 4, 5, 6])
+    bad = middlebury_scene(src, tmp_path / "scenes" / "a_half_noise", views=NEIGHBOURS + [2, 3, 4, 5])
     rng = np.random.default_rng(0)
-    for k in range(3, 8):  # 5 of 8 views replaced by noise: at most 3 can be posed
+    for k in range(3, 7):  # 4 of 7 views replaced by noise: at most 3 can be posed
         Image.fromarray(rng.integers(0, 256, (480, 640, 3), dtype=np.uint8)).save(bad / "images" / f"{k:04d}.png")
     middlebury_scene(src, tmp_path / "scenes" / "b_good", views=NEIGHBOURS)
-    cfg = PosesConfig(uncalibrated=False)
+    # without the rescue pass (the darkened-ring test above covers it): noise images at its low threshold
+    # give 8192 features each, a minute of extraction and guided matching for the same failure
+    cfg = PosesConfig(uncalibrated=False, rescue=False)
     metrics = run_poses(cfg, tmp_path / "scenes", tmp_path / "out")
     m = metrics["scenes"]["a_half_noise"]
     assert m["status"] == "failed" and m["num_registered"] < 4, m
-    assert f"{m['num_registered']}/8" in m["reason"] and "partial" in m["reason"], m
+    assert f"{m['num_registered']}/7" in m["reason"] and "partial" in m["reason"], m
     out = tmp_path / "out" / "a_half_noise"
     assert not (out / "cameras.parquet").exists() and not (out / "sparse.ply").exists()  # never read downstream
     if m["num_registered"]:
