@@ -251,3 +251,21 @@ def test_scene_page_is_self_contained_with_cameras_points_and_mesh(plane, tmp_pa
     assert not re.search(r"<script[^>]+src=", html) and "Plotly.newPlot" in html
     for name in ("sparse points", "fused points", "mesh", "cameras"):
         assert f'"name":"{name}"' in html
+
+
+def test_unchanged_inputs_keep_the_previous_output_and_a_changed_scene_recomputes(tmp_path):
+    make_capture(tmp_path, n_views=3)
+    cfg = dataclasses.replace(CFG, long_side=64, num_depth=8)
+    first = run(tmp_path, cfg=cfg)
+    manifest = tmp_path / "data" / "reconstructions" / "cap" / MANIFEST
+    mtime = manifest.stat().st_mtime_ns
+    # another capture appears in .contents.json: this source's inputs are unchanged
+    contents = tmp_path / "data" / "scenes" / ".contents.json"
+    contents.write_text(json.dumps({"cap": "a", "other": "b"}))
+    first = run(tmp_path, cfg=cfg)
+    assert run(tmp_path, cfg=cfg) == first and manifest.stat().st_mtime_ns != mtime
+    mtime = manifest.stat().st_mtime_ns
+    contents.write_text(json.dumps({"cap": "a", "other": "c", "third": "d"}))
+    assert run(tmp_path, cfg=cfg)["input_key"] == first["input_key"] and manifest.stat().st_mtime_ns == mtime
+    contents.write_text(json.dumps({"cap": "changed"}))
+    assert run(tmp_path, cfg=cfg)["input_key"] != first["input_key"]

@@ -17,6 +17,7 @@ or a depth sensor) or arbitrary (SfM of unposed photos); a product that could no
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import time
@@ -378,12 +379,49 @@ def reconstruct_scene(scene: Scene, out: Products, cfg: ReconstructConfig, mvs_c
     multi_view(scene, out, cfg, mvs_cfg, poses_root, models_root)
 
 
+def input_key(source: str, cfg: ReconstructConfig, mvs_cfg, scenes_root: Path, poses_root: Path,
+              models_root: Path) -> str:
+    """sha256 over what the products of `source` depend on: its scenes' digests (data/scenes/.contents.json),
+    their SfM files, the trained MVS runs (train.json, model.pt), the configs and the code. The stage depends on
+    the whole of data/scenes and data/poses (DVC cannot name one source's scenes), so a capture added elsewhere
+    re-runs it: this key lets it keep its previous output instead of recomputing."""
+    import hashlib
+
+    h = hashlib.sha256()
+    names = source_scenes(scenes_root, source) or []
+    contents = Path(scenes_root) / ".contents.json"
+    digests = json.loads(contents.read_text()) if contents.is_file() else {}
+    files = [Path(poses_root) / n / f for n in names for f in ("cameras.parquet", "sparse.ply")]
+    files += sorted(Path(models_root).glob("*/train.json")) + sorted(Path(models_root).glob("*/model.pt"))
+    code = Path(__file__).resolve().parent
+    files += sorted(code.glob("*.py")) + [code.parent / "families" / "mvs" / f for f in
+                                          ("plane_sweep.py", "fusion.py", "models.py", "modules.py", "dataset.py")]
+    h.update(json.dumps({"v": VERSION, "source": source, "scenes": {n: digests.get(n) for n in names},
+                         "cfg": dataclasses.asdict(cfg), "mvs_models": {k: repr(v) for k, v in mvs_cfg.models.items()}},
+                        sort_keys=True, default=str).encode())
+    for f in files:
+        h.update(str(f.name).encode())
+        h.update(hashlib.sha256(f.read_bytes()).digest() if f.is_file() else b"-")
+    return h.hexdigest()
+
+
 def reconstruct_source(source: str, cfg: ReconstructConfig, mvs_cfg, scenes_root: Path, poses_root: Path,
-                       models_root: Path, out_dir: Path) -> dict:
-    """Write `out_dir` (= data/reconstructions/<source>) atomically; returns its manifest."""
+                       models_root: Path, out_dir: Path, reuse: bool = True) -> dict:
+    """Write `out_dir` (= data/reconstructions/<source>) atomically; returns its manifest. With `reuse`, an
+    output whose manifest holds the same `input_key` is kept as it is."""
     scenes_root, out_dir = Path(scenes_root), Path(out_dir)
     t0 = time.perf_counter()
-    manifest = {"version": VERSION, "source": source, "scenes": {},
+    key = input_key(source, cfg, mvs_cfg, scenes_root, poses_root, models_root)
+    old = out_dir / MANIFEST
+    if reuse and old.is_file():
+        try:
+            prev = json.loads(old.read_text())
+        except json.JSONDecodeError:
+            prev = {}
+        if prev.get("input_key") == key:
+            log.info("reconstruct %s: inputs unchanged, previous output kept", source)
+            return prev
+    manifest = {"version": VERSION, "source": source, "input_key": key, "scenes": {},
                 "conventions": "cameras OpenCV (x right, y down, z forward), world-to-camera; depth is z-depth"}
     with atomic_dir(out_dir) as tmp:
         names = source_scenes(scenes_root, source)
