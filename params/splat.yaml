@@ -14,15 +14,18 @@ splat:
       options: {dim: 128, depth: 6, heads: 4, decoder_width: 32, depth_weight: 1.0}
     teacher_branch:
       model: splatnet
-      # 300 steps (why not fewer: docs/results/splat.md)
-      train: &splat_train {steps: 300, batch_size: 1, lr: 0.0005, lr_schedule: cosine, grad_clip: 1.0,
-        checkpoint_every: 100, val_every: 300, log_every: 10, seed: 0, threads: 0}
+      # each step draws 2..8 context views (about 1.9x the CPU of a 2-view step, measured with
+      # `python -m reconbench.families.splat.bench`), so the budget moved from 300 + 3 x 300 steps to 100 for the
+      # branch (decoder / heads / H_reg warm start) and 200 for each student (equal budgets, Table 8)
+      train: {steps: 100, batch_size: 1, lr: 0.0005, lr_schedule: cosine, grad_clip: 1.0,
+        checkpoint_every: 50, val_every: 100, log_every: 10, seed: 0, threads: 0}
       options: &splat_opts {mode: frozen, rank: 8, teacher: teacher, init_from: "", freeze_reg_head: false, window: 3,
         intra_layers: 2, n_local: 2, decoder_width: 32, sem_dim: 8, ins_dim: 8, reg_dim: 32, gaussian_stride: 2,
         scale_max: 0.06, depth_min: 0.2, depth_max: 1.5, context: 2, context_max: 8, targets: 2, tile_size: 8}
     frozen:
       model: splatnet
-      train: *splat_train
+      train: &splat_train {steps: 200, batch_size: 1, lr: 0.0005, lr_schedule: cosine, grad_clip: 1.0,
+        checkpoint_every: 100, val_every: 200, log_every: 10, seed: 0, threads: 0}
       options: {<<: *splat_opts, mode: frozen, init_from: teacher_branch, freeze_reg_head: true}
     full:
       model: splatnet
