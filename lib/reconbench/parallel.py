@@ -44,10 +44,12 @@ import yaml
 
 from reconbench.config import ConfigError
 
-# The profile's share of the pipeline per family chain, in minutes (default profile, 2 cores); the longest
-# chains are started first. Families not listed come last.
-CHAIN_MINUTES = {"mvs": 12, "volumetric": 9, "splat": 9, "mono_depth": 8}
-PRE_MINUTES = {"ingest+poses": 4, "reconstructions": 3}
+# The default profile's share of the pipeline per stage group, in minutes (2 cores), and what the chains
+# measured there (docs/results/pipeline.md: mvs 25.5, volumetric 14.3); the longest chains start first
+# (measured where known, else the share); families not listed come last.
+SHARE_MINUTES = {"ingest+poses": 4, "reconstructions": 3, "volumetric": 9, "mvs": 12, "mono_depth": 8, "splat": 9}
+MEASURED_MINUTES = {"mvs": 25.5, "volumetric": 14.3}
+CHAIN_MINUTES = {f: MEASURED_MINUTES.get(f, SHARE_MINUTES[f]) for f in ("mvs", "volumetric", "splat", "mono_depth")}
 CHAIN_MEM_BYTES = 3 * 2**30      # what one chain may take at once (default profile); caps the default --jobs
 JOBS_DIR = Path(".dvc") / "tmp" / "jobs"
 LOCK_WAIT_S = 60.0               # how long a left-behind worktree's dvc repro may take to stop
