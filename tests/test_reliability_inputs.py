@@ -100,7 +100,7 @@ def test_run_refuses_bad_params_before_the_first_stage(tmp_path, monkeypatch, ca
     monkeypatch.setattr(reconbench.procs, "run_group", lambda *a, **k: called.append(a) or 0)
     rc = cli.main(["--root", str(root), "run", "--profile", "tiny"])
     err = capsys.readouterr().err
-    assert_one_line(rc, err, needle, "profile 'tiny'")
+    assert_one_line(rc, err, needle, f"{root / file} (profile 'tiny')")   # the file that sets the key
     assert not called, "a stage ran"
     assert _snapshot(root) == before, "params changed (the profile line?)"
 

@@ -201,7 +201,12 @@ def validate_params(params_path: str | Path = DEFAULT_PARAMS, profile: str | Non
         try:
             return build()
         except ConfigError as e:
-            raise ConfigError(f"{where}: {e}") from e
+            import re
+
+            key = str(e).split(":", 1)[0]
+            unknown = re.search(r"unknown key\(s\) \['([^']+)'", str(e))   # the misspelt key is in the message
+            file = _file_of_key(params_path, params["profile"], f"{key}.{unknown[1]}" if unknown else key, what)
+            raise ConfigError(f"{file} (profile {params['profile']!r}): {e}") from e
 
     ingest = check("ingest", lambda: from_dict(IngestConfig, params.get("ingest", {}), "ingest"))
     for src in ingest.sources:
@@ -211,6 +216,32 @@ def validate_params(params_path: str | Path = DEFAULT_PARAMS, profile: str | Non
     for fam in families:
         check(fam, lambda: family_config(fam, params))
     return params
+
+
+def _file_of_key(params_path: Path, profile: str, dotted: str, section: str) -> Path:
+    """The params file that sets `dotted` (e.g. "mvs.models.mvsnet.train.lr") for `profile`: the profile's
+    own file when it sets it, else the section's `params/<section>.yaml` when that holds it, else params.yaml."""
+    import re
+
+    keys = [k for k in re.split(r"\.|\[\d+\]", dotted.strip()) if k] if re.fullmatch(r"[\w.\[\]-]+", dotted.strip()) \
+        else [section]
+
+    def has(data: Any, path: list[str]) -> bool:
+        for k in path:
+            if not isinstance(data, dict):
+                return True       # a list or scalar on the way: the file sets this part
+            if k not in data:
+                return False
+            data = data[k]
+        return True
+
+    prof = profile_files(params_path).get(profile)
+    if prof is not None and has(_load_yaml(prof), keys):
+        return prof
+    sec = section_files(params_path).get(keys[0])
+    if sec is not None and has(_load_yaml(sec), keys):
+        return sec
+    return params_path
 
 
 def _is_dataclass_type(tp: Any) -> bool:
