@@ -318,7 +318,7 @@ def rgbd(scene: Scene, out: Products, cfg: ReconstructConfig) -> None:
     vbg = o3d.t.geometry.VoxelBlockGrid(attr_names=("tsdf", "weight", "color"),
                                         attr_dtypes=(o3c.float32, o3c.float32, o3c.float32),
                                         attr_channels=((1), (1), (3)), voxel_size=cfg.tsdf_voxel,
-                                        block_resolution=16, block_count=50000, device=dev)
+                                        block_resolution=8, block_count=20000, device=dev)
     n = 0
     t0 = time.perf_counter()
     for c in cams:
