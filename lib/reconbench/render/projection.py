@@ -80,30 +80,19 @@ def project_gaussians(
     3.33-sigma box misses the image.
     """
     R, t = viewmats[:, :3, :3], viewmats[:, :3, 3]
-    mc = torch.matmul(means, R.transpose(-1, -2)) + t[:, None, :]  # [C, N, 3]: one GEMM per camera
-    # R Sigma R^T as two GEMMs per camera (no batched 3x3 products, slow on the CPU)
-    C, N = viewmats.shape[0], means.shape[0]
-    rs = torch.matmul(R[:, None], covars.transpose(0, 1).reshape(1, 3, N * 3))  # [C, 1, 3(i), N*3]: R_ij S_njk
-    rs = rs.reshape(C, 3, N, 3).permute(0, 2, 1, 3).reshape(C, N * 3, 3)  # [C, N*i, k]
-    cc = torch.matmul(rs, R.transpose(-1, -2)).reshape(C, N, 3, 3)  # sum_k (R S)_nik R_lk
+    mc = torch.einsum("cij,nj->cni", R, means) + t[:, None, :]  # [C, N, 3]
+    cc = torch.einsum("cij,njk,clk->cnil", R, covars, R)  # [C, N, 3, 3]
     tx, ty, tz = mc.unbind(-1)
     fx, fy = Ks[:, 0, 0, None], Ks[:, 1, 1, None]
     cx, cy = Ks[:, 0, 2, None], Ks[:, 1, 2, None]
     tan_x, tan_y = 0.5 * width / fx, 0.5 * height / fy
     tx = tz * torch.clamp(tx / tz, min=-(cx / fx + 0.3 * tan_x), max=(width - cx) / fx + 0.3 * tan_x)
     ty = tz * torch.clamp(ty / tz, min=-(cy / fy + 0.3 * tan_y), max=(height - cy) / fy + 0.3 * tan_y)
-    # J = [[j00, 0, j02], [0, j11, j12]]; cov2d = J cc J^T + eps2d I, written out (all nine cc entries
-    # enter as in the full product, so the gradient w.r.t. an unsymmetric covariance is the product's)
-    j00, j02 = fx / tz, -fx * tx / tz**2
-    j11, j12 = fy / tz, -fy * ty / tz**2
-    c = cc.reshape(C, N, 9).unbind(-1)  # c[3 i + l] = cc_il
-    c00 = j00 * (j00 * c[0] + j02 * c[2]) + j02 * (j00 * c[6] + j02 * c[8]) + eps2d
-    c01 = j00 * (j11 * c[1] + j12 * c[2]) + j02 * (j11 * c[7] + j12 * c[8])
-    c10 = j11 * (j00 * c[3] + j02 * c[5]) + j12 * (j00 * c[6] + j02 * c[8])
-    c11 = j11 * (j11 * c[4] + j12 * c[5]) + j12 * (j11 * c[7] + j12 * c[8]) + eps2d
-    cov2d = torch.stack([c00, c01, c10, c11], -1).reshape(C, N, 2, 2)
-    means2d = torch.stack([fx * mc[..., 0] + Ks[:, 0, 1, None] * mc[..., 1] + cx * mc[..., 2],
-                           Ks[:, 1, 0, None] * mc[..., 0] + fy * mc[..., 1] + cy * mc[..., 2]], -1) / mc[..., 2:3]
+    zero = torch.zeros_like(tz)
+    J = torch.stack([fx / tz, zero, -fx * tx / tz**2, zero, fy / tz, -fy * ty / tz**2], -1)
+    J = J.reshape(tz.shape + (2, 3))
+    cov2d = J @ cc @ J.transpose(-1, -2) + eps2d * torch.eye(2, dtype=means.dtype, device=means.device)
+    means2d = torch.einsum("cij,cnj->cni", Ks[:, :2, :3], mc) / mc[..., 2:3]
 
     det = (cov2d[..., 0, 0] * cov2d[..., 1, 1] - cov2d[..., 0, 1] * cov2d[..., 1, 0]).clamp(min=1e-10)
     conics = torch.stack(
