@@ -141,8 +141,13 @@ def test_check_registration_judges_each_scene_with_ground_truth():
     half = dict(ok, num_registered=8, num_images=16)
     assert check_registration({"scenes": {"a": ok, "b": half}}, cfg) == pytest.approx(16 / 24)
     # pooled, 8 + 6 of 8 + 16 views would pass (58%); judged per scene, b fails and is named with its count
+    strict = PosesConfig(min_registered_ratio=0.5, failed_scene_policy="fail")
     with pytest.raises(PosesStageError, match=r"FAILED 1 of 2 .*b: registered 6/16 \(only 6/16 registered\)"):
-        check_registration({"scenes": {"a": ok, "b": bad}}, cfg)
+        check_registration({"scenes": {"a": ok, "b": bad}}, strict)
+    # the default ("continue", issue 29): b is failed and named in the log, the run goes on judged on a
+    assert check_registration({"scenes": {"a": ok, "b": bad}}, cfg) == 1.0
+    with pytest.raises(PosesStageError, match=r"FAILED 1 of 1 .*b: registered 6/16"):  # nothing passed: stop
+        check_registration({"scenes": {"b": bad}}, cfg)
     assert check_registration({"scenes": {"c": nogt}}, cfg) is None
 
 
