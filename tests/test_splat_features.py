@@ -77,3 +77,15 @@ def test_departures_read_from_the_config():
     assert rows["f_sem / f_ins / f_reg sizes"]["ours"] == f"{o.sem_dim} / {o.ins_dim} / {o.reg_dim}"
     assert str(cfg.models["lora"].train.lr) in rows["learning rate"]["ours"]
     assert f"reg {o.w_reg:g}" in rows["loss weights"]["ours"] and "SH degree of the colour" in rows
+
+
+def test_per_scene_focus_point_doctest_and_fair_default():
+    from reconbench.families.splat.nets import per_scene
+    from reconbench.families.splat.registry import PerSceneOptions
+
+    assert doctest.testmod(per_scene).failed == 0
+    cfg = config.section(SplatConfig, "splat", REPO / "params.yaml", profile="default")
+    ps = cfg.models["per_scene_opt"].options
+    assert ps.fair and ps.init == "pose" and not ps.labels          # the feed-forward model's inputs only
+    assert not PerSceneOptions(init="depth").fair and not PerSceneOptions(labels=True).fair
+    assert [PerSceneOptions(max_gaussians=4096).stride_for(v, 64) for v in (2, 4, 8, 16)] == [2, 2, 3, 4]

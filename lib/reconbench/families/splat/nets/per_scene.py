@@ -46,9 +46,10 @@ def pose_depth(viewmats: Tensor, S: int) -> Tensor:
     """[V, 1, S, S]: per view, the camera z of the focus point (a fronto-parallel plane through it)."""
     x = focus_point(viewmats)
     z = (viewmats[:, :3, :3] @ x + viewmats[:, :3, 3])[:, 2]
-    if len(viewmats) < 2 or not bool((z > 0).all()):
+    if len(viewmats) < 2 or not bool((z > 0).any()):
         raise ValueError("per_scene: the context cameras' optical axes do not meet in front of them; init: pose "
                          "needs >= 2 views looking at one region")
+    z = torch.where(z > 0, z, z[z > 0].median())   # a view with the point behind it: the others' median depth
     return z.view(-1, 1, 1, 1).expand(-1, 1, S, S).clone()
 
 
