@@ -370,8 +370,7 @@ def reconstruct_scene(scene: Scene, out: Products, cfg: ReconstructConfig, mvs_c
     kind = scene.info.kind
     if kind == "pointcloud":
         out.info["scale"] = "metric" if scene.info.units == "metres" else scene.info.units
-        out.miss("volumetric completion", "not wired into reconstruct (the volumetric family's completion needs "
-                 "its trained model on a voxelised scan; left out for time)")
+        out.miss("volumetric completion", "not wired into reconstruct yet")
         return
     if kind == "rgbd":
         rgbd(scene, out, cfg)
