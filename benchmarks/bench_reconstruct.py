@@ -29,6 +29,8 @@ def main() -> None:
     ap.add_argument("--images", default=str(REPO / "../shared/data/strecha_fountain-P11/images"))
     ap.add_argument("--n", type=int, default=10)
     ap.add_argument("--size", type=int, default=800)
+    ap.add_argument("--models", default=str(REPO / "data/models/mvs"),
+                    help="trained MVS runs (train@mvs of the default profile); absent: plane sweep only")
     ap.add_argument("--out", default=str(REPO / "benchmarks/results/reconstruct.json"))
     args = ap.parse_args()
 
@@ -68,7 +70,7 @@ def main() -> None:
         cfg = from_dict(ReconstructConfig, params.get("reconstruct", {}), "reconstruct")
         t0 = time.perf_counter()
         m = reconstruct_source("capture", cfg, family_config("mvs", params), data / "scenes", data / "poses",
-                               data / "models" / "mvs", data / "reconstructions" / "capture")
+                               Path(args.models), data / "reconstructions" / "capture")
         t_rec = time.perf_counter() - t0
     s = m["scenes"]["capture"]
     depth = next((f for f in s["files"] if f["path"] == "depth/plane_sweep/"), {})
@@ -78,6 +80,9 @@ def main() -> None:
            "plane_sweep_s_per_depth_map": depth.get("seconds_per_image"), "depth_size": s.get("depth_size"),
            "fused_points": s.get("fused_points"), "mesh_quality": s.get("mesh_quality"),
            "missing": s.get("missing"), "params": dict(params.get("reconstruct", {}))}
+    learned = [f for f in s["files"] if f["path"].startswith("depth/") and f["path"] not in
+               ("depth/plane_sweep/", "depth/cameras.json")]
+    res["learned_s_per_depth_map"] = {f["path"][6:-1]: f.get("seconds_per_image") for f in learned}
     print(f"{args.n} photos at {args.size} px, 1 thread: ingest {res['ingest_s_per_image']:.2f} s/image, "
           f"SfM {res['sfm_s_per_image']:.2f} s/image ({res['registered']} registered), reconstruct "
           f"{res['reconstruct_s_per_image']:.2f} s/image (plane sweep {res['plane_sweep_s_per_depth_map'] or 0:.2f} "
