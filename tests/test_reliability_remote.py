@@ -177,3 +177,42 @@ def test_the_mvs_summary_holds_repo_relative_paths(tmp_path):
     text = (ctx.dataset / "summary.json").read_text()
     assert "not in data/scenes; skipped" in text and any("data/scenes" in s for s in summary["skipped"])
     _no_abs(text.encode(), root)
+
+
+def test_pull_that_works_prints_one_summary_line(tmp_path, capsys):
+    root = _dvc_repo(tmp_path / "r")
+    (root / "dvc.yaml").write_text("stages: {}\n")
+    (root / "a.txt").write_text("hello\n")
+    subprocess.run([DVC, "add", "-q", "a.txt"], cwd=root, check=True)
+    store = tmp_path / "store"
+    store.mkdir()
+    assert cli.main(["--root", str(root), "remote", "add", str(store)]) == 0
+    subprocess.run([DVC, "push", "-q"], cwd=root, check=True)
+    import shutil
+
+    shutil.rmtree(root / ".dvc" / "cache")
+    (root / "a.txt").unlink()
+    capsys.readouterr()
+    assert cli.main(["--root", str(root), "pull"]) == 0
+    out = capsys.readouterr().out.strip().splitlines()
+    assert len(out) == 2 and out[-1].startswith("[reconbench] pulled from 'storage': ") and "fetched" in out[-1], out
+    assert (root / "a.txt").read_text() == "hello\n"
+
+
+def test_pull_with_files_missing_on_the_remote_is_one_summary_line(tmp_path, capsys):
+    root = _dvc_repo(tmp_path / "r")
+    (root / "dvc.yaml").write_text("stages: {}\n")
+    for i in range(5):
+        (root / f"f{i}.txt").write_text(f"{i}\n")
+        subprocess.run([DVC, "add", "-q", f"f{i}.txt"], cwd=root, check=True)
+    store = tmp_path / "store"
+    store.mkdir()
+    assert cli.main(["--root", str(root), "remote", "add", str(store)]) == 0   # never pushed
+    import shutil
+
+    shutil.rmtree(root / ".dvc" / "cache")
+    for i in range(5):
+        (root / f"f{i}.txt").unlink()
+    capsys.readouterr()
+    rc = cli.main(["--root", str(root), "pull"])
+    _one_line(rc, capsys.readouterr().err, "5 file(s) are missing on the remote", "dvc push")

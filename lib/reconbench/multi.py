@@ -342,7 +342,9 @@ def run_dvc(root: Path, *args: str, echo=print, timeout_s: float | None = None) 
                          f"--timeout") from None
     if rc != 0:
         tail = " | ".join(x.strip() for x in lines[-3:])
-        raise MultiError(f"`dvc {' '.join(args)}` failed in {root} (exit {rc}): {tail}")
+        err = MultiError(f"`dvc {' '.join(args)}` failed in {root} (exit {rc}): {tail}")
+        err.lines, err.rc = lines, rc
+        raise err
     return lines
 
 
@@ -449,6 +451,15 @@ def pull(root: Path, targets: list[str] | tuple[str, ...] = (), timeout_s: float
     try:
         lines = run_dvc(root, "pull", *targets, echo=None, timeout_s=timeout_s)
     except MultiError as e:
-        raise MultiError(f"pull from remote {name!r} ({url}) failed: {e}") from None
+        lines = getattr(e, "lines", None)
+        if lines is None:   # stopped by the timeout
+            raise MultiError(f"pull from remote {name!r} ({url}) failed: {e}") from None
+        missing = sum(1 for ln in lines if re.match(r"\s*(md5|name): ", ln))
+        error = next((ln.strip() for ln in lines if ln.lstrip().startswith("ERROR")), lines[-1].strip() if lines
+                     else "no output")
+        raise MultiError(f"pull from remote {name!r} ({url}) failed (dvc exit {e.rc})"
+                         + (f": {missing} file(s) are missing on the remote (push them from the clone that has "
+                            f"them: dvc push)" if missing else "")
+                         + f"; dvc says: {error[:300]}") from None
     done = [ln.strip() for ln in lines if re.search(r"\d+ files? (fetched|added|modified|deleted)|up to date", ln)]
     echo(f"[reconbench] pulled from {name!r}: {'; '.join(done) if done else (lines[-1].strip() if lines else 'done')}")
