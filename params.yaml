@@ -64,8 +64,10 @@ poses:
   intrinsics_prior: fixed       # ground-truth or user-calibrated K held fixed; EXIF focal is a refined prior; "none" = plain SfM
   final_ba: true                # self-calibrated models: a last global BA of the shared intrinsics, principal point included
   uncalibrated: true            # GT scenes are also scored by a run that does not see GT K (poses.json "uncalibrated")
-  rescue: true                  # a scene leaving views unregistered is rerun with a lower SIFT threshold + guided matching
-  min_registered_ratio: 0.5     # the stage fails if any GT scene registers a smaller share of its views
+  rescue: true                  # a scene leaving views unregistered is rerun with a lower SIFT threshold, guided matching, affine + DSP SIFT on denoised copies
+  gate_max_epipolar_px: 2.0     # pose gate: a view is dropped when its verified pairs disagree with its pose (0 = off)
+  failed_scene_policy: continue # a scene below min_registered_ratio is marked failed, its poses kept in partial/; "fail" stops the stage
+  min_registered_ratio: 0.5     # a GT scene registering a smaller share of its views is failed
   min_images: 3
   abs_pose_min_num_inliers: 15  # COLMAP's 30 leaves templeSparseRing views unregistered
   num_threads: -1

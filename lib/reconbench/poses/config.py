@@ -27,6 +27,7 @@ class SiftConfig:
     large_peak_threshold: float = 0.004
     estimate_affine_shape: bool = False
     domain_size_pooling: bool = False
+    dsp_num_scales: int = 10            # scales a DSP descriptor pools over (COLMAP's default 10)
     max_ratio: float = 0.8              # Lowe ratio test
     max_distance: float = 0.7
     cross_check: bool = True
@@ -85,6 +86,7 @@ class PosesConfig:
     rescue_peak_threshold: float = 0.0015      # the rescue pass's sift.peak_threshold
     rescue_guided_matching: bool = True        # and its sift.guided_matching (other sift options as configured)
     rescue_affine_dsp: bool = True             # and affine-shape + domain-size-pooled SIFT
+    rescue_dsp_num_scales: int = 5             # DSP over 5 scales: dark temple AUC@5/20 0.725/0.931 (10: 0.734/0.933), extraction 0.6-0.9x
     rescue_denoise_sigma: float = 0.8          # and a Gaussian blur (px) of the images before extraction, 0 = none
     gate_max_epipolar_px: float = 2.0          # pose gate: verified pairs must agree with the poses to this (0 = off)
     failed_scene_policy: str = "continue"      # a failed GT scene: "continue" (marked failed) or "fail" the stage

@@ -99,6 +99,7 @@ def extraction_options(cfg: PosesConfig, long_side: int = 0) -> pycolmap.Feature
     s.peak_threshold = cfg.sift.large_peak_threshold if large else cfg.sift.peak_threshold
     s.estimate_affine_shape = cfg.sift.estimate_affine_shape
     s.domain_size_pooling = cfg.sift.domain_size_pooling
+    s.dsp_num_scales = cfg.sift.dsp_num_scales
     return o
 
 
@@ -379,7 +380,8 @@ def run_sfm(image_dir: str | Path, image_names: list[str], work_dir: str | Path,
         sift = replace(cfg.sift, peak_threshold=cfg.rescue_peak_threshold, guided_matching=cfg.rescue_guided_matching,
                        large_peak_threshold=min(cfg.sift.large_peak_threshold, cfg.rescue_peak_threshold),
                        estimate_affine_shape=cfg.sift.estimate_affine_shape or cfg.rescue_affine_dsp,
-                       domain_size_pooling=cfg.sift.domain_size_pooling or cfg.rescue_affine_dsp)
+                       domain_size_pooling=cfg.sift.domain_size_pooling or cfg.rescue_affine_dsp,
+                       dsp_num_scales=cfg.rescue_dsp_num_scales if cfg.rescue_affine_dsp else cfg.sift.dsp_num_scales)
         msg = (f"rescue pass: {len(res.cameras)}/{len(image_names)} registered; again with peak_threshold "
                f"{sift.peak_threshold}, guided matching {sift.guided_matching}, affine shape + DSP "
                f"{cfg.rescue_affine_dsp}, denoise sigma {cfg.rescue_denoise_sigma:g} px")
