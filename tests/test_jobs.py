@@ -207,7 +207,10 @@ def test_an_up_to_date_pipeline_runs_no_chain(serial_and_parallel):
 def test_bad_jobs_is_one_line(tmp_path, capsys, args, needle):
     from reconbench import cli
 
-    root = make_toy(tmp_path)
+    root = tmp_path / "toy"   # refused before anything reads the pipeline
+    root.mkdir()
+    (root / "params.yaml").write_text("profile: default\nprofiles: {default: {}}\n")
+    (root / "dvc.yaml").write_text(toy_dvc_yaml())
     before = (root / "params.yaml").read_text()
     try:
         rc = cli.main(["--root", str(root), "run", *args])
@@ -218,9 +221,9 @@ def test_bad_jobs_is_one_line(tmp_path, capsys, args, needle):
     assert (root / "params.yaml").read_text() == before and not (root / "dvc.lock").exists()
 
 
-def test_unknown_target_is_one_line(tmp_path):
-    root = make_toy(tmp_path)
-    proc = run_cli(root, "--jobs", "2", "evaluate@zeta", check=False)
+def test_unknown_target_is_one_line(serial_and_parallel):
+    _, two, _, _, _ = serial_and_parallel
+    proc = run_cli(two, "--jobs", "2", "evaluate@zeta", check=False)
     assert proc.returncode == 2 and "unknown stage(s) ['evaluate@zeta']" in proc.stderr, proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
 
@@ -228,7 +231,7 @@ def test_unknown_target_is_one_line(tmp_path):
 def test_a_run_killed_mid_chain_leaves_the_main_checkout_whole_and_the_next_run_recovers(tmp_path, capsys):
     root = make_toy(tmp_path)
     started = tmp_path / "started"
-    env = toy_env(root, tmp_path / "log", TOY_STARTED=str(started), TOY_TRAIN_S="30")
+    env = toy_env(root, tmp_path / "log", TOY_STARTED=str(started), TOY_TRAIN_S="20")
     proc = subprocess.Popen([sys.executable, "-m", "reconbench.cli", "--root", str(root), "run", "--jobs", "2"],
                             cwd=root, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     deadline = time.monotonic() + 180
@@ -252,6 +255,7 @@ def test_a_run_killed_mid_chain_leaves_the_main_checkout_whole_and_the_next_run_
     assert not (root / "data" / "models").exists()
     assert any((root / ".dvc" / "tmp" / "jobs").glob("*/dvc.yaml"))   # a worktree was left behind
     # the next run removes the left worktrees and runs the chains again; here its merges stop before dvc.lock
+    # (a later run redoes what DVC then calls stale: test_jobs_2_records_what_jobs_1_does covers a whole merge)
     import reconbench.multi
     from reconbench import cli
 
@@ -269,12 +273,6 @@ def test_a_run_killed_mid_chain_leaves_the_main_checkout_whole_and_the_next_run_
     assert (root / "dvc.lock").read_text() == lock_before     # outputs and metrics moved in, dvc.lock whole
     stale = dvc(root, "status")
     assert "train@alpha" in stale and "up to date" not in stale.lower(), stale
-    # and the one after that merges, leaving everything up to date
-    out = run_cli(root, "--jobs", "2", env=toy_env(root)).stdout
-    assert "up to date" in dvc(root, "status").lower()
-    assert "Running stage" not in dvc(root, "repro")
-    assert len(subprocess.run(["git", "worktree", "list"], cwd=root, capture_output=True, text=True)
-               .stdout.splitlines()) == 1
 
 
 def test_restrict_and_order():

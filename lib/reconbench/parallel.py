@@ -118,12 +118,16 @@ def restrict(plan, ancestors: dict[str, set[str]], targets: list[str]) -> JobPla
 
 
 def pipeline_graph(root: Path):
-    """(multi.Plan, stage -> its ancestors) of the DVC pipeline at `root`, from DVC's own graph."""
+    """(multi.Plan, stage -> its ancestors, stage -> multi.StageIO, the DVC cache folder) of the DVC pipeline at
+    `root`, from DVC's own graph (one parse of dvc.yaml)."""
     import networkx as nx
     from dvc.repo import Repo
 
     from reconbench.flows import _address
-    from reconbench.multi import split_plan
+    from reconbench.multi import StageIO, split_plan
+
+    def rel(p) -> str:
+        return Path(os.path.relpath(p.fs_path, root)).as_posix()
 
     with Repo(str(root)) as repo:
         graph = repo.index.graph
@@ -131,7 +135,10 @@ def pipeline_graph(root: Path):
         names = {s: _address(s, root) for s in stages}
         order = [names[s] for s in reversed(list(nx.topological_sort(graph))) if s in names]
         ancestors = {names[s]: {names[d] for d in nx.descendants(graph, s) if d in names} for s in stages}
-    return split_plan(order, ancestors), ancestors
+        io = {names[s]: StageIO([rel(d) for d in s.deps], [rel(o) for o in s.outs if o.use_cache],
+                                [rel(o) for o in s.outs if not o.use_cache]) for s in stages}
+        cache = str(Path(repo.cache.local_cache_dir).resolve())
+    return split_plan(order, ancestors), ancestors, io, cache
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -207,13 +214,6 @@ def link_tree(src: Path, dst: Path) -> None:
         shutil.copytree(src, dst, symlinks=True, copy_function=_link_or_copy)
     else:
         _link_or_copy(str(src), str(dst))
-
-
-def cache_dir(root: Path) -> str:
-    from dvc.repo import Repo
-
-    with Repo(str(root)) as repo:
-        return str(Path(repo.cache.local_cache_dir).resolve())
 
 
 def remove_worktree(root: Path, wt: Path, echo=print) -> None:
@@ -338,14 +338,15 @@ def run_chain(root: Path, chain: Chain, env: dict[str, str], force: bool, echo=p
             if line.strip():
                 echo(f"[{chain.family}] {line.rstrip()}")
 
-        for st in chain.stages:
-            cmd = [dvc_bin(), "repro", "-s", *(["--force"] if force else []), st]
-            emit(f"$ {' '.join(cmd[1:])}   (in {chain.wt}, {chain.threads} thread(s))")
-            rc = run_group(cmd, cwd=chain.wt, env=cenv, on_line=emit)
-            if rc != 0:
-                chain.error = f"stage {st} failed (exit {rc}); log: {log_path}, worktree kept: {chain.wt}"
-                chain.seconds = time.perf_counter() - t0
-                return
+        # one `dvc repro -s` of the chain's stages: DVC runs single items in the order given (graph order) and
+        # stops at the first that fails; -s: the stages before the chain are the main checkout's, not re-checked
+        cmd = [dvc_bin(), "repro", "-s", *(["--force"] if force else []), *chain.stages]
+        emit(f"$ {' '.join(cmd[1:])}   (in {chain.wt}, {chain.threads} thread(s))")
+        rc = run_group(cmd, cwd=chain.wt, env=cenv, on_line=emit)
+        if rc != 0:
+            chain.error = f"dvc repro failed (exit {rc}); log: {log_path}, worktree kept: {chain.wt}"
+            chain.seconds = time.perf_counter() - t0
+            return
     chain.seconds = time.perf_counter() - t0
     chain.ok = True
 
@@ -408,7 +409,6 @@ def _shared_link(root: Path) -> None:
 def run_parallel(root: Path, jobs: int, targets: list[str], force: bool, env: dict[str, str], echo=print) -> int:
     """The whole `reconbench run --jobs N` (module docstring); returns the exit code. The caller holds the run
     lock."""
-    from reconbench.multi import stage_io
     from reconbench.procs import FORWARDED, Interrupted, install_forwarding, run_group
     import reconbench.procs as procs
 
@@ -418,7 +418,7 @@ def run_parallel(root: Path, jobs: int, targets: list[str], force: bool, env: di
     final = repro + list(targets)
     if jobs == 1:   # today's run: one `dvc repro`, one stage at a time
         return run_group(final, cwd=root, env=env)
-    plan, ancestors = pipeline_graph(root)
+    plan, ancestors, io, cache = pipeline_graph(root)
     plan = restrict(plan, ancestors, targets)
     if len(plan.chains) < 2:
         return run_group(final, cwd=root, env=env)
@@ -443,9 +443,7 @@ def run_parallel(root: Path, jobs: int, targets: list[str], force: bool, env: di
          f"first, in worktrees under {root / JOBS_DIR}")
     ensure_experiment(root, env)
     _shared_link(root)
-    io = stage_io(root)
     files = working_files(root)
-    cache = cache_dir(root)
     chains = [Chain(f, plan.chains[f], root / JOBS_DIR / f, threads) for f in todo]
     git_lock, merge_lock = threading.Lock(), threading.Lock()
     print_lock = threading.Lock()
