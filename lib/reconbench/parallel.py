@@ -452,8 +452,18 @@ def run_parallel(root: Path, jobs: int, targets: list[str], force: bool, env: di
         with print_lock:
             print(line, flush=True)
 
+    n_signals = len(procs._received)
+
+    def stopped() -> None:   # a chain not yet started does not start once SIGTERM/SIGINT came
+        with procs._lock:
+            got = procs._received[n_signals:]
+        if got:
+            raise Interrupted(got[0])
+
     def job(c: Chain) -> Chain:
+        stopped()
         prepare(root, c, files, io, cache, git_lock, echo=say)
+        stopped()
         run_chain(root, c, env, force, echo=say)
         if c.ok:
             with merge_lock:
@@ -483,6 +493,8 @@ def run_parallel(root: Path, jobs: int, targets: list[str], force: bool, env: di
                         fut.result()
                     except Interrupted as e:
                         interrupted = interrupted or e
+                        for other in pending:
+                            other.cancel()
                     except Exception as e:  # noqa: BLE001 (reported per chain; the others go on)
                         c.error = f"{type(e).__name__}: {' '.join(str(e).split())}"
                     if c.error:
