@@ -9,7 +9,8 @@ Both get the same canonical scenes (images downscaled to 1600 px, Strecha camera
 
 Prints per scene: registered, AUC@5/10/20, camera-centre error median / max in mm, seconds per
 image, the stage's overhead (wall time of run_poses minus the pycolmap calls inside it), its
-uncalibrated run (ground-truth K not seen), and the stage's time as a ratio of bare pycolmap's in
+uncalibrated run (ground-truth K not seen), the split of each run's time into extraction, matching and
+mapping (+ the final BA of a self-calibrated model), and the stage's time as a ratio of bare pycolmap's in
 the same run: `calibrated` = the stage's own SfM, `uncalibrated` = its second run, `stage` = the
 whole run_poses wall time (both runs). Timings are wall-clock on a shared machine: compare runs
 made back to back (`--scenes fountain-P11` runs one scene).
@@ -76,9 +77,12 @@ def plain_pycolmap(scene: Scene, num_threads: int = -1) -> tuple[dict, float]:
         ex.num_threads = ma.num_threads = mp.num_threads = num_threads
         pycolmap.extract_features(work / "db.db", scene.root / "images", extraction_options=ex,
                                   device=pycolmap.Device.cpu)
+        t1 = time.perf_counter()
         pycolmap.match_exhaustive(work / "db.db", matching_options=ma, device=pycolmap.Device.cpu)
+        t2 = time.perf_counter()
         models = pycolmap.incremental_mapping(work / "db.db", scene.root / "images", work, mp)
         seconds = time.perf_counter() - t0
+        split = {"extract": t1 - t0, "match": t2 - t1, "map": t0 + seconds - t2}
     est = [None] * len(names)
     if models:
         best = max(models.values(), key=lambda r: r.num_reg_images())
@@ -89,7 +93,17 @@ def plain_pycolmap(scene: Scene, num_threads: int = -1) -> tuple[dict, float]:
     m, _ = score_cameras(scene.cameras(), est)
     m["num_registered"], m["num_images"] = sum(e is not None for e in est), len(names)
     m["sec_per_image"] = seconds / len(names)
+    m["seconds"] = dict(split, total=seconds)
     return m, seconds
+
+
+def split_line(label: str, sec: dict | None) -> str:
+    """`label: extraction a s, matching b s, mapping c s (+ final BA d s)` from a seconds dict."""
+    if not sec:
+        return f"    {label}: split n/a"
+    ba = f", final BA {sec['final_ba']:.1f} s" if sec.get("final_ba") else ""
+    return (f"    {label}: extraction {sec.get('extract', 0):.1f} s, matching {sec.get('match', 0):.1f} s, "
+            f"mapping {sec.get('map', 0):.1f} s{ba}, total {sec.get('total', 0):.1f} s")
 
 
 def row(label: str, m: dict, overhead: float | None = None) -> str:
@@ -144,18 +158,21 @@ def main() -> None:
         if not args.skip_plain:
             res["plain"], plain_s = plain_pycolmap(scene, cfg.num_threads)
             print(row("plain pycolmap", res["plain"]), flush=True)
+            print(split_line("bare split", res["plain"]["seconds"]), flush=True)
         with tempfile.TemporaryDirectory() as out:
             t0 = time.perf_counter()
             m = run_poses(cfg, scene_dir.parent, out, only=[scene.name])["scenes"][scene.name]
             wall = time.perf_counter() - t0
         res["ours"] = dict(m, wall_s=wall)
         print(row("poses stage", m, wall - m.get("sfm_s", 0.0)), flush=True)
+        print(split_line("stage split (calibrated run)", m.get("seconds")), flush=True)
         if m.get("reason"):
             print(f"    reason: {m['reason']}", flush=True)
         u = m.get("uncalibrated")
         if u and u is not m:
             print(row("  uncalibrated run", dict(u, num_registered=round(u["registered_ratio"] * m["num_images"]),
                                                   num_images=m["num_images"])), flush=True)
+            print(split_line("uncalibrated run split", u.get("seconds")), flush=True)
         if not args.skip_plain:
             n = m["num_images"]
             ratios = {"calibrated": m["sfm_s"] / plain_s, "stage": wall / plain_s}

@@ -131,7 +131,8 @@ def scene_metrics(scene: Scene, res: SfmResult, gt: list[Camera], cfg: PosesConf
     m: dict = {"registered_ratio": ratio, "num_images": n, "num_registered": len(res.cameras),
                "num_points": int(len(res.points)), "reproj_err_px": res.reproj_err_px,
                "sec_per_image": res.seconds.get("total", float("nan")) / n,
-               "sfm_s": res.seconds.get("total", 0.0)}
+               "sfm_s": res.seconds.get("total", 0.0),
+               "seconds": {k: float(v) for k, v in res.seconds.items()}}  # extract / match / map / final_ba / total
     pairs = None
     if gt:
         if len(gt) != n or sorted(c.view for c in gt) != list(range(n)):
@@ -245,6 +246,7 @@ def uncalibrated_metrics(scene: Scene, names: list[str], gt: list[Camera], cfg: 
     m, _ = score_cameras([by_view[k] for k in range(len(names))], [res.cameras.get(k) for k in range(len(names))])
     out = {k: m[k] for k in UNCALIBRATED_KEYS}
     out["sec_per_image"] = res.seconds.get("total", float("nan")) / len(names)
+    out["seconds"] = {k: float(v) for k, v in res.seconds.items()}
     if res.reason:
         out["reason"] = res.reason
     lines.append(f"uncalibrated {json.dumps(_clean(out), sort_keys=True)}")
