@@ -3,7 +3,7 @@
     from reconbench.poses import PosesConfig, run_poses, check_registration
     metrics = run_poses(PosesConfig(), "data/scenes", "data/poses")   # {"scenes": {name: {...}}}
     write_json("reports/metrics/poses.json", metrics)
-    check_registration(metrics, cfg)                                   # raises PosesStageError
+    check_registration(metrics, cfg)      # PosesStageError if all failed (any, with failed_scene_policy fail)
 """
 
 from reconbench.poses.config import PosesConfig, SiftConfig

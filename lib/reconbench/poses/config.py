@@ -59,10 +59,17 @@ class PosesConfig:
     uncalibrated: scenes with ground-truth cameras are run a second time without seeing GT K (EXIF focal
     priors only); its scores are the metrics' "uncalibrated" entry.
     rescue: a scene that leaves views unregistered is run again with `rescue_peak_threshold` (4.4x lower DoG
-    threshold: dark, low-contrast images get features; guided matching under the verified geometry);
-    the pass registering more views is kept (the first on a tie).
+    threshold: dark, low-contrast images get features; guided matching under the verified geometry), with
+    affine-shape + domain-size-pooled SIFT (`rescue_affine_dsp`) on copies blurred by `rescue_denoise_sigma`
+    px (noise at a low threshold otherwise becomes features); the pass registering more views after the pose
+    gate is kept (the first on a tie). On the darkened real templeSparseRing: 13/16, AUC@20 0.58 -> 16/16, 0.93.
+    gate_max_epipolar_px: the pose gate (`sfm.pose_gate`): a registered view is dropped when its verified
+    pairs' inlier matches lie, by inlier count, mostly further than this (median) from the epipolar lines of
+    the estimated poses.
     min_registered_ratio: registered / total views per scene with ground-truth cameras, below which the
-    scene is "failed" and the stage fails (`check_registration`).
+    scene is "failed" (reason with the count; partial poses in `<scene>/partial/`, never read downstream).
+    failed_scene_policy: "continue" goes on with the other scenes unless all failed; "fail" makes any failed
+    scene fail the stage (`check_registration`).
     """
 
     matcher: str = "auto"
