@@ -206,7 +206,7 @@ def test_cli_pull_without_remote_is_one_line(tmp_path):
     assert "no default DVC remote" in proc.stderr and "reconbench remote add URL" in proc.stderr
 
 
-def test_remote_add_sets_the_default_remote(tmp_path):
+def test_remote_add_sets_the_default_remote(tmp_path, monkeypatch):
     import importlib.util
 
     from reconbench.multi import add_remote, default_remote
@@ -214,6 +214,9 @@ def test_remote_add_sets_the_default_remote(tmp_path):
     subprocess.run(["git", "init", "-q"], cwd=tmp_path, check=True)
     subprocess.run([str(Path(__import__("sys").executable).with_name("dvc")), "init", "-q"], cwd=tmp_path, check=True)
     assert default_remote(tmp_path) is None
+    cwd = tmp_path / "cwd"
+    (cwd / "store").mkdir(parents=True)         # a local remote must exist (remote add refuses a missing folder)
+    monkeypatch.chdir(cwd)
     add_remote(tmp_path, "store", name="lab")   # a relative directory is made absolute (DVC reads it from .dvc/)
     assert default_remote(tmp_path) == "lab"
     cfg = (tmp_path / ".dvc" / "config").read_text()
