@@ -62,8 +62,8 @@ def test_ring_with_most_views_noise_fails_keeps_partial_poses_and_the_run_goes_o
     assert f"{m['num_registered']}/7" in m["reason"] and "partial" in m["reason"], m
     out = tmp_path / "out" / "a_half_noise"
     assert not (out / "cameras.parquet").exists() and not (out / "sparse.ply").exists()  # never read downstream
-    if m["num_registered"]:
-        assert len(read_cameras(out / "partial" / "cameras.parquet")) == m["num_registered"]
+    assert m["num_registered"] == 3  # the three real views, kept for inspection
+    assert sorted(c.view for c in read_cameras(out / "partial" / "cameras.parquet")) == [0, 1, 2]
     assert metrics["scenes"]["b_good"]["status"] == "ok"  # the run went on
     assert check_registration(metrics, cfg) == 1.0       # judged on the scenes that passed; no raise
     with pytest.raises(Exception, match="a_half_noise: registered"):
