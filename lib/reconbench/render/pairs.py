@@ -7,7 +7,8 @@ differently:
 - Only pixels where a Gaussian can matter are paired with it: the rectangle of its tiles (what the tile
   path pairs) cut to where `o exp(-q) >= alpha_min` is possible. Outside a box of half-width
   `sqrt(2 ln(o / alpha_min) Sigma_xx)`, `q >= ln(o / alpha_min)` (the minimum of the quadratic form
-  over dy is `dx^2 / (2 Sigma_xx)`), so every pair left out would have been skipped by the kernel.
+  over dy is `dx^2 / (2 Sigma_xx)`), so every pair left out would have been skipped by the kernel;
+  each row of that box is then cut to the exact span where the quadratic in dx allows it.
 - Gaussians are sorted by (camera, depth) and processed front to back in chunks. Inside a chunk the
   surviving pairs are stably sorted by pixel (an int32 radix sort), so each pixel's pairs are a
   contiguous, depth-ordered run; transmittance is a segmented cumulative sum of log(1 - a) (float64),
@@ -16,7 +17,10 @@ differently:
   rectangle holds only stopped pixels is not expanded at all.
 - Features are accumulated with a CSR sparse-dense product (rows = pixels, values = weights); the
   backward uses the transposed product (rows = Gaussians) and suffix sums per pixel for
-  dL/da_i = T_i G_i - (sum_{j > i} w_j G_j) / (1 - a_i), G_j = f_j . dL/dC + dL/dalpha.
+  dL/da_i = T_i G_i - (sum_{j > i} w_j G_j) / (1 - a_i), G_j = f_j . dL/dC + dL/dalpha. The mean,
+  conic and opacity gradients are polynomials in the pixel offsets, so they come from per-Gaussian
+  moments sum_i u_i (1, x, y, x^2, xy, y^2) (u_i = dL/da_i da_i/do, one more CSR product, float64)
+  instead of per-pair recomputation.
 
 Nothing per pair is kept for autograd beyond the pairs themselves (ids, alpha, transmittance).
 """
@@ -196,7 +200,7 @@ class _Composite(torch.autograd.Function):
             # d a / d(o, q) is (sig, -o sig) below the 0.999 clamp and 0 above it
             sig = torch.where(raw <= 0.999, sig, torch.zeros_like(sig)).index_select(0, k)
             # pixel-major, depth order inside each pixel (pairs were listed Gaussian by Gaussian, in depth order)
-            pix_s, perm = torch.sort(pix.int(), stable=True)
+            pix_s, perm = torch.sort(pix.int() if CHW < 2**31 else pix, stable=True)  # int32: a radix sort
             pix_s = pix_s.long()
             a_p = a.index_select(0, perm)
             crow = torch.zeros(CHW + 1, dtype=torch.long, device=dev)
