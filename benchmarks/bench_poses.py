@@ -4,7 +4,7 @@ Both get the same canonical scenes (images downscaled to 1600 px, Strecha camera
 ../shared/data/README.md) and are scored with the same metrics (reconbench.poses.score).
 
     .venv/bin/python benchmarks/bench_poses.py                       # fountain-P11, Herz-Jesus-P8
-    .venv/bin/python benchmarks/bench_poses.py --extra               # + templeSparseRing, synthetic ring
+    .venv/bin/python benchmarks/bench_poses.py --extra               # + templeSparseRing (and darkened), synthetic ring
     .venv/bin/python benchmarks/bench_poses.py --set intrinsics_prior=none --skip-plain
 
 Prints per scene: registered, AUC@5/10/20, camera-centre error median / max in mm, seconds per
@@ -29,7 +29,7 @@ import yaml
 
 from reconbench.config import REPO_ROOT, deep_merge, from_dict, load_raw, resolve
 from reconbench.poses import PosesConfig, run_poses
-from reconbench.poses.fixtures import middlebury_scene, strecha_scene
+from reconbench.poses.fixtures import darken_scene, middlebury_scene, strecha_scene
 from reconbench.poses.score import score_cameras
 from reconbench.poses.sfm import glog_level, to_camera
 from reconbench.scene import Scene
@@ -43,6 +43,8 @@ def prepare(cache: Path, extra: bool, max_size: int) -> list[Path]:
             ("Herz-Jesus-P8", lambda d: strecha_scene(DATA / "strecha_Herz-Jesus-P8", d, max_size))]
     if extra:
         jobs += [("templeSparseRing", lambda d: middlebury_scene(DATA / "middlebury_mvs" / "templeSparseRing", d)),
+                 ("templeSparseRing_dark",  # issue 29: darker, lower contrast, noisier (fixtures.darken_scene)
+                  lambda d: darken_scene(middlebury_scene(DATA / "middlebury_mvs" / "templeSparseRing", d), seed=0)),
                  ("synthetic_ring", lambda d: synthetic_ring(d))]
     out = []
     for name, make in jobs:
@@ -134,7 +136,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--cache", type=Path, default=Path(tempfile.gettempdir()) / "reconbench_bench_poses")
     ap.add_argument("--max-size", type=int, default=1600)
-    ap.add_argument("--extra", action="store_true", help="also templeSparseRing and the synthetic ring")
+    ap.add_argument("--extra", action="store_true", help="also templeSparseRing, its darkened copy and the synthetic ring")
     ap.add_argument("--skip-plain", action="store_true")
     ap.add_argument("--profile", default="default", help="params.yaml profile whose `poses` section is ours")
     ap.add_argument("--set", nargs="*", default=[], help="config overrides, e.g. intrinsics_prior=none sift.max_num_features=4096")
