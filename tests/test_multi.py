@@ -60,7 +60,9 @@ def test_split_plan_of_the_real_dvc_yaml():
     from reconbench.flows import pipeline_plan
 
     plan = pipeline_plan()
-    assert plan.pre == ["ingest", "poses"] and plan.post == ["report"]
+    # reconstruct@<scene> reads the trained MVS models: after the chains, before the report that shows it
+    assert plan.pre == ["ingest", "poses"] and plan.post[-1] == "report"
+    assert plan.post[:-1] and all(s.startswith("reconstruct@") for s in plan.post[:-1])
     assert set(plan.chains) == {"volumetric", "mvs", "mono_depth", "splat"}
     assert all(stages == [f"{s}@{f}" for s in ("dataset", "train", "evaluate")] for f, stages in plan.chains.items())
 

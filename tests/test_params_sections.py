@@ -28,7 +28,7 @@ def test_unknown_key_lists_sections_and_families(where, bad):
         check_sections(raw, "p.yaml")
     msg = str(e.value)
     assert f"unknown top-level key(s) ['{bad}']" in msg and ("profiles.tiny" in msg) == (where == "tiny")
-    assert "known sections: ['families', 'flow', 'ingest', 'poses', 'profile', 'profiles', 'seed']" in msg
+    assert "known sections: ['families', 'flow', 'ingest', 'poses', 'profile', 'profiles', 'reconstruct', 'seed']" in msg
     assert f"registered families: {sorted(FAMILIES)}" in msg
 
 

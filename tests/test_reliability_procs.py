@@ -210,6 +210,8 @@ def test_every_command_gets_a_temp_folder_that_is_removed_and_stale_ones_are_swe
     base.mkdir()
     monkeypatch.setenv("TMPDIR", str(base))
     monkeypatch.setattr(tempfile, "tempdir", None)
+    # torch leaves its default inductor folder in os.environ once inductor ran (in an earlier test, say)
+    monkeypatch.setenv("TORCHINDUCTOR_CACHE_DIR", "/tmp/torchinductor_someone")
     # what a `reconbench ingest` killed during its reader check leaves: its folder, tagged with a dead process
     dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
     stale = base / f".reconbench-cmd-ingest.tmp.{int(dead.stdout)}-1.abc123"

@@ -156,7 +156,11 @@ def private_tmp(kind: str, env: dict[str, str] | None = None) -> Iterator[Path]:
     saved_tempdir = tempfile.tempdir
     for k in TMP_ENV:
         target[k] = str(tmp)
-    if not saved["TORCHINDUCTOR_CACHE_DIR"] or f"{os.sep}.reconbench-" in saved["TORCHINDUCTOR_CACHE_DIR"]:
+    inductor = saved["TORCHINDUCTOR_CACHE_DIR"] or ""
+    # torch writes its own default (<tmp>/torchinductor_<user>) into os.environ once inductor has run: that
+    # is not a user's choice, so it is replaced like an unset value
+    if not inductor or f"{os.sep}.reconbench-" in inductor or \
+            os.path.basename(inductor.rstrip(os.sep)).startswith("torchinductor_"):
         target["TORCHINDUCTOR_CACHE_DIR"] = str(tmp / "torchinductor")
     if env is None:
         tempfile.tempdir = str(tmp)

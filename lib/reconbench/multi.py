@@ -72,16 +72,27 @@ def split_plan(order: list[str], ancestors: dict[str, set[str]]) -> Plan:
 
     order: stage names, each after its dependencies (flows.stage_order). ancestors: stage -> every stage it
     depends on, directly or not. A stage named `<step>@<item>` (a dvc.yaml `foreach` item) belongs to the
-    chain of `<item>`; a stage without `@` is `pre` when some chain stage depends on it, else `post`.
-    A `post` stage that a chain depends on cannot exist (it would be `pre`); a `pre` stage that depends on a
-    chain stage would need the chains first, and raises MultiError.
+    chain of `<item>`, unless it depends on a stage of another chain (`reconstruct@<scene>` reads the
+    trained MVS models): such a stage is `post`, run after the chains. A stage without `@` is `pre` when
+    some chain stage depends on it, else `post`. A `post` stage that a chain depends on cannot exist (it
+    would be `pre`); a `pre` stage that depends on a chain stage would need the chains first, and raises
+    MultiError.
     """
     plan = Plan()
-    chain_stages = [s for s in order if "@" in s]
+
+    def item(s: str) -> str:
+        return s.rsplit("@", 1)[1]
+
+    def crosses(s: str) -> bool:
+        return any("@" in a and item(a) != item(s) for a in ancestors.get(s, set()))
+
+    chain_stages = [s for s in order if "@" in s and not crosses(s)]
     needed = set().union(*(ancestors.get(s, set()) for s in chain_stages)) if chain_stages else set()
     for s in order:
-        if "@" in s:
-            plan.chains.setdefault(s.rsplit("@", 1)[1], []).append(s)
+        if "@" in s and crosses(s):
+            plan.post.append(s)
+        elif "@" in s:
+            plan.chains.setdefault(item(s), []).append(s)
         elif s in needed:
             bad = sorted(a for a in ancestors.get(s, set()) if "@" in a)
             if bad:
