@@ -83,7 +83,8 @@ def test_every_run_trained_and_the_metrics_have_the_issue_shape(tiny):
     with torch.no_grad():
         right = int((net(torch.from_numpy(d.x_test)).argmax(1).numpy() == d.y_test).sum())
     assert m["digits"]["lenet"]["acc"] == pytest.approx(right / len(d.y_test))
-    assert set(m["addition"]) == {"grid_lstm_addition", "stacked_lstm"}
+    assert set(m["addition"]) == {f"{r}{s}" for r in ("grid_lstm_addition", "stacked_lstm") for s in ("", "_seed1", "_seed2")}
+    assert {a["seed"] for a in m["addition"].values()} == {0, 1, 2} and {a["digits"] for a in m["addition"].values()} == {2}
     assert "constant_median" in m["baselines"] and "layout_prior" in m["baselines"]
     assert math.isfinite(m["baselines"]["layout_prior"]["real"]["rgbd_real_sun"]["median_scaled"]["abs_rel"])
 
