@@ -66,13 +66,16 @@ def test_tiny_pipeline_on_two_workers(tmp_path):
         assert worker_of["chain-volumetric"] == "worker-a" and worker_of["chain-mvs"] == "worker-b", worker_of
         assert worker_of["reconbench-pool"] == "worker-a", worker_of
         assert (worker_b / "data" / "models" / "mvs").is_dir() and not (worker_b / "data" / "models" / "volumetric").exists()
-        assert not (worker_a / "data" / "models" / "mvs").exists()
+        # worker-a also runs the stages after the chains: reconstruct@<scene> reads the MVS models (trained on
+        # worker-b), so it pulls them, and only then
+        assert (worker_a / "data" / "models" / "mvs").is_dir()
 
         # a fresh clone of the published branch: pull, clean status, nothing to run, report rebuilds
         fresh = cl.fresh_clone("fresh", "results")
         lock = yaml.safe_load((fresh / "dvc.lock").read_text())["stages"]
         expected = {"ingest", "poses", "report"} | {f"{s}@{f}" for s in ("dataset", "train", "evaluate") for f in FAMILIES}
-        assert set(lock) == expected, sorted(lock)
+        recon = {st for st in lock if st.startswith("reconstruct@")}
+        assert recon and set(lock) - recon == expected, sorted(lock)   # + the per-capture stages
         outs = [o for st in lock.values() for o in st.get("outs", [])]
         missing = [o["path"] for o in outs if o.get("md5") and not remote_has(cl.remote, o["md5"])
                    and not o["path"].startswith("reports/metrics")]
