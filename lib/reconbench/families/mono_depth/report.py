@@ -133,7 +133,7 @@ def source_claims(metrics: dict, min_frames: int = 10) -> list[str]:
                 else "never trained on")
         out.append(f"- Real source {esc(src)} ({len(fm)} frames, {held}): the best model, {esc(g)} "
                    f"({n_seeds} seed(s), {steps} steps), median-scaled AbsRel {fm.mean():.3f} (95% interval "
-                   f"{lo:.3f}-{hi:.3f}) vs the constant {c:.3f} ({100 * below:+.0f}% below it) and the layout prior "
+                   f"{lo:.3f}-{hi:.3f}) vs the constant {c:.3f} ({100 * below:.0f}% below it) and the layout prior "
                    f"{p:.3f}; at least 15% below the constant, below the prior, interval excluding both: "
                    f"**{'holds' if holds else 'does not hold'}**.")
     return out
