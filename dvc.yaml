@@ -52,7 +52,7 @@ vars:
         train_extra: lib/reconbench/render                            # the rasterizer
         train_extra2: lib/reconbench/metrics                          # the D-SSIM loss (metrics/images.py)
         eval_extra: lib/reconbench/render
-        eval_extra2: ../shared/data/rgbd_osd_tabletop  # real frames of the forgetting probe (nets: model_extra)
+        eval_extra2: lib/reconbench/families/splat/probe_real.py  # forgetting on real frames (reads ../shared/data/rgbd_osd_tabletop by path)
   # the ingest sources that are captures (a user's photos, posed sets, RGB-D frames, point-cloud trees): each gets
   # `reconstruct@<source>` (docs/families/reconstruct.md); a source `reconbench ingest` adds belongs here too.
   # Procedural sources (ring, tabletop, trees) and the rectified stereo pair (cones) are benchmark data, not captures.
