@@ -16,6 +16,7 @@ The cache is `.cache/pretrained/` in the repo (git- and DVC-ignored) or `$RECONB
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import io
 import os
@@ -230,36 +231,34 @@ def _freeze(m: nn.Module, frozen: bool) -> nn.Module:
     return m
 
 
+def _trunk(layout: tuple, arrays: Mapping[str, np.ndarray], pool: nn.Module, normalize: bool) -> _Features:
+    """A conv trunk from a layout: (tap, out, kernel, stride, padding) convs (each + ReLU) and "M" pools
+    (tap `poolK`), conv i taking `conv{i}.weight/bias` from `arrays` (random init when absent)."""
+    layers, cin, i, pools = [], 3, 0, 0
+    for item in layout:
+        if item == "M":
+            pools += 1
+            layers.append((f"pool{pools}", copy.deepcopy(pool)))
+            continue
+        name, cout, k, s, p = item
+        layers.append((name, _conv_relu(cin, cout, k, s, p, arrays.get(f"conv{i}.weight"), arrays.get(f"conv{i}.bias"))))
+        cin, i = cout, i + 1
+    return _Features(layers, normalize)
+
+
 def vgg16_features(pretrained: bool = True, frozen: bool = True, normalize: bool = True,
                    root: Path | None = None) -> _Features:
     """ImageNet VGG16's 13 convs with taps relu1_1 ... relu5_3 and pool1 ... pool4 (stride 2 each)."""
+    layout = tuple(item if item == "M" else (*item, 3, 1, 1) for item in VGG16_LAYOUT)
     arrays = load_arrays("vgg16", root) if pretrained else {}
-    layers, cin, i, pools = [], 3, 0, 0
-    for item in VGG16_LAYOUT:
-        if item == "M":
-            pools += 1
-            layers.append((f"pool{pools}", nn.MaxPool2d(2, 2)))
-            continue
-        name, cout = item
-        layers.append((name, _conv_relu(cin, cout, 3, 1, 1, arrays.get(f"conv{i}.weight"), arrays.get(f"conv{i}.bias"))))
-        cin, i = cout, i + 1
-    return _freeze(_Features(layers, normalize), frozen)
+    return _freeze(_trunk(layout, arrays, nn.MaxPool2d(2, 2), normalize), frozen)
 
 
 def alexnet_features(pretrained: bool = True, frozen: bool = True, normalize: bool = True,
                      root: Path | None = None) -> _Features:
     """ImageNet AlexNet's 5 convs (torchvision layout) with taps relu1 ... relu5 and pool1, pool2."""
     arrays = load_arrays("alexnet", root) if pretrained else {}
-    layers, cin, i, pools = [], 3, 0, 0
-    for item in ALEXNET_LAYOUT:
-        if item == "M":
-            pools += 1
-            layers.append((f"pool{pools}", nn.MaxPool2d(3, 2)))
-            continue
-        name, cout, k, s, p = item
-        layers.append((name, _conv_relu(cin, cout, k, s, p, arrays.get(f"conv{i}.weight"), arrays.get(f"conv{i}.bias"))))
-        cin, i = cout, i + 1
-    return _freeze(_Features(layers, normalize), frozen)
+    return _freeze(_trunk(ALEXNET_LAYOUT, arrays, nn.MaxPool2d(3, 2), normalize), frozen)
 
 
 def features(net: str, **kw) -> _Features:
