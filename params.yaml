@@ -1,5 +1,5 @@
 # reconbench parameters. Base values below and in `params/<family>.yaml` (each model family's section) are
-# the `default` profile (CPU-sized: the whole pipeline in about an hour on 2 cores); reconbench.config
+# the `default` profile (CPU-sized: the whole pipeline within 45 minutes on 2 cores, `--jobs 2`); reconbench.config
 # merges them. `profiles/<name>.yaml` holds a profile's overrides, merged recursively into
 # the base sections (lists replace whole lists); switch with `reconbench run --profile tiny|default|large`
 # (rewrites the `profile:` line). Every profile lists every section (possibly `{}`) because each DVC

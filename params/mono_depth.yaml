@@ -17,29 +17,29 @@ mono_depth:
   models:
     grid_lstm_digits:
       model: grid_lstm_digits
-      train: {steps: 1200, batch_size: 64, lr: 0.002, lr_schedule: cosine, checkpoint_every: 400, val_every: 1200, log_every: 10, seed: 0, threads: 1}
+      train: {steps: 600, batch_size: 64, lr: 0.002, lr_schedule: cosine, checkpoint_every: 200, val_every: 600, log_every: 10, seed: 0, threads: 1}
       options: {grid: {hidden: 32, layers: 4, directions: 4, multidir: sequential, priority: false, cell_output: paper}, patch: 2, width: 512}
     grid_lstm_digits_priority:
       model: grid_lstm_digits
-      train: {steps: 1200, batch_size: 64, lr: 0.002, lr_schedule: cosine, checkpoint_every: 400, val_every: 1200, log_every: 10, seed: 0, threads: 1}
+      train: {steps: 600, batch_size: 64, lr: 0.002, lr_schedule: cosine, checkpoint_every: 200, val_every: 600, log_every: 10, seed: 0, threads: 1}
       options: {grid: {hidden: 32, layers: 4, directions: 4, multidir: sequential, priority: true, cell_output: paper}, patch: 2, width: 512}
     # 4 corner scans side by side in one layer (the same 4 scans as sequential); its 4x wider cell output
     # feeds a 128-wide head so that both have the same parameter count (within 1%)
     grid_lstm_digits_parallel:
       model: grid_lstm_digits
-      train: {steps: 1200, batch_size: 64, lr: 0.002, lr_schedule: cosine, checkpoint_every: 400, val_every: 1200, log_every: 10, seed: 0, threads: 1}
+      train: {steps: 600, batch_size: 64, lr: 0.002, lr_schedule: cosine, checkpoint_every: 200, val_every: 600, log_every: 10, seed: 0, threads: 1}
       options: {grid: {hidden: 32, layers: 1, directions: 4, multidir: parallel, priority: false, cell_output: paper}, patch: 2, width: 128}
     grid_lstm_digits_dir1:
       model: grid_lstm_digits
-      train: {steps: 1200, batch_size: 64, lr: 0.002, lr_schedule: cosine, checkpoint_every: 400, val_every: 1200, log_every: 10, seed: 0, threads: 1}
+      train: {steps: 600, batch_size: 64, lr: 0.002, lr_schedule: cosine, checkpoint_every: 200, val_every: 600, log_every: 10, seed: 0, threads: 1}
       options: {grid: {hidden: 32, layers: 4, directions: 1, multidir: sequential, priority: false, cell_output: paper}, patch: 2, width: 512}
     grid_lstm_digits_dir2:
       model: grid_lstm_digits
-      train: {steps: 1200, batch_size: 64, lr: 0.002, lr_schedule: cosine, checkpoint_every: 400, val_every: 1200, log_every: 10, seed: 0, threads: 1}
+      train: {steps: 600, batch_size: 64, lr: 0.002, lr_schedule: cosine, checkpoint_every: 200, val_every: 600, log_every: 10, seed: 0, threads: 1}
       options: {grid: {hidden: 32, layers: 4, directions: 2, multidir: sequential, priority: false, cell_output: paper}, patch: 2, width: 512}
     lenet:
       model: lenet
-      train: {steps: 1200, batch_size: 64, lr: 0.002, lr_schedule: cosine, checkpoint_every: 400, val_every: 1200, log_every: 10, seed: 0, threads: 1}
+      train: {steps: 600, batch_size: 64, lr: 0.002, lr_schedule: cosine, checkpoint_every: 200, val_every: 600, log_every: 10, seed: 0, threads: 1}
       options: {channels: [16, 32], width: 128}
     grid_lstm_addition:
       model: grid_lstm_addition
@@ -68,66 +68,66 @@ mono_depth:
     grid_lstm_depth:
       model: grid_lstm_depth
       loss: si_log
-      train: {steps: 1000, batch_size: 8, lr: 0.002, lr_schedule: cosine, checkpoint_every: 250, val_every: 250, log_every: 10, seed: 0, threads: 1}
+      train: {steps: 600, batch_size: 8, lr: 0.002, lr_schedule: cosine, checkpoint_every: 200, val_every: 200, log_every: 10, seed: 0, threads: 1}
       options: {grid: {hidden: 32, layers: 4, directions: 4, multidir: sequential, priority: false, cell_output: paper}, patch: 4, refine_channels: 8}
     eigen:
       model: eigen
       loss: si_log
-      train: {steps: 1000, batch_size: 8, lr: 0.002, lr_schedule: cosine, checkpoint_every: 250, val_every: 250, log_every: 10, seed: 0, threads: 1}
+      train: {steps: 600, batch_size: 8, lr: 0.002, lr_schedule: cosine, checkpoint_every: 200, val_every: 200, log_every: 10, seed: 0, threads: 1}
       options: {coarse_channels: [16, 32, 32], coarse_fc: 48, fine_channels: 32}
     # the seed's question on equal pretrained features: a frozen ImageNet VGG16 encoder under a convolutional
     # or a Grid LSTM context module (the decoder trains on the dataset's cached encoder maps)
     pretrained_conv:
       model: pretrained_depth
       loss: si_log
-      train: {steps: 1000, batch_size: 8, lr: 0.002, lr_schedule: cosine, checkpoint_every: 250, val_every: 250, log_every: 10, seed: 0, threads: 1}
+      train: {steps: 600, batch_size: 8, lr: 0.002, lr_schedule: cosine, checkpoint_every: 200, val_every: 200, log_every: 10, seed: 0, threads: 1}
       options: {context: conv, width: 32, conv_layers: 2, refine_channels: 8, feature_cache: true}
     pretrained_grid_lstm:
       model: pretrained_depth
       loss: si_log
-      train: {steps: 1000, batch_size: 8, lr: 0.002, lr_schedule: cosine, checkpoint_every: 250, val_every: 250, log_every: 10, seed: 0, threads: 1}
+      train: {steps: 600, batch_size: 8, lr: 0.002, lr_schedule: cosine, checkpoint_every: 200, val_every: 200, log_every: 10, seed: 0, threads: 1}
       options: {context: grid_lstm, width: 32, grid: {hidden: 32, layers: 2, directions: 4, multidir: sequential, priority: false, cell_output: paper}, refine_channels: 8, feature_cache: true}
     pretrained_conv_seed1:
       model: pretrained_depth
       loss: si_log
-      train: {steps: 1000, batch_size: 8, lr: 0.002, lr_schedule: cosine, checkpoint_every: 250, val_every: 250, log_every: 10, seed: 1, threads: 1}
+      train: {steps: 600, batch_size: 8, lr: 0.002, lr_schedule: cosine, checkpoint_every: 200, val_every: 200, log_every: 10, seed: 1, threads: 1}
       options: {context: conv, width: 32, conv_layers: 2, refine_channels: 8, feature_cache: true}
     pretrained_grid_lstm_seed1:
       model: pretrained_depth
       loss: si_log
-      train: {steps: 1000, batch_size: 8, lr: 0.002, lr_schedule: cosine, checkpoint_every: 250, val_every: 250, log_every: 10, seed: 1, threads: 1}
+      train: {steps: 600, batch_size: 8, lr: 0.002, lr_schedule: cosine, checkpoint_every: 200, val_every: 200, log_every: 10, seed: 1, threads: 1}
       options: {context: grid_lstm, width: 32, grid: {hidden: 32, layers: 2, directions: 4, multidir: sequential, priority: false, cell_output: paper}, refine_channels: 8, feature_cache: true}
     pretrained_conv_seed2:
       model: pretrained_depth
       loss: si_log
-      train: {steps: 1000, batch_size: 8, lr: 0.002, lr_schedule: cosine, checkpoint_every: 250, val_every: 250, log_every: 10, seed: 2, threads: 1}
+      train: {steps: 600, batch_size: 8, lr: 0.002, lr_schedule: cosine, checkpoint_every: 200, val_every: 200, log_every: 10, seed: 2, threads: 1}
       options: {context: conv, width: 32, conv_layers: 2, refine_channels: 8, feature_cache: true}
     pretrained_grid_lstm_seed2:
       model: pretrained_depth
       loss: si_log
-      train: {steps: 1000, batch_size: 8, lr: 0.002, lr_schedule: cosine, checkpoint_every: 250, val_every: 250, log_every: 10, seed: 2, threads: 1}
+      train: {steps: 600, batch_size: 8, lr: 0.002, lr_schedule: cosine, checkpoint_every: 200, val_every: 200, log_every: 10, seed: 2, threads: 1}
       options: {context: grid_lstm, width: 32, grid: {hidden: 32, layers: 2, directions: 4, multidir: sequential, priority: false, cell_output: paper}, refine_channels: 8, feature_cache: true}
     # the same two depth models at training seeds 1 and 2: the report's depth verdicts use the mean over
     # seeds (why: docs/results/mono_depth.md)
     grid_lstm_depth_seed1:
       model: grid_lstm_depth
       loss: si_log
-      train: {steps: 1000, batch_size: 8, lr: 0.002, lr_schedule: cosine, checkpoint_every: 250, val_every: 250, log_every: 10, seed: 1, threads: 1}
+      train: {steps: 600, batch_size: 8, lr: 0.002, lr_schedule: cosine, checkpoint_every: 200, val_every: 200, log_every: 10, seed: 1, threads: 1}
       options: {grid: {hidden: 32, layers: 4, directions: 4, multidir: sequential, priority: false, cell_output: paper}, patch: 4, refine_channels: 8}
     eigen_seed1:
       model: eigen
       loss: si_log
-      train: {steps: 1000, batch_size: 8, lr: 0.002, lr_schedule: cosine, checkpoint_every: 250, val_every: 250, log_every: 10, seed: 1, threads: 1}
+      train: {steps: 600, batch_size: 8, lr: 0.002, lr_schedule: cosine, checkpoint_every: 200, val_every: 200, log_every: 10, seed: 1, threads: 1}
       options: {coarse_channels: [16, 32, 32], coarse_fc: 48, fine_channels: 32}
     grid_lstm_depth_seed2:
       model: grid_lstm_depth
       loss: si_log
-      train: {steps: 1000, batch_size: 8, lr: 0.002, lr_schedule: cosine, checkpoint_every: 250, val_every: 250, log_every: 10, seed: 2, threads: 1}
+      train: {steps: 600, batch_size: 8, lr: 0.002, lr_schedule: cosine, checkpoint_every: 200, val_every: 200, log_every: 10, seed: 2, threads: 1}
       options: {grid: {hidden: 32, layers: 4, directions: 4, multidir: sequential, priority: false, cell_output: paper}, patch: 4, refine_channels: 8}
     eigen_seed2:
       model: eigen
       loss: si_log
-      train: {steps: 1000, batch_size: 8, lr: 0.002, lr_schedule: cosine, checkpoint_every: 250, val_every: 250, log_every: 10, seed: 2, threads: 1}
+      train: {steps: 600, batch_size: 8, lr: 0.002, lr_schedule: cosine, checkpoint_every: 200, val_every: 200, log_every: 10, seed: 2, threads: 1}
       options: {coarse_channels: [16, 32, 32], coarse_fc: 48, fine_channels: 32}
   eval: {min_depth: 0.05, max_depth: 10.0, bench_batch: 16, bench_runs: 3, bench_threads: 1, figure_views: 3,
     nyu_protocol: ["nyu_frames_*", "rgbd_real_nyu"], bootstrap: 2000}

@@ -25,14 +25,14 @@ mvs:
       options: {num_depth: 48, window: 5, best_k: 0, temperature: 0.1, min_texture: 0.01}
     mvsnet:
       model: mvsnet
-      train: {steps: 2500, batch_size: 2, lr: 0.001, lr_schedule: cosine, grad_clip: 1.0, checkpoint_every: 250, val_every: 500,
+      train: {steps: 1100, batch_size: 2, lr: 0.001, lr_schedule: cosine, grad_clip: 1.0, checkpoint_every: 275, val_every: 275,
         log_every: 10, seed: 0, threads: 0}
       options: {num_depth: 48, feat_base: 8, feat_out: 16, reg_base: 8, refine: true, refine_channels: 16}
-    # lr 0.005 and 1000 steps for both R-MVSNet runs (the others keep lr 0.001), chosen by the training
-    # schedule study: docs/results/mvs.md
+    # lr 0.005 for both R-MVSNet runs (the others keep lr 0.001), chosen by the training schedule study
+    # (docs/results/mvs.md); the steps of every run are sized to the family's share of the default profile
     rmvsnet:
       model: rmvsnet
-      train: {steps: 1000, batch_size: 2, lr: 0.005, lr_schedule: cosine, grad_clip: 1.0, checkpoint_every: 250, val_every: 500,
+      train: {steps: 450, batch_size: 2, lr: 0.005, lr_schedule: cosine, grad_clip: 1.0, checkpoint_every: 150, val_every: 150,
         log_every: 10, seed: 0, threads: 0}
       options:
         num_depth: 48
@@ -49,7 +49,7 @@ mvs:
     # time; hypotheses uniform in depth as the paper on DTU. Same steps as the variant above.
     rmvsnet_paper:
       model: rmvsnet
-      train: {steps: 1000, batch_size: 2, lr: 0.005, lr_schedule: cosine, grad_clip: 1.0, checkpoint_every: 250, val_every: 500,
+      train: {steps: 450, batch_size: 2, lr: 0.005, lr_schedule: cosine, grad_clip: 1.0, checkpoint_every: 150, val_every: 150,
         log_every: 10, seed: 0, threads: 0}
       options:
         num_depth: 48
@@ -66,7 +66,7 @@ mvs:
         variational_iters: 10
     casmvsnet:
       model: casmvsnet
-      train: {steps: 500, batch_size: 2, lr: 0.001, lr_schedule: cosine, grad_clip: 1.0, checkpoint_every: 100, val_every: 250,
+      train: {steps: 250, batch_size: 2, lr: 0.001, lr_schedule: cosine, grad_clip: 1.0, checkpoint_every: 125, val_every: 125,
         log_every: 10, seed: 0, threads: 0}
       options:
         num_depth: 48

@@ -25,8 +25,8 @@ volumetric:
       noise: [0.0, 0.002]
       leaf_keep: [0.0, 1.0]
       hpr_factor: 100.0
-  # M3D-S + WBCE is the main run and gets the largest share of the training budget; the study runs
-  # (losses, variants, M2D) share a smaller equal budget, so they are fair among themselves.
+  # Every run trains 100 steps, so the studies (losses, variants, M2D outputs) compare equal budgets; the M3D
+  # runs take batches of 4 grids, the M2D runs batches of 8 images (the family's share of the default profile).
   models:
     m3d_s_wbce:
       model: m3d_s
@@ -37,7 +37,7 @@ volumetric:
         batch_norm: true
         one_hot: true
       loss_options: {weight_power: 0.5}
-      train: {steps: 100, batch_size: 8, lr: 0.002, checkpoint_every: 50, val_every: 25, log_every: 10}
+      train: {steps: 100, batch_size: 4, lr: 0.002, checkpoint_every: 50, val_every: 25, log_every: 10}
     m3d_s_scan_wbce:          # the same run on the scan-like inputs (sim-to-real)
       model: m3d_s
       loss: wbce
@@ -48,7 +48,7 @@ volumetric:
         batch_norm: true
         one_hot: true
       loss_options: {weight_power: 0.5}
-      train: {steps: 100, batch_size: 8, lr: 0.002, checkpoint_every: 50, val_every: 50, log_every: 10}
+      train: {steps: 100, batch_size: 4, lr: 0.002, checkpoint_every: 50, val_every: 50, log_every: 10}
     m3d_s_bce:
       model: m3d_s
       loss: bce
@@ -57,7 +57,7 @@ volumetric:
         convs_per_level: 2
         batch_norm: true
         one_hot: true
-      train: {steps: 100, batch_size: 8, lr: 0.002, checkpoint_every: 50, val_every: 50, log_every: 10}
+      train: {steps: 100, batch_size: 4, lr: 0.002, checkpoint_every: 50, val_every: 50, log_every: 10}
     m3d_s_f1:
       model: m3d_s
       loss: f1
@@ -66,7 +66,7 @@ volumetric:
         convs_per_level: 2
         batch_norm: true
         one_hot: true
-      train: {steps: 100, batch_size: 8, lr: 0.002, checkpoint_every: 50, val_every: 50, log_every: 10}
+      train: {steps: 100, batch_size: 4, lr: 0.002, checkpoint_every: 50, val_every: 50, log_every: 10}
     m3d_s_hybrid:
       model: m3d_s
       loss: hybrid
@@ -76,7 +76,7 @@ volumetric:
         batch_norm: true
         one_hot: true
       loss_options: {weight_power: 0.5, f1_weight: 1.0}
-      train: {steps: 100, batch_size: 8, lr: 0.002, checkpoint_every: 50, val_every: 50, log_every: 10}
+      train: {steps: 100, batch_size: 4, lr: 0.002, checkpoint_every: 50, val_every: 50, log_every: 10}
     m3d_ns_wbce:
       model: m3d_ns
       loss: wbce
@@ -86,7 +86,7 @@ volumetric:
         batch_norm: true
         one_hot: true
       loss_options: {weight_power: 0.5}
-      train: {steps: 100, batch_size: 8, lr: 0.002, checkpoint_every: 50, val_every: 25, log_every: 10}
+      train: {steps: 100, batch_size: 4, lr: 0.002, checkpoint_every: 50, val_every: 25, log_every: 10}
     m3d_d_wbce:
       model: m3d_d
       loss: wbce
@@ -98,7 +98,7 @@ volumetric:
         deep_extra_levels: 1
         deep_extra_convs: 1
       loss_options: {weight_power: 0.5}
-      train: {steps: 100, batch_size: 8, lr: 0.002, checkpoint_every: 50, val_every: 25, log_every: 10}
+      train: {steps: 100, batch_size: 4, lr: 0.002, checkpoint_every: 50, val_every: 25, log_every: 10}
     m2d_voxel_leafy:
       model: m2d_voxel
       loss: wbce

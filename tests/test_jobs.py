@@ -284,4 +284,4 @@ def test_restrict_and_order():
     assert restrict(plan, anc, ["evaluate@mvs"]) == JobPlan(["ingest", "poses"], {"mvs": plan.chains["mvs"]}, [])
     assert restrict(plan, anc, []).post == ["report"]
     assert chain_order(["mono_depth", "splat", "volumetric", "mvs", "zz"]) == [
-        "mvs", "volumetric", "splat", "mono_depth", "zz"]
+        "mvs", "volumetric", "mono_depth", "splat", "zz"]

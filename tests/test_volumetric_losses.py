@@ -78,9 +78,27 @@ def test_emd_of_a_translation():
     g = torch.Generator().manual_seed(0)
     pts = torch.rand(1, 200, 3, generator=g)
     shift = torch.tensor([0.05, 0.0, 0.0])
-    assert emd(pts, pts, blur=0.005).item() == pytest.approx(0.0, abs=1e-5)
-    # the optimal plan of a small rigid shift moves every point by |v|: cost |v|^2 / 2
-    assert emd(pts, pts + shift, blur=0.005).item() == pytest.approx(0.05 ** 2 / 2, rel=0.1)
+    assert emd(pts, pts.flip(1)).item() == pytest.approx(0.0, abs=1e-7)
+    # a shift much smaller than the spacing: the optimal matching is the identity, every point moves |v|
+    far = torch.arange(5.0).view(1, 5, 1).expand(1, 5, 3).contiguous()
+    assert emd(far, far.flip(1) + shift).item() == pytest.approx(0.05 ** 2, rel=1e-5)
+
+
+def test_emd_matches_pot_and_has_the_matching_gradient():
+    import ot
+
+    g = torch.Generator().manual_seed(1)
+    pred = torch.rand(2, 40, 3, generator=g).requires_grad_()
+    gt = torch.rand(2, 40, 3, generator=g)
+    loss = emd(pred, gt)
+    exact = [ot.emd2(np.full(40, 1 / 40), np.full(40, 1 / 40), ot.dist(p.detach().numpy(), t.numpy()))
+             for p, t in zip(pred, gt)]
+    assert loss.item() == pytest.approx(float(np.mean(exact)), rel=1e-5)
+    loss.backward()
+    # d/dx of mean_b mean_i |x_i - y_phi(i)|^2 is 2 (x_i - y_phi(i)) / (B N): zero net pull for a matched pair
+    assert torch.isfinite(pred.grad).all() and pred.grad.abs().sum() > 0
+    with pytest.raises(ValueError, match="equally many points"):
+        emd(pred, gt[:, :10])
 
 
 def test_dcd_known_values():

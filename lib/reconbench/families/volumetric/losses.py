@@ -91,18 +91,25 @@ def chamfer(pred: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
     return (d2.min(2).values.mean(1) + d2.min(1).values.mean(1)).mean()
 
 
-def emd(pred: torch.Tensor, gt: torch.Tensor, blur: float = 0.01, scaling: float = 0.5) -> torch.Tensor:
-    """Earth mover's distance (seed eq. 4.2) approximated by a debiased Sinkhorn divergence (geomloss)
-    with cost |x - y|^2 / 2 and uniform weights; -> the optimal-transport value as blur -> 0.
+def emd(pred: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
+    """Earth mover's distance (seed eq. 4.2), exact: the mean squared distance of the optimal one-to-one
+    matching of equally many points, mean over the batch:
 
-    `scaling` is geomloss's epsilon-annealing ratio. Measured on 8 x 1000 points in a 0.5 m cube (CPU):
-    0.8 (geomloss's "accurate" end) 10.3 s per forward + backward, 0.5 4.4 s, values -1.8% / -3.7% from the
-    exact transport cost, gradient norms equal to 3 digits; at 0.8 the EMD run alone took 41% of the
-    default volumetric training time, so the loss runs at 0.5."""
-    from geomloss import SamplesLoss
+        EMD = min over bijections phi: pred -> gt of (1/N) sum_x |x - phi(x)|^2.
+
+    The matching is solved per sample by scipy's `linear_sum_assignment` on the detached squared
+    distances; the gradient flows through the matched distances with the matching held fixed (the
+    gradient of the minimum where it is unique, Danskin's theorem). pred and gt: (B, N, 3)."""
+    from scipy.optimize import linear_sum_assignment
 
     _check_points(pred, gt)
-    return SamplesLoss("sinkhorn", p=2, blur=blur, scaling=scaling)(pred.contiguous(), gt.contiguous()).mean()
+    if pred.shape[1] != gt.shape[1]:
+        raise ValueError(f"emd: a one-to-one matching needs equally many points, got {pred.shape[1]} predicted "
+                         f"and {gt.shape[1]} ground-truth; set the model's point count to the dataset's n_points")
+    d2 = torch.cdist(pred, gt, compute_mode="donot_use_mm_for_euclid_dist").square()   # (B, N, N)
+    cost = d2.detach().cpu().numpy()
+    cols = torch.as_tensor(np.stack([linear_sum_assignment(c)[1] for c in cost]), device=pred.device)
+    return d2.gather(2, cols.unsqueeze(2)).squeeze(2).mean(1).mean()
 
 
 def dcd(pred: torch.Tensor, gt: torch.Tensor, alpha: float = 40.0) -> torch.Tensor:
@@ -153,6 +160,6 @@ LOSSES: dict[str, Callable[..., torch.Tensor]] = {
     "masked_l1": lambda p, t, m, o, w: masked_l1(p, t, m),
     "hybrid": lambda p, t, m, o, w: hybrid(p, t, w, o.f1_weight),
     "chamfer": lambda p, t, m, o, w: chamfer(p, t),
-    "emd": lambda p, t, m, o, w: emd(p, t, o.emd_blur),
+    "emd": lambda p, t, m, o, w: emd(p, t),
     "dcd": lambda p, t, m, o, w: dcd(p, t, o.dcd_alpha),
 }

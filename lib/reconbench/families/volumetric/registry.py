@@ -88,7 +88,6 @@ class LossOptions:
     weight_power:  1 = the full inverse-frequency ratio, 0.5 = its square root (a moderate weight,
                    which keeps probabilities calibrated enough to threshold)
     f1_weight:     weight of the soft-F1 term in the hybrid loss (hybrid = WBCE + f1_weight * F1 loss)
-    emd_blur:      geomloss Sinkhorn blur (length scale, grid-cube units) approximating the EMD
     dcd_alpha:     density-aware Chamfer temperature alpha (Wu et al. 2021 use 1000 on squared
                    distances of unit-scale shapes; here on plain distances, so ~ 1 / typical spacing)
     mesh_edge_weight: weight of the mean squared edge length regulariser of the mesh decoder
@@ -97,15 +96,14 @@ class LossOptions:
     pos_weight: float = 0.0
     weight_power: float = 0.5
     f1_weight: float = 1.0
-    emd_blur: float = 0.01
     dcd_alpha: float = 40.0
     mesh_edge_weight: float = 0.1
 
     def __post_init__(self) -> None:
         if self.pos_weight < 0 or self.weight_power < 0 or self.f1_weight < 0:
             raise ValueError("pos_weight, weight_power and f1_weight must be >= 0")
-        if self.emd_blur <= 0 or self.dcd_alpha <= 0:
-            raise ValueError("emd_blur and dcd_alpha must be > 0")
+        if self.dcd_alpha <= 0:
+            raise ValueError("dcd_alpha must be > 0")
 
 
 def _entry(name: str, summary: str, options: type, input_kind: str, output_kind: str) -> ModelSpec:
