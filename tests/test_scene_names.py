@@ -30,7 +30,10 @@ def make_inputs(root: Path, shared: Path) -> dict[str, str]:
     make_photo_folder(root / "photos", 3)
     make_colmap(root / "proj")
     (root / "cloud.xyz").write_text("0 0 0\n1 2 3\n-1 0.5 2\n")
-    return {"images": "photos", "colmap": "proj/sparse", "pointcloud": "cloud.xyz",
+    from test_ingest_video import write_clip
+
+    write_clip(root / "clip.mp4", n=4, blurred=set())
+    return {"images": "photos", "colmap": "proj/sparse", "pointcloud": "cloud.xyz", "video": "clip.mp4",
             "strecha": str(shared / "strecha_Herz-Jesus-P8"),
             "middlebury_mvs": str(shared / "middlebury_mvs" / "templeSparseRing"),
             "middlebury_stereo": str(shared / "middlebury_stereo" / "cones"),

@@ -6,14 +6,18 @@ from pathlib import Path
 
 from reconbench.ingest.common import IMAGE_EXTENSIONS, IngestError
 from reconbench.ingest.readers.colmap import is_colmap_model
+from reconbench.ingest.readers.video import VIDEO_EXTENSIONS
 
 CLOUD_EXTENSIONS = (".xyz", ".ply")
 
 
 def detect_format(path: str | Path) -> str:
-    """The ingest kind of `path`: strecha, middlebury_mvs, middlebury_stereo, colmap, rgbd, pointcloud or images.
+    """The ingest kind of `path`: strecha, middlebury_mvs, middlebury_stereo, colmap, rgbd, pointcloud, video
+    or images.
 
-    Checked in that order (most specific layout first); raises IngestError if nothing matches.
+    Checked in that order (most specific layout first); a single file is a point cloud or a video clip, and a
+    folder holding any clip is `video` (its photos are ingested with the frames). Raises IngestError if
+    nothing matches.
     """
     p = Path(path)
     if not p.exists():
@@ -21,7 +25,10 @@ def detect_format(path: str | Path) -> str:
     if p.is_file():
         if p.suffix.lower() in CLOUD_EXTENSIONS:
             return "pointcloud"
-        raise IngestError(f"{p}: a single file can only be a point cloud ({', '.join(CLOUD_EXTENSIONS)})")
+        if p.suffix.lower() in VIDEO_EXTENSIONS:
+            return "video"
+        raise IngestError(f"{p}: a single file can only be a point cloud ({', '.join(CLOUD_EXTENSIONS)}) or a video "
+                          f"clip ({', '.join(VIDEO_EXTENSIONS)}); convert other clips (ffmpeg -i {p.name} clip.mp4)")
     if (p / "gt_dense_cameras").is_dir() and (p / "images").is_dir():
         return "strecha"
     if any(p.glob("*_par.txt")):
@@ -41,7 +48,10 @@ def detect_format(path: str | Path) -> str:
     suffixes = {f.suffix.lower() for f in files}
     if suffixes & set(CLOUD_EXTENSIONS) and not suffixes & set(IMAGE_EXTENSIONS):
         return "pointcloud"
+    if any(f.suffix.lower() in VIDEO_EXTENSIONS and not f.name.startswith(".") for f in files):
+        return "video"
     if suffixes & set(IMAGE_EXTENSIONS):
         return "images"
     raise IngestError(f"{p}: no known layout (Strecha images/+gt_dense_cameras/, Middlebury *_par.txt, "
-                      f"COLMAP cameras/images .bin/.txt, RGB-D *_color/*_depth pairs, .xyz/.ply clouds, images)")
+                      f"COLMAP cameras/images .bin/.txt, RGB-D *_color/*_depth pairs, .xyz/.ply clouds, video "
+                      f"clips, images)")

@@ -12,6 +12,7 @@ from typing import Callable
 
 READERS: dict[str, str] = {
     "images": "reconbench.ingest.readers.images:read_images",
+    "video": "reconbench.ingest.readers.video:read_video",
     "strecha": "reconbench.ingest.readers.strecha:read_strecha",
     "middlebury_mvs": "reconbench.ingest.readers.middlebury:read_middlebury_mvs",
     "middlebury_stereo": "reconbench.ingest.readers.middlebury:read_middlebury_stereo",
@@ -34,6 +35,7 @@ PROCEDURAL_KINDS: frozenset[str] = frozenset({"synthetic_ring", "synthetic_trees
 # checked before the ingest stage runs; a dict value maps option keys to their own dataclasses.
 OPTIONS: dict[str, str | dict[str, str]] = {
     "images": "reconbench.ingest.readers.images:ImagesOptions",
+    "video": "reconbench.ingest.readers.video:VideoOptions",
     "strecha": "reconbench.ingest.readers.strecha:StrechaOptions",
     "middlebury_mvs": "reconbench.ingest.readers.middlebury:MiddleburyMVSOptions",
     "middlebury_stereo": "reconbench.ingest.readers.middlebury:MiddleburyStereoOptions",
