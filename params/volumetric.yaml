@@ -25,8 +25,9 @@ volumetric:
       noise: [0.0, 0.002]
       leaf_keep: [0.0, 1.0]
       hpr_factor: 100.0
-  # Every run trains 100 steps, so the studies (losses, variants, M2D outputs) compare equal budgets; the M3D
-  # runs take batches of 4 grids, the M2D runs batches of 8 images (the family's share of the default profile).
+  # Every run trains 100 steps, so the studies compare equal budgets: the voxel-output runs (M3D and M2D voxel)
+  # in batches of 4, the point and mesh decoders in batches of 8 (sized to the family's share of the default
+  # profile; config.check_equal_budgets enforces it).
   models:
     m3d_s_wbce:
       model: m3d_s
@@ -108,7 +109,7 @@ volumetric:
         latent: 512
         hidden: [512, 1024]
       loss_options: {weight_power: 0.5}
-      train: {steps: 100, batch_size: 8, lr: 0.001, checkpoint_every: 50, val_every: 50, log_every: 10}
+      train: {steps: 100, batch_size: 4, lr: 0.001, checkpoint_every: 50, val_every: 50, log_every: 10}
     m2d_voxel_leafy_bce:      # study 1 of the seed trains M2D with BCE too
       model: m2d_voxel
       loss: bce
@@ -117,7 +118,7 @@ volumetric:
         base_width: 32
         latent: 512
         hidden: [512, 1024]
-      train: {steps: 100, batch_size: 8, lr: 0.001, checkpoint_every: 50, val_every: 50, log_every: 10}
+      train: {steps: 100, batch_size: 4, lr: 0.001, checkpoint_every: 50, val_every: 50, log_every: 10}
     m2d_voxel_leafless:
       model: m2d_voxel
       loss: wbce
@@ -127,7 +128,7 @@ volumetric:
         latent: 512
         hidden: [512, 1024]
       loss_options: {weight_power: 0.5}
-      train: {steps: 100, batch_size: 8, lr: 0.001, checkpoint_every: 50, val_every: 50, log_every: 10}
+      train: {steps: 100, batch_size: 4, lr: 0.001, checkpoint_every: 50, val_every: 50, log_every: 10}
     m2d_points:
       model: m2d_points
       loss: chamfer
