@@ -18,7 +18,8 @@ from reconbench.scene import Camera, SceneInfo, look_at, write_cameras, write_pl
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 W, H, F = 128, 96, 110.0
-CFG = ReconstructConfig(long_side=128, num_depth=32, window=5, poisson_depth=6, min_consistent=1, rel_depth=0.02)
+CFG = ReconstructConfig(long_side=128, num_depth=32, window=5, poisson_depth=6, min_consistent=1, rel_depth=0.02,
+                       novel_frames=4, novel_long_side=64)
 
 
 def _texture(rng):
@@ -93,7 +94,8 @@ def test_posed_images_give_depth_a_fused_cloud_and_a_mesh_on_the_plane(plane):
     assert s["scale"] == "arbitrary" and s["cameras"] == "sfm" and s["registered_views"] == 6
     paths = {f["path"] for f in s["files"]}
     assert {"sparse.ply", "depth/plane_sweep/", "fused_plane_sweep.ply", "mesh.ply"} <= paths
-    assert all(f["units"] == "arbitrary (SfM)" for f in s["files"] if f["path"] != "depth/cameras.json")
+    assert all(f["units"] == "arbitrary (SfM)" for f in s["files"]
+               if f["path"] != "depth/cameras.json" and not f["path"].startswith("novel_views"))
     assert len(list((out / "depth" / "plane_sweep").glob("*.npz"))) == 6
     # the learned model is missing (nothing trained here) and the manifest says so
     assert [x["product"] for x in s["missing"]] == ["learned MVS depth"]
@@ -139,7 +141,8 @@ def test_rgbd_frame_gives_a_tsdf_cloud_and_mesh_in_metres(tmp_path):
     write_scene_info(d, SceneInfo(name="room", kind="rgbd", has_gt_cameras=True, extra={"source": "room"}))
     (d.parent / ".ingest_sources.json").write_text(json.dumps({"room": {"key": "k", "scenes": ["room"]}}))
     s = run(tmp_path, "room")["scenes"]["room"]
-    assert s["scale"].startswith("metric") and s["missing"] == []
+    assert s["scale"].startswith("metric") and [m["product"] for m in s["missing"]] == ["novel views"]  # 1 camera
+    assert "gaussians.ply" in {f["path"] for f in s["files"]}
     import open3d as o3d
 
     pc = np.asarray(o3d.io.read_point_cloud(str(tmp_path / "data/reconstructions/room/fused_tsdf.ply")).points)
@@ -184,8 +187,7 @@ def test_colmap_and_nerfstudio_exports_hold_every_image_with_its_camera(plane, t
         assert np.allclose(-T[:3, 2], c.R[2]) and np.allclose(-T[:3, 1], c.R[1])   # OpenGL: looks down -z, y up
         assert (tmp_path / "ns" / fr["file_path"]).is_file()
     assert set(export_scene(root, "cap", "ply", tmp_path / "ply")["files"]) >= {"fused_plane_sweep.ply", "mesh.ply"}
-    with pytest.raises(ExportError, match="splat"):
-        export_scene(root, "cap", "splat", tmp_path / "sp")
+    assert export_scene(root, "cap", "splat", tmp_path / "sp")["files"] == ["gaussians.ply"]
     with pytest.raises(ExportError, match="not found"):
         export_scene(root, "nope", "colmap", tmp_path / "x")
 

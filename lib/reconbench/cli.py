@@ -529,7 +529,8 @@ def main(argv: list[str] | None = None) -> int:
     ts.add_argument("--host", default="127.0.0.1")
     ts.add_argument("--port", type=int, default=5000)
     ts.set_defaults(fn=cmd_tracking_server)
-    ex = sub.add_parser("export", help="write a scene as a COLMAP model, nerfstudio transforms.json or PLY files")
+    ex = sub.add_parser("export", help="write a scene as a COLMAP model, nerfstudio transforms.json, PLY files "
+                        "or its 3D Gaussians (splat: gaussians.ply, 3DGS layout)")
     ex.add_argument("scene")
     ex.add_argument("--format", required=True, choices=["colmap", "nerfstudio", "ply", "splat"])
     ex.add_argument("dir")

@@ -39,6 +39,12 @@ class ReconstructConfig:
     tsdf_voxel: float = 0.02        # metres
     tsdf_trunc: float = 0.08
     tsdf_max_depth: float = 6.0
+    # Gaussians (gaussians.ply, 3DGS layout) from the fused cloud, and novel views along a camera path
+    splat_max_gaussians: int = 50000   # fused points beyond this are subsampled (seeded) before becoming Gaussians
+    splat_opacity: float = 0.9      # every Gaussian's opacity (not fitted; high, so the unfitted surface is closed)
+    novel_frames: int = 24          # frames of the path through the input cameras (PNG each, and one MP4)
+    novel_long_side: int = 192      # their long side in pixels (rounded to even sizes; render time ~ pixels)
+    novel_fps: int = 12
 
     def __post_init__(self) -> None:
         if self.long_side < 32 or self.long_side % 32:
@@ -47,5 +53,9 @@ class ReconstructConfig:
             raise ValueError("reconstruct: need n_src >= 1, num_depth >= 3 and an odd window")
         if not 0 <= self.density_quantile < 1:
             raise ValueError(f"reconstruct.density_quantile must be in [0, 1), got {self.density_quantile}")
+        if self.splat_max_gaussians < 2 or not 0 < self.splat_opacity < 1:
+            raise ValueError("reconstruct: need splat_max_gaussians >= 2 and 0 < splat_opacity < 1")
+        if self.novel_frames < 2 or self.novel_long_side < 16 or self.novel_fps < 1:
+            raise ValueError("reconstruct: need novel_frames >= 2, novel_long_side >= 16 and novel_fps >= 1")
         if self.min_views < 2:
             raise ValueError(f"reconstruct.min_views must be >= 2, got {self.min_views}")

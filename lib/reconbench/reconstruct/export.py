@@ -8,7 +8,9 @@ reconstruction (data/reconstructions/<source>/).
 - nerfstudio: `transforms.json` (per-frame intrinsics at the images' stored size, camera-to-world in the
   OpenGL convention: x right, y up, z back) and `images/`;
 - ply: the fused clouds and the mesh as they are;
-- splat: not available (see `SPLAT_MISSING`).
+- splat: `gaussians.ply`, the scene's 3D Gaussians in the standard 3D Gaussian Splatting PLY layout (x y z
+  nx ny nz f_dc_0..2 opacity scale_0..2 rot_0..3, float32; reconstruct.gaussians) as the reconstruct stage
+  wrote them: initialised from the fused cloud, not fitted.
 """
 
 from __future__ import annotations
@@ -22,9 +24,6 @@ import numpy as np
 from reconbench.scene import Camera, Scene, read_cameras
 
 FORMATS = ("colmap", "nerfstudio", "ply", "splat")
-SPLAT_MISSING = ("splat export is not available: the splat family trains feed-forward Gaussians on its own "
-                 "synthetic scenes and exposes no per-scene Gaussians for an ingested capture; fitting them here "
-                 "would take minutes per scene on this CPU")
 
 
 class ExportError(ValueError):
@@ -139,18 +138,38 @@ def export_ply(root: Path, scene: str, out: Path) -> dict:
     if rec is None:
         raise ExportError(f"scene {scene!r} has no reconstruction (fused cloud or mesh); run `reconbench run` "
                           f"(stage reconstruct@<source>) or see its manifest.json for what is missing")
-    files = sorted(rec.glob("*.ply"))
+    files = sorted(p for p in rec.glob("*.ply") if p.name != "gaussians.ply")   # that one is --format splat
     for p in files:
         shutil.copy2(p, out / p.name)
     return {"format": "ply", "files": [p.name for p in files]}
+
+
+def export_splat(root: Path, scene: str, out: Path) -> dict:
+    d = root / "data" / "scenes" / scene
+    if not (d / "scene.json").is_file():
+        raise ExportError(f"scene {scene!r} not found under {d.parent}")
+    sc = Scene.open(d)
+    rec = reconstruction_dir(root, sc)
+    if rec is None or not (rec / "gaussians.ply").is_file():
+        why = ""
+        base = root / "data" / "reconstructions" / sc.info.extra.get("source", sc.name)
+        if (base / "manifest.json").is_file():
+            entry = json.loads((base / "manifest.json").read_text()).get("scenes", {}).get(sc.name, {})
+            why = "; ".join(m["reason"] for m in entry.get("missing", []) if m.get("product") == "gaussians")
+        raise ExportError(f"scene {scene!r} has no gaussians.ply" + (f": {why}" if why else "") +
+                          "; run `reconbench run` (stage reconstruct@<source>) or see its manifest.json")
+    shutil.copy2(rec / "gaussians.ply", out / "gaussians.ply")
+    from reconbench.reconstruct.gaussians import read_splat_ply
+
+    names, vals = read_splat_ply(out / "gaussians.ply")
+    return {"format": "splat", "files": ["gaussians.ply"], "gaussians": int(len(vals)), "properties": names}
 
 
 def export_scene(root: str | Path, scene: str, fmt: str, out: str | Path) -> dict:
     """Write `scene` in format `fmt` into folder `out` (created); returns a summary dict."""
     if fmt not in FORMATS:
         raise ExportError(f"unknown export format {fmt!r}; valid: {list(FORMATS)}")
-    if fmt == "splat":
-        raise ExportError(SPLAT_MISSING)
     root, out = Path(root), Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    return {"colmap": export_colmap, "nerfstudio": export_nerfstudio, "ply": export_ply}[fmt](root, scene, out)
+    return {"colmap": export_colmap, "nerfstudio": export_nerfstudio, "ply": export_ply,
+            "splat": export_splat}[fmt](root, scene, out)

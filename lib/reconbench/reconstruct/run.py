@@ -6,8 +6,11 @@ then each gets a sub-folder named after it):
 - posed images (ground-truth cameras, or the poses stage's SfM cameras when the scene has none): depth per
   view from the plane sweep and from the best learned MVS model (lowest final validation AbsRel among the
   trained runs in data/models/mvs), each fused into a coloured cloud (families.mvs.fusion), and a mesh of the
-  plane-sweep cloud (open3d screened Poisson, low-density vertices trimmed);
-- RGB-D frames: the measured depth fused by a TSDF (open3d) into a cloud and a mesh;
+  plane-sweep cloud (open3d screened Poisson, low-density vertices trimmed), 3D Gaussians of that cloud in the
+  standard 3DGS PLY layout and novel views along a smooth path through the cameras (PNG frames and one MP4,
+  rendered from the Gaussians; reconstruct.gaussians);
+- RGB-D frames: the measured depth fused by a TSDF (open3d) into a cloud and a mesh (and Gaussians and novel
+  views of the cloud as above);
 - point-cloud trees and views that failed SfM: recorded as missing products with the reason.
 
 `manifest.json` lists every file with its format, units and whether the scale is metric (ground-truth cameras
@@ -190,7 +193,7 @@ def multi_view(scene: Scene, out: Products, cfg: ReconstructConfig, mvs_cfg, pos
     from reconbench.families.mvs import fusion
     from reconbench.families.mvs.config import DataConfig
     from reconbench.families.mvs.dataset import fit_size, scene_samples, triangulate_gt_points
-    from reconbench.families.mvs.models import predict
+    from reconbench.families.mvs.predict import predict
     from reconbench.families.mvs.plane_sweep import PlaneSweep
     from reconbench.families.mvs.registry import PlaneSweepOptions
 
@@ -201,7 +204,7 @@ def multi_view(scene: Scene, out: Products, cfg: ReconstructConfig, mvs_cfg, pos
     if len(cams) < cfg.min_views:
         reason = (f"{len(cams)} registered view(s) ({cam_source}), fewer than {cfg.min_views}; "
                   f"{'SfM failed or was skipped' if cam_source == 'sfm' else 'too few cameras'}")
-        for p in ("depth", "fused cloud", "mesh"):
+        for p in ("depth", "fused cloud", "mesh", "gaussians", "novel views"):
             out.miss(p, reason)
         out.miss("monocular depth", "the mono_depth fallback is not wired into reconstruct yet")
         return
@@ -221,7 +224,7 @@ def multi_view(scene: Scene, out: Products, cfg: ReconstructConfig, mvs_cfg, pos
     arrays, rows, skips = scene_samples(scene.name, scene.info.kind, images, cams, None, pts, (W, H), dc)
     out.info["skipped_views"] = skips
     if arrays is None:
-        for p in ("depth", "fused cloud", "mesh"):
+        for p in ("depth", "fused cloud", "mesh", "gaussians", "novel views"):
             out.miss(p, "no view has enough overlapping sources / sparse points: " + "; ".join(skips[:3]))
         return
     out.info["depth_size"] = [W, H]
@@ -281,9 +284,11 @@ def multi_view(scene: Scene, out: Products, cfg: ReconstructConfig, mvs_cfg, pos
         if primary is None:
             primary = (name, cloud)
     if primary is None:
-        out.miss("mesh", "no fused cloud")
+        for p in ("mesh", "gaussians", "novel views"):
+            out.miss(p, "no fused cloud")
         return
     name, cloud = primary
+    _splats(out, scene.name, cams, cloud.points, cloud.colors, f"fused_{name}.ply", units, cfg)
     try:
         p, c, v = cloud.points, cloud.colors, cloud.view
         if len(p) > cfg.max_mesh_points:
@@ -305,6 +310,21 @@ def multi_view(scene: Scene, out: Products, cfg: ReconstructConfig, mvs_cfg, pos
         out.info["mesh_quality"] = mesh_distance(mesh, sparse)
     except Exception as e:
         out.miss("mesh", f"{type(e).__name__}: {e}")
+
+
+def _splats(out: Products, name: str, cams: list[Camera], points: np.ndarray, colors: np.ndarray, label: str,
+            units: str, cfg: ReconstructConfig) -> None:
+    """Gaussians and novel views of a fused cloud (reconstruct.gaussians); a failure is a missing product."""
+    from reconbench.reconstruct.gaussians import splat_products
+
+    try:
+        splat_products(out, name, cams, points, colors, label, units, cfg)
+    except Exception as e:
+        log.error("reconstruct %s: gaussians / novel views failed:\n%s", name, traceback.format_exc())
+        have = {f["path"] for f in out.files}
+        for prod, f in (("gaussians", "gaussians.ply"), ("novel views", "novel_views.mp4")):
+            if f"{out.rel}{f}" not in have:
+                out.miss(prod, f"{type(e).__name__}: {e}")
 
 
 def rgbd(scene: Scene, out: Products, cfg: ReconstructConfig) -> None:
@@ -337,8 +357,8 @@ def rgbd(scene: Scene, out: Products, cfg: ReconstructConfig) -> None:
         vbg.integrate(blocks, depth, color, K, E, 1.0, cfg.tsdf_max_depth, cfg.tsdf_trunc / cfg.tsdf_voxel)
         n += 1
     if n == 0:
-        out.miss("TSDF cloud", "no view with measured depth")
-        out.miss("mesh", "no view with measured depth")
+        for p in ("TSDF cloud", "mesh", "gaussians", "novel views"):
+            out.miss(p, "no view with measured depth")
         return
     w = min(3.0, float(n)) - 0.5      # open3d's default 3 would leave a single frame empty
     pc = vbg.extract_point_cloud(weight_threshold=w).to_legacy()
@@ -354,8 +374,13 @@ def rgbd(scene: Scene, out: Products, cfg: ReconstructConfig) -> None:
         out.add("fused_tsdf.ply", "TSDF cloud of the measured depth", "PLY binary, float32 xyz + uint8 rgb",
                 "metres", points=len(pc.points))
         out.info["fused_points"] = {"tsdf": len(pc.points)}
+        _splats(out, scene.name, cams, np.asarray(pc.points),
+                np.asarray(pc.colors) if pc.has_colors() else np.full((len(pc.points), 3), 0.5), "fused_tsdf.ply",
+                "metres", cfg)
     else:
         out.miss("TSDF cloud", "the TSDF has no surface")
+        out.miss("gaussians", "the TSDF has no surface (no fused cloud)")
+        out.miss("novel views", "no fused cloud")
     if len(mesh.triangles):
         write_mesh(out.path("mesh.ply"), mesh)
         out.add("mesh.ply", f"TSDF mesh (voxel {cfg.tsdf_voxel} m, truncation {cfg.tsdf_trunc} m)",
@@ -371,6 +396,8 @@ def reconstruct_scene(scene: Scene, out: Products, cfg: ReconstructConfig, mvs_c
     if kind == "pointcloud":
         out.info["scale"] = "metric" if scene.info.units == "metres" else scene.info.units
         out.miss("volumetric completion", "not wired into reconstruct yet")
+        out.miss("gaussians", "a point-cloud tree has no fused cloud of posed images")
+        out.miss("novel views", "a point-cloud tree has no cameras")
         return
     if kind == "rgbd":
         rgbd(scene, out, cfg)
@@ -395,6 +422,7 @@ def input_key(source: str, cfg: ReconstructConfig, mvs_cfg, scenes_root: Path, p
     code = Path(__file__).resolve().parent
     files += sorted(code.glob("*.py")) + [code.parent / "families" / "mvs" / f for f in
                                           ("plane_sweep.py", "fusion.py", "models.py", "modules.py", "dataset.py")]
+    files += sorted((code.parent / "render").glob("*.py"))   # the novel views' rasterizer
     h.update(json.dumps({"v": VERSION, "source": source, "scenes": {n: digests.get(n) for n in names},
                          "cfg": dataclasses.asdict(cfg), "mvs_models": {k: repr(v) for k, v in mvs_cfg.models.items()}},
                         sort_keys=True, default=str).encode())
