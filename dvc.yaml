@@ -280,11 +280,11 @@ stages:
         - lib/reconbench/scene.py
         - lib/reconbench/geometry.py
         - lib/reconbench/reconstruct
+        - lib/reconbench/render                   # the novel views' rasterizer (reconstruct/gaussians.py)
         - lib/reconbench/families/__init__.py
         - lib/reconbench/families/base.py
         - lib/reconbench/families/runner.py
         - lib/reconbench/families/mvs/__init__.py
-        - lib/reconbench/render                   # the novel views' rasterizer (reconstruct/gaussians.py)
         - lib/reconbench/families/mvs/config.py
         - lib/reconbench/families/mvs/registry.py
         - lib/reconbench/families/mvs/data.py
