@@ -27,7 +27,7 @@ vars:
         model_extra: lib/reconbench/families/volumetric/models.py
         train_extra: lib/reconbench/metrics
         eval_extra: lib/reconbench/families/volumetric/figures.py       # evaluate draws the figures
-        eval_extra2: lib/reconbench/report/tables.py        # the figures' published reference points
+        eval_extra2: lib/reconbench/tables.py               # the figures' published reference points
         train_extra2: lib/reconbench/metrics
       mvs:
         data_params: mvs.data                          # (tabletop: params.yaml)
@@ -244,7 +244,6 @@ stages:
         - lib/reconbench/synthetic/tabletop.py
         - lib/reconbench/geometry.py
         - lib/reconbench/metrics
-        - lib/reconbench/report/__init__.py
         - lib/reconbench/training/loop.py
         - data/datasets/${key}
         - data/models/${key}
@@ -325,15 +324,26 @@ stages:
       - lib/reconbench/scene.py
       - lib/reconbench/geometry.py
       - lib/reconbench/report
-      # the sections read their families' configs (the MVS budget curves check their settings hash through
-      # families/mvs/curve.py, which imports the family) and poses' code: a report is cheap, so it takes
-      # whole folders rather than a list that every family edit would have to keep in step
-      - lib/reconbench/families
+      - lib/reconbench/tables.py
+      - lib/reconbench/published_extra.yaml      # the seeds' tables the shared file lacks
+      # the family sections read only their metrics and evaluate's outputs (evaluate writes what they need,
+      # such as learning rates and curve hashes), so an edit of a family's evaluation code reaches the
+      # report through its metrics; tests/test_report_deps.py checks that no section imports it
+      - lib/reconbench/families/__init__.py
+      - lib/reconbench/families/volumetric/__init__.py
+      - lib/reconbench/families/volumetric/report.py
+      - lib/reconbench/families/volumetric/figures.py   # the figure names and study labels
+      - lib/reconbench/families/mvs/__init__.py
+      - lib/reconbench/families/mvs/report.py
+      - lib/reconbench/families/mono_depth/__init__.py
+      - lib/reconbench/families/mono_depth/report.py
+      - lib/reconbench/families/splat/__init__.py
+      - lib/reconbench/families/splat/report.py
+      - lib/reconbench/metrics/__init__.py
+      - lib/reconbench/metrics/curves.py           # where a budget curve crosses the baseline
+      - lib/reconbench/metrics/stats.py            # bootstrap intervals (mono_depth)
+      - lib/reconbench/metrics/poses.py            # the poses section
       - lib/reconbench/poses
-      - lib/reconbench/metrics
-      - lib/reconbench/synthetic
-      - lib/reconbench/training
-      - lib/reconbench/render
       - ../shared/reference/published.yaml       # the seeds' published numbers (labelled reference rows)
       - benchmarks/results/mvs_steps            # the measured training-budget curves (benchmarks/bench_mvs_steps.py)
       - benchmarks/results/mvs_memory_d         # memory against D (benchmarks/bench_mvs_memory_d.py)
@@ -358,13 +368,10 @@ stages:
       - data/eval/splat
       - reports/metrics/splat.json
       - benchmarks/results/render.json           # rasterizer figures (benchmarks/bench_render.py)
-    params:
+    params:                                     # the families reach the report through their metrics
+      - profile
       - seed
       - families
-      - mvs                                     # the MVS section checks its budget curves' settings hash;
-      - params/mvs.yaml:                        # the other families reach the report through their metrics
-      - profiles/${profile}.yaml:
-          - mvs
     outs:
       - reports/index.html
       - reports/report.md

@@ -115,3 +115,19 @@ def test_study_lines_tabulate_the_schedule_runs_and_the_ablations(tmp_path):
     assert r"(rmvsnet, 1200 training samples): rmvsnet\_long at 6.00 mm; below the plane sweep's 6.50 mm: **holds**" in text
     assert "range 9.00-11.00 mm over 3 settings" in text      # the longer run is not among the 600-sample ones
     assert R.study_lines(tmp_path / "nothing") == []
+
+
+def test_evaluate_records_what_the_report_reads_of_the_settings():
+    """evaluate@mvs writes each learned run's lr and curve hash into its metrics; the report reads them
+    there (run_settings), not from params."""
+    from reconbench.config import REPO_ROOT, section
+    from reconbench.families.mvs.config import MVSConfig
+    from reconbench.families.mvs.evaluate import curve_config_hash, run_record
+
+    cfg = section(MVSConfig, "mvs", REPO_ROOT / "params.yaml", "tiny")
+    metrics = {name: {"model": run.model, **run_record(cfg, name)} for name, run in cfg.models.items()}
+    learned = {name for name, run in cfg.models.items() if run.learned}
+    assert learned and set(R.run_settings(metrics, "lr")) == set(R.run_settings(metrics, "curve_hash")) == learned
+    for name in learned:
+        assert metrics[name]["lr"] == cfg.models[name].train.lr
+        assert metrics[name]["curve_hash"] == curve_config_hash(cfg, name)

@@ -105,8 +105,8 @@ def test_second_repro_is_a_noop(repro):
 
 def test_a_profile_edit_re_runs_only_the_stages_of_that_section_in_the_active_profile(repro):
     """DVC follows the active profile through `profiles/${profile}.yaml`: an edit of an inactive profile
-    re-runs nothing; an edit of the active one's `mvs` section, the mvs stages (and the report, which
-    reads every family's config)."""
+    re-runs nothing; an edit of the active one's `mvs` section, the mvs stages (the report follows once
+    their metrics change: it reads no family's params)."""
     root, _ = repro
     files = [root / "params.yaml", *(root / "profiles").glob("*.yaml")]
     saved = {p: p.read_text() for p in files}
@@ -120,10 +120,25 @@ def test_a_profile_edit_re_runs_only_the_stages_of_that_section_in_the_active_pr
         write_raw(raw, root / "params.yaml")
         out = dvc(root, "status").stdout
         stale = {line.rstrip(":") for line in out.splitlines() if line and not line[0].isspace()}
-        assert stale == {"dataset@mvs", "train@mvs", "evaluate@mvs", "report"}, out
+        assert stale == {"dataset@mvs", "train@mvs", "evaluate@mvs"}, out
     finally:
         for p, text in saved.items():
             p.write_text(text)
+    assert "up to date" in dvc(root, "status").stdout.lower()
+
+
+def test_an_evaluate_edit_leaves_the_report_up_to_date_until_the_metrics_change(repro):
+    """The report depends on the family's metrics and report module, not its evaluation code."""
+    root, _ = repro
+    path = root / "lib" / "reconbench" / "families" / "mvs" / "evaluate.py"
+    saved = path.read_text()
+    try:
+        path.write_text(saved + "\n# an edit\n")
+        out = dvc(root, "status").stdout
+        stale = {line.rstrip(":") for line in out.splitlines() if line and not line[0].isspace()}
+        assert "evaluate@mvs" in stale and "report" not in stale, out
+    finally:
+        path.write_text(saved)
     assert "up to date" in dvc(root, "status").stdout.lower()
 
 

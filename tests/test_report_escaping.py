@@ -6,7 +6,7 @@ from html.parser import HTMLParser
 from pathlib import Path
 
 from reconbench.report.build import build_report
-from reconbench.report.tables import esc, md_table
+from reconbench.tables import esc, md_table
 from reconbench.scene import SceneInfo, write_scene_info
 
 HOSTILE = ["<script>alert(1)</script>", "<img src=x onerror=alert(1)>", '"><svg onload=alert(2)>',

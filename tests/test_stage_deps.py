@@ -82,16 +82,16 @@ def test_each_stage_tracks_its_section_in_params_and_in_the_active_profile_file(
 
 def test_each_family_section_file_holds_its_section_and_the_report_tracks_what_it_reads():
     """`params/<family>.yaml` exists for every family in params `families` and holds that section only; the
-    report reads the MVS config (its budget curves' settings hash) and no other family's params."""
+    report reads no family's params (evaluate writes what a section needs into the family's metrics)."""
     raw = yaml.safe_load((REPO / "params.yaml").read_text())
     for fam in raw["families"]:
         path = REPO / "params" / f"{fam}.yaml"
         assert list(yaml.safe_load(path.read_text())) == [fam], path
     assert sorted(p.stem for p in (REPO / "params").glob("*.yaml")) == sorted(raw["families"])
     report = STAGES["report"]["params"]
-    assert {"seed", "families", "mvs"} <= {p for p in report if isinstance(p, str)} and {"params/mvs.yaml": None} in report
+    assert set(report) == {"profile", "seed", "families"}, report
     report_src = "\n".join(p.read_text() for p in (REPO / "lib/reconbench/report").glob("*.py"))
-    for fam in set(raw["families"]) - {"mvs"}:
+    for fam in raw["families"]:
         family_report = (REPO / "lib/reconbench/families" / fam / "report.py").read_text()
         assert "load_section" not in family_report and "params.yaml" not in family_report, fam
     assert "load_section" not in report_src

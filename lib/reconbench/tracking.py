@@ -28,7 +28,7 @@ import subprocess
 import time
 import uuid
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Iterable, Iterator
 
 from reconbench.config import REPO_ROOT, flatten, params_hash
 from reconbench.procs import is_alive, start_time
@@ -119,7 +119,7 @@ class Tracker:
         mlflow = self._mlflow
         parent = mlflow.active_run()
         tags = {k: v for k, v in (parent.data.tags if parent else {}).items() if not k.startswith("mlflow.")}
-        tags.update({"model_run": name, "parent_stage": tags.get("stage", "")})
+        tags.update({"model_run": name, "model": name, "parent_stage": tags.get("stage", "")})
         mlflow.start_run(run_name=name, nested=True, tags=tags)
         child = ModelRunTracker(mlflow)
         try:
@@ -149,6 +149,61 @@ class ModelRunTracker(Tracker):
         extra = [str(p) for p in (run_dir / "run.json", run_dir / "train.json") if p.is_file()]
         mlflow.pytorch.log_model(model, name="model", pip_requirements=[f"torch=={torch.__version__.split('+')[0]}"],
                                  extra_files=extra, serialization_format="pickle")
+
+
+# what a model's metrics record says about the run rather than its test result (settings, the training
+# record, the benchmark setup): not logged as test metrics
+RUN_FIELDS = frozenset({"model", "options", "train", "lr", "steps", "batch_size", "curve_hash", "bench", "config_hash"})
+
+
+def as_test_metrics(record: dict[str, Any]) -> dict[str, float]:
+    """One model's evaluation record -> flat MLflow metrics `test_<name>` (nested names joined by `_`),
+    numeric leaves only, run fields (RUN_FIELDS) left out; the same quantity gets the same key in
+    every model's run.
+
+    >>> as_test_metrics({"overall": 0.004, "by_cut": {"100mm": {"acc": 0.003}}, "lr": 0.001, "model": "m"})
+    {'test_overall': 0.004, 'test_by_cut_100mm_acc': 0.003}
+    """
+    def leaves(d: dict[str, Any], prefix: str) -> dict[str, float]:
+        out: dict[str, float] = {}
+        for k, v in d.items():
+            if isinstance(v, dict):
+                out.update(leaves(v, f"{prefix}{k}_"))
+            elif isinstance(v, (int, float)) and not isinstance(v, bool):
+                out[f"{prefix}{k}"] = v
+        return out
+
+    return leaves({k: v for k, v in record.items() if k not in RUN_FIELDS}, "test_")
+
+
+def model_records(metrics: dict[str, Any], names: Iterable[str]) -> dict[str, dict]:
+    """{run name: its evaluation record} for the `names` found in a family's metrics: the first dict
+    under a key equal to the name, searched breadth first (families nest runs under groups such as
+    `runs` or a study name)."""
+    wanted, found = set(names), {}
+    level = [metrics]
+    while level and wanted - set(found):
+        nxt = []
+        for d in level:
+            for k, v in d.items():
+                if not isinstance(v, dict):
+                    continue
+                if k in wanted and k not in found:
+                    found[k] = v
+                else:
+                    nxt.append(v)
+        level = nxt
+    return found
+
+
+def log_model_tests(tracker: "Tracker", metrics: dict[str, Any], models: dict[str, str]) -> None:
+    """Log each model's test metrics on its own child run of the evaluate stage's run (named after the
+    model run, tag `model`), so MLflow's compare view lines the models of a family up.
+    `models`: run name -> architecture (logged as param `model`, as the training child runs do)."""
+    for name, record in model_records(metrics, models).items():
+        with tracker.child_run(name, {"model": models[name]}) as child:
+            if child:
+                child.log_metrics(as_test_metrics(record))
 
 
 def _key(k: str) -> str:

@@ -8,6 +8,7 @@ import json
 from reconbench.atomic import write_json
 from reconbench.families import FAMILIES, StageContext, family_module
 from reconbench.pipeline import StageEnv
+from reconbench.tracking import log_model_tests
 
 STEPS = ("dataset", "train", "evaluate")
 
@@ -43,6 +44,7 @@ def run_family_step(step: str, family: str, env: StageEnv) -> None:
         metrics = family_module(family, "evaluate").evaluate_all(cfg, ctx)
         write_json(ctx.metrics_file, metrics)
         env.tracker.log_metrics(_numeric(metrics))
+        log_model_tests(env.tracker, metrics, {n: r.model for n, r in cfg.models.items()})
         env.tracker.log_artifact(ctx.metrics_file)
         figs = ctx.eval / "figures"
         env.tracker.log_artifact(figs, "figures")

@@ -13,7 +13,7 @@ import pyarrow.parquet as pq  # noqa: E402
 from reconbench.atomic import atomic_path  # noqa: E402
 from reconbench.config import REPO_ROOT  # noqa: E402
 from reconbench.metrics.poses import pair_errors  # noqa: E402
-from reconbench.report.tables import esc, fmt, md_table, published, published_path  # noqa: E402
+from reconbench.tables import esc, fmt, md_table, published, published_path  # noqa: E402
 
 FIG_REL = "figures/poses"
 

@@ -1,3 +1,4 @@
-"""The report: `build.build_report` writes reports/index.html + report.md + figures; `tables` holds what
-every section shares (escaping Markdown tables, the number formatter, the seeds' published numbers).
-Kept import-free so a family's evaluate stage can use `tables` without loading the report builder."""
+"""The report: `build.build_report` writes reports/index.html + report.md + figures. What every section
+shares (escaping Markdown tables, the number formatter, the seeds' published numbers) is
+`reconbench.tables`, outside this package, so the families and their evaluate stages import it
+without reaching up into the report."""

@@ -7,7 +7,7 @@ Figures are matplotlib PNGs under reports/figures/<section>/, linked from report
 
 The HTML page is the jinja2 template templates/report.html.j2 with autoescaping on; each section's
 Markdown reaches it as HTML that Python-Markdown made from text in which every user-named string was
-escaped (report.tables), so a scene, source, run or path name can never become markup.
+escaped (reconbench.tables), so a scene, source, run or path name can never become markup.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from markupsafe import Markup
 
 from reconbench.atomic import atomic_dir, atomic_path
 from reconbench.families import FAMILIES, StageContext, family_module
-from reconbench.report.tables import esc, esc_code, md_table
+from reconbench.tables import esc, esc_code, md_table
 from reconbench.scene import list_scenes
 from reconbench.tracking import git_commit
 

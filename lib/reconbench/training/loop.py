@@ -44,6 +44,27 @@ def _lr_factor(cfg: TrainConfig, step: int) -> float:
     return 0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * min(1.0, prog)))
 
 
+def train_keys(row: dict[str, float]) -> dict[str, float]:
+    """A training log row as MLflow metrics: `lr` as is, every other value as `train_<name>`.
+
+    The keys carry no run name, so every model's child run logs the same keys and MLflow's compare view
+    and charts line the models of a family up.
+
+    >>> train_keys({"loss": 0.5, "lr": 0.001})
+    {'train_loss': 0.5, 'lr': 0.001}
+    """
+    return {k if k == "lr" else f"train_{k}": v for k, v in row.items()}
+
+
+def val_keys(metrics: dict[str, float]) -> dict[str, float]:
+    """Validation metrics as MLflow metrics: `val_<name>` (the same keys for every model run).
+
+    >>> val_keys({"mae": 0.01})
+    {'val_mae': 0.01}
+    """
+    return {f"val_{k}": v for k, v in metrics.items()}
+
+
 def train(
     name: str,
     model: torch.nn.Module,
@@ -117,7 +138,7 @@ def train(
             history.append({"step": done, **row})
             bar.set_postfix(loss=f"{loss_val:.4f}")
             if log:
-                log({f"{name}/train_{k}": v for k, v in row.items()}, done)
+                log(train_keys(row), done)
         if validate and (done % cfg.val_every == 0 or done == cfg.steps):
             model.eval()
             with torch.no_grad():
@@ -125,7 +146,7 @@ def train(
             model.train()
             val_history.append({"step": done, **vm})
             if log:
-                log({f"{name}/val_{k}": v for k, v in vm.items()}, done)
+                log(val_keys(vm), done)
         if done % cfg.checkpoint_every == 0 and done < cfg.steps:
             save(done)
     bar.close()

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from reconbench.report.tables import Markup, bold_if_unequal, esc, fmt, md_table, published
+from reconbench.tables import Markup, bold_if_unequal, esc, fmt, md_table, published
 
 KEYS = ("abs_rel", "sq_rel", "rmse", "rmse_log", "log10", "delta1", "delta2", "delta3")
 HEAD = ["AbsRel", "SqRel", "RMSE", "RMSE-log", "log10", "δ<1.25", "δ<1.25²", "δ<1.25³"]

@@ -25,13 +25,14 @@ from typing import Any, Callable
 import numpy as np
 import torch
 
-from reconbench.config import params_hash
 from reconbench.families.mvs.config import MVSConfig
 from reconbench.families.mvs.data import load_samples, scene_views
-from reconbench.families.mvs.evaluate import fuse_scene, score_cloud, visible_mesh_points
+from reconbench.families.mvs.evaluate import curve_config_hash, fuse_scene, score_cloud, visible_mesh_points
 from reconbench.families.mvs.train import depth_errors
+from reconbench.metrics.curves import crossing_step, settled_step
 
 POINT_KEYS = ("acc", "comp", "overall", "fscore")
+__all__ = ["POINT_KEYS", "crossing_step", "curve_config_hash", "measure", "settled_step", "test_scorer"]
 
 
 def test_scorer(cfg: MVSConfig, dataset_dir: Path, scenes_dir: Path, seed: int = 0
@@ -58,24 +59,6 @@ def test_scorer(cfg: MVSConfig, dataset_dir: Path, scenes_dir: Path, seed: int =
         return {**out, **depth_errors(depth, test.depth_gt, test.depth_min, test.depth_max)}
 
     return score
-
-
-def crossing_step(points: list[dict], baseline: float, key: str = "overall") -> int | None:
-    """The first measured step whose `key` is below `baseline` (None if none is)."""
-    for p in points:
-        if np.isfinite(p.get(key, np.nan)) and p[key] < baseline:
-            return int(p["step"])
-    return None
-
-
-def settled_step(points: list[dict], baseline: float, key: str = "overall") -> int | None:
-    """The first measured step from which every later point is below `baseline` (None if the last is not):
-    with a constant learning rate the curve is noisy, and a single early dip is not a budget."""
-    settled = None
-    for p in points:
-        below = np.isfinite(p.get(key, np.nan)) and p[key] < baseline
-        settled = (settled or int(p["step"])) if below else None
-    return settled
 
 
 def measure(cfg: MVSConfig, run_name: str, dataset_dir: Path, scenes_dir: Path, work_dir: Path, steps: int,
@@ -133,20 +116,3 @@ def measure(cfg: MVSConfig, run_name: str, dataset_dir: Path, scenes_dir: Path, 
         "sec_per_step": points[-1]["train_seconds"] / steps if points and summary["resumed_from"] == 0 else None,
         "config_hash": curve_config_hash(cfg, run_name), "options_changed": dict(options or {}),
     }
-
-
-def curve_config_hash(cfg: MVSConfig, run_name: str) -> str:
-    """Hash of what a curve depends on: the tabletop data, dataset, fusion and eval settings, the run's
-    model and options and the baseline's options (not the run's step budget). The report warns when
-    the current profile's hash differs from the measured one."""
-    def options(run) -> dict:   # parsed, defaults filled in: an option spelt out at its default is no change
-        return dataclasses.asdict(run.options)
-
-    base = [r for r in cfg.models.values() if r.model == "plane_sweep"]
-    run = cfg.models[run_name]
-    return params_hash({"tabletop": dataclasses.asdict(cfg.tabletop), "data": dataclasses.asdict(cfg.data),
-                        "fusion": dataclasses.asdict(cfg.fusion),
-                        "eval": {k: getattr(cfg.eval, k) for k in ("spacing", "thinning", "outlier_cut", "fscore_tau",
-                                                                  "gt_points", "gt_visibility_tol")},
-                        "model": run.model, "options": options(run),
-                        "baseline": options(base[0]) if base else None})

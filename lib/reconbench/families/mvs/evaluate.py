@@ -32,6 +32,7 @@ import pandas as pd
 from tqdm.auto import tqdm
 
 from reconbench.atomic import atomic_path, write_json
+from reconbench.config import params_hash
 from reconbench.families.mvs import fusion
 from reconbench.families.mvs.config import FusionConfig, MVSConfig
 from reconbench.families.mvs.data import MVSBatchArrays, list_splits, load_samples, scene_views
@@ -43,6 +44,31 @@ from reconbench.scene import read_ply_points, write_ply
 
 log = logging.getLogger("reconbench.mvs.evaluate")
 
+
+# ----------------------------------------------------------------------------- what the report reads
+
+def curve_config_hash(cfg: MVSConfig, run_name: str) -> str:
+    """Hash of what a curve depends on: the tabletop data, dataset, fusion and eval settings, the run's
+    model and options and the baseline's options (not the run's step budget). evaluate@mvs writes it per
+    learned run (`curve_hash`) and the report warns when it differs from the measured curve's."""
+    def options(run) -> dict:   # parsed, defaults filled in: an option spelt out at its default is no change
+        return dataclasses.asdict(run.options)
+
+    base = [r for r in cfg.models.values() if r.model == "plane_sweep"]
+    run = cfg.models[run_name]
+    return params_hash({"tabletop": dataclasses.asdict(cfg.tabletop), "data": dataclasses.asdict(cfg.data),
+                        "fusion": dataclasses.asdict(cfg.fusion),
+                        "eval": {k: getattr(cfg.eval, k) for k in ("spacing", "thinning", "outlier_cut", "fscore_tau",
+                                                                  "gt_points", "gt_visibility_tol")},
+                        "model": run.model, "options": options(run),
+                        "baseline": options(base[0]) if base else None})
+
+
+def run_record(cfg: MVSConfig, run_name: str) -> dict:
+    """What the report needs of a learned run's settings and cannot recompute from metrics: its learning
+    rate and its training-budget curve's settings hash ({} for a run that does not learn)."""
+    run = cfg.models[run_name]
+    return {"lr": run.train.lr, "curve_hash": curve_config_hash(cfg, run_name)} if run.learned else {}
 
 
 # ----------------------------------------------------------------------------- ground truth
@@ -243,7 +269,8 @@ def evaluate_all(cfg: MVSConfig, ctx, progress: bool = True, bench: bool = True)
     predictions: dict[str, dict[str, tuple[np.ndarray, np.ndarray]]] = {}
     for run_name, run in tqdm(list(cfg.models.items()), desc="evaluate mvs runs", disable=not progress):
         model = model_for_eval(run, Path(ctx.models) / run_name)
-        res: dict = {"model": run.model, "options": dataclasses.asdict(run.options), "scenes": {}}
+        res: dict = {"model": run.model, "options": dataclasses.asdict(run.options), **run_record(cfg, run_name),
+                     "scenes": {}}
         predictions[run_name] = {}
         for split, arrays in loaded.items():
             kind = splits[split]["kind"]

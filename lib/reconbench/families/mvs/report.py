@@ -10,7 +10,8 @@ import shutil
 from pathlib import Path
 from typing import Any
 
-from reconbench.report.tables import Markup, bold_if_unequal, esc, fmt, md_table, published
+from reconbench.metrics.curves import settled_step
+from reconbench.tables import Markup, bold_if_unequal, esc, fmt, md_table, published
 
 log = logging.getLogger("reconbench.mvs.report")
 
@@ -174,7 +175,7 @@ PAPER_LR = 1e-3   # MVSNet and R-MVSNet (RMSProp) and CasMVSNet (Adam) all train
 
 def departures(metrics: dict, lrs: dict[str, float] | None = None) -> list[str]:
     """Every remaining departure from the papers, per run, from its options (as evaluated), its learning
-    rate (`lrs`: run -> lr, from params) and the shared setting. A run's line names only what its options
+    rate (`lrs`: run -> lr, as evaluate@mvs recorded it) and the shared setting. A run's line names only what its options
     still change."""
     out = ["- All models: trained on procedural tabletops at the profile's `mvs.data` size (default 96 x 128 px, 2 "
            "source views; papers: DTU at 640 x 512, 2-4 source views), a few hundred to 2,500 steps of Adam with a cosine schedule on the CPU "
@@ -399,24 +400,9 @@ def refine_lines(runs: dict[str, dict]) -> list[str]:
     return out + ["", *verdicts]
 
 
-def current_config(root: Path):
-    """The MVS config of params' active profile (None, with a warning, if params do not parse)."""
-    from reconbench.config import section as load_section
-    from reconbench.families.mvs.config import MVSConfig
-
-    try:
-        return load_section(MVSConfig, "mvs", Path(root) / "params.yaml")
-    except (OSError, ValueError) as e:
-        log.warning("params.yaml: cannot read the mvs section (%s); the curves' settings and the runs' "
-                    "learning rates go unchecked", e)
-        return None
-
-
-def current_curve_hashes(cfg) -> dict[str, str]:
-    """curve_config_hash of every learned run of `cfg` ({} if None)."""
-    from reconbench.families.mvs.curve import curve_config_hash
-
-    return {r: curve_config_hash(cfg, r) for r, run in cfg.models.items() if run.learned} if cfg else {}
+def run_settings(metrics: dict, key: str) -> dict:
+    """{run: value} of a per-run setting evaluate@mvs recorded (`lr`, `curve_hash`), for the runs that have it."""
+    return {r: m[key] for r, m in metrics.items() if m.get(key) is not None}
 
 
 def budget_figure(curves: dict[str, dict], metrics: dict, path: Path) -> None:
@@ -456,8 +442,6 @@ def budget_figure(curves: dict[str, dict], metrics: dict, path: Path) -> None:
 def budget_lines(curves: dict[str, dict], metrics: dict, hashes: dict[str, str]) -> list[str]:
     """One line per measured run: where its long run crosses the plane sweep, what that costs at this
     run's measured seconds per step, and whether the curve was measured with the current settings."""
-    from reconbench.families.mvs.curve import settled_step
-
     out = []
     for r, rec in curves.items():
         base = rec["baseline"]["overall"]
@@ -525,9 +509,7 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
     c = claims(metrics)
     if c:
         lines += ["", "### Claims tested on our runs", "", *c]
-    cfg = current_config(Path(ctx.root))
-    lrs = {r: run.train.lr for r, run in cfg.models.items() if run.learned} if cfg else {}
-    lines += ["", "### Departures from the papers", "", *departures(metrics, lrs)]
+    lines += ["", "### Departures from the papers", "", *departures(metrics, run_settings(metrics, "lr"))]
     # depth-map metrics
     thr = sorted({k for m in metrics.values() for k in m if k.startswith("within_")}, key=lambda k: float(k[7:-2]))
     lines += ["", "### Depth maps (synthetic test views)", ""]
@@ -572,7 +554,7 @@ def section(metrics: dict, ctx, fig_dir: Path) -> str:
                   "error falls with more training was measured once, longer (`benchmarks/bench_mvs_steps.py`): each "
                   "learned model trained alone through the shared loop, the synthetic test scenes fused and scored "
                   f"with this section's fusion and metrics ({how}).", "",
-                  *budget_lines(curves, metrics, current_curve_hashes(cfg)), "",
+                  *budget_lines(curves, metrics, run_settings(metrics, "curve_hash")), "",
                   f"![training budget]({rel}/budget_curves.png)"]
     study = study_lines(Path(ctx.root))
     if study:

@@ -7,7 +7,7 @@ import shutil
 from pathlib import Path
 from typing import Any
 
-from reconbench.report.tables import Markup, bold_if_unequal, esc, fmt, md_table, published
+from reconbench.tables import Markup, bold_if_unequal, esc, fmt, md_table, published
 
 PUBLISHED = "gaussian_splatting_scannet"
 BENCH = Path("benchmarks") / "results" / "render.json"   # written by benchmarks/bench_render.py

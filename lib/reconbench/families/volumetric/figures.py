@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from reconbench.config import REPO_ROOT
-from reconbench.report.tables import published
+from reconbench.tables import published
 
 FIGURES = ("study1_m2d_vs_m3d.png", "study2_architectures.png", "study3_losses.png", "qualitative.png",
            "threshold_stability.png", "train_vs_val.png")

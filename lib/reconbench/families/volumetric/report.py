@@ -11,7 +11,7 @@ import shutil
 from pathlib import Path
 
 from reconbench.families.volumetric.figures import FIGURES, STUDY2, STUDY3
-from reconbench.report.tables import Markup, bold_if_unequal, esc, esc_code, fmt, md_table, published
+from reconbench.tables import Markup, bold_if_unequal, esc, esc_code, fmt, md_table, published
 
 SEED_REF = "seed 003 (published, own synthetic trees at 64^3)"
 

@@ -1,5 +1,5 @@
 # Published tables that the seeds print and ../shared/reference/published.yaml does not hold (that file is
-# shared and read-only here). `report.tables.published` merges this file under it: a key present in both
+# shared and read-only here). `reconbench.tables.published` merges this file under it: a key present in both
 # comes from the shared file.
 
 mono_depth_make3d:           # seed 001, appendix "State-of-the-art results on Make3D dataset" (from its ref. [15])

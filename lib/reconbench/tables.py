@@ -1,5 +1,5 @@
-"""What every report section shares: number formatting, Markdown tables that escape what users name,
-and the seeds' published numbers.
+"""What every report section (and a figure an evaluate stage draws) shares: number formatting, Markdown
+tables that escape what users name, and the seeds' published numbers.
 
 Any text a user can set (scene and source names, provenance, run names, file paths, error reasons) is
 escaped by `md_table` / `esc` before it reaches the Markdown, so it cannot become HTML in index.html;
