@@ -70,6 +70,7 @@ stages:
       - lib/reconbench/tracking.py
       - lib/reconbench/depcheck.py
       - lib/reconbench/procs.py
+      - lib/reconbench/digest.py
       - lib/reconbench/families/__init__.py      # the params check lists the registered families
       - lib/reconbench/ingest
       - lib/reconbench/synthetic
@@ -170,6 +171,7 @@ stages:
         - lib/reconbench/tracking.py
         - lib/reconbench/depcheck.py
         - lib/reconbench/procs.py
+        - lib/reconbench/digest.py
         - lib/reconbench/scene.py
         - stages/family.py
         - lib/reconbench/families/__init__.py
@@ -185,6 +187,7 @@ stages:
         - lib/reconbench/families/${key}/models.py
         - lib/reconbench/families/${key}/losses.py
         - lib/reconbench/families/${key}/train.py
+        - lib/reconbench/families/${key}/predict.py
         - ${item.model_extra}
         - ${item.train_extra}
         - ${item.train_extra2}
@@ -218,6 +221,7 @@ stages:
         - lib/reconbench/tracking.py
         - lib/reconbench/depcheck.py
         - lib/reconbench/procs.py
+        - lib/reconbench/digest.py
         - lib/reconbench/scene.py
         - stages/family.py
         - lib/reconbench/families/__init__.py
@@ -234,6 +238,7 @@ stages:
         - lib/reconbench/families/${key}/models.py
         - lib/reconbench/families/${key}/losses.py
         - lib/reconbench/families/${key}/train.py
+        - lib/reconbench/families/${key}/predict.py
         - lib/reconbench/families/${key}/evaluate.py
         - ${item.data_extra}
         - ${item.model_extra}
@@ -290,6 +295,7 @@ stages:
         - lib/reconbench/families/mvs/dataset.py
         - lib/reconbench/families/mvs/fusion.py
         - lib/reconbench/families/mvs/models.py
+        - lib/reconbench/families/mvs/predict.py
         - lib/reconbench/families/mvs/modules.py
         - lib/reconbench/families/mvs/plane_sweep.py
         - lib/reconbench/metrics/__init__.py

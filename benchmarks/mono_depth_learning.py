@@ -54,7 +54,8 @@ def main() -> None:
     from reconbench.families.mono_depth.config import MonoDepthConfig
     from reconbench.families.mono_depth.data import load_split
     from reconbench.families.mono_depth.evaluate import frame_metrics, layout_prior, mean_metrics
-    from reconbench.families.mono_depth.train import TRAINING, predict
+    from reconbench.families.mono_depth.predict import predict
+    from reconbench.families.mono_depth.train import TRAINING
     from reconbench.ingest.config import SourceConfig
     from reconbench.ingest.readers.rgbd import read_rgbd
     from reconbench.ingest.registry import get_reader

@@ -28,7 +28,7 @@ def main() -> int:
     from reconbench.families.mono_depth.config import MonoDepthConfig
     from reconbench.families.mono_depth.data import load_split
     from reconbench.families.mono_depth.evaluate import frame_metrics, layout_prior, mean_metrics
-    from reconbench.families.mono_depth.train import predict
+    from reconbench.families.mono_depth.predict import predict
 
     torch.set_num_threads(1)
     cfg = section(MonoDepthConfig, "mono_depth", ROOT / "params.yaml")

@@ -31,7 +31,8 @@ from reconbench.families.volumetric import dataset as D
 from reconbench.families.volumetric import evaluate as E
 from reconbench.families.volumetric.config import VolumetricConfig
 from reconbench.families.volumetric.data import load_split
-from reconbench.families.volumetric.train import predict, train_run
+from reconbench.families.volumetric.predict import predict
+from reconbench.families.volumetric.train import train_run
 from reconbench.metrics import voxels as V
 from reconbench.synthetic import trees as T
 

@@ -141,8 +141,6 @@ def _vol_run(spec: ModelSpec) -> RunConfig:
 
 
 def _vol_predict(model: Any, run: RunConfig, data: TrainData) -> np.ndarray:
-    from reconbench.families.volumetric.train import predict
-
     return family_predict("volumetric")(model, data.train, batch_size=VOL_SAMPLES, run=run)
 
 
@@ -169,7 +167,7 @@ def _splat_data() -> TrainData:
 
     import torch
 
-    from reconbench.families.base import file_digest
+    from reconbench.digest import file_digest
     from reconbench.families.splat.data import Views
     from reconbench.families.splat.dataset import scene_views
     from reconbench.families.splat.models import SplatDims, Teacher2D

@@ -1,6 +1,6 @@
 import pytest
 
-from reconbench import cli
+from reconbench import cli, config
 from reconbench.config import ConfigError
 
 PARAMS = """\
@@ -19,23 +19,23 @@ profiles:
 def test_set_profile_rewrites_only_the_profile_line(tmp_path):
     p = tmp_path / "params.yaml"
     p.write_text(PARAMS)
-    cli.set_profile(p, "tiny")
+    config.set_profile(p, "tiny")
     assert p.read_text() == PARAMS.replace("profile: default", "profile: tiny")
     with pytest.raises(ConfigError, match=r"valid: \['default', 'tiny'\]"):
-        cli.set_profile(p, "huge")
+        config.set_profile(p, "huge")
 
 
 def test_add_source_keeps_comments_and_refuses_duplicates(tmp_path):
     p = tmp_path / "params.yaml"
     p.write_text(PARAMS)
-    cli.add_source(p, "desk", "images", "/data/desk")
+    config.add_source(p, "desk", "images", "/data/desk")
     text = p.read_text()
     assert "# comment kept" in text and "name: desk" in text and "kind: images" in text
     import yaml
 
     assert [s["name"] for s in yaml.safe_load(text)["ingest"]["sources"]] == ["ring", "desk"]
     with pytest.raises(ConfigError, match="already"):
-        cli.add_source(p, "desk", "images", "/data/desk")
+        config.add_source(p, "desk", "images", "/data/desk")
 
 
 # ----------------------------------------------------------------------------- user errors and `ingest`
@@ -241,7 +241,7 @@ def test_the_repo_params_gain_exactly_one_line_in_every_profile(tmp_path, profil
     before = {f: f.read_text() for f in files}
     old_sources = resolve(load_raw(params))["ingest"]["sources"]
     entry = {"name": "desk", "kind": "images", "path": "../shared/my desk: photos"}
-    edited = cli.add_source(params, entry["name"], entry["kind"], entry["path"])
+    edited = config.add_source(params, entry["name"], entry["kind"], entry["path"])
     assert edited == (tmp_path / "profiles" / f"{profile}.yaml" if profile != "default" else params)
     for f in files:
         old_lines, new_lines = before[f].splitlines(keepends=True), f.read_text().splitlines(keepends=True)

@@ -5,6 +5,7 @@ import importlib
 import json
 import logging
 import sys
+from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
@@ -106,6 +107,34 @@ def test_runs_a_study_compares_must_have_equal_budgets():
         from_dict(VolumetricConfig, params, "volumetric")
     params["models"]["b"]["train"]["steps"] = 5          # the point decoder is compared only with its kind
     assert from_dict(VolumetricConfig, params, "volumetric").models["c"].train.steps == 9
+
+
+def test_families_is_the_one_family_list():
+    """params `families` and dvc.yaml `vars.family_code` name exactly the families of FAMILIES."""
+    import yaml
+
+    from reconbench.families import FAMILIES
+
+    repo = Path(__file__).resolve().parents[1]
+    params = yaml.safe_load((repo / "params.yaml").read_text())
+    family_code = {k: v for entry in yaml.safe_load((repo / "dvc.yaml").read_text())["vars"]
+                   if isinstance(entry, dict) for k, v in entry.items()}["family_code"]
+    assert set(params["families"]) == set(FAMILIES), "params.yaml `families` differs from families.FAMILIES"
+    assert len(params["families"]) == len(FAMILIES), "params.yaml `families` names a family twice"
+    assert set(family_code) == set(FAMILIES), "dvc.yaml vars.family_code differs from families.FAMILIES"
+
+
+@pytest.mark.parametrize("family", sorted(__import__("reconbench.families", fromlist=["FAMILIES"]).FAMILIES))
+def test_every_family_has_every_role_file(family):
+    """`base.ROLES`: each role in the same file of every family, defining what the contract names."""
+    from reconbench.families import FAMILIES, family_module
+
+    for role, names in base.ROLES.items():
+        module = family_module(family, role)
+        missing = [n for n in names if not hasattr(module, n)]
+        assert not missing, f"{family}/{role}.py does not define {missing}"
+    assert isinstance(getattr(family_module(family, "config"), FAMILIES[family].config_class), type)
+    assert isinstance(family_module(family, "train").TRAINING, base.FamilyTraining)
 
 
 @pytest.mark.parametrize("family", sorted(__import__("reconbench.families", fromlist=["FAMILIES"]).FAMILIES))

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from reconbench.families.mono_depth.data import (BLANK, EQUALS, IGNORE, PLUS, AdditionData, addition_sequences,
-                                                 digit_accuracy, load_digits_split, seed_shift, shift_images)
+                                                 digit_accuracy, load_digits_split, paper_shift, shift_images)
 from reconbench.synthetic.room import RoomConfig, make_room, write_room
 
 
@@ -25,7 +25,7 @@ def test_digits_split_is_fixed_stratified_and_disjoint():
 
 
 def test_seed_shift_scales_with_image_size():
-    assert seed_shift(28) == 4 and seed_shift(8) == 1
+    assert paper_shift(28) == 4 and paper_shift(8) == 1
 
 
 def test_shift_moves_pixels_by_at_most_max_shift():
@@ -148,7 +148,8 @@ def test_depth_batch_color_jitter():
     """color_jitter 0 gives the frames as they are (up to the flip); j > 0 scales each frame by a gain
     within exp(+-1.25 j) per channel (brightness +-j, channel +-j/4), clipped to [0, 1]; depth untouched."""
     from reconbench.families.mono_depth.data import DepthArrays
-    from reconbench.families.mono_depth.train import depth_batch, rgb_tensor
+    from reconbench.families.mono_depth.data import rgb_tensor
+    from reconbench.families.mono_depth.train import depth_batch
 
     rng = np.random.default_rng(0)
     rgb = rng.integers(20, 120, (3, 8, 8, 3)).astype(np.uint8)

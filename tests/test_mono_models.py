@@ -9,10 +9,11 @@ import pytest
 import torch
 
 from reconbench.config import ConfigError
+from reconbench.families.base import count_parameters
 from reconbench.families.mono_depth.data import load_digits_split
 from reconbench.families.mono_depth.losses import depth_loss, l1_depth, scale_invariant_log
 from reconbench.families.mono_depth.models import (EigenDepth, EigenOptions, GridDepthOptions, GridLSTMDepth,
-                                                   build_addition, build_depth, build_digits, n_params)
+                                                   build_addition, build_depth, build_digits)
 from reconbench.families.mono_depth.sanity import train_digits
 from reconbench.training import TrainConfig
 
@@ -59,7 +60,7 @@ def test_depth_models_shapes_parameters_and_init():
     # the CNN's last layers start at zero: it predicts exactly the initial depth
     torch.testing.assert_close(cnn(x), torch.full((2, 1, 48, 64), math.log(3.0)))
     # similar parameter counts at the default size (the comparison is at equal budget)
-    assert 0.8 < n_params(grid) / n_params(cnn) < 1.25
+    assert 0.8 < count_parameters(grid) / count_parameters(cnn) < 1.25
 
 
 def test_grid_depth_pixel_shuffle_puts_each_patch_in_place():
@@ -129,7 +130,7 @@ def test_frame_metrics_raw_and_median_scaled_known_answers():
 
 
 def test_flip_average_is_the_geometric_mean_of_frame_and_mirror():
-    from reconbench.families.mono_depth.train import predict
+    from reconbench.families.mono_depth.predict import predict
 
     torch.manual_seed(0)
     cnn = build_depth("eigen", {}, 16, 24, init_depth=3.0)

@@ -16,7 +16,7 @@ from reconbench.families.mvs import losses as L
 from reconbench.families.mvs import modules as M
 from reconbench.families.mvs.bench import measure, measure_in_subprocess
 from reconbench.families.base import build_model, load_model
-from reconbench.families.mvs.models import predict
+from reconbench.families.mvs.predict import predict
 from reconbench.families.mvs.registry import MODELS, CasMVSNetOptions, ModelRunConfig
 from reconbench.families.mvs.train import depth_errors, train_run
 from reconbench.training import TrainConfig

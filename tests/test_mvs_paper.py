@@ -273,7 +273,7 @@ def test_rmvsnet_paper_prediction_does_not_depend_on_batch():
     """The variational refinement optimises each sample's depth map on its own energy (Adam is per
     element), so batching samples together changes nothing."""
     from reconbench.families.base import build_model
-    from reconbench.families.mvs.models import predict
+    from reconbench.families.mvs.predict import predict
     from reconbench.families.mvs.registry import ModelRunConfig
 
     s = toy_samples(3, V=3, H=32, W=32, seed=13)

@@ -8,9 +8,10 @@ import math
 import pytest
 import torch
 
+from reconbench.families.base import count_parameters
 from reconbench.families.splat import losses as L
 from reconbench.families.splat.nets.backbone import (Block, CrossViewConfig, LoRALinear, MultiViewBackbone, ViT, ViTConfig,
-                                                camera_embedding, merge_lora, n_params, set_mode, windows)
+                                                camera_embedding, merge_lora, set_mode, windows)
 from reconbench.families.splat.nets.heads import HeadConfig, Heads, gaussians_from_maps
 from reconbench.families.splat.nets.rays import camera_rays, pose_from_rays, project
 
@@ -30,7 +31,7 @@ def _look_at(eye, target=(0.0, 0.0, 0.0)):
 def test_default_teacher_is_small():
     vit = ViT()
     assert vit.cfg.patch == 8 and vit.cfg.image_size == 64
-    assert 0.5e6 < n_params(vit) <= 5e6
+    assert 0.5e6 < count_parameters(vit) <= 5e6
     taps = vit(torch.rand(2, 3, 64, 64))
     assert len(taps) == 4 and all(t.shape == (2, 64, 128) for t in taps)
 
@@ -80,7 +81,7 @@ def test_merge_lora_of_a_trained_adapter():
 @pytest.mark.parametrize("mode", ["frozen", "full", "lora"])
 def test_modes_trainable_share(mode):
     vit = set_mode(ViT(SMALL), mode, rank=2)
-    total, trainable = n_params(vit), n_params(vit, trainable_only=True)
+    total, trainable = count_parameters(vit), count_parameters(vit, trainable_only=True)
     if mode == "frozen":
         assert trainable == 0
     elif mode == "full":

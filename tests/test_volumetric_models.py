@@ -13,7 +13,8 @@ from reconbench.families.base import build_model, load_model
 from reconbench.families.base import count_parameters as count_params
 from reconbench.families.volumetric.models import ResNet18Encoder, encode_partial
 from reconbench.families.volumetric.registry import MODELS, Dims, ModelRunConfig
-from reconbench.families.volumetric.train import check_split, predict, train_run
+from reconbench.families.volumetric.predict import predict
+from reconbench.families.volumetric.train import check_split, train_run
 from reconbench.training import TrainingError
 
 

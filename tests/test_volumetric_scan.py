@@ -198,7 +198,8 @@ def test_point_losses_of_the_section_5_1_study_train(tmp_path, loss):
     from family_fixtures import _train, _vol_data, VOL_OPTIONS
     from reconbench.families.base import load_model
     from reconbench.families.volumetric.registry import ModelRunConfig
-    from reconbench.families.volumetric.train import predict, train_run
+    from reconbench.families.volumetric.predict import predict
+    from reconbench.families.volumetric.train import train_run
 
     torch.manual_seed(0)
     data = _vol_data()
@@ -237,7 +238,8 @@ def test_point_losses_eval_mode_predictions_at_a_realistic_batch(tmp_path, loss)
     from reconbench.families.base import load_model
     from reconbench.families.volumetric import losses as L
     from reconbench.families.volumetric.registry import ModelRunConfig
-    from reconbench.families.volumetric.train import predict, train_run, training_data
+    from reconbench.families.volumetric.predict import predict
+    from reconbench.families.volumetric.train import train_run, training_data
     from test_volumetric_models import toy_split
 
     n = 8

@@ -30,9 +30,8 @@ import time
 import uuid
 from pathlib import Path
 
-import yaml
-
-from reconbench.config import PROFILES_DIR, REPO_ROOT, ConfigError, check_sections, load_raw, profile_files, resolve
+from reconbench.config import (REPO_ROOT, ConfigError, check_sections, load_raw, plan_source, resolve, set_profile,
+                               write_params_text)
 
 
 def _env(root: Path) -> dict[str, str]:
@@ -40,20 +39,6 @@ def _env(root: Path) -> dict[str, str]:
     env.setdefault("RECONBENCH_PIPELINE_ID", f"run-{time.strftime('%Y%m%d-%H%M%S')}-{uuid.uuid4().hex[:6]}")
     env["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{env.get('PATH', '')}"
     return env
-
-
-def set_profile(params_path: Path, profile: str) -> None:
-    """Rewrite the top-level `profile:` line of params.yaml (comments kept)."""
-    text = params_path.read_text()
-    profiles = load_raw(params_path).get("profiles", {}) or {}
-    if profile not in profiles:
-        raise ConfigError(f"profile {profile!r} is not defined in {params_path}; valid: {sorted(profiles)}")
-    new, n = re.subn(r"(?m)^profile:\s*\S+", f"profile: {profile}", text, count=1)
-    if n == 0:
-        new = f"profile: {profile}\n" + text
-    if new != text:
-        _write_atomic(params_path, new)
-        print(f"[reconbench] params.yaml: profile set to {profile!r}")
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -81,7 +66,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         validate_params(params_path, args.profile)
         if args.profile:
             _refuse_if_dvc_runs(root, f"switching params.yaml to profile {args.profile!r}")
-            set_profile(params_path, args.profile)
+            if set_profile(params_path, args.profile):
+                print(f"[reconbench] params.yaml: profile set to {args.profile!r}")
         return _run_pipeline(root, args)
 
 
@@ -136,125 +122,6 @@ def cmd_stages(args: argparse.Namespace) -> int:
         raise ConfigError(f"{Path(args.root) / 'dvc.yaml'}: {e}") from e
     print("\n".join(order))
     return 0
-
-
-def _yaml_scalar(value: str) -> str:
-    """`value` as a YAML flow scalar: plain when it reads back as the same string, else double-quoted."""
-    plain = str(value)
-    try:
-        if plain and yaml.safe_load(f"k: {{v: {plain}}}")["k"]["v"] == plain:
-            return plain
-    except yaml.YAMLError:
-        pass
-    return json.dumps(plain)  # a JSON string is a valid YAML double-quoted scalar
-
-
-def _child(node: yaml.Node | None, key: str) -> tuple[yaml.Node, yaml.Node] | None:
-    """(key node, value node) of `key` in a composed YAML mapping node, or None."""
-    if isinstance(node, yaml.MappingNode):
-        for k, v in node.value:
-            if isinstance(k, yaml.ScalarNode) and k.value == key:
-                return k, v
-    return None
-
-
-def _end_line(node: yaml.Node) -> int:
-    """0-based line of the last character of `node` (block collections end where their last value ends)."""
-    while not getattr(node, "flow_style", True) and node.value:
-        last = node.value[-1]
-        node = last[1] if isinstance(node, yaml.MappingNode) else last
-    mark = node.end_mark
-    # a block scalar (| or >) ends at column 0 of the line after its text
-    return mark.line - 1 if mark.column == 0 and mark.line > node.start_mark.line else mark.line
-
-
-def sources_key(raw: dict) -> list[str]:
-    """Where the active profile reads `ingest.sources`: its own override if it has one, else the base list."""
-    name = raw.get("profile", "default")
-    prof = (raw.get("profiles") or {}).get(name) or {}
-    if isinstance(prof.get("ingest"), dict) and "sources" in prof["ingest"]:
-        return ["profiles", str(name), "ingest", "sources"]
-    return ["ingest", "sources"]
-
-
-def sources_location(params_path: Path, raw: dict) -> tuple[Path, list[str], str]:
-    """(file, key path inside it, name for messages) of the sources list the active profile reads: the
-    profile's own file (`profiles/<name>.yaml`) when it overrides `ingest.sources`, else params.yaml."""
-    keys = sources_key(raw)
-    files = profile_files(params_path)
-    if keys[0] == "profiles" and keys[1] in files:
-        return files[keys[1]], keys[2:], f"{PROFILES_DIR}/{keys[1]}.yaml ingest.sources"
-    return params_path, keys, ".".join(keys)
-
-
-def with_source(text: str, entry: dict[str, str], where: str, keys: list[str], current: list) -> str:
-    """A params file's `text` with `entry` appended to the list at `keys` (`current`: the active
-    sources, to refuse a duplicate name).
-
-    One line is inserted after the list's last item; every other line stays byte-identical (a YAML
-    round trip would re-wrap the file). Refuses (ConfigError, one line) where the list is not a block
-    list, is an anchor/alias, or already has a source of that name.
-    """
-    raw = yaml.safe_load(text) or {}
-    dotted = ".".join(keys)
-    node = yaml.compose(text)
-    pair = None
-    for k in keys:
-        pair = _child(node, k)
-        if pair is None:
-            raise ConfigError(f"{where}: has no `{dotted}` list; add the source there by hand")
-        node = pair[1]
-    key_node, seq = pair
-    # an alias (`sources: *x`) composes to the anchored node, which starts before its key
-    aliased = seq.start_mark.index < key_node.end_mark.index
-    anchored = text[key_node.end_mark.index:seq.start_mark.index + 1].lstrip(" :\t")[:1] == "&"
-    if not isinstance(seq, yaml.SequenceNode) or seq.flow_style or not seq.value or aliased or anchored:
-        raise ConfigError(f"{where}: `{dotted}` is not a plain block list of sources (`- {{...}}` lines); "
-                          f"add the source there by hand")
-    if any(isinstance(s, dict) and s.get("name") == entry["name"] for s in current):
-        raise ConfigError(f"a source named {entry['name']!r} is already in {where} {dotted}; pass --name to "
-                          f"choose another")
-    lines = text.splitlines(keepends=True)
-    at = _end_line(seq)
-    newline = "\r\n" if lines[at].endswith("\r\n") else "\n"
-    if not lines[at].endswith("\n"):
-        lines[at] += newline
-    item = ", ".join(f"{k}: {_yaml_scalar(v)}" for k, v in entry.items())
-    lines.insert(at + 1, " " * seq.start_mark.column + f"- {{{item}}}" + newline)
-    new = "".join(lines)
-    # Check the edit did exactly this: the list gained `entry`, nothing else changed.
-    new_raw = yaml.safe_load(new)
-    target = new_raw
-    for k in keys:
-        target = target[k]
-    added = target.pop() if target and target[-1] == entry else None
-    if added is None or new_raw != raw:
-        raise ConfigError(f"{where}: could not add the source to `{dotted}` safely; add it there by hand")
-    return new
-
-
-def plan_source(params_path: Path, raw: dict, entry: dict[str, str]) -> tuple[Path, str, str]:
-    """(file, its new text, name for messages) for appending `entry` where the active profile of `raw`
-    (`load_raw(params_path)`) reads `ingest.sources`; refuses (ConfigError) as `with_source` does."""
-    file, keys, label = sources_location(params_path, raw)
-    new = with_source(file.read_text(), entry, str(file), keys, resolve(raw)["ingest"]["sources"])
-    return file, new, label if file != params_path else f"params.yaml {label}"
-
-
-def _write_atomic(file: Path, text: str) -> None:
-    """Replace `file` by `text` through a temporary file (a crash leaves the old file whole)."""
-    from reconbench.atomic import atomic_path
-
-    with atomic_path(file) as tmp:
-        tmp.write_text(text)
-
-
-def add_source(params_path: Path, name: str, kind: str, path: str) -> Path:
-    """Append a source where the active profile reads `ingest.sources` (params.yaml, or the profile's own
-    file); only one line of that file changes. Returns the file edited."""
-    file, new, _ = plan_source(params_path, load_raw(params_path), {"name": name, "kind": kind, "path": path})
-    _write_atomic(file, new)
-    return file
 
 
 def check_source(entry: dict[str, str], root: Path) -> list[str]:
@@ -329,7 +196,7 @@ def _ingest_locked(args: argparse.Namespace, root: Path, params_path: Path, entr
     file, new, where = plan_source(params_path, raw, entry)   # refuses before the reader check where it cannot go in
     names = check_source(entry, root)
     _refuse_if_dvc_runs(root, f"adding source {name!r} to {where}")
-    _write_atomic(file, new)
+    write_params_text(file, new)
     print(f"[reconbench] added source {name!r} (kind {kind}, {len(names)} scene(s)) -> {where}")
     if args.no_run:
         return 0
@@ -457,13 +324,6 @@ class _Parser(argparse.ArgumentParser):
         sys.exit(2)
 
 
-def _is_user_error(e: BaseException) -> bool:
-    """The project's own input errors (ConfigError, IngestError, SceneError, ...: ValueErrors raised by
-    reconbench modules) and missing files; anything else is a bug and keeps its traceback."""
-    return (isinstance(e, ValueError) and type(e).__module__.startswith("reconbench")) or \
-        isinstance(e, (FileNotFoundError, NotADirectoryError))
-
-
 def _check_root(root: Path) -> None:
     if not (root / "params.yaml").is_file() or not (root / "dvc.yaml").is_file():
         raise ConfigError(f"--root {root}: not a reconbench checkout (needs params.yaml and dvc.yaml)")
@@ -552,7 +412,9 @@ def main(argv: list[str] | None = None) -> int:
         if full is not None and not os.environ.get("RECONBENCH_DEBUG"):
             print(f"error: {full}", file=sys.stderr)
             return 2
-        if not _is_user_error(e) or os.environ.get("RECONBENCH_DEBUG"):
+        from reconbench.pipeline import is_user_error
+
+        if not is_user_error(e) or os.environ.get("RECONBENCH_DEBUG"):
             raise
         msg = " ".join(str(e).split())  # one line, whatever the message held
         print(f"error: {msg}", file=sys.stderr)

@@ -19,6 +19,9 @@ family's section and the active profile's file (dvc.yaml tracks `params/${key}.y
 A section's top-level key lives in exactly one of params.yaml and its family file.
 
 A misspelt key raises `ConfigError` naming the key and listing the valid ones.
+
+This module is also the one writer of these files (the end of it): `set_profile` and `add_source` edit one
+line in place, `write_raw` writes a whole `load_raw` dict back; each replaces a file atomically.
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ import copy
 import dataclasses
 import hashlib
 import json
+import re
 import types
 import typing
 from pathlib import Path
@@ -114,27 +118,6 @@ def load_raw(path: str | Path = DEFAULT_PARAMS) -> dict:
                               f"keep one")
         raw["profiles"] = {**inline, **{name: _load_yaml(p) for name, p in files.items()}}
     return raw
-
-
-def write_raw(raw: dict, path: str | Path = DEFAULT_PARAMS) -> None:
-    """Write `raw` (as `load_raw` returns it) back where `load_raw` found each part: a section's keys that
-    params.yaml holds now stay there and the rest go to `params/<section>.yaml`; one `profiles/<name>.yaml`
-    per profile when the repo keeps its profiles in files (else inline). For programmatic edits (tests,
-    tools): YAML anchors are written out expanded; a hand edit keeps the files' comments and anchors."""
-    path = Path(path)
-    raw = dict(raw)
-    on_disk = _load_yaml(path) if path.is_file() else {}
-    for name, file in section_files(path).items():
-        sec = raw.get(name) or {}
-        kept = set((on_disk.get(name) or {}) if isinstance(on_disk, dict) else {})
-        file.write_text(yaml.safe_dump({name: {k: v for k, v in sec.items() if k not in kept}}, sort_keys=False))
-        raw[name] = {k: v for k, v in sec.items() if k in kept}
-    if profile_files(path):
-        folder = path.parent / PROFILES_DIR
-        for name, prof in (raw.get("profiles") or {}).items():
-            (folder / f"{name}.yaml").write_text(yaml.safe_dump(prof or {}, sort_keys=False))
-        raw = {k: v for k, v in raw.items() if k != "profiles"}
-    path.write_text(yaml.safe_dump(raw, sort_keys=False))
 
 
 def resolve(raw: dict, profile: str | None = None) -> dict:
@@ -359,3 +342,164 @@ def flatten(d: dict, prefix: str = "") -> dict[str, Any]:
         else:
             out[key] = v
     return out
+
+
+# ----------------------------------------------------------------------------- writing params files
+# Every write of params.yaml, params/<section>.yaml and profiles/<name>.yaml goes through here: one key or
+# list item edited in place (`set_profile`, `add_source`: the other lines stay byte-identical, comments
+# included), or a whole load_raw dict written back (`write_raw`, for programmatic edits).
+
+def write_params_text(file: Path, text: str) -> None:
+    """Replace `file` by `text` through a temporary file (a crash leaves the old file whole)."""
+    from reconbench.atomic import atomic_path
+
+    with atomic_path(file) as tmp:
+        tmp.write_text(text)
+
+
+def set_profile(params_path: Path, profile: str) -> bool:
+    """Rewrite the top-level `profile:` line of params.yaml (comments kept); True when it changed."""
+    text = params_path.read_text()
+    profiles = load_raw(params_path).get("profiles", {}) or {}
+    if profile not in profiles:
+        raise ConfigError(f"profile {profile!r} is not defined in {params_path}; valid: {sorted(profiles)}")
+    new, n = re.subn(r"(?m)^profile:\s*\S+", f"profile: {profile}", text, count=1)
+    if n == 0:
+        new = f"profile: {profile}\n" + text
+    if new == text:
+        return False
+    write_params_text(params_path, new)
+    return True
+
+
+def _yaml_scalar(value: str) -> str:
+    """`value` as a YAML flow scalar: plain when it reads back as the same string, else double-quoted."""
+    plain = str(value)
+    try:
+        if plain and yaml.safe_load(f"k: {{v: {plain}}}")["k"]["v"] == plain:
+            return plain
+    except yaml.YAMLError:
+        pass
+    return json.dumps(plain)  # a JSON string is a valid YAML double-quoted scalar
+
+
+def _child(node: yaml.Node | None, key: str) -> tuple[yaml.Node, yaml.Node] | None:
+    """(key node, value node) of `key` in a composed YAML mapping node, or None."""
+    if isinstance(node, yaml.MappingNode):
+        for k, v in node.value:
+            if isinstance(k, yaml.ScalarNode) and k.value == key:
+                return k, v
+    return None
+
+
+def _end_line(node: yaml.Node) -> int:
+    """0-based line of the last character of `node` (block collections end where their last value ends)."""
+    while not getattr(node, "flow_style", True) and node.value:
+        last = node.value[-1]
+        node = last[1] if isinstance(node, yaml.MappingNode) else last
+    mark = node.end_mark
+    # a block scalar (| or >) ends at column 0 of the line after its text
+    return mark.line - 1 if mark.column == 0 and mark.line > node.start_mark.line else mark.line
+
+
+def sources_key(raw: dict) -> list[str]:
+    """Where the active profile reads `ingest.sources`: its own override if it has one, else the base list."""
+    name = raw.get("profile", "default")
+    prof = (raw.get("profiles") or {}).get(name) or {}
+    if isinstance(prof.get("ingest"), dict) and "sources" in prof["ingest"]:
+        return ["profiles", str(name), "ingest", "sources"]
+    return ["ingest", "sources"]
+
+
+def sources_location(params_path: Path, raw: dict) -> tuple[Path, list[str], str]:
+    """(file, key path inside it, name for messages) of the sources list the active profile reads: the
+    profile's own file (`profiles/<name>.yaml`) when it overrides `ingest.sources`, else params.yaml."""
+    keys = sources_key(raw)
+    files = profile_files(params_path)
+    if keys[0] == "profiles" and keys[1] in files:
+        return files[keys[1]], keys[2:], f"{PROFILES_DIR}/{keys[1]}.yaml ingest.sources"
+    return params_path, keys, ".".join(keys)
+
+
+def with_source(text: str, entry: dict[str, str], where: str, keys: list[str], current: list) -> str:
+    """A params file's `text` with `entry` appended to the list at `keys` (`current`: the active
+    sources, to refuse a duplicate name).
+
+    One line is inserted after the list's last item; every other line stays byte-identical (a YAML
+    round trip would re-wrap the file). Refuses (ConfigError, one line) where the list is not a block
+    list, is an anchor/alias, or already has a source of that name.
+    """
+    raw = yaml.safe_load(text) or {}
+    dotted = ".".join(keys)
+    node = yaml.compose(text)
+    pair = None
+    for k in keys:
+        pair = _child(node, k)
+        if pair is None:
+            raise ConfigError(f"{where}: has no `{dotted}` list; add the source there by hand")
+        node = pair[1]
+    key_node, seq = pair
+    # an alias (`sources: *x`) composes to the anchored node, which starts before its key
+    aliased = seq.start_mark.index < key_node.end_mark.index
+    anchored = text[key_node.end_mark.index:seq.start_mark.index + 1].lstrip(" :\t")[:1] == "&"
+    if not isinstance(seq, yaml.SequenceNode) or seq.flow_style or not seq.value or aliased or anchored:
+        raise ConfigError(f"{where}: `{dotted}` is not a plain block list of sources (`- {{...}}` lines); "
+                          f"add the source there by hand")
+    if any(isinstance(s, dict) and s.get("name") == entry["name"] for s in current):
+        raise ConfigError(f"a source named {entry['name']!r} is already in {where} {dotted}; pass --name to "
+                          f"choose another")
+    lines = text.splitlines(keepends=True)
+    at = _end_line(seq)
+    newline = "\r\n" if lines[at].endswith("\r\n") else "\n"
+    if not lines[at].endswith("\n"):
+        lines[at] += newline
+    item = ", ".join(f"{k}: {_yaml_scalar(v)}" for k, v in entry.items())
+    lines.insert(at + 1, " " * seq.start_mark.column + f"- {{{item}}}" + newline)
+    new = "".join(lines)
+    # Check the edit did exactly this: the list gained `entry`, nothing else changed.
+    new_raw = yaml.safe_load(new)
+    target = new_raw
+    for k in keys:
+        target = target[k]
+    added = target.pop() if target and target[-1] == entry else None
+    if added is None or new_raw != raw:
+        raise ConfigError(f"{where}: could not add the source to `{dotted}` safely; add it there by hand")
+    return new
+
+
+def plan_source(params_path: Path, raw: dict, entry: dict[str, str]) -> tuple[Path, str, str]:
+    """(file, its new text, name for messages) for appending `entry` where the active profile of `raw`
+    (`load_raw(params_path)`) reads `ingest.sources`; refuses (ConfigError) as `with_source` does."""
+    file, keys, label = sources_location(params_path, raw)
+    new = with_source(file.read_text(), entry, str(file), keys, resolve(raw)["ingest"]["sources"])
+    return file, new, label if file != params_path else f"params.yaml {label}"
+
+
+def add_source(params_path: Path, name: str, kind: str, path: str) -> Path:
+    """Append a source where the active profile reads `ingest.sources` (params.yaml, or the profile's own
+    file); only one line of that file changes. Returns the file edited."""
+    file, new, _ = plan_source(params_path, load_raw(params_path), {"name": name, "kind": kind, "path": path})
+    write_params_text(file, new)
+    return file
+
+
+def write_raw(raw: dict, path: str | Path = DEFAULT_PARAMS) -> None:
+    """Write `raw` (as `load_raw` returns it) back where `load_raw` found each part: a section's keys that
+    params.yaml holds now stay there and the rest go to `params/<section>.yaml`; one `profiles/<name>.yaml`
+    per profile when the repo keeps its profiles in files (else inline). For programmatic edits (tests,
+    tools): YAML anchors are written out expanded; a hand edit keeps the files' comments and anchors."""
+    path = Path(path)
+    raw = dict(raw)
+    on_disk = _load_yaml(path) if path.is_file() else {}
+    for name, file in section_files(path).items():
+        sec = raw.get(name) or {}
+        kept = set((on_disk.get(name) or {}) if isinstance(on_disk, dict) else {})
+        write_params_text(file, yaml.safe_dump({name: {k: v for k, v in sec.items() if k not in kept}},
+                                              sort_keys=False))
+        raw[name] = {k: v for k, v in sec.items() if k in kept}
+    if profile_files(path):
+        folder = path.parent / PROFILES_DIR
+        for name, prof in (raw.get("profiles") or {}).items():
+            write_params_text(folder / f"{name}.yaml", yaml.safe_dump(prof or {}, sort_keys=False))
+        raw = {k: v for k, v in raw.items() if k != "profiles"}
+    write_params_text(path, yaml.safe_dump(raw, sort_keys=False))

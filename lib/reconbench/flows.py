@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from reconbench.config import REPO_ROOT, ConfigError, from_dict, load_raw, resolve
+from reconbench.procs import dvc_bin
 
 # Prefect phones home unless told not to: server analytics (PREFECT_SERVER_ANALYTICS_ENABLED) and the
 # client SDK's usage events (DO_NOT_TRACK). Set for this process before Prefect is imported, and
@@ -72,19 +73,27 @@ def stage_order(root: Path = REPO_ROOT) -> list[str]:
 def pipeline_plan(root: Path = REPO_ROOT):
     """The DVC pipeline split into stages before the family chains, the chains, and stages after
     (multi.split_plan over DVC's own graph)."""
-    import networkx as nx
     from dvc.repo import Repo
 
     from reconbench.multi import split_plan
 
     with Repo(str(root)) as repo:
-        graph = repo.index.graph
-        stages = [s for s in graph.nodes if s.addressing != "dvc.yaml" and not s.is_data_source]
-        names = {s: _address(s, root) for s in stages}
-        order = [names[s] for s in reversed(list(nx.topological_sort(graph))) if s in names]
-        # edges point from a stage to its dependencies, so a stage's ancestors are its graph descendants
-        ancestors = {names[s]: {names[d] for d in nx.descendants(graph, s) if d in names} for s in stages}
+        _, _, order, ancestors = stage_graph(repo, root)
     return split_plan(order, ancestors)
+
+
+def stage_graph(repo, root: Path):
+    """(stages, stage -> address, addresses in dependency order, address -> its ancestors' addresses) of an
+    open DVC repo's pipeline, data sources and the dvc.yaml pseudo-stage left out."""
+    import networkx as nx
+
+    graph = repo.index.graph
+    stages = [s for s in graph.nodes if s.addressing != "dvc.yaml" and not s.is_data_source]
+    names = {s: _address(s, root) for s in stages}
+    order = [names[s] for s in reversed(list(nx.topological_sort(graph))) if s in names]
+    # edges point from a stage to its dependencies, so a stage's ancestors are its graph descendants
+    ancestors = {names[s]: {names[d] for d in nx.descendants(graph, s) if d in names} for s in stages}
+    return stages, names, order, ancestors
 
 
 def _address(stage, root: Path) -> str:
@@ -92,11 +101,6 @@ def _address(stage, root: Path) -> str:
     which for a flow run started by a Prefect server is not the repo)."""
     rel = Path(os.path.relpath(stage.path, root))
     return stage.name if rel == Path("dvc.yaml") else f"{rel.as_posix()}:{stage.name}"
-
-
-def dvc_bin() -> str:
-    cand = Path(sys.executable).with_name("dvc")
-    return str(cand) if cand.exists() else "dvc"
 
 
 def run_dvc_stage(stage: str, root: Path, pipeline_id: str, echo=print) -> None:

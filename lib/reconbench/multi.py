@@ -38,6 +38,7 @@ from typing import Iterator
 import yaml
 
 from reconbench.config import ConfigError
+from reconbench.procs import dvc_bin
 
 NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]{0,62}$")   # remote, pool, queue and deployment names
 
@@ -324,11 +325,6 @@ def default_remote(root: Path) -> str | None:
     from dvc.config import Config
 
     return Config(dvc_dir=str(root / ".dvc"))["core"].get("remote")
-
-
-def dvc_bin() -> str:
-    cand = Path(sys.executable).with_name("dvc")
-    return str(cand) if cand.exists() else "dvc"
 
 
 def run_dvc(root: Path, *args: str, echo=print, timeout_s: float | None = None) -> list[str]:

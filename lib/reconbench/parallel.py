@@ -5,7 +5,7 @@
    a plain `dvc repro` does the rest, as `--jobs 1` would).
 3. Each chain (dataset@f -> train@f -> evaluate@f) is `dvc repro -s <stage>` per stage in its own git worktree
    (`.dvc/tmp/jobs/<family>`, which DVC and git ignore), at most N at a time, the longest first
-   (`CHAIN_MINUTES`: mvs, volumetric, splat, mono_depth in the default profile). A worktree holds the main
+   (`CHAIN_MINUTES`: mvs, volumetric, mono_depth, splat in the default profile). A worktree holds the main
    checkout's working tree as it is now (HEAD plus its uncommitted and untracked files, so DVC hashes the same
    code a serial run would), hard links to the main checkout's outputs it reads and the chain's own last
    outputs (persisted outputs and checkpoints resume as in a serial run), and shares the main checkout's DVC
@@ -43,12 +43,13 @@ from pathlib import Path
 import yaml
 
 from reconbench.config import ConfigError
+from reconbench.procs import dvc_bin
 
-# The default profile's share of the pipeline per stage group, in minutes (2 cores), and what the chains
-# measured there (docs/results/pipeline.md: mvs 25.5, volumetric 14.3); the longest chains start first
-# (measured where known, else the share); families not listed come last.
+# The default profile's share of the pipeline per stage group, in minutes (2 cores), and what each chain took
+# with `--jobs 2` (one thread each; docs/results/pipeline.md); the longest chains start first, so that the
+# two workers finish close together; families not listed come last.
 SHARE_MINUTES = {"ingest+poses": 4, "reconstructions": 3, "volumetric": 9, "mvs": 12, "mono_depth": 8, "splat": 9}
-MEASURED_MINUTES = {"mvs": 25.5, "volumetric": 14.3}
+MEASURED_MINUTES = {"mvs": 24.0, "volumetric": 22.0, "mono_depth": 12.0, "splat": 10.0}
 CHAIN_MINUTES = {f: MEASURED_MINUTES.get(f, SHARE_MINUTES[f]) for f in ("mvs", "volumetric", "splat", "mono_depth")}
 CHAIN_MEM_BYTES = 3 * 2**30      # what one chain may take at once (default profile); caps the default --jobs
 JOBS_DIR = Path(".dvc") / "tmp" / "jobs"
@@ -120,21 +121,16 @@ def restrict(plan, ancestors: dict[str, set[str]], targets: list[str]) -> JobPla
 def pipeline_graph(root: Path):
     """(multi.Plan, stage -> its ancestors, stage -> multi.StageIO, the DVC cache folder) of the DVC pipeline at
     `root`, from DVC's own graph (one parse of dvc.yaml)."""
-    import networkx as nx
     from dvc.repo import Repo
 
-    from reconbench.flows import _address
+    from reconbench.flows import stage_graph
     from reconbench.multi import StageIO, split_plan
 
     def rel(p) -> str:
         return Path(os.path.relpath(p.fs_path, root)).as_posix()
 
     with Repo(str(root)) as repo:
-        graph = repo.index.graph
-        stages = [s for s in graph.nodes if s.addressing != "dvc.yaml" and not s.is_data_source]
-        names = {s: _address(s, root) for s in stages}
-        order = [names[s] for s in reversed(list(nx.topological_sort(graph))) if s in names]
-        ancestors = {names[s]: {names[d] for d in nx.descendants(graph, s) if d in names} for s in stages}
+        stages, names, order, ancestors = stage_graph(repo, root)
         io = {names[s]: StageIO([rel(d) for d in s.deps], [rel(o) for o in s.outs if o.use_cache],
                                 [rel(o) for o in s.outs if not o.use_cache]) for s in stages}
         cache = str(Path(repo.cache.local_cache_dir).resolve())
@@ -255,11 +251,6 @@ class Chain:
     error: str = ""
     seconds: float = 0.0
     merged: list[str] = field(default_factory=list)
-
-
-def dvc_bin() -> str:
-    cand = Path(sys.executable).with_name("dvc")
-    return str(cand) if cand.exists() else "dvc"
 
 
 def stale_stages(root: Path, stages: list[str], env: dict[str, str]) -> set[str]:

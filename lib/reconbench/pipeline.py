@@ -58,11 +58,13 @@ class StageEnv:
 
 def is_user_error(e: BaseException) -> bool:
     """Errors the project raises for bad input or params (ValueError subclasses such as ConfigError,
-    SceneError, IngestError, DatasetError; TrainingError): reported as one line, without a traceback.
-    Anything else is a bug and keeps its traceback."""
+    SceneError, IngestError, DatasetError; TrainingError) and missing files or folders: reported as one
+    line, without a traceback (by a stage and by the `reconbench` command alike). Anything else is a bug
+    and keeps its traceback."""
     from reconbench.training.config import TrainingError
 
-    return isinstance(e, (ValueError, TrainingError)) and type(e).__module__.startswith("reconbench")
+    return (isinstance(e, (ValueError, TrainingError)) and type(e).__module__.startswith("reconbench")) or \
+        isinstance(e, (FileNotFoundError, NotADirectoryError))
 
 
 def stage_outs(root: Path, name: str) -> list[Path]:

@@ -170,6 +170,45 @@ def run_lock(root: Path, what: str = "reconbench run") -> Iterator[None]:
             os.close(fd)
 
 
+def dvc_bin() -> str:
+    """The `dvc` next to this interpreter (the venv's), else whatever `dvc` is on PATH."""
+    cand = Path(sys.executable).with_name("dvc")
+    return str(cand) if cand.exists() else "dvc"
+
+
+def rss_peak_mb() -> float:
+    """This process's resident-set high-water mark in MiB.
+
+    Linux: VmHWM from /proc/self/status, which starts afresh at exec. Not ru_maxrss: Linux carries that
+    across fork + exec, so a benchmark subprocess of a big parent (the evaluate stage) would report the
+    parent's peak. Elsewhere ru_maxrss (KiB on Linux, bytes on macOS; only Linux is measured here)."""
+    import resource
+
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+# glibc's mmap threshold fixed at 64 KiB: every large tensor goes back to the OS when freed, so the RSS
+# high-water mark follows the live tensors instead of heap fragmentation (slower, so never timed)
+LOW_MMAP_THRESHOLD = {"MALLOC_MMAP_THRESHOLD_": "65536"}
+
+
+def timed_and_memory(child: Callable[[int, dict[str, str]], dict[str, Any]], runs: int,
+                     memory_keys: tuple[str, ...]) -> dict[str, Any]:
+    """A benchmark measured in two fresh processes, `child(runs, extra_env)` each: one pass with
+    LOW_MMAP_THRESHOLD for the memory figures (`memory_keys`), then `runs` passes with the normal allocator
+    for the times. The timed result with the memory figures in place, and the timed process's own peak as
+    peak_mem_mb_default_malloc."""
+    memory = child(1, LOW_MMAP_THRESHOLD)
+    timed = child(runs, {})
+    return {**timed, **{k: memory[k] for k in memory_keys}, "peak_mem_mb_default_malloc": timed["peak_mem_mb"]}
+
+
 def run_json_child(cmd: list[str], what: str, threads: int, timeout: float,
                    extra_env: dict[str, str] | None = None) -> dict[str, Any]:
     """Run a measuring child process (a benchmark in a fresh interpreter, so its peak memory is its own) and

@@ -1,9 +1,12 @@
 """Model-family registry, as data (the nerfstudio method-registry idea).
 
-A family is a subpackage `reconbench.families.<name>`; its surface and everything the families share
-(`train_all`, run folders, fingerprints, `load_model`) are in `families/base.py`. The DVC stages
-`dataset@<name>`, `train@<name>`, `evaluate@<name>` (dvc.yaml `foreach`) call it through
-`stages/family.py` and `families/runner.py`.
+A family is a subpackage `reconbench.families.<name>`; its surface (`base.ROLES`, the role files every
+family has) and everything the families share (`train_all`, run folders, fingerprints, `load_model`) are in
+`families/base.py`. The DVC stages `dataset@<name>`, `train@<name>`, `evaluate@<name>` (dvc.yaml
+`foreach`) call it through `stages/family.py` and `families/runner.py`.
+
+FAMILIES is the one list of families: params `families` and dvc.yaml `vars.family_code` are checked
+against it (tests/test_stage_deps.py).
 """
 
 from __future__ import annotations
@@ -17,26 +20,20 @@ from types import ModuleType
 @dataclass(frozen=True)
 class FamilySpec:
     name: str
-    seed_doc: str
     summary: str
     config_class: str  # name of the typed config dataclass in `<family>/config.py`
-    predict: str       # "module:function" of its `base.Predict`: model, inputs -> outputs
 
 
 FAMILIES: dict[str, FamilySpec] = {
-    "volumetric": FamilySpec("volumetric", "003_9b213a27a4d979c9.txt",
+    "volumetric": FamilySpec("volumetric",
                              "tree skeletons from one view: image-to-3D (M2D) and voxel completion (M3D)",
-                             "VolumetricConfig", "reconbench.families.volumetric.train:predict"),
-    "mvs": FamilySpec("mvs", "002_8023ac341bbcd73c.txt",
-                      "multi-view stereo: plane sweep, MVSNet, R-MVSNet, CasMVSNet, depth fusion", "MVSConfig",
-                      "reconbench.families.mvs.models:predict"),
-    "mono_depth": FamilySpec("mono_depth", "001_52fa96dc27ad280f.txt",
+                             "VolumetricConfig"),
+    "mvs": FamilySpec("mvs", "multi-view stereo: plane sweep, MVSNet, R-MVSNet, CasMVSNet, depth fusion", "MVSConfig"),
+    "mono_depth": FamilySpec("mono_depth",
                              "monocular depth: multi-directional Grid LSTM (wavefront kernel) vs CNNs; digits and "
-                             "15-digit addition sanity studies", "MonoDepthConfig",
-                             "reconbench.families.mono_depth.train:predict"),
-    "splat": FamilySpec("splat", "004_b3901d6d40b1eb8e.txt",
-                        "feed-forward Gaussian splatting from posed views: frozen teacher, LoRA student", "SplatConfig",
-                        "reconbench.families.splat.evaluate:predict"),
+                             "15-digit addition sanity studies", "MonoDepthConfig"),
+    "splat": FamilySpec("splat",
+                        "feed-forward Gaussian splatting from posed views: frozen teacher, LoRA student", "SplatConfig"),
 }
 
 

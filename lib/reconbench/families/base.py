@@ -1,23 +1,34 @@
-"""The family surface and everything the model families share.
+"""The family contract and everything the model families share.
 
-A family (`reconbench.families.<name>`) supplies only what is its own:
+A family (`reconbench.families.<name>`, listed in `families.FAMILIES`) supplies only what is its own, each
+role in the same file in every family. `ROLES` is this table as data (tests/test_family_base.py checks every
+family against it; dvc.yaml's family stages depend on the same role files):
 
-- `config.py`   its typed config; each trained run is a `RunConfig` subclass whose `options` are parsed
-                into the model's options dataclass when params load (a misspelt option fails first)
-- `models.py`   `MODELS: dict[str, ModelSpec]`, the registry as data (adding a model is one entry there
-                plus one run in params.yaml)
-- `train.py`    `TRAINING: FamilyTraining`: how to load its training data and, per run, the loss /
-                batch / validation hooks the generic loop calls
-- `dataset.py` `build(cfg, ctx)`, `evaluate.py` `evaluate_all(cfg, ctx) -> dict`, `report.py`
-                `section(metrics, ctx) -> str`
+| file          | provides                                            | used by                                  |
+|---------------|-----------------------------------------------------|------------------------------------------|
+| `config.py`   | the typed config class `FamilySpec.config_class`    | `runner.family_config` (params load)     |
+| `registry.py` | `MODELS: dict[str, ModelSpec]`, the registry as     | configs, `build_model`, `load_model`     |
+|               | data, and its `RunConfig` subclass                  |                                          |
+| `models.py`   | the networks the registry's `lazy` builds import    | `build_model`                            |
+| `data.py`     | the family's split containers and loaders           | dataset, train, evaluate                 |
+| `losses.py`   | the training losses                                 | train                                    |
+| `dataset.py`  | `build(cfg, ctx)`                                   | `dataset@<family>`                       |
+| `train.py`    | `TRAINING: FamilyTraining`                          | `train@<family>` (`train_all`)           |
+| `predict.py`  | `predict(model, inputs, *, batch_size, progress)`   | evaluate, reconstruct (`family_predict`) |
+|               | (the `Predict` protocol)                            |                                          |
+| `evaluate.py` | `evaluate_all(cfg, ctx) -> dict` (the metrics file) | `evaluate@<family>`                      |
+| `report.py`   | `section(metrics, ctx, fig_dir) -> str`             | the report stage                         |
 
-and this module runs every configured run the same way (`train_all`): one folder per run under
+Each trained run's config is a `RunConfig` subclass whose `options` are parsed into the model's options
+dataclass when params load (a misspelt option fails first); adding a model is one `MODELS` entry plus one
+run in params.
+
+This module runs every configured run the same way (`train_all`): one folder per run under
 `data/models/<family>/<run>/` holding `run.json` (what the run is: model, typed options, data dims,
 fingerprint), `last.pt` (resumable checkpoint), `model.pt` (final weights) and `train.json`
 (the TrainResult summary); one MLflow child run per model; `load_model(run_dir)` rebuilds any
-trained run from its folder alone, and every family's `predict(model, inputs, *, batch_size, progress)`
-(the `Predict` protocol; `FamilySpec.predict` names it) turns inputs of the model's input kind into
-its outputs.
+trained run from its folder alone, and the family's `predict` turns inputs of the model's input kind
+into its outputs.
 
 A checkpoint is resumed only when its fingerprint matches (`fingerprint`): the run's whole config, the
 dataset manifest's hash, the source of the modules that define its model, loss and batching, and the
@@ -49,6 +60,21 @@ log = logging.getLogger(__name__)
 LossFn = Callable[[Any, Any], tuple[Any, dict[str, float]]]       # (model, batch) -> (loss, metrics)
 SampleBatch = Callable[[np.random.Generator, int], Any]           # (rng, batch_size) -> batch
 Validate = Callable[[Any], dict[str, float]]                      # model -> metrics
+
+
+# role file -> the names it must define (the table above)
+ROLES: dict[str, tuple[str, ...]] = {
+    "config": (),            # the class named by FamilySpec.config_class
+    "registry": ("MODELS",),
+    "models": (),
+    "data": (),
+    "losses": (),
+    "dataset": ("build",),
+    "train": ("TRAINING",),
+    "predict": ("predict",),
+    "evaluate": ("evaluate_all",),
+    "report": ("section",),
+}
 
 
 # ----------------------------------------------------------------------------- registry entries
@@ -174,7 +200,6 @@ class FamilyTraining:
     """A family's training surface: `train.py` defines one as `TRAINING`.
 
     load_data(cfg, ctx) -> TrainData; hooks(name, run, model, data, device) -> RunHooks;
-    check(name, run) raises ConfigError for a run the family cannot train (checked before any training);
     code: modules (besides the model's own) whose source is part of every fingerprint (loss, batching).
     """
 
@@ -183,7 +208,6 @@ class FamilyTraining:
     load_data: Callable[[Any, Any], TrainData]
     hooks: Hooks
     code: tuple[str, ...] = ()
-    check: Callable[[str, RunConfig], None] | None = None
 
 
 # ----------------------------------------------------------------------------- fingerprint
@@ -285,21 +309,14 @@ def array_digest(*objs: Any) -> str:
     return h.hexdigest()[:16]
 
 
-def file_digest(*paths: str | Path) -> str:
-    """sha256[:16] over the bytes of the given files (a dataset manifest and split index)."""
-    h = hashlib.sha256()
-    for p in paths:
-        p = Path(p)
-        h.update(p.name.encode())
-        h.update(p.read_bytes() if p.is_file() else b"<missing>")
-    return h.hexdigest()[:16]
-
-
 # ----------------------------------------------------------------------------- training all runs
 
-def count_parameters(model: Any) -> int:
+def count_parameters(model: Any, trainable_only: bool = False) -> int:
+    """Parameters of a torch module (trainable_only: those with requires_grad); 0 for a model without any."""
     params = getattr(model, "parameters", None)
-    return sum(p.numel() for p in params()) if callable(params) else 0
+    if not callable(params):
+        return 0
+    return sum(p.numel() for p in params() if p.requires_grad or not trainable_only)
 
 
 def lazy(target: str) -> Callable[[Any, Any], Any]:
@@ -326,17 +343,13 @@ def train_all(training: FamilyTraining, cfg: Any, ctx: Any, tracker: Any = None,
               progress: bool = True) -> dict[str, dict]:
     """Train every learned run of `cfg.models` into `ctx.models/<run>/`; returns {run: train.json}.
 
-    Every run is checked (family `check`) before any trains. Each run gets an MLflow child run of the
-    stage's run (when `tracker` tracks) with its typed options as params, its per-step losses, its
+    Every run name is checked before any trains. Each run gets an MLflow child run of the stage's run (when `tracker` tracks) with its typed options as params, its per-step losses, its
     summary and its weights as an MLflow PyTorch model.
     """
     check_run_names(cfg.models, f"{training.family}.models")
     runs = {name: run for name, run in cfg.models.items() if run.learned}
     if not runs:
         return {}
-    if training.check:
-        for name, run in runs.items():
-            training.check(name, run)
     data = training.load_data(cfg, ctx)
     out = {}
     for name, run in runs.items():
@@ -455,7 +468,7 @@ def load_model(run_dir: str | Path, run: RunConfig | None = None, device: str | 
 # ----------------------------------------------------------------------------- prediction
 
 class Predict(Protocol):
-    """Every family's prediction entry point (`FamilySpec.predict` names it; `family_predict` imports it).
+    """Every family's prediction entry point: `predict` in its `predict.py` (`family_predict` imports it).
 
     model: a trained model (`load_model`) or a freshly built one; inputs: what the model's input kind
     reads, in the family's own container (a split, an array, episodes); batch_size bounds memory;
@@ -482,12 +495,10 @@ def predict_batches(model: Any, n: int, step: Callable[[np.ndarray], Any], *, ba
 
 
 def family_predict(family: str) -> Predict:
-    """The `predict` function of a registered family (`FamilySpec.predict`)."""
-    from reconbench.families import FAMILIES
+    """The `predict` function of a registered family (its `predict.py`)."""
+    from reconbench.families import family_module
 
-    if family not in FAMILIES:
-        raise ValueError(f"unknown family {family!r}; registered families: {sorted(FAMILIES)}")
-    return _resolve(FAMILIES[family].predict)
+    return family_module(family, "predict").predict
 
 
 def model_for_eval(run: RunConfig, run_dir: str | Path, dims: Any = None) -> Any:

@@ -39,23 +39,23 @@ def run_family_step(step: str, family: str, env: StageEnv) -> None:
 
         summary = train_all(family_module(family, "train").TRAINING, cfg, ctx, env.tracker)
         if summary:
-            env.tracker.log_metrics({"summary": _numeric(summary)})
+            env.tracker.log_metrics({"summary": _numeric_leaves(summary)})
     else:
         metrics = family_module(family, "evaluate").evaluate_all(cfg, ctx)
         write_json(ctx.metrics_file, metrics)
-        env.tracker.log_metrics(_numeric(metrics))
+        env.tracker.log_metrics(_numeric_leaves(metrics))
         log_model_tests(env.tracker, metrics, {n: r.model for n, r in cfg.models.items()})
         env.tracker.log_artifact(ctx.metrics_file)
         figs = ctx.eval / "figures"
         env.tracker.log_artifact(figs, "figures")
 
 
-def _numeric(d: dict) -> dict:
+def _numeric_leaves(d: dict) -> dict:
     """Keep only the numeric leaves of a nested dict (for MLflow metrics)."""
     out = {}
     for k, v in d.items():
         if isinstance(v, dict):
-            sub = _numeric(v)
+            sub = _numeric_leaves(v)
             if sub:
                 out[k] = sub
         elif isinstance(v, (int, float)) and not isinstance(v, bool):

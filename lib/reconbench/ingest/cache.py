@@ -17,6 +17,7 @@ import os
 import shutil
 from pathlib import Path
 
+from reconbench import digest
 from reconbench.ingest.common import IngestContext
 from reconbench.ingest.registry import PROCEDURAL_KINDS, READERS
 
@@ -27,16 +28,11 @@ MANIFEST = ".ingest_sources.json"
 CONTENTS = ".contents.json"
 # Bump when a change outside the hashed code alters what a reader writes.
 CACHE_VERSION = 1
-_CHUNK = 1 << 20
 
 
-def file_digest(path: Path) -> str:
-    """blake2b (16 bytes) of a file's contents, read in 1 MiB chunks (~1 GB/s: cheap next to decoding)."""
-    h = hashlib.blake2b(digest_size=16)
-    with open(path, "rb") as f:
-        while chunk := f.read(_CHUNK):
-            h.update(chunk)
-    return h.hexdigest()
+def _file_blake2b(path: Path) -> str:
+    """blake2b (16 bytes) of a file's contents (~1 GB/s: cheap next to decoding); the manifest stores these."""
+    return digest.file_digest(path, algorithm="blake2b", names=False, length=None)
 
 
 def scene_contents(scenes_root: Path) -> dict[str, str]:
@@ -46,7 +42,7 @@ def scene_contents(scenes_root: Path) -> dict[str, str]:
     for d in sorted(p for p in Path(scenes_root).iterdir() if p.is_dir()):
         h = hashlib.blake2b(digest_size=16)
         for f in sorted(q for q in d.rglob("*") if q.is_file()):
-            h.update(f"{f.relative_to(d).as_posix()}\0{file_digest(f)}\0".encode())
+            h.update(f"{f.relative_to(d).as_posix()}\0{_file_blake2b(f)}\0".encode())
         out[d.name] = h.hexdigest()
     return out
 
@@ -82,11 +78,11 @@ def source_key(src, ctx: IngestContext, path: Path | None) -> str:
                          "max_image_size": ctx.max_image_size, "png": ctx.png_compress_level},
                         sort_keys=True, default=str).encode())
     for f in code_files(src.kind):
-        h.update(f.name.encode() + bytes.fromhex(file_digest(f)))
+        h.update(f.name.encode() + bytes.fromhex(_file_blake2b(f)))
     if path is not None:
         for f in input_files(path):
             rel = f.relative_to(path) if f.is_relative_to(path) else Path("..") / f.name
-            h.update(str(rel).encode() + b"\0" + bytes.fromhex(file_digest(f)))
+            h.update(str(rel).encode() + b"\0" + bytes.fromhex(_file_blake2b(f)))
     return h.hexdigest()
 
 

@@ -26,7 +26,8 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from reconbench.scene import Camera, SceneInfo, look_at, write_cameras, write_scene_info
-from reconbench.synthetic.tabletop import Texture, merge_meshes, pixel_rays, random_texture, write_mesh_ply
+from reconbench.synthetic.tabletop import (MeshRaycaster, Texture, _o3d, merge_meshes, pixel_average, random_texture,
+                                          write_mesh_ply)
 
 log = logging.getLogger("reconbench.synthetic.room")
 
@@ -75,12 +76,6 @@ def room_texture(rng: np.random.Generator, plain: bool, scale: float) -> Texture
     tex.freqs = tex.freqs / scale
     tex.scale = tex.scale * scale
     return tex
-
-
-def _o3d():
-    import open3d as o3d
-
-    return o3d
 
 
 def _box(o3d, lo, hi):
@@ -189,48 +184,18 @@ def room_cameras(cfg: RoomConfig, size: tuple[float, float, float], footprints: 
     return cams
 
 
-class RoomRenderer:
+class RoomRenderer(MeshRaycaster):
     """Ray-casts one room: Lambert shading from point lights with inverse-square falloff and shadows."""
 
     def __init__(self, vertices: np.ndarray, faces: np.ndarray, face_object: np.ndarray, textures: list[Texture],
                  lights: np.ndarray, power: np.ndarray, ambient: float):
-        o3d = _o3d()
-        self.scene = o3d.t.geometry.RaycastingScene()
-        mesh = o3d.t.geometry.TriangleMesh()
-        mesh.vertex.positions = o3d.core.Tensor(vertices.astype(np.float32))
-        mesh.triangle.indices = o3d.core.Tensor(faces.astype(np.int32))
-        self.scene.add_triangles(mesh)
-        self.face_object, self.textures = face_object, textures
+        super().__init__(vertices, faces, face_object, textures)
         self.lights, self.power, self.ambient = lights, power, ambient
-
-    def _cast(self, rays: np.ndarray) -> dict[str, np.ndarray]:
-        o3d = _o3d()
-        ans = self.scene.cast_rays(o3d.core.Tensor(rays.reshape(-1, 6).astype(np.float32)))
-        return {"t": ans["t_hit"].numpy(), "prim": ans["primitive_ids"].numpy(),
-                "normal": ans["primitive_normals"].numpy()}
-
-    def depth(self, cam: Camera) -> np.ndarray:
-        """(H, W) float32 z-depth at pixel centres (ray directions have camera z = 1); NaN on a miss."""
-        o, d = pixel_rays(cam, 1)
-        t = self._cast(np.concatenate([np.broadcast_to(o, d.shape), d], -1))["t"].reshape(cam.height, cam.width)
-        return np.where(np.isfinite(t), t, np.nan).astype(np.float32)
 
     def color(self, cam: Camera, sub: int) -> np.ndarray:
         """(H, W, 3) uint8 image, `sub` x `sub` rays per pixel averaged."""
-        o, d = pixel_rays(cam, sub)
-        d = d.reshape(-1, 3)
-        hit = self._cast(np.concatenate([np.broadcast_to(o, d.shape), d], -1))
-        ok = np.isfinite(hit["t"])
+        d, ok, p, n, albedo = self._surface(cam, sub)
         rgb = np.zeros((len(d), 3))
-        p = o + d[ok] * hit["t"][ok, None]
-        n = hit["normal"][ok].astype(np.float64)
-        n *= np.where((n * d[ok]).sum(1, keepdims=True) > 0, -1.0, 1.0)  # face the camera
-        obj = self.face_object[hit["prim"][ok]]
-        albedo = np.zeros((len(p), 3))
-        for i, tex in enumerate(self.textures):
-            sel = obj == i
-            if sel.any():
-                albedo[sel] = tex.albedo(p[sel])
         shade = np.full(len(p), self.ambient)
         for light, power in zip(self.lights, self.power):
             to_l = light - p
@@ -238,12 +203,11 @@ class RoomRenderer:
             ldir = to_l / dist[:, None]
             lambert = np.clip((n * ldir).sum(1), 0, None)
             start = p + n * 1e-3  # off the surface, so the shadow ray does not hit it again
-            t_hit = self._cast(np.concatenate([start, ldir], 1))["t"]
+            t_hit = self._cast(start, ldir)["t"]
             lit = ~(t_hit < dist - 2e-3)
             shade += power * lambert * lit / (1.0 + dist**2)
         rgb[ok] = albedo * shade[:, None]
-        img = rgb.reshape(cam.height, sub, cam.width, sub, 3).mean(axis=(1, 3))
-        return (np.clip(img, 0, 1) * 255 + 0.5).astype(np.uint8)
+        return pixel_average(rgb, cam, sub)
 
 
 def make_room(cfg: RoomConfig, index: int) -> dict:

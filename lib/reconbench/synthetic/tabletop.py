@@ -213,11 +213,11 @@ def pixel_rays(cam: Camera, sub: int = 1) -> tuple[np.ndarray, np.ndarray]:
     return cam.center, d_cam @ cam.R  # row vectors: d_world = R^T d_cam
 
 
-class TabletopRenderer:
-    """Ray-casts one tabletop scene: colour with Lambert + shadows, z-depth at pixel centres."""
+class MeshRaycaster:
+    """Ray-casting of one textured triangle mesh (open3d): z-depth at pixel centres, and the surface seen
+    through each colour ray, which the scene renderers shade (TabletopRenderer, room.RoomRenderer)."""
 
-    def __init__(self, vertices: np.ndarray, faces: np.ndarray, face_object: np.ndarray, textures: list[Texture],
-                 light_dir: np.ndarray, light: float, ambient: float):
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray, face_object: np.ndarray, textures: list[Texture]):
         o3d = _o3d()
         self.scene = o3d.t.geometry.RaycastingScene()
         mesh = o3d.t.geometry.TriangleMesh()
@@ -225,8 +225,6 @@ class TabletopRenderer:
         mesh.triangle.indices = o3d.core.Tensor(faces.astype(np.int32))
         self.scene.add_triangles(mesh)
         self.face_object, self.textures = face_object, textures
-        self.light_dir = light_dir / np.linalg.norm(light_dir)
-        self.light, self.ambient = light, ambient
 
     def _cast(self, origins: np.ndarray, dirs: np.ndarray) -> dict[str, np.ndarray]:
         o3d = _o3d()
@@ -236,10 +234,44 @@ class TabletopRenderer:
                 "normal": ans["primitive_normals"].numpy()}
 
     def depth(self, cam: Camera) -> np.ndarray:
-        """(H, W) float32 z-depth at pixel centres; NaN where the ray misses everything."""
+        """(H, W) float32 z-depth at pixel centres (ray directions have camera z = 1); NaN on a miss."""
         o, d = pixel_rays(cam, 1)
         t = self._cast(o, d)["t"].reshape(cam.height, cam.width)
         return np.where(np.isfinite(t), t, np.nan).astype(np.float32)
+
+    def _surface(self, cam: Camera, sub: int):
+        """The `sub` x `sub` colour rays per pixel -> (d (R, 3), ok (R,) hit mask, p hit points, n normals
+        facing the camera, albedo) for the hits."""
+        o, d = pixel_rays(cam, sub)
+        d = d.reshape(-1, 3)
+        hit = self._cast(o, d)
+        ok = np.isfinite(hit["t"])
+        p = o + d[ok] * hit["t"][ok, None]
+        n = hit["normal"][ok].astype(np.float64)
+        n *= np.where((n * d[ok]).sum(1, keepdims=True) > 0, -1.0, 1.0)  # face the camera
+        obj = self.face_object[hit["prim"][ok]]
+        albedo = np.zeros((len(p), 3))
+        for i, tex in enumerate(self.textures):
+            sel = obj == i
+            if sel.any():
+                albedo[sel] = tex.albedo(p[sel])
+        return d, ok, p, n, albedo
+
+
+def pixel_average(rgb: np.ndarray, cam: Camera, sub: int) -> np.ndarray:
+    """(H * sub * W * sub, 3) ray colours in [0, 1] -> (H, W, 3) uint8 image, each pixel's rays averaged."""
+    img = rgb.reshape(cam.height, sub, cam.width, sub, 3).mean(axis=(1, 3))
+    return (np.clip(img, 0, 1) * 255 + 0.5).astype(np.uint8)
+
+
+class TabletopRenderer(MeshRaycaster):
+    """Ray-casts one tabletop scene: colour with Lambert + shadows, z-depth at pixel centres."""
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray, face_object: np.ndarray, textures: list[Texture],
+                 light_dir: np.ndarray, light: float, ambient: float):
+        super().__init__(vertices, faces, face_object, textures)
+        self.light_dir = light_dir / np.linalg.norm(light_dir)
+        self.light, self.ambient = light, ambient
 
     def labels(self, cam: Camera, kinds: list[str]) -> tuple[np.ndarray, np.ndarray]:
         """(class, instance) uint8 maps (H, W) at pixel centres; `kinds` per object, index 0 the ground."""
@@ -253,20 +285,8 @@ class TabletopRenderer:
 
     def color(self, cam: Camera, sub: int) -> np.ndarray:
         """(H, W, 3) uint8 image, `sub` x `sub` rays per pixel averaged."""
-        o, d = pixel_rays(cam, sub)
-        d = d.reshape(-1, 3)
-        hit = self._cast(o, d)
-        ok = np.isfinite(hit["t"])
+        d, ok, p, n, albedo = self._surface(cam, sub)
         rgb = np.tile(BACKGROUND_RGB, (len(d), 1))
-        p = o + d[ok] * hit["t"][ok, None]
-        n = hit["normal"][ok].astype(np.float64)
-        n *= np.where((n * d[ok]).sum(1, keepdims=True) > 0, -1.0, 1.0)  # face the camera
-        obj = self.face_object[hit["prim"][ok]]
-        albedo = np.zeros((len(p), 3))
-        for i, tex in enumerate(self.textures):
-            sel = obj == i
-            if sel.any():
-                albedo[sel] = tex.albedo(p[sel])
         lambert = np.clip(n @ self.light_dir, 0, None)
         # shadow rays start slightly off the surface so they do not hit it again
         shadow_rays = np.concatenate([p + n * 1e-4, np.broadcast_to(self.light_dir, p.shape)], axis=1)
@@ -274,8 +294,7 @@ class TabletopRenderer:
         lit = ~np.isfinite(self.scene.cast_rays(o3d.core.Tensor(shadow_rays.astype(np.float32)))["t_hit"].numpy())
         shade = self.ambient + self.light * lambert * lit
         rgb[ok] = albedo * shade[:, None]
-        img = rgb.reshape(cam.height, sub, cam.width, sub, 3).mean(axis=(1, 3))
-        return (np.clip(img, 0, 1) * 255 + 0.5).astype(np.uint8)
+        return pixel_average(rgb, cam, sub)
 
 
 def make_scene(cfg: TabletopConfig, index: int) -> dict:

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import resource
 import statistics
 import sys
 import time
@@ -23,25 +22,14 @@ from typing import Any
 
 import torch
 
-from reconbench.procs import run_json_child
-
-
-def rss_peak_mb() -> float:
-    """This process's peak resident memory (MB): VmHWM, which starts afresh at exec (getrusage's ru_maxrss
-    carries the parent's peak across fork + exec, so a child started by a big process would report it)."""
-    try:
-        for line in open("/proc/self/status"):
-            if line.startswith("VmHWM:"):
-                return int(line.split()[1]) / 1024.0
-    except OSError:
-        pass
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+from reconbench.procs import LOW_MMAP_THRESHOLD, rss_peak_mb, run_json_child, timed_and_memory
 
 
 def measure(model: str, options: dict | None, height: int, width: int, batch: int = 16, train: bool = False,
             runs: int = 3, threads: int = 1) -> dict[str, Any]:
     """ms per sample (median and best of `runs`) and peak RSS of forward (train: + backward) passes."""
-    from reconbench.families.mono_depth.models import build_depth, n_params
+    from reconbench.families.base import count_parameters
+    from reconbench.families.mono_depth.models import build_depth
 
     if runs < 1 or batch < 1:
         raise ValueError(f"runs and batch must be >= 1, got {runs}, {batch}")
@@ -74,7 +62,7 @@ def measure(model: str, options: dict | None, height: int, width: int, batch: in
             "train": train, "threads": torch.get_num_threads(), "ms_per_sample": statistics.median(ms),
             "ms_per_sample_best": min(ms), "cpu_ms_per_sample": statistics.median(cpu_ms),
             "cpu_ms_per_sample_best": min(cpu_ms), "peak_mem_mb": rss_peak_mb(), "pass_mem_mb": rss_peak_mb() - before,
-            "parameters": n_params(net)}
+            "parameters": count_parameters(net)}
 
 
 def measure_in_subprocess(model: str, options: dict | None, height: int, width: int, batch: int = 16,
@@ -82,13 +70,12 @@ def measure_in_subprocess(model: str, options: dict | None, height: int, width: 
                           timing: bool = True) -> dict[str, Any]:
     """`measure` in fresh Python processes (see the module docstring); the same result dict.
     timing=False: only the memory process (its times are then not meaningful and are dropped)."""
-    memory = _subprocess(model, options, height, width, batch, train, 1, threads, timeout,
-                         {"MALLOC_MMAP_THRESHOLD_": "65536"})
     if not timing:
+        memory = _subprocess(model, options, height, width, batch, train, 1, threads, timeout, LOW_MMAP_THRESHOLD)
         return {k: v for k, v in memory.items() if not k.startswith("ms_")}
-    timed = _subprocess(model, options, height, width, batch, train, runs, threads, timeout, {})
-    return {**timed, "peak_mem_mb": memory["peak_mem_mb"], "pass_mem_mb": memory["pass_mem_mb"],
-            "peak_mem_mb_default_malloc": timed["peak_mem_mb"]}
+    return timed_and_memory(
+        lambda n, env: _subprocess(model, options, height, width, batch, train, n, threads, timeout, env), runs,
+        ("peak_mem_mb", "pass_mem_mb"))
 
 
 def _subprocess(model: str, options: dict | None, height: int, width: int, batch: int, train: bool, runs: int,

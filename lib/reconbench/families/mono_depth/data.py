@@ -16,6 +16,7 @@ on the digits and the carry already read):
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch
@@ -47,7 +48,7 @@ def load_digits_split(test_fraction: float = 0.2, seed: int = 0) -> DigitsSplit:
     return DigitsSplit(xtr, ytr, xte, yte)
 
 
-def seed_shift(size: int) -> int:
+def paper_shift(size: int) -> int:
     """The seed's 0-4 px shift on 28 px digits, scaled to `size` px."""
     return int(round(4 * size / 28))
 
@@ -221,3 +222,8 @@ def load_split(folder, split: str) -> DepthArrays:
         raise FileNotFoundError(f"{p}: missing; run `dvc repro dataset@mono_depth` first")
     with np.load(p) as z:
         return DepthArrays(z["rgb"], z["depth"], z["scene"], z["view"])
+
+
+def rgb_tensor(rgb: np.ndarray, device: Any = "cpu") -> torch.Tensor:
+    """(N, H, W, 3) uint8 -> (N, 3, H, W) float32 in [0, 1]."""
+    return torch.from_numpy(np.ascontiguousarray(rgb)).to(device).permute(0, 3, 1, 2).float() / 255.0

@@ -33,7 +33,8 @@ from reconbench.atomic import atomic_path
 from reconbench.families.mono_depth.config import MonoDepthConfig
 from reconbench.families.mono_depth.data import (AdditionData, DepthArrays, digit_accuracy, load_digits_split,
                                                  load_split)
-from reconbench.families.mono_depth.train import median_scale, predict
+from reconbench.families.mono_depth.predict import predict
+from reconbench.families.mono_depth.train import median_scale
 from reconbench.metrics import depth as dm
 
 log = logging.getLogger("reconbench.families.mono_depth")
@@ -216,7 +217,7 @@ def _broadcast_prior(prior: np.ndarray, shape: tuple) -> np.ndarray:
 
 
 def evaluate_all(cfg: MonoDepthConfig, ctx) -> dict[str, Any]:
-    from reconbench.families.base import model_for_eval
+    from reconbench.families.base import count_parameters, model_for_eval
     from reconbench.families.mono_depth.bench import measure_in_subprocess
     from reconbench.families.mono_depth.sanity import digits_accuracy, ms_per_sample
 
@@ -246,11 +247,11 @@ def evaluate_all(cfg: MonoDepthConfig, ctx) -> dict[str, Any]:
     for name, run in cfg.models.items():
         model = model_for_eval(run, Path(ctx.models) / name).cpu()
         common = {"model": run.model, "steps": run.train.steps,
-                  "parameters": int(sum(p.numel() for p in model.parameters()))}
+                  "parameters": count_parameters(model)}
         if hasattr(model, "encode"):      # a frozen pretrained encoder, not trained and not in `parameters`
             common.update({"encoder": "vgg16 (ImageNet, frozen)", "context": run.options.context,
                            "feature_cache": bool(run.options.feature_cache),
-                           "encoder_params": int(sum(p.numel() for p in model._encoder[0].parameters()))})
+                           "encoder_params": count_parameters(model._encoder[0])})
         if run.task == "digits":
             metrics["digits"][name] = {**common, "acc": digits_accuracy(model, digits.x_test, digits.y_test),
                                        "ms_per_sample": ms_per_sample(model, torch.from_numpy(digits.x_test[:128]))}

@@ -59,18 +59,18 @@ def lstm_update(z: torch.Tensor, m: torch.Tensor, cell_output: str = "paper") ->
 class FusedLSTMUpdate(torch.autograd.Function):
     """`lstm_update` as one autograd node with a hand-written backward (the wavefront kernel's hot
     path: fewer full-size temporaries than autograd's graph of slices, unbinds and products).
-    apply(z, m, seed_output, gate_dim): the gates [u, f, o, c] along `gate_dim` of z (-2 as in
+    apply(z, m, paper_output, gate_dim): the gates [u, f, o, c] along `gate_dim` of z (-2 as in
     `lstm_update`, or 0 in the feature-major layout: z (4, C, N), m (C, N))."""
 
     @staticmethod
-    def forward(ctx, z: torch.Tensor, m: torch.Tensor, seed_output: bool, gate_dim: int = -2):
+    def forward(ctx, z: torch.Tensor, m: torch.Tensor, paper_output: bool, gate_dim: int = -2):
         sig = torch.sigmoid(z.narrow(gate_dim, 0, 3))
         g_c = torch.tanh(z.select(gate_dim, 3))
         g_u, g_f, g_o = sig.unbind(gate_dim)
         m2 = torch.addcmul(g_f * m, g_u, g_c)
-        t = torch.tanh(g_o * m2) if seed_output else torch.tanh(m2)
-        h2 = t if seed_output else g_o * t
-        ctx.seed_output, ctx.gate_dim = seed_output, gate_dim
+        t = torch.tanh(g_o * m2) if paper_output else torch.tanh(m2)
+        h2 = t if paper_output else g_o * t
+        ctx.paper_output, ctx.gate_dim = paper_output, gate_dim
         ctx.save_for_backward(sig, g_c, m, m2, t)
         return h2, m2
 
@@ -80,7 +80,7 @@ class FusedLSTMUpdate(torch.autograd.Function):
         gd = ctx.gate_dim
         g_u, g_f, g_o = sig.unbind(gd)
         dt = dh * (1 - t * t)
-        if ctx.seed_output:   # h' = tanh(g_o m')
+        if ctx.paper_output:   # h' = tanh(g_o m')
             d_go, dm2 = dt * m2, dm2 + dt * g_o
         else:                 # h' = g_o tanh(m')
             d_go, dm2 = dh * t, dm2 + dt * g_o
@@ -257,7 +257,7 @@ class SpatialScan(torch.autograd.Function):
 
     forward(h_d (C, G*B): the depth input of every cell (columns: cells in wavefront order, then batch);
     w (F, K): [recurrent weights (S*C) | h_d weights (C) | bias (1)] of the spatial gates, F = 4*S*C rows
-    gate-major (4, S, C), gates u, f, o, c, K = (S+1)*C + 1; grid; priority; seed_output)
+    gate-major (4, S, C), gates u, f, o, c, K = (S+1)*C + 1; grid; priority; paper_output)
     -> (K, G*B): per cell [the spatial h it received (priority: produced), h_d, 1], the depth LSTM's input.
 
     A step's outputs go to its cells' successors through one strided view of a (rows, slots*B) buffer,
@@ -271,7 +271,7 @@ class SpatialScan(torch.autograd.Function):
     """
 
     @staticmethod
-    def forward(ctx, h_d: torch.Tensor, w: torch.Tensor, grid: tuple, priority: bool, seed_output: bool):
+    def forward(ctx, h_d: torch.Tensor, w: torch.Tensor, grid: tuple, priority: bool, paper_output: bool):
         lay = SlotLayout.of(tuple(grid))
         S, d0 = len(lay.shift), lay.shift[0]
         C, GB = h_d.shape
@@ -284,7 +284,7 @@ class SpatialScan(torch.autograd.Function):
         m = h_d.new_zeros(S * C, lay.slots * B)  # received m
         gates = h_d.new_empty(4, S, C, GB)       # after the nonlinearity: sigmoid u, f, o; tanh c
         gates_f = gates.view(F, GB)
-        tanh_m = h_d.new_empty(S, C, GB) if not seed_output and any(ctx.needs_input_grad) else None
+        tanh_m = h_d.new_empty(S, C, GB) if not paper_output and any(ctx.needs_input_grad) else None
         SB = lay.slots * B
         keep = any(ctx.needs_input_grad)
         # (the loops are written for few Python-level ops per step: their overhead is most of a step's cost)
@@ -300,7 +300,7 @@ class SpatialScan(torch.autograd.Function):
             h2 = x.as_strided(shape, (C * SB - B, SB, 1), at)
             torch.mul(g_f, m.as_strided(shape, (C * SB, SB, 1), s * B), out=m2)  # received m
             m2.addcmul_(g_u, g_c)
-            if seed_output:
+            if paper_output:
                 torch.mul(g_o, m2, out=h2).tanh_()
             elif keep:
                 t = tanh_m[:, :, c0:c1]
@@ -310,11 +310,11 @@ class SpatialScan(torch.autograd.Function):
                 torch.tanh(m2, out=h2).mul_(g_o)
         x_own = _cells(x, own, B)                                               # (K, G*B): received h, h_d, 1
         h_out = (torch.stack([_cells(x[k * C:(k + 1) * C], succ[k], B) for k in range(S)])
-                 if (priority or seed_output) else None)                         # (S, C, G*B) produced h'
+                 if (priority or paper_output) else None)                         # (S, C, G*B) produced h'
         if keep:
             m_out = torch.stack([_cells(m[k * C:(k + 1) * C], succ[k], B) for k in range(S)])
-            ctx.grid, ctx.priority, ctx.seed_output = tuple(grid), priority, seed_output
-            ctx.save_for_backward(w, x_own, _cells(m, own, B), m_out, gates, h_out if seed_output else tanh_m)
+            ctx.grid, ctx.priority, ctx.paper_output = tuple(grid), priority, paper_output
+            ctx.save_for_backward(w, x_own, _cells(m, own, B), m_out, gates, h_out if paper_output else tanh_m)
         if priority:
             return torch.cat([h_out.view(S * C, GB), x_own[S * C:]])
         return x_own
@@ -335,7 +335,7 @@ class SpatialScan(torch.autograd.Function):
         g_u, g_f, g_o, g_c = gates.unbind(0)
         one_t2 = 1 - tanh_out * tanh_out
         a = g_o * one_t2
-        q = (m_out * one_t2 if ctx.seed_output else tanh_out) * dsig[2]
+        q = (m_out * one_t2 if ctx.paper_output else tanh_out) * dsig[2]
         p = torch.stack([g_c * dsig[0], m_in.view(S, C, GB) * dsig[1], torch.zeros_like(g_c),
                          g_u * (1 - g_c * g_c)])
         d_x = x_own.new_zeros(K - 1, lay.slots * B)    # gradients of what the slots hold (h, h_d)

@@ -20,11 +20,6 @@ from reconbench.families.mono_depth.registry import (MODELS, AdditionOptions, Ei
                                                      ENCODER_TAPS, PretrainedDepthOptions)
 
 
-def n_params(model: nn.Module) -> int:
-    """Trained parameters (a frozen pretrained encoder held outside the module is not counted)."""
-    return sum(p.numel() for p in model.parameters())
-
-
 # ----------------------------------------------------------------------------- digits
 
 class GridLSTMDigits(nn.Module):

@@ -14,7 +14,7 @@ import torch
 import torch.nn.functional as F
 
 from reconbench.families.mono_depth.data import (IGNORE, AdditionData, DigitsSplit, digit_accuracy, digits_batch,
-                                                 seed_shift)
+                                                 paper_shift)
 from reconbench.training import TrainConfig, TrainResult, train
 
 
@@ -53,7 +53,7 @@ def train_digits(name: str, model: torch.nn.Module, split: DigitsSplit, cfg: Tra
 
     -> (training result, {"acc": test accuracy, "train_acc", "ms_per_sample", "steps"}).
     """
-    shift = seed_shift(split.x_train.shape[-1]) if max_shift is None else max_shift
+    shift = paper_shift(split.x_train.shape[-1]) if max_shift is None else max_shift
 
     def loss_fn(m, batch):
         x, y = batch

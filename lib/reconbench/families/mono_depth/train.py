@@ -21,19 +21,15 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from reconbench.families.base import FamilyTraining, RunHooks, TrainData, array_digest, predict_batches
+from reconbench.families.base import FamilyTraining, RunHooks, TrainData, array_digest
 from reconbench.families.mono_depth.data import (IGNORE, AdditionData, DepthArrays, digit_accuracy, digits_batch,
-                                                 load_digits_split, load_split, seed_shift)
+                                                 load_digits_split, load_split, rgb_tensor, paper_shift)
 from reconbench.families.mono_depth.losses import depth_loss
+from reconbench.families.mono_depth.predict import predict
 from reconbench.families.mono_depth.registry import MODELS, MonoDims, MonoRunConfig
 
 log = logging.getLogger("reconbench.families.mono_depth")
 VAL_FRAMES = 32
-
-
-def rgb_tensor(rgb: np.ndarray, device: Any = "cpu") -> torch.Tensor:
-    """(N, H, W, 3) uint8 -> (N, 3, H, W) float32 in [0, 1]."""
-    return torch.from_numpy(np.ascontiguousarray(rgb)).to(device).permute(0, 3, 1, 2).float() / 255.0
 
 
 def _draw(arrays: DepthArrays, rng: np.random.Generator, batch_size: int):
@@ -73,31 +69,6 @@ def uses_feature_cache(run: MonoRunConfig) -> bool:
     return run.model == "pretrained_depth" and bool(run.options.feature_cache)
 
 
-def predict(model: torch.nn.Module, inputs: np.ndarray, *, batch_size: int = 16, progress: bool = False,
-            flip_average: bool = False) -> np.ndarray:
-    """The family's `base.Predict`. RGB frames (N, H, W, 3) uint8 -> depth in metres (N, H, W) float32;
-    any other array (digits (N, 1, 8, 8) float32, addition tokens (N, L) int64) -> the model's raw outputs
-    (class logits) as float32. flip_average (frames only): the geometric mean of the depth of the frame and
-    the mirrored depth of its mirror image (training flips frames at random, so both are in distribution)."""
-    inputs = np.asarray(inputs)
-    frames = inputs.dtype == np.uint8 and inputs.ndim == 4 and inputs.shape[-1] == 3
-    dev = next(model.parameters()).device
-
-    def step(idx: np.ndarray) -> np.ndarray:
-        if frames:
-            x = rgb_tensor(inputs[idx], dev)
-            log_depth = model(x)
-            if flip_average:
-                log_depth = 0.5 * (log_depth + model(x.flip(-1)).flip(-1))
-            return torch.exp(log_depth)[:, 0].cpu().numpy()
-        return model(torch.from_numpy(np.ascontiguousarray(inputs[idx])).to(dev)).float().cpu().numpy()
-
-    out = predict_batches(model, len(inputs), step, batch_size=batch_size, progress=progress)
-    if out:
-        return np.concatenate(out).astype(np.float32)
-    return np.zeros((0, *inputs.shape[1:3]), np.float32)
-
-
 def median_scale(pred: np.ndarray, gt: np.ndarray) -> np.ndarray:
     """pred * median(gt) / median(pred) over the pixels with finite positive gt (per image): (H, W) -> (H, W).
     An image without such pixels is returned unchanged (its metrics are NaN and skipped)."""
@@ -132,7 +103,7 @@ def hooks(name: str, run: MonoRunConfig, model: torch.nn.Module, data: TrainData
     if task == "digits":
         split = data.train["digits"]
         ms = data.train["cfg"].digits.max_shift
-        shift = seed_shift(split.x_train.shape[-1]) if ms < 0 else ms
+        shift = paper_shift(split.x_train.shape[-1]) if ms < 0 else ms
 
         def loss_fn(m, batch):
             x, y = batch
@@ -192,11 +163,6 @@ def hooks(name: str, run: MonoRunConfig, model: torch.nn.Module, data: TrainData
                     summary={"loss": run.loss, "init_depth": data.dims.init_depth, "feature_cache": cached})
 
 
-def check(name: str, run: MonoRunConfig) -> None:
-    if not run.learned:
-        raise ValueError(f"run {name!r}: model {run.model!r} is not learned; nothing to train")
-
-
 TRAINING = FamilyTraining("mono_depth", MODELS, load_data, hooks,
                           code=("reconbench.families.mono_depth.losses", "reconbench.families.mono_depth.data",
-                                __name__), check=check)
+                                "reconbench.families.mono_depth.predict", __name__))

@@ -21,33 +21,16 @@ from __future__ import annotations
 
 import argparse
 import json
-import resource
 import statistics
 import sys
 import time
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
 from reconbench.families.base import jsonable
-from reconbench.procs import run_json_child
-
-
-def rss_peak_mb() -> float:
-    """This process's resident-set high-water mark in MiB.
-
-    Linux: VmHWM from /proc/self/status, which starts afresh at exec. Not ru_maxrss: Linux carries that
-    across fork + exec, so a benchmark subprocess of a big parent (the evaluate stage) would report the
-    parent's peak. Elsewhere ru_maxrss (KiB on Linux, bytes on macOS; only Linux is measured here)."""
-    try:
-        for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith("VmHWM:"):
-                return int(line.split()[1]) / 1024.0
-    except OSError:
-        pass
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+from reconbench.procs import rss_peak_mb, run_json_child, timed_and_memory
 
 
 def bench_inputs(H: int, W: int, V: int, seed: int = 0) -> tuple[torch.Tensor, ...]:
@@ -112,10 +95,9 @@ def measure_in_subprocess(model_name: str, options: dict | None, H: int, W: int,
     returned to the OS when freed and the RSS high-water mark follows the live tensors instead of
     heap fragmentation; its peak_mem_mb and forward_mem_mb are reported.
     """
-    timing = _subprocess(model_name, options, H, W, V, runs, threads, timeout, {})
-    memory = _subprocess(model_name, options, H, W, V, 1, threads, timeout, {"MALLOC_MMAP_THRESHOLD_": "65536"})
-    return {**timing, "peak_mem_mb": memory["peak_mem_mb"], "forward_mem_mb": memory["forward_mem_mb"],
-            "peak_mem_mb_default_malloc": timing["peak_mem_mb"]}
+    return timed_and_memory(
+        lambda n, env: _subprocess(model_name, options, H, W, V, n, threads, timeout, env), runs,
+        ("peak_mem_mb", "forward_mem_mb"))
 
 
 def _subprocess(model_name: str, options: dict | None, H: int, W: int, V: int, runs: int, threads: int,

@@ -1,10 +1,11 @@
-"""Typed config of the MVS family (params.yaml section `mvs`).
+"""Typed config of the MVS family (section `mvs`: `params/mvs.yaml`, merged with the `tabletop` it shares
+with ingest in params.yaml).
 
     mvs:
       tabletop: {...}      TabletopConfig: the procedural scenes (also the options of the ingest
                            source of kind `synthetic_tabletop`; keep the two in step)
       data:     {...}      DataConfig: samples, view selection, splits, real scenes
-      models:   {<run>: {model, train, options}}   ModelRunConfig per run (models.py)
+      models:   {<run>: {model, train, options}}   ModelRunConfig per run (registry.py)
       fusion:   {...}      FusionConfig
       eval:     {...}      EvalConfig
 

@@ -40,7 +40,7 @@ def test_scorer(cfg: MVSConfig, dataset_dir: Path, scenes_dir: Path, seed: int =
     """A function model -> test metrics: depth maps of every test sample, fused per scene and scored
     against the visible mesh points (mean over scenes of acc, comp, overall, fscore, in metres), plus
     the pooled depth MAE / AbsRel."""
-    from reconbench.families.mvs.models import predict
+    from reconbench.families.mvs.predict import predict
 
     test = load_samples(dataset_dir, "test")
     views = {sc: scene_views(test, sc) for sc in test.scenes()}

@@ -1,7 +1,7 @@
 """evaluate@mvs: score every model run on the test split, the real scenes and the stereo pair.
 
 Per run (cfg.models):
-- depth maps of every sample (models.predict), scored per view against GT depth
+- depth maps of every sample (predict.predict), scored per view against GT depth
   (reconbench.metrics.depth: AbsRel, MAE, share within absolute thresholds);
 - per scene, the depth maps fused into a point cloud (fusion.fuse), written to
   data/eval/mvs/fused/<run>/<scene>.ply and scored DTU-style against ground-truth surface points:
@@ -245,7 +245,7 @@ def depth_figure(path: Path, title: str, image: np.ndarray, gt: np.ndarray, pred
 def evaluate_all(cfg: MVSConfig, ctx, progress: bool = True, bench: bool = True) -> dict:
     """Evaluate every run of cfg.models; returns the reports/metrics/mvs.json dict (see module doc)."""
     from reconbench.families.base import model_for_eval
-    from reconbench.families.mvs.models import predict
+    from reconbench.families.mvs.predict import predict
 
     ec, fc = cfg.eval, cfg.fusion
     splits = list_splits(ctx.dataset)
@@ -356,7 +356,7 @@ def baseline_val_errors(model, dataset_dir: Path, batch_size: int, samples: int 
     """An untrained model's errors on the validation samples the training loop validates on (the first
     `samples` of the val split, pooled MAE / AbsRel as train.depth_errors computes them), so the report
     can say at which step each learned model's validation curve crosses the baseline."""
-    from reconbench.families.mvs.models import predict
+    from reconbench.families.mvs.predict import predict
     from reconbench.families.mvs.train import depth_errors
 
     val = load_samples(dataset_dir, "val").select(slice(0, samples))

@@ -1,22 +1,17 @@
 """The learned MVS networks: MVSNet, R-MVSNet, CasMVSNet (registered in registry.py, which holds
-their options and the forward contract), and batched prediction for every MVS model."""
+their options and the forward contract); batched prediction for every MVS model is in predict.py."""
 
 from __future__ import annotations
 
-import logging
 from typing import Any
 
-import numpy as np
 import torch
 from torch import nn
 import torch.nn.functional as F
-from tqdm.auto import tqdm
 
 from reconbench.families.mvs import modules as M
 from reconbench.families.mvs.registry import CasMVSNetOptions, MVSNetOptions, RMVSNetOptions
 from reconbench.geometry import scale_intrinsics
-
-log = logging.getLogger(__name__)
 
 
 # ----------------------------------------------------------------------------- models
@@ -192,60 +187,3 @@ def model_device(model) -> torch.device:
     """Where a model's parameters live (the CPU for a model without any, e.g. the plane sweep)."""
     p = next(model.parameters(), None) if isinstance(model, nn.Module) else None
     return p.device if p is not None else torch.device("cpu")
-
-
-# ----------------------------------------------------------------------------- prediction
-
-def _arrays(arrays: Any, name: str):
-    return arrays[name] if isinstance(arrays, dict) else getattr(arrays, name)
-
-
-def predict(model, arrays, batch_size: int = 1, on_bad: str = "raise", progress: bool = False
-            ) -> tuple[np.ndarray, np.ndarray]:
-    """Depth and confidence for every sample of `arrays` (MVSBatchArrays or a dict of its fields).
-
-    Returns depth (N,H,W) float32 and confidence (N,H,W) float32 in [0,1]. Each sample is checked
-    first (`modules.check_sample`): a bad one raises MVSInputError naming it (on_bad="raise") or is
-    logged and skipped (on_bad="skip": depth NaN, confidence 0). A model output that is not finite
-    raises as well, so NaN depth maps are never returned silently.
-    """
-    if on_bad not in ("raise", "skip"):
-        raise ValueError(f"on_bad must be 'raise' or 'skip', got {on_bad!r}")
-    images = _arrays(arrays, "images")
-    K, E = _arrays(arrays, "intrinsics"), _arrays(arrays, "extrinsics")
-    dmin, dmax = _arrays(arrays, "depth_min"), _arrays(arrays, "depth_max")
-    N, V, _, H, W = images.shape
-    names = M.sample_names(arrays, N)
-    depth = np.full((N, H, W), np.nan, np.float32)
-    conf = np.zeros((N, H, W), np.float32)
-    good = []
-    for i in range(N):
-        try:
-            M.check_sample(images[i], K[i], E[i], float(dmin[i]), float(dmax[i]), names[i])
-            good.append(i)
-        except M.MVSInputError as e:
-            if on_bad == "raise":
-                raise
-            log.warning("skipping %s", e)
-    was_training = getattr(model, "training", False)
-    if isinstance(model, nn.Module):
-        model.eval()
-    dev = model_device(model)
-    with torch.no_grad():
-        for s in tqdm(range(0, len(good), batch_size), desc="predict", disable=not progress, mininterval=2.0):
-            idx = good[s:s + batch_size]
-            t = lambda a: torch.as_tensor(np.ascontiguousarray(a[idx]), dtype=torch.float32).to(dev)
-            out = model(t(images), t(K), t(E), t(dmin), t(dmax))
-            d, c = out["depth"].cpu().numpy(), out["confidence"].cpu().numpy()
-            bad = [names[j] for j, dj in zip(idx, d) if not np.all(np.isfinite(dj))]
-            if bad:
-                raise M.MVSInputError(f"model produced non-finite depth for sample(s) {bad}; check their "
-                                      f"cameras and images (the model's weights may be corrupt)")
-            depth[idx], conf[idx] = d, c
-    if was_training and isinstance(model, nn.Module):
-        model.train()
-    return depth, conf
-
-
-def count_parameters(model: nn.Module) -> int:
-    return sum(p.numel() for p in model.parameters())

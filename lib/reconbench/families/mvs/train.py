@@ -17,7 +17,7 @@ import torch
 from reconbench.families.base import FamilyTraining, RunHooks, TrainData, array_digest, train_run as base_train_run
 from reconbench.families.mvs import losses as L
 from reconbench.families.mvs import modules as M
-from reconbench.families.mvs.models import _arrays, predict
+from reconbench.families.mvs.predict import _arrays, predict
 from reconbench.families.mvs.registry import MODELS, ModelRunConfig
 
 log_module = logging.getLogger(__name__)
@@ -111,13 +111,8 @@ def hooks(name: str, run: ModelRunConfig, model: torch.nn.Module, data: TrainDat
     return RunHooks(loss_fn, sample_batch, validate)
 
 
-def check(name: str, run: ModelRunConfig) -> None:
-    if not run.learned:
-        raise ValueError(f"run {name!r}: model {run.model!r} is not learned; nothing to train")
-
-
 TRAINING = FamilyTraining("mvs", MODELS, load_data, hooks,
-                          code=("reconbench.families.mvs.losses", "reconbench.geometry", __name__), check=check)
+                          code=("reconbench.families.mvs.losses", "reconbench.geometry", __name__))
 
 
 def train_run(name: str, run: ModelRunConfig, train_arrays: Any, val_arrays: Any | None, out_dir: str | Path,
@@ -125,10 +120,11 @@ def train_run(name: str, run: ModelRunConfig, train_arrays: Any, val_arrays: Any
               validate: Callable[[Any], dict[str, float]] | None = None) -> dict[str, Any]:
     """Train one run on in-memory splits (tests, the training-budget benchmark): `validate(model) ->
     metrics` replaces the default validation when given."""
-    check(name, run)
+    if not run.learned:
+        raise ValueError(f"run {name!r}: model {run.model!r} is not learned; nothing to train")
     training = TRAINING
     if validate is not None:
         training = FamilyTraining("mvs", MODELS, load_data,
-                                  lambda n, r, m, d, dev: hooks(n, r, m, d, dev, validate), TRAINING.code, check)
+                                  lambda n, r, m, d, dev: hooks(n, r, m, d, dev, validate), TRAINING.code)
     return base_train_run(training, name, run, training_data(train_arrays, val_arrays), out_dir, log=log_fn,
                           progress=progress)

@@ -30,13 +30,13 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from reconbench.families.base import load_model, predict_batches
+from reconbench.families.base import load_model
 from reconbench.families.splat.nets.backbone import ViT, merge_lora
 from reconbench.families.splat.data import UNLABELLED, Views, episode_views, load_views
-from reconbench.families.splat.models import PerScene, Teacher2D, build_per_scene
-from reconbench.families.splat.nets.per_scene import render as render_per_scene
 from reconbench.families.splat.nets.model import render_episode
+from reconbench.families.splat.models import build_per_scene
 from reconbench.families.splat.nets.rays import pose_from_rays
+from reconbench.families.splat.predict import NUM_CLASSES, as_numpy, fit_render_per_scene
 from reconbench.families.splat.train import dims_for, episode
 from reconbench.metrics import depth as D
 from reconbench.metrics.images import LPIPS_MIN_SIDE, lpips, psnr, ssim
@@ -45,7 +45,6 @@ from reconbench.metrics.segmentation import confusion_matrix, scores
 from reconbench.render import RasterConfig
 
 log = logging.getLogger("reconbench.splat.evaluate")
-NUM_CLASSES = 5
 
 
 def episodes(v: Views, n_ctx: int, n_tgt: int, per_scene: int, seed: int) -> list[tuple[int, np.ndarray, np.ndarray]]:
@@ -113,85 +112,16 @@ def _mean(x: list) -> float | None:
     return float(np.mean(x)) if x else None
 
 
-def _np(t: torch.Tensor) -> np.ndarray:
-    return t.detach().cpu().numpy()
-
-
 def pose_errors(maps: dict[str, torch.Tensor], b: dict[str, torch.Tensor]) -> np.ndarray:
     """Relative-pose errors (max of rotation / translation angle) of the context cameras from the rays."""
     est, gt = [], []
     for i in range(len(b["ctx_vm"])):
         vm = pose_from_rays(maps["origin"][i].double(), maps["direction"][i].double(), b["ctx_K"][i].double(),
                             maps["conf"][i, 0].double())
-        est.append(SimpleNamespace(R=_np(vm[:3, :3]), t=_np(vm[:3, 3])))
+        est.append(SimpleNamespace(R=as_numpy(vm[:3, :3]), t=as_numpy(vm[:3, 3])))
         g = b["ctx_vm"][i].double()
-        gt.append(SimpleNamespace(R=_np(g[:3, :3]), t=_np(g[:3, 3])))
+        gt.append(SimpleNamespace(R=as_numpy(g[:3, :3]), t=as_numpy(g[:3, 3])))
     return pair_errors(relative_pose_errors(gt, est))
-
-
-def fit_render_per_scene(model, b: dict[str, torch.Tensor], size: int, seed: int, curve: dict | None = None
-                         ) -> dict[str, torch.Tensor]:
-    """The per-scene baseline on one episode: fit Gaussians to the context views, render the targets.
-
-    curve: when a dict, gets "points" [(step, fit seconds so far, mean target PSNR)] at every step of the
-    options' `curve`, and "pause", the seconds that scoring took (not part of the fit's time)."""
-    callback = None
-    if curve is not None:
-        t0 = time.perf_counter()
-        curve.update(points=[], pause=0.0)
-
-        def callback(step, g):
-            t1 = time.perf_counter()
-            with torch.no_grad():
-                r = render_per_scene(g, b["tgt_vm"], b["tgt_K"], size, model.options.tile_size)
-            p = [psnr(np.clip(_np(r["rgb"][i].permute(1, 2, 0)), 0, 1), _np(b["tgt_img"][i].permute(1, 2, 0)))
-                 for i in range(len(r["rgb"]))]
-            curve["points"].append((step, t1 - t0 - curve["pause"], float(np.mean(p))))
-            curve["pause"] += time.perf_counter() - t1
-    g = model.fit(b["ctx_img"], b["ctx_depth"], b["ctx_cls"], b["ctx_vm"], b["ctx_K"], NUM_CLASSES, seed,
-                  callback=callback)
-    with torch.no_grad():
-        return render_per_scene(g, b["tgt_vm"], b["tgt_K"], size, model.options.tile_size)
-
-
-def predict(model, inputs: Any, *, batch_size: int = 1, progress: bool = False, seed: int = 0,
-            tile_size: int | None = None) -> Any:
-    """The family's `base.Predict`.
-
-    teacher2d: images (N, H, W, 3) uint8 -> class logits (N, C, H, W) float32.
-    splatnet, per_scene: episodes (dicts of `train.episode` tensors; targets S x S, S = the context
-    images' side) -> per episode its targets' renders as numpy: rgb (T, 3, S, S), depth (T, 1, S, S),
-    sem_logits (T, C, S, S). seed: the per-scene fit's; tile_size: the rasterizer's (default: the run's
-    options when the model came from `load_model`, else 8).
-    """
-    if isinstance(model, Teacher2D):
-        imgs, dev = np.asarray(inputs), next(model.parameters()).device
-
-        def logits(idx: np.ndarray) -> np.ndarray:
-            x = torch.as_tensor(imgs[idx]).permute(0, 3, 1, 2).float().div(255).to(dev)
-            return _np(model(x)["logits"])
-
-        out = predict_batches(model, len(imgs), logits, batch_size=batch_size, progress=progress, desc="predict teacher2d")
-        return np.concatenate(out) if out else np.zeros((0,), np.float32)
-    keys = ("rgb", "depth", "sem_logits")
-    tile = tile_size or getattr(getattr(getattr(model, "run_config", None), "options", None), "tile_size", 8)
-
-    def renders(idx: np.ndarray) -> list[dict[str, np.ndarray]]:
-        res = []
-        for i in idx:
-            b = inputs[int(i)]
-            S = b["ctx_img"].shape[-1]
-            if isinstance(model, PerScene):
-                with torch.enable_grad():
-                    r = fit_render_per_scene(model, b, S, seed)
-            else:
-                r = render_episode(model, b, RasterConfig(tile_size=tile))[1]
-            res.append({k: _np(r[k]) for k in keys})
-        return res
-
-    batches = predict_batches(model, len(inputs), renders, batch_size=batch_size, progress=progress,
-                              desc="predict splat")
-    return [r for batch in batches for r in batch]
 
 
 def eval_splatnet(net, v: Views, eps, tile_size: int, scale: dict[int, float] | None = None) -> tuple[Scores, float]:
@@ -210,11 +140,11 @@ def eval_splatnet(net, v: Views, eps, tile_size: int, scale: dict[int, float] | 
             times.append(time.perf_counter() - t0)
             sem = out["sem_logits"].argmax(1)
             if sc.first is None:
-                sc.first = _np(out["rgb"].clamp(0, 1).permute(0, 2, 3, 1))
+                sc.first = as_numpy(out["rgb"].clamp(0, 1).permute(0, 2, 3, 1))
             depth = out["depth"] / (scale[s] if scale else 1.0)
             for i in range(len(t)):
-                sc.add_view(_np(out["rgb"][i].permute(1, 2, 0)), _np(b["tgt_img"][i].permute(1, 2, 0)),
-                            _np(depth[i, 0]), _np(b["tgt_depth"][i, 0]), _np(sem[i]), _np(b["tgt_cls"][i]))
+                sc.add_view(as_numpy(out["rgb"][i].permute(1, 2, 0)), as_numpy(b["tgt_img"][i].permute(1, 2, 0)),
+                            as_numpy(depth[i, 0]), as_numpy(b["tgt_depth"][i, 0]), as_numpy(sem[i]), as_numpy(b["tgt_cls"][i]))
             if len(c) >= 2:
                 sc.pose_errors.append(pose_errors(maps, b))
     return sc, 1000 * float(np.mean(times)) if times else float("nan")
@@ -236,11 +166,11 @@ def eval_per_scene(model, v: Views, eps, seed: int, curves: list | None = None) 
             curves.append(curve["points"])
         sem = out["sem_logits"].argmax(1) if out["sem_logits"].shape[1] else None
         if sc.first is None:
-            sc.first = _np(out["rgb"].clamp(0, 1).permute(0, 2, 3, 1))
+            sc.first = as_numpy(out["rgb"].clamp(0, 1).permute(0, 2, 3, 1))
         for i in range(len(t)):
-            sc.add_view(_np(out["rgb"][i].permute(1, 2, 0)), _np(b["tgt_img"][i].permute(1, 2, 0)),
-                        _np(out["depth"][i, 0]), _np(b["tgt_depth"][i, 0]), None if sem is None else _np(sem[i]),
-                        _np(b["tgt_cls"][i]))
+            sc.add_view(as_numpy(out["rgb"][i].permute(1, 2, 0)), as_numpy(b["tgt_img"][i].permute(1, 2, 0)),
+                        as_numpy(out["depth"][i, 0]), as_numpy(b["tgt_depth"][i, 0]), None if sem is None else as_numpy(sem[i]),
+                        as_numpy(b["tgt_cls"][i]))
     return sc, 1000 * float(np.mean(times)) if times else float("nan")
 
 
@@ -250,7 +180,7 @@ def eval_mean_context(v: Views, eps) -> Scores:
     sc = Scores.empty()
     for s, c, t in eps:
         b = episode(v, c, t)
-        ctx_img, ctx_depth, ctx_cls = _np(b["ctx_img"]), _np(b["ctx_depth"]), _np(b["ctx_cls"])
+        ctx_img, ctx_depth, ctx_cls = as_numpy(b["ctx_img"]), as_numpy(b["ctx_depth"]), as_numpy(b["ctx_cls"])
         colour = ctx_img.mean(axis=(0, 2, 3))                                     # (3,)
         finite = ctx_depth[np.isfinite(ctx_depth) & (ctx_depth > 0)]
         depth = float(np.median(finite)) if finite.size else np.nan
@@ -258,9 +188,9 @@ def eval_mean_context(v: Views, eps) -> Scores:
         cls = int(np.bincount(labelled.ravel()).argmax()) if labelled.size else 0
         H, W = b["tgt_img"].shape[-2:]
         for i in range(len(t)):
-            sc.add_view(np.broadcast_to(colour, (H, W, 3)).copy(), _np(b["tgt_img"][i].permute(1, 2, 0)),
-                        np.full((H, W), depth), _np(b["tgt_depth"][i, 0]), np.full((H, W), cls),
-                        _np(b["tgt_cls"][i]))
+            sc.add_view(np.broadcast_to(colour, (H, W, 3)).copy(), as_numpy(b["tgt_img"][i].permute(1, 2, 0)),
+                        np.full((H, W), depth), as_numpy(b["tgt_depth"][i, 0]), np.full((H, W), cls),
+                        as_numpy(b["tgt_cls"][i]))
     return sc
 
 

@@ -2,12 +2,11 @@
 per rendered view would take most of the family's CPU budget; evaluation reports LPIPS-VGG).
 
 Shapes: images and maps [B, C, H, W]; `valid` masks [B, 1, H, W] (bool). Every term is a mean,
-so terms are comparable across image sizes; the total is a weighted sum (`LossWeights`).
+so terms are comparable across image sizes; the training loss (`train.splat_loss`) sums them with the
+weights of the run's options.
 """
 
 from __future__ import annotations
-
-from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
@@ -16,20 +15,6 @@ from torch import Tensor
 from reconbench.metrics.images import ssim_torch
 
 from .nets.rays import project
-
-
-@dataclass(frozen=True)
-class LossWeights:
-    """Weights of the Eq. 8 terms (the seed sums them with weight 1; 0 switches a term off)."""
-
-    rgb: float = 1.0
-    dssim: float = 0.2
-    depth: float = 0.5
-    ray: float = 0.5
-    sem: float = 0.2
-    ins: float = 0.05
-    align: float = 0.1
-    reg: float = 0.2
 
 
 def _masked_mean(x: Tensor, valid: Tensor | None) -> Tensor:

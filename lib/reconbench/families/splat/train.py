@@ -17,7 +17,8 @@ import numpy as np
 import torch
 
 from reconbench.config import ConfigError
-from reconbench.families.base import FamilyTraining, RunHooks, TrainData, file_digest
+from reconbench.digest import file_digest
+from reconbench.families.base import FamilyTraining, RunHooks, TrainData
 from reconbench.families.splat import losses as L
 from reconbench.families.splat.data import UNLABELLED, Views, episode_views, load_views
 from reconbench.families.splat.models import SplatDims, load_init, load_teacher
@@ -221,13 +222,7 @@ def hooks(name: str, run: SplatRunConfig, model, data: TrainData, device) -> Run
                     fingerprint=fp)
 
 
-def check(name: str, run: SplatRunConfig) -> None:
-    if not run.learned:
-        raise ConfigError(f"run {name!r}: model {run.model!r} is not learned; nothing to train")
-
-
 TRAINING = FamilyTraining("splat", {k: v for k, v in MODELS.items()}, load_data, hooks,
                           code=("reconbench.families.splat.losses", "reconbench.families.splat.nets.rays",
                                 "reconbench.families.splat.data", "reconbench.render.raster",
-                                "reconbench.render.projection", "reconbench.render.rasterize", __name__),
-                          check=check)
+                                "reconbench.render.projection", "reconbench.render.rasterize", __name__))

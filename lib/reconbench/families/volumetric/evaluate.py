@@ -200,7 +200,7 @@ def real_tree_samples(cfg, scenes: list[Path], views: tuple[int, ...] = (0, 6, 1
 def evaluate_all(cfg, ctx, progress: bool = True) -> dict:
     """Score every run of cfg.models on the test split (see the module docstring) -> volumetric.json content."""
     from reconbench.families.base import load_model
-    from reconbench.families.volumetric.train import predict
+    from reconbench.families.volumetric.predict import predict
 
     val, test = load_split(ctx.dataset, "val"), load_split(ctx.dataset, "test")
     meta = read_meta(ctx.dataset)
@@ -314,7 +314,7 @@ def evaluate_real_trees(cfg, ctx, metrics: dict, scans: list[Path], progress: bo
     laser scans at its threshold calibrated on the synthetic validation split; the trivial baselines; and
     `best_run`, the run with the highest F1 at its calibrated threshold."""
     from reconbench.families.base import load_model
-    from reconbench.families.volumetric.train import predict
+    from reconbench.families.volumetric.predict import predict
 
     rt = cfg.eval.real_trees
     split, rows = real_tree_samples(cfg, scans)

@@ -95,7 +95,7 @@ def make_figures(metrics: dict, curves: dict, test, preds: dict, cfg, fig_dir: P
 
     fig_dir.mkdir(parents=True, exist_ok=True)
     pub = published(REPO_ROOT, "tree_reconstruction")
-    ts_seed = (pub.get("loss_table") or {}).get("thresholds", [0.3, 0.4, 0.5, 0.55])
+    ts_paper = (pub.get("loss_table") or {}).get("thresholds", [0.3, 0.4, 0.5, 0.55])
 
     def add_baselines(a, b):
         for (name, c), grey in zip(curves["baselines"].items(), ("0.2", "0.55", "0.75")):
@@ -130,8 +130,8 @@ def make_figures(metrics: dict, curves: dict, test, preds: dict, cfg, fig_dir: P
             b.plot(c["thresholds"], c["iou"], "-", color=color, label=f"{label} [{n}]")
         ref = table.get(f"{loss}_loss")
         if ref:
-            a.plot(ts_seed, ref["f1"], "x--", color=color, alpha=0.6, label=f"seed {label}")
-            b.plot(ts_seed, ref["iou"], "x--", color=color, alpha=0.6)
+            a.plot(ts_paper, ref["f1"], "x--", color=color, alpha=0.6, label=f"seed {label}")
+            b.plot(ts_paper, ref["iou"], "x--", color=color, alpha=0.6)
     add_baselines(a, b)
     _finish(fig, (a, b), fig_dir / FIGURES[2], "Study 3: loss functions for M3D-S (dashed: seed Table 5.2)")
     plt.close(fig)

@@ -1,5 +1,5 @@
-"""train@volumetric: the family's training hooks for the shared loop (families.base.train_all), and
-prediction for evaluation.
+"""train@volumetric: the family's training hooks for the shared loop (families.base.train_all) and the
+model input they and prediction (predict.py) share.
 
 Each run trains into `ctx.models/<run_name>/` (run.json, last.pt, model.pt, train.json; families.base).
 A voxel batch is {"x", "target", "mask"}, a point/mesh batch {"x", "points"}, drawn uniformly with
@@ -15,7 +15,7 @@ from typing import Any, Callable
 import numpy as np
 import torch
 
-from reconbench.families.base import FamilyTraining, RunHooks, TrainData, array_digest, jsonable, predict_batches
+from reconbench.families.base import FamilyTraining, RunHooks, TrainData, array_digest, jsonable
 from reconbench.families.base import train_run as base_train_run
 from reconbench.families.volumetric.losses import (LOSSES, LossOptions, mesh_edge_length, occupancy_pos_weight,
                                                    sample_mesh_surface)
@@ -211,19 +211,3 @@ def train_run(name: str, run: ModelRunConfig, train_split: Any, val_split: Any |
                           progress=progress)
 
 
-def predict(model: torch.nn.Module, split: Any, *, batch_size: int = 8, progress: bool = False,
-            run: ModelRunConfig | None = None) -> np.ndarray:
-    """Model outputs for every sample of `split` (`base.Predict`): (N, G, G, G) float32 probabilities for
-    voxel models, (N, P, 3) points for m2d_points, (N, V, 3) vertices (faces: model.faces) for m2d_mesh.
-    run: the run's config (default: the one `load_model` attached); it picks the input image."""
-    run = run or model.run_config
-    x_all = model_input(model, run, split)
-    dev = next(model.parameters()).device
-
-    def step(idx: np.ndarray) -> np.ndarray:
-        y = model(torch.from_numpy(np.ascontiguousarray(x_all[idx], dtype=np.float32)).to(dev))
-        return (torch.sigmoid(y) if model.output_kind == "voxel" else y).cpu().numpy().astype(np.float32)
-
-    outs = predict_batches(model, x_all.shape[0], step, batch_size=batch_size, progress=progress,
-                           desc=f"predict {run.model}")
-    return np.concatenate(outs) if outs else np.zeros((0,), np.float32)

@@ -150,10 +150,6 @@ class ViT(nn.Module):
         return t.transpose(1, 2).reshape(t.shape[0], -1, g, g)
 
 
-def n_params(module: nn.Module, trainable_only: bool = False) -> int:
-    return sum(p.numel() for p in module.parameters() if p.requires_grad or not trainable_only)
-
-
 def set_mode(vit: ViT, mode: str, rank: int = 8) -> ViT:
     """Prepare a copy of the teacher's weights as student backbone: `frozen`, `full` or `lora`.
 

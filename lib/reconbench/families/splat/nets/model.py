@@ -16,9 +16,10 @@ import torch.nn as nn
 import torch.nn.functional as F
 from torch import Tensor
 
+from reconbench.families.base import count_parameters
 from reconbench.render import RasterConfig, rasterize
 
-from .backbone import CrossViewConfig, MultiViewBackbone, ViT, ViTConfig, camera_embedding, n_params, set_mode
+from .backbone import CrossViewConfig, MultiViewBackbone, ViT, ViTConfig, camera_embedding, set_mode
 from .heads import HeadConfig, Heads, gaussians_from_maps
 from .rays import camera_rays
 
@@ -61,7 +62,7 @@ class SplatNet(nn.Module):
     def trainable_share(self) -> tuple[int, int]:
         """(trainable, total) parameters of the student, the frozen teacher copy excluded."""
         mods = [self.backbone, self.heads]
-        return sum(n_params(m, True) for m in mods), sum(n_params(m) for m in mods)
+        return sum(count_parameters(m, True) for m in mods), sum(count_parameters(m) for m in mods)
 
     def forward(self, imgs: Tensor, viewmats: Tensor, Ks: Tensor) -> tuple[dict[str, Tensor], dict[str, Tensor]]:
         """imgs [V, 3, S, S] in [0, 1], viewmats [V, 4, 4], Ks [V, 3, 3] (rasterizer convention, S x S)
