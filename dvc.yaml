@@ -331,6 +331,8 @@ stages:
       - lib/reconbench/geometry.py
       - lib/reconbench/report
       - lib/reconbench/tables.py
+      - lib/reconbench/budget.py                 # the profile's time shares ("Where the time goes"; the stage
+                                                 # times themselves are MLflow run metadata, not a dep)
       - lib/reconbench/published_extra.yaml      # the seeds' tables the shared file lacks
       # the family sections read only their metrics and evaluate's outputs (evaluate writes what they need,
       # such as learning rates and curve hashes), so an edit of a family's evaluation code reaches the

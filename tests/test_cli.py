@@ -280,3 +280,20 @@ def test_ingest_prints_failed_and_exits_nonzero_for_a_failed_new_scene(tmp_path,
     scenes["ring16"] = dict(scenes["ring16"], status="ok", num_registered=16)
     (tmp_path / "params.yaml").write_text(PARAMS)
     assert cli.main(["--root", str(tmp_path), "ingest", str(tmp_path / "ring16"), "--kind", "images"]) == 0
+
+
+def test_ingest_gives_a_capture_its_reconstruct_stage(tmp_path, capsys):
+    root = make_repo(tmp_path)
+    dvc_yaml = ("vars:\n  - profile: default\n  # captures\n  - reconstruct_sources: [fountain_p11, rgbd_real]\n"
+                "stages: {}\n")
+    (root / "dvc.yaml").write_text(dvc_yaml)
+    rc, out, err = run_cli(["--root", str(root), "ingest", str(photo_folder(tmp_path / "shots")), "--no-run"], capsys)
+    assert rc == 0, err
+    assert (root / "dvc.yaml").read_text() == dvc_yaml.replace("rgbd_real]", "rgbd_real, shots]")
+    assert "reconstruct@shots" in out
+    from reconbench.config import add_reconstruct_source
+
+    assert add_reconstruct_source(root / "dvc.yaml", "shots") is False           # already there: unchanged
+    (root / "dvc.yaml").write_text("vars:\n  - reconstruct_sources:\n      - a\n")
+    with pytest.raises(ConfigError, match="by hand"):
+        add_reconstruct_source(root / "dvc.yaml", "shots")

@@ -30,8 +30,8 @@ import time
 import uuid
 from pathlib import Path
 
-from reconbench.config import (REPO_ROOT, ConfigError, check_sections, load_raw, plan_source, resolve, set_profile,
-                               write_params_text)
+from reconbench.config import (REPO_ROOT, ConfigError, add_reconstruct_source, check_sections, load_raw,
+                               plan_source, resolve, set_profile, write_params_text)
 
 
 def _env(root: Path) -> dict[str, str]:
@@ -198,6 +198,10 @@ def _ingest_locked(args: argparse.Namespace, root: Path, params_path: Path, entr
     _refuse_if_dvc_runs(root, f"adding source {name!r} to {where}")
     write_params_text(file, new)
     print(f"[reconbench] added source {name!r} (kind {kind}, {len(names)} scene(s)) -> {where}")
+    from reconbench.ingest.registry import PROCEDURAL_KINDS
+
+    if kind not in PROCEDURAL_KINDS and add_reconstruct_source(root / "dvc.yaml", name):
+        print(f"[reconbench] {name!r} gets its own reconstruct@{name} stage (dvc.yaml vars reconstruct_sources)")
     if args.no_run:
         return 0
     from reconbench.procs import run_group

@@ -475,6 +475,26 @@ def plan_source(params_path: Path, raw: dict, entry: dict[str, str]) -> tuple[Pa
     return file, new, label if file != params_path else f"params.yaml {label}"
 
 
+def add_reconstruct_source(dvc_yaml: Path, name: str) -> bool:
+    """Append `name` to the one-line `- reconstruct_sources: [a, b]` list of dvc.yaml's vars (comments and
+    the rest of the file kept), so the source gets its `reconstruct@<name>` stage. True when the list changed;
+    False when it already held the name or the file has no such list (a repo without reconstruct stages).
+    ConfigError when the list exists in another form, naming the hand edit."""
+    text = dvc_yaml.read_text() if dvc_yaml.is_file() else ""
+    m = re.search(r"(?m)^(\s*-\s*reconstruct_sources:\s*)\[([^\]\n]*)\]", text)
+    if m is None:
+        if "reconstruct_sources" in text:
+            raise ConfigError(f"{dvc_yaml}: vars reconstruct_sources is not a one-line [a, b] list; add "
+                              f"{name} to it by hand for a reconstruct@{name} stage")
+        return False
+    names = [n.strip() for n in m.group(2).split(",") if n.strip()]
+    if name in names:
+        return False
+    write_params_text(dvc_yaml, text[:m.start()] + m.group(1) + "[" + ", ".join(names + [name]) + "]"
+                      + text[m.end():])
+    return True
+
+
 def add_source(params_path: Path, name: str, kind: str, path: str) -> Path:
     """Append a source where the active profile reads `ingest.sources` (params.yaml, or the profile's own
     file); only one line of that file changes. Returns the file edited."""

@@ -42,13 +42,13 @@ from pathlib import Path
 
 import yaml
 
+from reconbench.budget import SHARE_MINUTES
 from reconbench.config import ConfigError
 from reconbench.procs import dvc_bin
 
-# The default profile's share of the pipeline per stage group, in minutes (2 cores), and what each chain took
-# with `--jobs 2` (one thread each; docs/results/pipeline.md); the longest chains start first, so that the
-# two workers finish close together; families not listed come last.
-SHARE_MINUTES = {"ingest+poses": 4, "reconstructions": 3, "volumetric": 9, "mvs": 12, "mono_depth": 8, "splat": 9}
+# What each chain took with `--jobs 2` in the default profile (one thread each; docs/results/pipeline.md), else
+# its share of the budget: the longest chains start first, so that the workers finish close together; families
+# not listed come last.
 MEASURED_MINUTES = {"mvs": 24.0, "volumetric": 22.0, "mono_depth": 12.0, "splat": 10.0}
 CHAIN_MINUTES = {f: MEASURED_MINUTES.get(f, SHARE_MINUTES[f]) for f in ("mvs", "volumetric", "splat", "mono_depth")}
 CHAIN_MEM_BYTES = 3 * 2**30      # what one chain may take at once (default profile); caps the default --jobs

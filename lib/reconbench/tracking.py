@@ -23,6 +23,7 @@ import contextlib
 import hashlib
 import logging
 import os
+import resource
 import socket
 import subprocess
 import time
@@ -258,6 +259,12 @@ def end_orphaned_runs(client: Any, experiment_id: str, stage: str, host: str | N
     return ended
 
 
+def cpu_seconds() -> float:
+    """User + system CPU seconds of this process and of the child processes it has waited for."""
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
 @contextlib.contextmanager
 def stage_run(stage: str, params: dict[str, Any], profile: str = "default", root: Path = REPO_ROOT,
               hashed: dict[str, Any] | None = None) -> Iterator[Tracker]:
@@ -295,14 +302,18 @@ def stage_run(stage: str, params: dict[str, Any], profile: str = "default", root
     }
     run = mlflow.start_run(run_name=f"{stage}-{time.strftime('%Y%m%d-%H%M%S')}", tags=tags)
     tracker = Tracker(mlflow)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), cpu_seconds()
+
+    def log_times() -> None:
+        mlflow.log_metrics({"stage_seconds": time.perf_counter() - t0, "stage_cpu_seconds": cpu_seconds() - c0})
+
     try:
         tracker.log_params(params)
         yield tracker
     except BaseException:
-        mlflow.log_metric("stage_seconds", time.perf_counter() - t0)
+        log_times()
         mlflow.end_run(status="FAILED")
         raise
-    mlflow.log_metric("stage_seconds", time.perf_counter() - t0)
+    log_times()
     mlflow.end_run(status="FINISHED")
     log.info("MLflow run %s (%s) finished", run.info.run_id, stage)

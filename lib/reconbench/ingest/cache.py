@@ -68,6 +68,8 @@ def code_files(kind: str) -> list[Path]:
     files = [Path(importlib.util.find_spec(module).origin), here / "common.py", here.parent / "scene.py"]
     if kind in PROCEDURAL_KINDS:  # generators import each other and shared helpers
         files += sorted((here.parent / "synthetic").glob("*.py"))
+    if kind == "video":           # its frames go on as photos (EXIF focal and the photo layout)
+        files.append(here / "readers" / "images.py")
     return sorted(set(files))
 
 

@@ -1,7 +1,8 @@
 """The report stage: one Markdown + one self-contained HTML report comparing everything.
 
 Sections: run summary, camera poses (SfM vs ground truth), then one section per model family
-(each family's `report.section(metrics, ctx, fig_dir) -> markdown`), then data credits.
+(each family's `report.section(metrics, ctx, fig_dir) -> markdown`), where the time went (each stage's MLflow
+run: report.stage_times), then data credits.
 Figures are matplotlib PNGs under reports/figures/<section>/, linked from report.md and inlined
 (base64) into index.html so it opens offline with no external assets.
 
@@ -26,6 +27,7 @@ from markupsafe import Markup
 from reconbench.atomic import atomic_dir, atomic_path
 from reconbench.families import FAMILIES, StageContext, family_module
 from reconbench.tables import esc, esc_code, md_table
+from reconbench.report.stage_times import stage_times_section
 from reconbench.scene import list_scenes
 from reconbench.tracking import git_commit
 
@@ -83,6 +85,9 @@ def build_sections(root: Path, params: dict[str, Any], fig_root: Path) -> list[s
         if metrics is None:
             continue
         sections.append(family_module(fam, "report").section(metrics, ctx, fig_root / fam))
+    times = stage_times_section(root, time.time())
+    if times:
+        sections.append(times)
     sections.append("## Data credits\n\n" + CREDITS + "\n")
     return sections
 
