@@ -7,7 +7,7 @@ import time
 import pytest
 
 from reconbench.budget import SHARE_MINUTES, stage_group
-from reconbench.report.stage_times import StageTime, fetch_stage_times, group_rows, pick_runs, section
+from reconbench.report.stage_times import StageTime, fetch_stage_times, group_rows, pick_runs, pipeline_span, section
 
 STAGES = ["ingest", "poses", "dataset@mvs", "train@mvs", "evaluate@mvs", "reconstruct@fountain_p11", "report"]
 
@@ -29,6 +29,8 @@ def test_current_pipeline_wins_and_cached_stages_show_their_last_run():
     rows = {r[0]: r for r in group_rows(pick_runs(runs, STAGES, "p1"), STAGES)}
     assert rows["mvs"][1:] == ["1/3", 15.0, pytest.approx(880 / 60), 12]
     assert rows["ingest+poses"][1:] == ["1/2", 1.0, pytest.approx(100 / 60), 4]
+    # p1 spans from the poses start (90 s) to the train@mvs end (100 + 900 s)
+    assert pipeline_span(runs, "p1") == pytest.approx((1000 - 90) / 60)
 
 
 def test_section_from_a_real_store(tmp_path):
@@ -56,12 +58,15 @@ def test_section_from_a_real_store(tmp_path):
     stage_run("dataset@mvs", "now", 60.0, None)                      # an older run without CPU time
     runs = fetch_stage_times(uri, "reconbench")
     assert sorted(r.stage for r in runs) == ["dataset@mvs", "ingest", "train@mvs"]
-    md = section(runs, STAGES, "now", now=time.time())
-    assert "| mvs | 2/3 | 21.0 | n/a | 12 |" in md
-    assert "| ingest+poses | 0/2 | 0.5 | 0.5 | 4 |" in md
+    md = section(runs, STAGES, "now")
+    assert "| mvs | 2/3 | 21.0 | n/a | 12 | 24 |" in md
+    assert "| ingest+poses | 0/2 | 0.5 | 0.5 | 4 | 8 |" in md
     assert "| train@mvs | 20.0 | 19.5 | 0.97 | this pipeline |" in md
     assert "| ingest | 0.5 | 0.5 | 1.00 | cached: old |" in md
-    assert section([], STAGES, "now", now=time.time()) == ""
+    assert "This pipeline (`now`)" in md
+    other = section(runs, STAGES, "later")
+    assert "No stage ran in this pipeline; the newest runs shown are from `now`" in other
+    assert section([], STAGES, "now") == ""
     assert fetch_stage_times(uri, "no-such-experiment") == []
 
 
@@ -81,7 +86,7 @@ def test_stage_run_logs_wall_and_cpu_time(tmp_path, monkeypatch):
     assert run.stage == "train@mvs" and run.pipeline == "pipe-1"
     assert run.cpu_s >= 0.29 and run.wall_s >= 0.29
     (tmp_path / "dvc.lock").write_text("stages:\n  report: {}\n  train@mvs: {}\n  ingest: {}\n")
-    md = stage_times_section(tmp_path, time.time())
+    md = stage_times_section(tmp_path)
     assert "| train@mvs |" in md and "this pipeline" in md
     monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'none.db'}")
-    assert stage_times_section(tmp_path, time.time()) == "" and not (tmp_path / "none.db").exists()
+    assert stage_times_section(tmp_path) == "" and not (tmp_path / "none.db").exists()

@@ -85,7 +85,7 @@ def build_sections(root: Path, params: dict[str, Any], fig_root: Path) -> list[s
         if metrics is None:
             continue
         sections.append(family_module(fam, "report").section(metrics, ctx, fig_root / fam))
-    times = stage_times_section(root, time.time())
+    times = stage_times_section(root)
     if times:
         sections.append(times)
     sections.append("## Data credits\n\n" + CREDITS + "\n")

@@ -83,29 +83,38 @@ def group_rows(picked: dict[str, tuple[StageTime, bool]], stages: list[str]) -> 
     return rows
 
 
-def pipeline_wall_minutes(runs: Iterable[StageTime], pipeline: str | None, now: float) -> float | None:
-    """Minutes from the first stage start of `pipeline` to `now` (the report stage's own start), or None."""
-    starts = [r.start for r in runs if pipeline and r.pipeline == pipeline]
-    return (now - min(starts)) / 60.0 if starts else None
+def pipeline_span(runs: Iterable[StageTime], pipeline: str) -> float:
+    """Minutes from the first stage start of `pipeline` to its last finished stage's end."""
+    mine = [r for r in runs if r.pipeline == pipeline]
+    return (max(r.start + r.wall_s for r in mine) - min(r.start for r in mine)) / 60.0
 
 
-def section(runs: list[StageTime], stages: list[str], pipeline: str | None, now: float) -> str:
-    """The Markdown section (see the module docstring); '' when no stage has a run."""
+def section(runs: list[StageTime], stages: list[str], pipeline: str | None) -> str:
+    """The Markdown section (see the module docstring); '' when no stage has a run. The report stage itself
+    (still running while this is built) is left out."""
+    stages = [s for s in stages if s != "report"]
+    runs = [r for r in runs if r.stage in stages]
     picked = pick_runs(runs, stages, pipeline)
     if not picked:
         return ""
     lines = ["## Where the time goes", "",
              "Wall and CPU time of every stage from its MLflow run (`stage_seconds`, `stage_cpu_seconds`), per "
-             "group, against the default profile's share (minutes; 2 cores). Stages that DVC found up to date "
-             "show their last run (marked cached). With `--jobs 2` the family chains run side by side, so the "
-             "pipeline's wall time is less than the sum of its stages.", ""]
-    rows = [[esc_code(g), ran, fmt(wall, nd=1), fmt(cpu, nd=1),
-             fmt(share)] for g, ran, wall, cpu, share in group_rows(picked, stages)]
-    lines += md_table(["group", "ran in this pipeline", "wall (min)", "CPU (min)", "share (min)"], rows)
-    total = pipeline_wall_minutes(runs, pipeline, now)
-    if total is not None:
-        lines += ["", f"This pipeline (`{esc_code(pipeline)}`) so far: {total:.1f} min of wall time from its first "
-                      f"stage to the report (budget: {sum(SHARE_MINUTES.values())} min)."]
+             "group, against the default profile's share: minutes of a 2-core machine, so 2 x share core-minutes "
+             "of CPU. With `--jobs 2` the family chains run side by side on one core each: a chain's wall time "
+             "is then about its CPU time, and the pipeline's wall time is less than the sum of its stages. "
+             "Stages that DVC found up to date show their last run (marked cached).", ""]
+    rows = [[esc_code(g), ran, fmt(wall, nd=1), fmt(cpu, nd=1), fmt(share),
+             fmt(None if share is None else 2 * share)] for g, ran, wall, cpu, share in group_rows(picked, stages)]
+    lines += md_table(["group", "ran in this pipeline", "wall (min)", "CPU (min)", "share (min)",
+                       "CPU share (core-min)"], rows)
+    if any(current for _, current in picked.values()):
+        lines += ["", f"This pipeline (`{esc_code(pipeline)}`): {pipeline_span(runs, pipeline):.1f} min of wall "
+                      f"time from its first stage start to the end of its last stage before the report (budget: "
+                      f"{sum(SHARE_MINUTES.values())} min)."]
+    else:
+        last = max(picked.values(), key=lambda rc: rc[0].start)[0].pipeline
+        lines += ["", f"No stage ran in this pipeline; the newest runs shown are from `{esc_code(last)}`, "
+                      f"{pipeline_span(runs, last):.1f} min from its first stage start to its last stage end."]
     lines += ["", "Per stage (slowest first):", ""]
     per = sorted(picked.items(), key=lambda kv: -kv[1][0].wall_s)
     lines += md_table(["stage", "wall (min)", "CPU (min)", "CPU / wall", "run"],
@@ -133,7 +142,7 @@ def pipeline_stages(root: Path) -> list[str]:
     return sorted(names, key=key)
 
 
-def stage_times_section(root: Path, now: float) -> str:
+def stage_times_section(root: Path) -> str:
     """`section` for the stages of dvc.lock, from the MLflow store the stages log to (tracking.tracking_uri),
     for the current pipeline id; '' when tracking is off or the store does not exist (nothing is created)."""
     from reconbench.tracking import EXPERIMENT, tracking_uri
@@ -143,4 +152,4 @@ def stage_times_section(root: Path, now: float) -> str:
             uri.startswith("sqlite:///") and not Path(uri[len("sqlite:///"):]).is_file()):
         return ""
     runs = fetch_stage_times(uri, EXPERIMENT)
-    return section(runs, pipeline_stages(root), os.environ.get("RECONBENCH_PIPELINE_ID"), now)
+    return section(runs, pipeline_stages(root), os.environ.get("RECONBENCH_PIPELINE_ID"))
