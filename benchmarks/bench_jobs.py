@@ -83,13 +83,14 @@ def main() -> None:
             m1 = without_timings(json.loads((one / "reports" / "metrics" / f"{f}.json").read_text()))
             m2 = without_timings(json.loads((two / "reports" / "metrics" / f"{f}.json").read_text()))
             d = list(diff(m1, m2))
-            rel = [abs(x - y) / max(abs(x), abs(y), 1e-12) for _, x, y in d
+            rel = [(abs(x - y) / max(abs(x), abs(y), 1e-12), k) for k, x, y in d
                    if isinstance(x, (int, float)) and isinstance(y, (int, float))]
-            diffs[f] = {"n_differ": len(d), "max_rel": max(rel) if rel else 0.0, "first": d[:5]}
+            worst = max(rel) if rel else (0.0, None)
+            diffs[f] = {"n_differ": len(d), "max_rel": worst[0], "worst": worst[1], "first": d[:5]}
         print(f"profile {a.profile}, families {', '.join(fams)}: ingest+poses {pre:.0f} s (once); "
               f"--jobs 1 {t1:.0f} s, --jobs 2 {t2:.0f} s: speed-up {t1 / t2:.2f}x")
         for f, d in diffs.items():
-            print(f"  {f}: {d['n_differ']} metric(s) differ" + (f", max relative {d['max_rel']:.2g}" if d["n_differ"] else ""))
+            print(f"  {f}: {d['n_differ']} metric(s) differ" + (f", max relative {d['max_rel']:.2g} ({d['worst']})" if d["n_differ"] else ""))
         print(json.dumps({"profile": a.profile, "families": fams, "pre_s": pre, "jobs1_s": t1, "jobs2_s": t2,
                           "speedup": t1 / t2, "diffs": diffs}, default=str))
     finally:

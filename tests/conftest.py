@@ -114,7 +114,7 @@ def without_timings(m):
     """Metrics with wall-clock fields (seconds, throughput) dropped: they differ between any two runs."""
     if isinstance(m, dict):
         return {k: without_timings(v) for k, v in m.items()
-                if not re.search(r"^sec_|(_s|seconds|_sec|per_second|throughput|_time)$", k)}
+                if not re.search(r"^sec_|(_s|seconds|_sec|per_sec|per_second|throughput|_time|_ms|ms_per_sample)$", k)}
     if isinstance(m, list):
         return [without_timings(v) for v in m]
     return m
