@@ -53,7 +53,7 @@ def test_unknown_profile_lists_profiles():
 def test_repo_params_every_profile_lists_every_section():
     """DVC tracks `profiles/<p>.yaml: <section>` keys; a missing one makes `dvc repro` fail."""
     raw = config.load_raw(config.REPO_ROOT / "params.yaml")
-    assert set(raw["profiles"]) == {"default", "tiny", "large"}
+    assert set(raw["profiles"]) == {"default", "tiny", "large", "cpu_long"}
     sections = {k for k in raw if isinstance(raw[k], dict) and k not in ("profiles", "flow")}
     for name, prof in raw["profiles"].items():
         assert sections <= set(prof or {}), f"profile {name} lacks {sorted(sections - set(prof or {}))}"

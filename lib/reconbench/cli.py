@@ -1,6 +1,6 @@
 """`reconbench` console script: the pipeline's operations in one place.
 
-    reconbench run [--profile tiny|default|large] [--flow] [--jobs N] [STAGE ...]
+    reconbench run [--profile tiny|default|cpu_long|large] [--flow] [--jobs N] [STAGE ...]
                                                              run the pipeline (dvc repro, N family chains at once,
                                                              or the Prefect flow)
     reconbench serve [--cron "0 3 * * *" | --interval S]     serve the Prefect flow on a schedule (needs a server)
