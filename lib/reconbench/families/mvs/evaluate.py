@@ -352,16 +352,29 @@ def _finite_mean(vals: list[float]) -> float:
     return float(np.mean(vals)) if vals else float("nan")
 
 
-def baseline_val_errors(model, dataset_dir: Path, batch_size: int, samples: int = 8) -> dict[str, float]:
-    """An untrained model's errors on the validation samples the training loop validates on (the first
-    `samples` of the val split, pooled MAE / AbsRel as train.depth_errors computes them), so the report
-    can say at which step each learned model's validation curve crosses the baseline."""
+def baseline_val_errors(model, dataset_dir: Path, batch_size: int) -> dict[str, float]:
+    """An untrained model's errors on the validation samples the training loop validates on (`val_picks`:
+    up to train.VAL_SAMPLES spread over the val split; pooled MAE / AbsRel as train.depth_errors computes
+    them), so the report can say at which step each learned model's validation curve crosses the baseline."""
     from reconbench.families.mvs.predict import predict
     from reconbench.families.mvs.train import depth_errors
 
-    val = load_samples(dataset_dir, "val").select(slice(0, samples))
+    val = load_samples(dataset_dir, "val")
+    val = val.select(val_picks(len(val)))
     depth, _ = predict(model, val, batch_size=batch_size, on_bad="skip")
     return depth_errors(depth, val.depth_gt, val.depth_min, val.depth_max)
+
+
+def val_picks(n: int) -> np.ndarray:
+    """The indices of the val samples train.hooks validates on: up to VAL_SAMPLES spread evenly over n.
+
+    >>> val_picks(20).tolist(), val_picks(3).tolist()
+    ([0, 3, 5, 8, 11, 14, 16, 19], [0, 1, 2])
+    """
+    from reconbench.families.mvs.train import VAL_SAMPLES
+
+    # the same expression as train.hooks (left there: train.py's source is part of the training fingerprint)
+    return np.unique(np.linspace(0, n - 1, min(VAL_SAMPLES, n)).round().astype(int))
 
 
 def _numeric(row: dict) -> dict[str, float]:
