@@ -248,7 +248,7 @@ def test_rgbd_and_depth_images_have_the_right_channels(tmp_path):
 def oracle(monkeypatch, noise: float = 0.0):
     """Replace the model side with an oracle that returns the ground truth as probabilities."""
     import reconbench.families.base as base_mod
-    import reconbench.families.volumetric.train as train_mod
+    import reconbench.families.volumetric.predict as predict_mod
 
     def load_model(run_dir, run=None, device=None):
         return SimpleNamespace(run=run)
@@ -259,7 +259,7 @@ def oracle(monkeypatch, noise: float = 0.0):
         return split.target.astype(np.float32) * 0.8 + 0.1
 
     monkeypatch.setattr(base_mod, "load_model", load_model)
-    monkeypatch.setattr(train_mod, "predict", predict)
+    monkeypatch.setattr(predict_mod, "predict", predict)
 
 
 def test_evaluate_all_with_an_oracle(tiny, monkeypatch):

@@ -33,7 +33,7 @@ def _split(name: str, seed: int):
 def scored(tmp_path, monkeypatch):
     import reconbench.families.base as base
     import reconbench.families.volumetric.figures as figures
-    import reconbench.families.volumetric.train as train
+    import reconbench.families.volumetric.predict as predict_mod
 
     splits = {"val": _split("val", 1), "test": _split("test", 2)}
 
@@ -44,7 +44,7 @@ def scored(tmp_path, monkeypatch):
     monkeypatch.setattr(E, "load_split", lambda root, name: splits[name])
     monkeypatch.setattr(E, "read_meta", lambda root: {"splits": {"train": 8}, "difficulty": {}})
     monkeypatch.setattr(base, "load_model", lambda folder, run: object())
-    monkeypatch.setattr(train, "predict", predict)
+    monkeypatch.setattr(predict_mod, "predict", predict)
     monkeypatch.setattr(figures, "make_figures", lambda *a, **k: None)
     eff = config.resolve(config.load_raw(config.REPO_ROOT / "params.yaml"), "tiny")["volumetric"]
     eff["models"] = {"m3d_s_wbce": eff["models"]["m3d_s_wbce"]}
