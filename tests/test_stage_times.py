@@ -65,7 +65,7 @@ def test_section_from_a_real_store(tmp_path):
     assert "| ingest | 0.5 | 0.5 | 1.00 | cached: old |" in md
     assert "This pipeline (`now`)" in md
     other = section(runs, STAGES, "later")
-    assert "No stage ran in this pipeline; the newest runs shown are from `now`" in other
+    assert "No stage ran in this pipeline; most runs shown (2 of 3) are from `now`" in other
     assert section([], STAGES, "now") == ""
     assert fetch_stage_times(uri, "no-such-experiment") == []
 

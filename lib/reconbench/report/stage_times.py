@@ -112,9 +112,11 @@ def section(runs: list[StageTime], stages: list[str], pipeline: str | None) -> s
                       f"time from its first stage start to the end of its last stage before the report (budget: "
                       f"{sum(SHARE_MINUTES.values())} min)."]
     else:
-        last = max(picked.values(), key=lambda rc: rc[0].start)[0].pipeline
-        lines += ["", f"No stage ran in this pipeline; the newest runs shown are from `{esc_code(last)}`, "
-                      f"{pipeline_span(runs, last):.1f} min from its first stage start to its last stage end."]
+        ids = [r.pipeline for r, _ in picked.values()]
+        most = max(sorted(set(ids)), key=ids.count)
+        lines += ["", f"No stage ran in this pipeline; most runs shown ({ids.count(most)} of {len(ids)}) are from "
+                      f"`{esc_code(most)}`, {pipeline_span(runs, most):.1f} min from its first stage start to its "
+                      f"last stage end."]
     lines += ["", "Per stage (slowest first):", ""]
     per = sorted(picked.items(), key=lambda kv: -kv[1][0].wall_s)
     lines += md_table(["stage", "wall (min)", "CPU (min)", "CPU / wall", "run"],
