@@ -46,9 +46,10 @@ from reconbench.budget import SHARE_MINUTES
 from reconbench.config import ConfigError
 from reconbench.procs import dvc_bin
 
-# What each chain took with `--jobs 2` in the default profile (one thread each; docs/results/pipeline.md), else
-# its share of the budget: the longest chains start first, so that the workers finish close together; families
-# not listed come last.
+# Each chain's planned minutes with `--jobs 2` in the default profile (one thread each), else its share of the
+# budget: the longest chains start first, so that the workers finish close together; families not listed come
+# last. Measured at commit 1cec0a4 (docs/results/pipeline.md): mvs 24.7, volumetric 27.7, mono_depth 10.7,
+# splat 9.4; the order mvs, volumetric, mono_depth, splat put both workers within 2 minutes of each other.
 MEASURED_MINUTES = {"mvs": 24.0, "volumetric": 22.0, "mono_depth": 12.0, "splat": 10.0}
 CHAIN_MINUTES = {f: MEASURED_MINUTES.get(f, SHARE_MINUTES[f]) for f in ("mvs", "volumetric", "splat", "mono_depth")}
 CHAIN_MEM_BYTES = 3 * 2**30      # what one chain may take at once (default profile); caps the default --jobs
