@@ -11,8 +11,11 @@ repro: setup
 tiny: setup
 	@.venv/bin/reconbench run --profile tiny
 
+# pytest-xdist: one worker per core (TEST_WORKERS=0: all in this process), a test file per worker at a time so
+# its module fixtures are built once (tests/conftest.py collects the minutes-long files first).
+TEST_WORKERS ?= auto
 test: setup
-	@.venv/bin/python -m pytest tests $(PYTEST_ARGS)
+	@.venv/bin/python -m pytest tests -n $(TEST_WORKERS) --dist loadfile $(PYTEST_ARGS)
 
 bench: setup
 	@for b in benchmarks/*.py; do .venv/bin/python $$b; done

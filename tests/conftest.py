@@ -94,15 +94,37 @@ TINY_TARGET = "evaluate@volumetric"  # ingest -> poses -> dataset/train/evaluate
 
 
 @pytest.fixture(scope="session")
-def tiny_volumetric_run(tmp_path_factory) -> Path:
+def tiny_volumetric_run(tmp_path_factory, worker_id) -> Path:
     """One uninterrupted `dvc repro evaluate@volumetric` of the tiny profile (`shrink_tiny`) per
-    session, for tests that compare a disturbed run against it. Returns the copy's root (read it only)."""
-    root = copy_repo(tmp_path_factory.mktemp("tiny_volumetric"))
-    shrink_tiny(root, ["volumetric"])
-    proc = subprocess.run(["dvc", "repro", TINY_TARGET], cwd=root, env=repo_env(root), capture_output=True,
-                          text=True)
-    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    return root
+    session, for tests that compare a disturbed run against it. Returns the copy's root (read it only).
+    Under pytest-xdist the workers share one run: the first to need it builds it under a file lock in
+    the session's common temp folder, the others wait for it and read it."""
+    from filelock import FileLock
+
+    shared = tmp_path_factory.getbasetemp() if worker_id == "master" else tmp_path_factory.getbasetemp().parent
+    parent, done = shared / "tiny_volumetric_shared", shared / "tiny_volumetric_shared.ok"
+    with FileLock(str(shared / "tiny_volumetric_shared.lock")):
+        if not done.is_file():
+            shutil.rmtree(parent, ignore_errors=True)   # a run another worker failed half-way
+            parent.mkdir()
+            root = copy_repo(parent)
+            shrink_tiny(root, ["volumetric"])
+            proc = subprocess.run(["dvc", "repro", TINY_TARGET], cwd=root, env=repo_env(root),
+                                  capture_output=True, text=True)
+            assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+            done.write_text(str(root))
+    return Path(done.read_text())
+
+
+# Files whose tests take minutes (the end-to-end runs), collected first: with `pytest -n 2 --dist loadfile`
+# (`make test`) each worker then starts on one of them instead of one worker ending alone on the longest.
+HEAVY_FIRST = ("test_multi_machine_e2e.py", "test_pipeline_e2e.py", "test_crash_e2e.py", "test_flow.py",
+               "test_serve.py", "test_jobs.py", "test_procs.py")
+
+
+def pytest_collection_modifyitems(config, items):
+    rank = {name: i for i, name in enumerate(HEAVY_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))   # stable: the rest keep their order
 
 
 def tiny_metrics(root: Path) -> dict:
