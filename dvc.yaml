@@ -71,6 +71,7 @@ stages:
       - lib/reconbench/depcheck.py
       - lib/reconbench/procs.py
       - lib/reconbench/digest.py
+      - lib/reconbench/scene_views.py
       - lib/reconbench/families/__init__.py      # the params check lists the registered families
       - lib/reconbench/ingest
       - lib/reconbench/synthetic
@@ -102,7 +103,10 @@ stages:
       - lib/reconbench/poses
       - lib/reconbench/metrics/__init__.py
       - lib/reconbench/metrics/poses.py
-      - data/scenes/.contents.json             # stands for the whole folder (ingest/cache.py CONTENTS)
+      - lib/reconbench/scene_views.py
+      - lib/reconbench/digest.py
+      - data/scenes/.contents.json             # stands for the whole folder (reconbench/scene_views.py)
+      - data/scenes/.sources.json              # how its digest views group the scenes
     params:
       - poses
       - profiles/${profile}.yaml:
@@ -145,8 +149,10 @@ stages:
         - lib/reconbench/synthetic/ring_scene.py
         - lib/reconbench/synthetic/tabletop.py
         - lib/reconbench/geometry.py
-        - data/scenes/.contents.json
-        - data/poses
+        - lib/reconbench/scene_views.py
+        - lib/reconbench/digest.py
+        - data/scenes/.benchmark.json            # the scenes of benchmark sources, not `benchmark: false` captures
+        - data/poses/.benchmark.json
       params:
         - seed
         - ${key}                                 # the keys it shares with ingest (params.yaml)
@@ -223,6 +229,7 @@ stages:
         - lib/reconbench/procs.py
         - lib/reconbench/digest.py
         - lib/reconbench/scene.py
+        - lib/reconbench/scene_views.py
         - stages/family.py
         - lib/reconbench/families/__init__.py
         - lib/reconbench/families/base.py
@@ -252,7 +259,7 @@ stages:
         - lib/reconbench/training/loop.py
         - data/datasets/${key}
         - data/models/${key}
-        - data/scenes/.contents.json
+        - data/scenes/.benchmark.json
       params:
         - seed
         - ${key}                                 # the keys it shares with ingest (params.yaml)
@@ -298,6 +305,14 @@ stages:
         - lib/reconbench/families/mvs/predict.py
         - lib/reconbench/families/mvs/modules.py
         - lib/reconbench/families/mvs/plane_sweep.py
+        - lib/reconbench/families/mono_depth/__init__.py     # the monocular fallback (reconstruct/mono.py)
+        - lib/reconbench/families/mono_depth/config.py
+        - lib/reconbench/families/mono_depth/registry.py
+        - lib/reconbench/families/mono_depth/data.py
+        - lib/reconbench/families/mono_depth/models.py
+        - lib/reconbench/families/mono_depth/grid_lstm.py
+        - lib/reconbench/families/mono_depth/predict.py
+        - lib/reconbench/pretrained.py
         - lib/reconbench/metrics/__init__.py
         - lib/reconbench/metrics/poses.py
         - lib/reconbench/synthetic/__init__.py
@@ -305,9 +320,12 @@ stages:
         - lib/reconbench/synthetic/tabletop.py
         - lib/reconbench/training/__init__.py
         - lib/reconbench/training/config.py
-        - data/scenes/.contents.json
-        - data/poses
+        - lib/reconbench/scene_views.py
+        - lib/reconbench/digest.py
+        - data/scenes/.source.${item}.json       # this capture's scenes only (reconbench/scene_views.py)
+        - data/poses/.source.${item}.json
         - data/models/mvs
+        - data/models/mono_depth
       params:
         - reconstruct
         - profiles/${profile}.yaml:
@@ -360,6 +378,8 @@ stages:
       - data/poses
       - reports/metrics/poses.json
       - lib/reconbench/reconstruct              # the "Your captures" lines (one per vars.reconstruct_sources)
+      - lib/reconbench/scene_views.py           # (reconstruct/run.py reads a capture's digest view)
+      - lib/reconbench/digest.py
       - data/reconstructions/fountain_p11/manifest.json
       - data/reconstructions/herzjesu_p8/manifest.json
       - data/reconstructions/temple_sparse_ring/manifest.json

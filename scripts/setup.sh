@@ -10,20 +10,23 @@ cd "$(dirname "$0")/.."
 PY=${PYTHON:-python3.11}
 command -v "$PY" >/dev/null || PY=python3
 
-# 1. Debian packages (open3d-cpu links libusb; its offscreen renderer wants Vulkan).
-missing=()
-for pkg in libusb-1.0-0 libvulkan1 mesa-vulkan-drivers; do
-  dpkg -s "$pkg" >/dev/null 2>&1 || missing+=("$pkg")
-done
-if [ ${#missing[@]} -gt 0 ]; then
+# 1. Debian packages: open3d-cpu links libusb and its offscreen renderer wants Vulkan; the tests open the
+#    report's 3D pages in headless Chromium (installed without its recommends: about 20 packages, 60 MB).
+apt_install() {   # apt_install "<apt-get options>" pkg...
+  local opts=$1; shift
+  local missing=()
+  for pkg in "$@"; do dpkg -s "$pkg" >/dev/null 2>&1 || missing+=("$pkg"); done
+  [ ${#missing[@]} -gt 0 ] || return 0
   if [ "$(id -u)" = 0 ]; then
     echo "[setup] apt-get install ${missing[*]}"
-    apt-get update -qq >/dev/null && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${missing[@]}" >/dev/null
+    apt-get update -qq >/dev/null && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $opts "${missing[@]}" >/dev/null
   else
-    echo "[setup] missing Debian packages ${missing[*]}: run 'sudo apt-get install -y ${missing[*]}'" >&2
+    echo "[setup] missing Debian packages ${missing[*]}: run 'sudo apt-get install -y $opts ${missing[*]}'" >&2
     exit 1
   fi
-fi
+}
+apt_install "" libusb-1.0-0 libvulkan1 mesa-vulkan-drivers
+apt_install "--no-install-recommends" chromium-headless-shell
 
 # 2. venv + Python packages.
 stamp_key=$(cat pyproject.toml requirements.lock scripts/setup.sh | sha256sum | cut -c1-16)

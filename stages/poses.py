@@ -4,12 +4,13 @@ from dataclasses import asdict
 
 from reconbench.atomic import write_json
 from reconbench.pipeline import InputError, stage
-from reconbench.poses import PosesConfig, PosesStageError, check_registration, run_poses
+from reconbench.poses import PosesConfig, PosesStageError, check_registration, run_poses, write_pose_views
 
 with stage("poses") as s:
     cfg = s.section(PosesConfig, "poses")
     s.tracker.log_params({"poses": asdict(cfg)})
     metrics = run_poses(cfg, s.root / "data" / "scenes", s.root / "data" / "poses")
+    write_pose_views(s.root / "data" / "scenes", s.root / "data" / "poses")
     metrics_file = s.root / "reports" / "metrics" / "poses.json"
     write_json(metrics_file, metrics)  # written even when the check below fails, so the reasons are visible
     for scene, m in metrics.get("scenes", {}).items():

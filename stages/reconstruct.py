@@ -5,7 +5,7 @@ import sys
 from reconbench.families.runner import family_config
 from reconbench.pipeline import stage
 from reconbench.reconstruct import ReconstructConfig
-from reconbench.reconstruct.run import reconstruct_source, summary_line
+from reconbench.reconstruct.run import MonoModels, reconstruct_source, summary_line
 
 source = sys.argv[1]
 with stage(f"reconstruct@{source}") as s:
@@ -15,8 +15,11 @@ with stage(f"reconstruct@{source}") as s:
     cfg = s.section(ReconstructConfig, "reconstruct")
     mvs_cfg = family_config("mvs", s.params)
     d = s.root / "data"
+    # the monocular fallback (a single image, photos SfM cannot pose) uses the mono_depth family's best run
+    mono = MonoModels(family_config("mono_depth", s.params) if "mono_depth" in s.params["families"] else None,
+                      d / "models" / "mono_depth")
     manifest = reconstruct_source(source, cfg, mvs_cfg, d / "scenes", d / "poses", d / "models" / "mvs",
-                                  d / "reconstructions" / source)
+                                  d / "reconstructions" / source, mono=mono)
     print(summary_line(manifest), flush=True)
     s.tracker.log_metrics({f"{n}/fused_points_{k}": v for n, sc in manifest["scenes"].items()
                            for k, v in (sc.get("fused_points") or {}).items()})

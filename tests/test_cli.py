@@ -126,7 +126,8 @@ def test_ingest_adds_one_line_where_the_active_profile_reads_sources(tmp_path, c
     assert len(diff) == 1 and diff[0].startswith("+") and "name: my_photos" in diff[0], diff
     assert key in out
     sources = resolve(load_raw(root / "params.yaml"))["ingest"]["sources"]
-    assert sources[-1] == {"name": "my_photos", "kind": "images", "path": "../my photos"}
+    # a capture no family reads: adding it re-runs no family stage (scene_views)
+    assert sources[-1] == {"name": "my_photos", "kind": "images", "path": "../my photos", "benchmark": False}
     # the active list gained it, nothing else did
     raw = yaml.safe_load(after)
     other = raw["profiles"]["tiny"]["ingest"]["sources"] if profile == "default" else raw["ingest"]["sources"]

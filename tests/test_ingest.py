@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import logging
 from pathlib import Path
 
@@ -313,7 +314,11 @@ def test_optional_missing_skipped_required_missing_fails(tmp_path, caplog):
                   {"name": "gone", "kind": "strecha", "path": "nowhere/strecha", "optional": True}])
     with caplog.at_level(logging.INFO, logger="reconbench.ingest"):
         names = run_ingest(cfg, tmp_path / "scenes", seed=0, repo_root=tmp_path)
-    assert names == ["ring"] and sorted(p.name for p in (tmp_path / "scenes").iterdir()) == [".contents.json", ".ingest_sources.json", "ring"]
+    assert names == ["ring"] and sorted(p.name for p in (tmp_path / "scenes").iterdir()) == [
+        ".benchmark.json", ".contents.json", ".ingest_sources.json", ".source.gone.json", ".source.ring.json",
+        ".sources.json", "ring"]
+    # the skipped source still has its (empty) digest view, which its reconstruct@gone stage depends on
+    assert json.loads((tmp_path / "scenes" / ".source.gone.json").read_text()) == {}
     skips = [r for r in caplog.records if "gone" in r.getMessage()]
     assert len(skips) == 1 and "nowhere/strecha" in skips[0].getMessage()
     cfg = cfg_of([{"name": "gone", "kind": "strecha", "path": "nowhere/strecha"}])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 
@@ -10,7 +11,7 @@ from PIL import Image
 
 from reconbench.config import from_dict
 from reconbench.ingest import IngestConfig, run_ingest
-from reconbench.ingest.cache import CONTENTS, MANIFEST
+from reconbench.ingest.cache import CONTENTS
 
 RING = {"n_views": 3, "width": 48, "height": 36, "n_objects": 2}
 
@@ -61,8 +62,9 @@ def test_second_ingest_reads_only_the_added_or_changed_source(tmp_path, monkeypa
     assert run_ingest(cfg_of(added), scenes, 0, tmp_path) == ["ring", "a", "b"]
     assert calls == ["b"]
     second = snapshot(scenes)
-    assert {k: v for k, v in second.items() if not k.startswith(("b/", MANIFEST, CONTENTS))} == \
-        {k: v for k, v in first.items() if k not in (MANIFEST, CONTENTS)}
+    # (the manifest and the digest views, dot files, list the new source too)
+    assert {k: v for k, v in second.items() if not k.startswith(("b/", "."))} == \
+        {k: v for k, v in first.items() if not k.startswith(".")}
 
     # nothing changed: nothing read, and the output equals a fresh ingest without the cache
     calls.clear()
@@ -71,6 +73,17 @@ def test_second_ingest_reads_only_the_added_or_changed_source(tmp_path, monkeypa
     fresh = tmp_path / "fresh"
     run_ingest(cfg_of(added), fresh, 0, tmp_path, reuse=False)
     assert snapshot(fresh) == second
+
+    # `benchmark: false` (a capture no family reads) changes no scene: nothing is re-read, and only the
+    # benchmark view, which the family stages depend on, loses the source's scene
+    calls.clear()
+    capture = added[:2] + [dict(added[2], benchmark=False)]
+    run_ingest(cfg_of(capture), scenes, 0, tmp_path)
+    assert calls == []
+    bench = json.loads((scenes / ".benchmark.json").read_text())
+    assert sorted(bench) == sorted(set(json.loads((scenes / CONTENTS).read_text())) - {"b"})
+    assert json.loads((scenes / ".source.b.json").read_text()) == {"b": json.loads((scenes / CONTENTS).read_text())["b"]}
+    run_ingest(cfg_of(added), scenes, 0, tmp_path)
 
     # a content change with the same size and mtime is seen (contents are hashed, not stat'ed)
     calls.clear()

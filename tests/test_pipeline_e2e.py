@@ -223,3 +223,37 @@ def test_budget_benchmark_and_report_section(repro, tmp_path):
     report = (root / "reports" / "report.md").read_text()
     assert "Training budget: test overall error against steps" in report and "budget_curves.png" in report
     assert "Measured with other data/model settings" in report     # committed curves are of the default profile
+
+
+def test_adding_a_capture_leaves_every_family_stage_up_to_date(repro, tmp_path):
+    """Issue 22: `reconbench ingest` of a user's photos, then the ingest and poses stages: `dvc status` lists
+    only the new capture's reconstruct stage and the report (the capture is `benchmark: false`, so the
+    family stages' digest views and the other captures' views keep their bytes). Last in this file: it
+    restores the params and dvc.yaml, not the outputs."""
+    import sys
+
+    import numpy as np
+    from PIL import Image
+
+    root, _ = repro
+    photos = tmp_path / "my photos"
+    photos.mkdir()
+    rng = np.random.default_rng(0)
+    for i in range(3):
+        Image.fromarray(rng.integers(0, 255, (48, 64, 3), dtype=np.uint8)).save(photos / f"img{i}.png")
+    files = [root / "params.yaml", root / "dvc.yaml", *(root / "profiles").glob("*.yaml")]
+    saved = {p: p.read_text() for p in files}
+    try:
+        proc = subprocess.run([sys.executable, "-m", "reconbench.cli", "ingest", str(photos), "--name", "mine",
+                               "--no-run"], cwd=root, env=repo_env(root), capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+        dvc(root, "repro", "poses")
+        out = dvc(root, "status").stdout
+        stale = {line.rstrip(":") for line in out.splitlines() if line and not line[0].isspace()}
+        assert stale == {"reconstruct@mine", "report"}, out
+        views = json.loads((root / "data" / "scenes" / ".sources.json").read_text())
+        assert views["mine"] == {"scenes": ["mine"], "benchmark": False}
+        assert "mine" not in json.loads((root / "data" / "scenes" / ".benchmark.json").read_text())
+    finally:
+        for p, text in saved.items():
+            p.write_text(text)

@@ -14,6 +14,7 @@ from reconbench.families.mvs.config import MVSConfig
 from reconbench.reconstruct import ReconstructConfig
 from reconbench.reconstruct.export import ExportError, export_scene
 from reconbench.reconstruct.run import MANIFEST, best_learned_run, reconstruct_source, summary_line
+from reconbench import scene_views
 from reconbench.scene import Camera, SceneInfo, look_at, write_cameras, write_ply, write_scene_info
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -65,12 +66,19 @@ def make_capture(root, name="cap", n_views=6, registered=None, seed=0):
     for c in cams:
         Image.fromarray(_render(tex, c)).save(d / "images" / f"{c.view:04d}.png")
     write_scene_info(d, SceneInfo(name=name, kind="images", extra={"source": name}))
-    (scenes / ".ingest_sources.json").write_text(json.dumps({name: {"key": "k", "scenes": [name]}}))
+    index_sources(scenes, {name: [name]})
     (poses / name).mkdir(parents=True)
     write_cameras(poses / name / "cameras.parquet", cams[: registered or n_views])
     pts = np.c_[rng.uniform(-0.8, 0.8, (400, 2)), np.zeros(400)]
     write_ply(poses / name / "sparse.ply", pts, np.full((400, 3), 128, np.uint8))
     return cams
+
+
+def index_sources(scenes_root, sources: dict[str, list[str]]) -> None:
+    """The digest views ingest writes for `sources` ({source: its scene names}) over `scenes_root`."""
+    index = {s: {"scenes": names, "benchmark": False} for s, names in sources.items()}
+    (scenes_root / scene_views.SOURCES_INDEX).write_text(json.dumps(index))
+    scene_views.write_views(scenes_root, scene_views.folder_contents(scenes_root), index)
 
 
 def run(root, name="cap", cfg=CFG):
@@ -120,9 +128,45 @@ def test_fewer_than_three_registered_views_writes_a_manifest_saying_what_is_miss
     assert not (tmp_path / "data" / "reconstructions" / "cap" / "mesh.ply").exists()
 
 
+def test_too_few_views_get_monocular_depth_from_the_best_trained_mono_run(tmp_path):
+    """The monocular fallback: with 2 registered views the capture gets per-image depth from the mono_depth
+    run with the best validation score (a tiny Eigen run trained here), its domain stated; a worse run
+    beside it is not picked."""
+    from family_fixtures import FIXTURES
+    from reconbench.families import base
+    from reconbench.families.mono_depth.config import DataConfig, MonoDepthConfig
+    from reconbench.families.mono_depth.registry import MODELS
+    from reconbench.families.mono_depth.train import TRAINING
+    from reconbench.reconstruct.run import MonoModels
+
+    fx = FIXTURES["mono_depth"]
+    eigen = fx.run(MODELS["eigen"])
+    models = tmp_path / "mono_models"
+    for name, score in (("eigen", 0.3), ("worse", 0.9)):   # the validation score train@mono_depth records
+        base.train_run(TRAINING, name, eigen, fx.data(), models / name, progress=False)
+        tj = models / name / "train.json"
+        tj.write_text(json.dumps({**json.loads(tj.read_text()),
+                                  "val_history": [{"step": 1, "abs_rel_median_scaled": score}]}))
+    mono = MonoModels(MonoDepthConfig(data=DataConfig(height=16, width=16), models={"eigen": eigen, "worse": eigen}),
+                      models)
+    make_capture(tmp_path, registered=2, n_views=4)
+    d = tmp_path / "data"
+    m = reconstruct_source("cap", CFG, MVSConfig(), d / "scenes", d / "poses", d / "models" / "mvs",
+                           d / "reconstructions" / "cap", mono=mono)
+    s = m["scenes"]["cap"]
+    assert "monocular depth" not in {x["product"] for x in s["missing"]}
+    assert s["monocular_depth"]["run"] == "eigen" and "synthetic rooms" in s["monocular_depth"]["trained_on"]
+    out = d / "reconstructions" / "cap" / "mono_depth"
+    depths = [np.load(out / f"{v:04d}.npz")["depth"] for v in range(4)]
+    assert all(x.shape == (16, 16) and np.isfinite(x).all() and (x > 0).all() for x in depths)
+    assert len(list(out.glob("*.png"))) == 4
+    entry = next(f for f in s["files"] if f["path"] == "mono_depth/")
+    assert "not metric on other domains" in entry["units"] and entry["images"] == 4
+
+
 def test_a_source_the_profile_does_not_ingest_gets_a_manifest_not_an_error(tmp_path):
     (tmp_path / "data" / "scenes").mkdir(parents=True)
-    (tmp_path / "data" / "scenes" / ".ingest_sources.json").write_text("{}")
+    index_sources(tmp_path / "data" / "scenes", {"fountain_p11": []})   # named in dvc.yaml, not ingested
     m = run(tmp_path, "fountain_p11")
     assert m["scenes"] == {} and "not ingested" in m["missing"][0]["reason"]
     assert (tmp_path / "data" / "reconstructions" / "fountain_p11" / MANIFEST).is_file()
@@ -139,7 +183,7 @@ def test_rgbd_frame_gives_a_tsdf_cloud_and_mesh_in_metres(tmp_path):
     np.save(d / "depth" / "0000.npy", depth)
     write_cameras(d / "cameras.parquet", [Camera(0, 80, 60, 70.0, 70.0, 39.5, 29.5, np.eye(3), np.zeros(3))])
     write_scene_info(d, SceneInfo(name="room", kind="rgbd", has_gt_cameras=True, extra={"source": "room"}))
-    (d.parent / ".ingest_sources.json").write_text(json.dumps({"room": {"key": "k", "scenes": ["room"]}}))
+    index_sources(d.parent, {"room": ["room"]})
     s = run(tmp_path, "room")["scenes"]["room"]
     assert s["scale"].startswith("metric") and [m["product"] for m in s["missing"]] == ["novel views"]  # 1 camera
     assert "gaussians.ply" in {f["path"] for f in s["files"]}
@@ -240,8 +284,8 @@ def test_report_says_one_line_per_capture_and_tracks_every_manifest(plane, tmp_p
 
 
 def test_scene_page_is_self_contained_with_cameras_points_and_mesh(plane, tmp_path):
-    """The report's 3D page: plotly.js inlined (no <script src>), the four traces present. (No browser here:
-    the headless-Chromium check is not done.)"""
+    """The report's 3D page: plotly.js inlined (no <script src>), the four traces present (the browser test
+    below checks that it draws)."""
     import re
 
     from reconbench.reconstruct.report import section
@@ -255,19 +299,48 @@ def test_scene_page_is_self_contained_with_cameras_points_and_mesh(plane, tmp_pa
         assert f'"name":"{name}"' in html
 
 
+def test_scene_page_draws_its_3d_view_in_headless_chromium(plane, tmp_path):
+    """The 3D page opened in a real browser (headless Chromium, WebGL on SwiftShader): plotly drew the scene
+    into a WebGL canvas, the screenshot is not blank, no console error, and no request left the machine."""
+    import numpy as np
+    from PIL import Image
+
+    from headless import Browser
+    from reconbench.reconstruct.report import section
+
+    root, _, _ = plane
+    section(root / "data" / "reconstructions", tmp_path / "scenes")
+    with Browser(tmp_path) as browser:
+        page = browser.open(tmp_path / "scenes" / "cap.html", checks={
+            "traces": "document.querySelector('.js-plotly-plot').data.length",
+            "gl_canvases": "Array.from(document.querySelectorAll('canvas')).filter(c => "
+                           "c.getContext('webgl') || c.getContext('webgl2')).length",
+            "no_webgl": "document.body.innerText.includes('WebGL is not supported')"})
+    shot = tmp_path / "scene_page.png"
+    shot.write_bytes(page.screenshot_png)
+    print(f"screenshot of the scene page: {shot}")
+    assert page.errors == [], page.errors
+    assert page.remote_requests == [], page.remote_requests
+    assert page.values["traces"] == 4 and page.values["gl_canvases"] >= 1 and page.values["no_webgl"] is False, \
+        page.values
+    img = np.asarray(Image.open(shot).convert("RGB")).astype(np.int16)
+    # the scene drew: the coloured points and red frustums cover a good part of the view, where an empty
+    # plot shows only its grey-blue axes and white margins (saturation under 0.1)
+    saturated = (img.max(-1) - img.min(-1)) > 60
+    assert saturated.mean() > 0.02, (saturated.mean(), shot)
+
+
 def test_unchanged_inputs_keep_the_previous_output_and_a_changed_scene_recomputes(tmp_path):
     make_capture(tmp_path, n_views=3)
     cfg = dataclasses.replace(CFG, long_side=64, num_depth=8)
     first = run(tmp_path, cfg=cfg)
     manifest = tmp_path / "data" / "reconstructions" / "cap" / MANIFEST
     mtime = manifest.stat().st_mtime_ns
-    # another capture appears in .contents.json: this source's inputs are unchanged
-    contents = tmp_path / "data" / "scenes" / ".contents.json"
-    contents.write_text(json.dumps({"cap": "a", "other": "b"}))
-    first = run(tmp_path, cfg=cfg)
-    assert run(tmp_path, cfg=cfg) == first and manifest.stat().st_mtime_ns != mtime
-    mtime = manifest.stat().st_mtime_ns
-    contents.write_text(json.dumps({"cap": "a", "other": "c", "third": "d"}))
-    assert run(tmp_path, cfg=cfg)["input_key"] == first["input_key"] and manifest.stat().st_mtime_ns == mtime
-    contents.write_text(json.dumps({"cap": "changed"}))
+    # another capture appears in .contents.json: this source's view and so its inputs are unchanged
+    scenes = tmp_path / "data" / "scenes"
+    view = scenes / scene_views.source_view("cap")
+    contents = scenes / scene_views.CONTENTS
+    contents.write_text(json.dumps({**json.loads(contents.read_text()), "other": "b"}))
+    assert run(tmp_path, cfg=cfg) == first and manifest.stat().st_mtime_ns == mtime
+    view.write_text(json.dumps({"cap": "changed"}))
     assert run(tmp_path, cfg=cfg)["input_key"] != first["input_key"]

@@ -185,6 +185,8 @@ def cmd_ingest(args: argparse.Namespace) -> int:
     except ValueError:
         rel = str(folder)
     entry = {"name": name, "kind": kind, "path": rel}
+    if kind != "rgbd":   # a capture no family reads: adding it re-runs no family stage (RGB-D frames are
+        entry["benchmark"] = False   # also a depth test set: mono_depth evaluates on every ingested one)
     from reconbench.procs import run_lock
 
     with run_lock(root, "reconbench ingest"):

@@ -372,8 +372,11 @@ def set_profile(params_path: Path, profile: str) -> bool:
     return True
 
 
-def _yaml_scalar(value: str) -> str:
-    """`value` as a YAML flow scalar: plain when it reads back as the same string, else double-quoted."""
+def _yaml_scalar(value: str | bool) -> str:
+    """`value` as a YAML flow scalar: a bool as true/false, a string plain when it reads back as the same
+    string, else double-quoted."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
     plain = str(value)
     try:
         if plain and yaml.safe_load(f"k: {{v: {plain}}}")["k"]["v"] == plain:

@@ -17,15 +17,13 @@ import os
 import shutil
 from pathlib import Path
 
-from reconbench import digest
+from reconbench import digest, scene_views
 from reconbench.ingest.common import IngestContext
 from reconbench.ingest.registry import PROCEDURAL_KINDS, READERS
 
 MANIFEST = ".ingest_sources.json"
-# What the stages after ingest declare as their DVC dependency instead of the whole data/scenes folder:
-# one small file whose bytes change exactly when any scene file does, so that `dvc status` hashes one file
-# per stage instead of walking ~10k scene files per stage (issue 8, no-op `dvc repro`).
-CONTENTS = ".contents.json"
+# The digest view the stages after ingest depend on instead of the whole folder (reconbench.scene_views).
+CONTENTS = scene_views.CONTENTS
 # Bump when a change outside the hashed code alters what a reader writes.
 CACHE_VERSION = 1
 
@@ -36,15 +34,8 @@ def _file_blake2b(path: Path) -> str:
 
 
 def scene_contents(scenes_root: Path) -> dict[str, str]:
-    """{scene name: digest of its files (relative paths and contents)} for every scene folder of
-    `scenes_root`, in name order. Renaming, adding, removing or editing a file changes the digest."""
-    out: dict[str, str] = {}
-    for d in sorted(p for p in Path(scenes_root).iterdir() if p.is_dir()):
-        h = hashlib.blake2b(digest_size=16)
-        for f in sorted(q for q in d.rglob("*") if q.is_file()):
-            h.update(f"{f.relative_to(d).as_posix()}\0{_file_blake2b(f)}\0".encode())
-        out[d.name] = h.hexdigest()
-    return out
+    """{scene name: digest of its files} for every scene folder of `scenes_root` (`scene_views.folder_contents`)."""
+    return scene_views.folder_contents(scenes_root)
 
 
 def input_files(path: Path) -> list[Path]:
@@ -76,7 +67,8 @@ def code_files(kind: str) -> list[Path]:
 def source_key(src, ctx: IngestContext, path: Path | None) -> str:
     """sha256 over the source config, the context, the reader code and the input file contents."""
     h = hashlib.sha256()
-    h.update(json.dumps({"version": CACHE_VERSION, "src": dataclasses.asdict(src), "seed": ctx.seed,
+    src_fields = {k: v for k, v in dataclasses.asdict(src).items() if k != "benchmark"}  # changes no scene
+    h.update(json.dumps({"version": CACHE_VERSION, "src": src_fields, "seed": ctx.seed,
                          "max_image_size": ctx.max_image_size, "png": ctx.png_compress_level},
                         sort_keys=True, default=str).encode())
     for f in code_files(src.kind):

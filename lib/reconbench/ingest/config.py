@@ -25,13 +25,19 @@ from reconbench.scene import check_scene_name
 
 @dataclass
 class SourceConfig:
-    """One input source. `name` names its scene (or prefixes them when a source yields several)."""
+    """One input source. `name` names its scene (or prefixes them when a source yields several).
+
+    `benchmark: false` marks a capture that no family reads (what `reconbench ingest` adds): its scenes
+    are left out of data/scenes/.benchmark.json, the file the family stages depend on, so adding or
+    changing it re-runs only its own `reconstruct@<name>` stage and the report. A family configured to read
+    such a scene stops with an error naming the source."""
 
     name: str
     kind: str
     path: str = ""
     optional: bool = False
     options: dict[str, Any] = field(default_factory=dict)
+    benchmark: bool = True
 
     def __post_init__(self) -> None:
         if self.kind not in READERS:

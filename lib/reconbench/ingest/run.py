@@ -8,12 +8,35 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+import yaml
+
+from reconbench import scene_views
 from reconbench.config import REPO_ROOT
 from reconbench.atomic import atomic_dir
 from reconbench.ingest import cache
 from reconbench.ingest.common import IngestContext, IngestError, log
 from reconbench.ingest.config import IngestConfig
 from reconbench.ingest.registry import PROCEDURAL_KINDS, get_reader
+
+
+def reconstruct_sources(dvc_yaml: Path) -> list[str]:
+    """dvc.yaml's `vars: - reconstruct_sources: [...]` (the captures with a `reconstruct@<name>` stage)."""
+    if not dvc_yaml.is_file():
+        return []
+    for entry in (yaml.safe_load(dvc_yaml.read_text()) or {}).get("vars") or []:
+        if isinstance(entry, dict) and isinstance(entry.get("reconstruct_sources"), list):
+            return [str(n) for n in entry["reconstruct_sources"]]
+    return []
+
+
+def sources_index(cfg: IngestConfig, entries: dict[str, dict], also: list[str]) -> dict[str, dict]:
+    """{source: {"scenes": [...], "benchmark": bool}} for every configured source (a skipped optional one
+    with no scenes) and every name of `also` (dvc.yaml's reconstruct_sources, which may name sources this
+    profile does not ingest), so each `reconstruct@<name>` stage finds its digest view."""
+    index = {n: {"scenes": [], "benchmark": False} for n in also}
+    for src in cfg.sources:
+        index[src.name] = {"scenes": list(entries.get(src.name, {}).get("scenes", [])), "benchmark": src.benchmark}
+    return index
 
 
 def run_ingest(cfg: IngestConfig, scenes_root: Path, seed: int, repo_root: Path | None = None,
@@ -65,6 +88,8 @@ def run_ingest(cfg: IngestConfig, scenes_root: Path, seed: int, repo_root: Path 
             names.extend(produced)
             entries[src.name] = {"key": key, "scenes": list(produced)}
         (tmp / cache.MANIFEST).write_text(json.dumps(entries, indent=1, sort_keys=True) + "\n")
-        (tmp / cache.CONTENTS).write_text(json.dumps(cache.scene_contents(tmp), indent=1) + "\n")
+        index = sources_index(cfg, entries, reconstruct_sources(ctx.repo_root / "dvc.yaml"))
+        (tmp / scene_views.SOURCES_INDEX).write_text(json.dumps(index, indent=1, sort_keys=True) + "\n")
+        scene_views.write_views(tmp, cache.scene_contents(tmp), index)
     log.info("ingest: %d source(s) reused unchanged, %d read", n_reused, len(entries) - n_reused)
     return names

@@ -7,6 +7,7 @@
 """
 
 from reconbench.poses.config import PosesConfig, SiftConfig
-from reconbench.poses.stage import PosesStageError, check_registration, failed_scenes, run_poses
+from reconbench.poses.stage import PosesStageError, check_registration, failed_scenes, run_poses, write_pose_views
 
-__all__ = ["PosesConfig", "SiftConfig", "PosesStageError", "check_registration", "failed_scenes", "run_poses"]
+__all__ = ["PosesConfig", "SiftConfig", "PosesStageError", "check_registration", "failed_scenes", "run_poses",
+           "write_pose_views"]

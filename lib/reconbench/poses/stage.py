@@ -27,6 +27,7 @@ import pyarrow.parquet as pq
 import pycolmap
 from tqdm import tqdm
 
+from reconbench import scene_views
 from reconbench.atomic import atomic_dir, scratch_dir
 from reconbench.poses.config import PosesConfig
 from reconbench.geometry import apply_sim3
@@ -286,6 +287,16 @@ def run_poses(cfg: PosesConfig, scenes_root: str | Path, out_root: str | Path, o
         out["scenes"][scene.name] = m
         log.info("%s: %s%s", scene.name, m["status"], f" ({m['reason']})" if m.get("reason") else "")
     return out
+
+
+def write_pose_views(scenes_root: str | Path, out_root: str | Path) -> None:
+    """The digest views of `out_root` (data/poses): every scene's poses, the benchmark sources' and one per
+    source, grouped as ingest's index (data/scenes/.sources.json) groups the scenes (`scene_views.write_views`)."""
+    index_file = Path(scenes_root) / scene_views.SOURCES_INDEX
+    index = json.loads(index_file.read_text()) if index_file.is_file() else {}
+    out_root = Path(out_root)
+    out_root.mkdir(parents=True, exist_ok=True)
+    scene_views.write_views(out_root, scene_views.folder_contents(out_root), index)
 
 
 def failed_scenes(metrics: dict, cfg: PosesConfig, gt_only: bool = True) -> dict[str, str]:

@@ -25,19 +25,21 @@ import json
 import logging
 import time
 import traceback
+from typing import Any, NamedTuple
 from pathlib import Path
 
 import numpy as np
 
+from reconbench import scene_views
 from reconbench.atomic import atomic_dir, write_json
 from reconbench.reconstruct.config import CAPTURE_KINDS, ReconstructConfig
+from reconbench.reconstruct.mono import monocular_depth
 from reconbench.scene import Camera, Scene, read_cameras, write_ply
 
 log = logging.getLogger("reconbench.reconstruct")
 
 MANIFEST = "manifest.json"
 # reconbench.ingest.cache.MANIFEST, not imported: the stage would then depend on the whole ingest package
-INGEST_MANIFEST = ".ingest_sources.json"
 VERSION = 1
 
 
@@ -53,13 +55,22 @@ def read_colored_ply(path: Path) -> tuple[np.ndarray, np.ndarray]:
     return pts, cols
 
 
+class MonoModels(NamedTuple):
+    """The mono_depth family's config and trained runs (data/models/mono_depth), for the monocular fallback."""
+
+    cfg: Any = None
+    models_root: Path = Path("data/models/mono_depth")
+
+
+NO_MONO = MonoModels()
+
+
 def source_scenes(scenes_root: Path, source: str) -> list[str] | None:
-    """Scene names the ingest stage wrote for `source` (data/scenes/.ingest_sources.json), None if not ingested."""
-    p = Path(scenes_root) / INGEST_MANIFEST
-    if not p.is_file():
-        return None
-    entry = json.loads(p.read_text()).get(source)
-    return None if entry is None else list(entry.get("scenes", []))
+    """Scene names the ingest stage wrote for `source` (its digest view data/scenes/.source.<name>.json, the
+    stage's DVC dep), None if it is not ingested in this profile."""
+    p = Path(scenes_root) / scene_views.source_view(source)
+    names = sorted(json.loads(p.read_text())) if p.is_file() else []
+    return names or None
 
 
 def best_learned_run(mvs_cfg, models_root: Path) -> tuple[str | None, dict]:
@@ -185,7 +196,7 @@ def _subsample(cams: list[Camera], n: int) -> list[Camera]:
 
 
 def multi_view(scene: Scene, out: Products, cfg: ReconstructConfig, mvs_cfg, poses_root: Path,
-               models_root: Path) -> None:
+               models_root: Path, mono: MonoModels = NO_MONO) -> None:
     """Depth per view (plane sweep, best learned model), fused clouds and a mesh of a posed image scene."""
     import torch
 
@@ -206,7 +217,7 @@ def multi_view(scene: Scene, out: Products, cfg: ReconstructConfig, mvs_cfg, pos
                   f"{'SfM failed or was skipped' if cam_source == 'sfm' else 'too few cameras'}")
         for p in ("depth", "fused cloud", "mesh", "gaussians", "novel views"):
             out.miss(p, reason)
-        out.miss("monocular depth", "the mono_depth fallback is not wired into reconstruct yet")
+        monocular_depth(scene, out, mono.cfg, mono.models_root, cfg.long_side)
         return
     if len(pts) > 0:
         write_ply(out.path("sparse.ply"), pts, pcols)
@@ -391,7 +402,7 @@ def rgbd(scene: Scene, out: Products, cfg: ReconstructConfig) -> None:
 
 
 def reconstruct_scene(scene: Scene, out: Products, cfg: ReconstructConfig, mvs_cfg, poses_root: Path,
-                      models_root: Path) -> None:
+                      models_root: Path, mono: MonoModels = NO_MONO) -> None:
     kind = scene.info.kind
     if kind == "pointcloud":
         out.info["scale"] = "metric" if scene.info.units == "metres" else scene.info.units
@@ -402,29 +413,33 @@ def reconstruct_scene(scene: Scene, out: Products, cfg: ReconstructConfig, mvs_c
     if kind == "rgbd":
         rgbd(scene, out, cfg)
         return
-    multi_view(scene, out, cfg, mvs_cfg, poses_root, models_root)
+    multi_view(scene, out, cfg, mvs_cfg, poses_root, models_root, mono)
 
 
 def input_key(source: str, cfg: ReconstructConfig, mvs_cfg, scenes_root: Path, poses_root: Path,
-              models_root: Path) -> str:
-    """sha256 over what the products of `source` depend on: its scenes' digests (data/scenes/.contents.json),
-    their SfM files, the trained MVS runs (train.json, model.pt), the configs and the code. The stage depends on
-    the whole of data/scenes and data/poses (DVC cannot name one source's scenes), so a capture added elsewhere
-    re-runs it: this key lets it keep its previous output instead of recomputing."""
+              models_root: Path, mono: MonoModels = NO_MONO) -> str:
+    """sha256 over what the products of `source` depend on: its scenes' digests (its digest view), their SfM
+    files, the trained MVS runs (train.json, model.pt), the configs and the code. DVC re-runs the stage when
+    any of its deps changes (a retrained MVS model that is not the best one, a reconstruct module edit that
+    changes no product): this key lets it keep its previous output instead of recomputing."""
     import hashlib
 
     h = hashlib.sha256()
     names = source_scenes(scenes_root, source) or []
-    contents = Path(scenes_root) / ".contents.json"
-    digests = json.loads(contents.read_text()) if contents.is_file() else {}
+    view = Path(scenes_root) / scene_views.source_view(source)
+    digests = json.loads(view.read_text()) if view.is_file() else {}
     files = [Path(poses_root) / n / f for n in names for f in ("cameras.parquet", "sparse.ply")]
     files += sorted(Path(models_root).glob("*/train.json")) + sorted(Path(models_root).glob("*/model.pt"))
+    if mono.cfg is not None:    # the monocular fallback's runs
+        files += sorted(Path(mono.models_root).glob("*/train.json")) + sorted(Path(mono.models_root).glob("*/model.pt"))
     code = Path(__file__).resolve().parent
     files += sorted(code.glob("*.py")) + [code.parent / "families" / "mvs" / f for f in
                                           ("plane_sweep.py", "fusion.py", "models.py", "modules.py", "dataset.py")]
     files += sorted((code.parent / "render").glob("*.py"))   # the novel views' rasterizer
     h.update(json.dumps({"v": VERSION, "source": source, "scenes": {n: digests.get(n) for n in names},
-                         "cfg": dataclasses.asdict(cfg), "mvs_models": {k: repr(v) for k, v in mvs_cfg.models.items()}},
+                         "cfg": dataclasses.asdict(cfg), "mvs_models": {k: repr(v) for k, v in mvs_cfg.models.items()},
+                         "mono": None if mono.cfg is None else {"data": repr(mono.cfg.data),
+                                                                "models": {k: repr(v) for k, v in mono.cfg.models.items()}}},
                         sort_keys=True, default=str).encode())
     for f in files:
         h.update(str(f.name).encode())
@@ -433,12 +448,12 @@ def input_key(source: str, cfg: ReconstructConfig, mvs_cfg, scenes_root: Path, p
 
 
 def reconstruct_source(source: str, cfg: ReconstructConfig, mvs_cfg, scenes_root: Path, poses_root: Path,
-                       models_root: Path, out_dir: Path, reuse: bool = True) -> dict:
+                       models_root: Path, out_dir: Path, reuse: bool = True, mono: MonoModels = NO_MONO) -> dict:
     """Write `out_dir` (= data/reconstructions/<source>) atomically; returns its manifest. With `reuse`, an
     output whose manifest holds the same `input_key` is kept as it is."""
     scenes_root, out_dir = Path(scenes_root), Path(out_dir)
     t0 = time.perf_counter()
-    key = input_key(source, cfg, mvs_cfg, scenes_root, poses_root, models_root)
+    key = input_key(source, cfg, mvs_cfg, scenes_root, poses_root, models_root, mono)
     old = out_dir / MANIFEST
     if reuse and old.is_file():
         try:
@@ -454,7 +469,7 @@ def reconstruct_source(source: str, cfg: ReconstructConfig, mvs_cfg, scenes_root
         names = source_scenes(scenes_root, source)
         if names is None:
             manifest["missing"] = [{"product": "everything", "reason": f"source {source!r} is not ingested in this "
-                                    f"profile (not in data/scenes/.ingest_sources.json): its path is absent or "
+                                    f"profile (data/scenes/{scene_views.source_view(source)} is empty): its path is absent or "
                                     f"the profile's ingest.sources does not list it"}]
         for name in names or []:
             scene = Scene.open(scenes_root / name)
@@ -467,7 +482,7 @@ def reconstruct_source(source: str, cfg: ReconstructConfig, mvs_cfg, scenes_root
                 out.miss("everything", f"kind {scene.info.kind!r} is not a capture (procedural benchmark data)")
             else:
                 try:
-                    reconstruct_scene(scene, out, cfg, mvs_cfg, poses_root, models_root)
+                    reconstruct_scene(scene, out, cfg, mvs_cfg, poses_root, models_root, mono)
                 except Exception as e:   # never fail the run: say what is missing and why
                     log.error("reconstruct %s failed:\n%s", name, traceback.format_exc())
                     out.miss("remaining products", f"{type(e).__name__}: {e}")

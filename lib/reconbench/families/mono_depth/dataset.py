@@ -31,6 +31,7 @@ from reconbench.atomic import atomic_dir, atomic_path
 from reconbench.families.mono_depth.config import MonoDepthConfig
 from reconbench.families.mono_depth.data import FEATURES, SPLITS, DepthArrays, clean_depth, load_split, resize_sample, save_split
 from reconbench.scene import Scene, list_scenes
+from reconbench.scene_views import only_benchmark
 from reconbench.synthetic.room import write_room
 
 log = logging.getLogger("reconbench.families.mono_depth")
@@ -122,7 +123,7 @@ def build(cfg: MonoDepthConfig, ctx) -> dict[str, int]:
             d.mkdir()
             write_room(rcfg, s, d, f"room_{s:02d}")
         rooms = list_scenes(rooms_root)
-        ingested = list_scenes(ctx.scenes)
+        ingested = only_benchmark(ctx.scenes, list_scenes(ctx.scenes))   # not `benchmark: false` captures
         tabletops = [s for s in ingested if s.info.kind == dc.tabletop_kind]
         split_of: dict[str, tuple[str, Scene]] = {}
         for s, sp in split_by_scene([r.name for r in rooms], dc.room_test, dc.room_val).items():

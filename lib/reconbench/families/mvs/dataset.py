@@ -27,6 +27,7 @@ from reconbench.families.mvs.data import DatasetError, MVSBatchArrays, write_man
 from reconbench.families.mvs.fusion import backproject, project, sample_nearest
 from reconbench.geometry import resize_nearest, scale_intrinsics, triangulate_dlt
 from reconbench.scene import Camera, Scene, SceneError, read_cameras, read_ply_points, write_ply
+from reconbench.scene_views import only_benchmark, require_benchmark
 
 log = logging.getLogger("reconbench.mvs.dataset")
 
@@ -329,7 +330,7 @@ def build(cfg: MVSConfig, ctx) -> dict:
     for d in sorted(Path(ctx.scenes).iterdir()) if Path(ctx.scenes).is_dir() else []:
         if (d / "scene.json").exists():
             scenes[d.name] = Scene.open(d)
-    tabletop = [n for n, s in scenes.items() if s.info.kind == "synthetic_tabletop"]
+    tabletop = only_benchmark(ctx.scenes, [n for n, s in scenes.items() if s.info.kind == "synthetic_tabletop"])
     if not tabletop:
         raise DatasetError(f"{ctx.scenes}: no scene of kind synthetic_tabletop; add a `synthetic_tabletop` source "
                            f"to ingest.sources and re-run ingest")
@@ -362,6 +363,10 @@ def build(cfg: MVSConfig, ctx) -> dict:
                 log.warning(msg)
                 skipped.append(msg)
                 continue
+            try:
+                require_benchmark(ctx.scenes, name, "mvs.data.real_scenes")
+            except ValueError as e:
+                raise DatasetError(str(e)) from None
             sc = scenes[name]
             try:
                 cams = load_scene_cameras(sc, Path(ctx.poses), dc.poses_source)

@@ -24,6 +24,7 @@ from PIL import Image
 from reconbench.atomic import atomic_path, write_json
 from reconbench.geometry import resize_nearest, scale_intrinsics
 from reconbench.scene import Camera, Scene, SceneError, list_scenes, read_cameras
+from reconbench.scene_views import only_benchmark, require_benchmark
 from reconbench.families.splat.data import FIELDS, SPLITS, UNLABELLED, Views, load_views  # noqa: F401  (re-exported)
 from reconbench.synthetic.tabletop import CLASSES
 
@@ -100,7 +101,7 @@ def build(cfg, ctx) -> dict:
     """Write the split arrays and manifest.json under ctx.dataset (atomically, manifest last)."""
     dc = cfg.data
     scenes = {s.name: s for s in list_scenes(ctx.scenes)}
-    tabletop = [n for n, s in scenes.items() if s.info.kind == "synthetic_tabletop"]
+    tabletop = only_benchmark(ctx.scenes, [n for n, s in scenes.items() if s.info.kind == "synthetic_tabletop"])
     if not tabletop:
         raise DatasetError(f"{ctx.scenes}: no scene of kind synthetic_tabletop; add a synthetic_tabletop source "
                            "to ingest.sources (the splat family trains on its labelled views)")
@@ -110,6 +111,10 @@ def build(cfg, ctx) -> dict:
         if name not in scenes:
             log.info("splat: real scene %s is not ingested (optional source missing?); skipped", name)
             continue
+        try:
+            require_benchmark(ctx.scenes, name, "splat.data.real_scenes")
+        except ValueError as e:
+            raise DatasetError(str(e)) from None
         real.append(name)
     assignment["real"] = real
     out = Path(ctx.dataset)

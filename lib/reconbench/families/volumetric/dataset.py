@@ -39,6 +39,7 @@ from tqdm.auto import tqdm
 from reconbench.atomic import atomic_dir
 from reconbench.geometry import sample_mesh_surface
 from reconbench.scene import Camera, list_scenes
+from reconbench.scene_views import only_benchmark
 from reconbench.synthetic import trees as T
 
 log = logging.getLogger("reconbench.volumetric.dataset")
@@ -354,7 +355,7 @@ def write_binvox(path: Path, grid: np.ndarray, origin: np.ndarray, extent: float
 
 
 def tree_scenes(scenes_root: Path) -> list:
-    scenes = [s for s in list_scenes(scenes_root) if s.info.kind == "synthetic_trees"]
+    scenes = only_benchmark(scenes_root, [s for s in list_scenes(scenes_root) if s.info.kind == "synthetic_trees"])
     if not scenes:
         raise DatasetError(f"{scenes_root}: no scenes of kind synthetic_trees; add a source "
                            f"{{name: trees, kind: synthetic_trees, options: {{trees: ..., render: ...}}}} to "
