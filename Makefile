@@ -12,10 +12,11 @@ tiny: setup
 	@.venv/bin/reconbench run --profile tiny
 
 # pytest-xdist: one worker per core (TEST_WORKERS=0: all in this process), a test file per worker at a time so
-# its module fixtures are built once (tests/conftest.py collects the minutes-long files first).
+# its module fixtures are built once, in collection order (tests/conftest.py collects the minutes-long files
+# first; xdist would otherwise start with the files that have the most tests).
 TEST_WORKERS ?= auto
 test: setup
-	@.venv/bin/python -m pytest tests -n $(TEST_WORKERS) --dist loadfile $(PYTEST_ARGS)
+	@.venv/bin/python -m pytest tests -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder $(PYTEST_ARGS)
 
 bench: setup
 	@for b in benchmarks/*.py; do .venv/bin/python $$b; done

@@ -312,6 +312,7 @@ stages:
         - lib/reconbench/families/mono_depth/models.py
         - lib/reconbench/families/mono_depth/grid_lstm.py
         - lib/reconbench/families/mono_depth/predict.py
+        - lib/reconbench/synthetic/room.py          # (the mono_depth config embeds the room generator's)
         - lib/reconbench/pretrained.py
         - lib/reconbench/metrics/__init__.py
         - lib/reconbench/metrics/poses.py

@@ -117,7 +117,8 @@ def tiny_volumetric_run(tmp_path_factory, worker_id) -> Path:
 
 
 # Files whose tests take minutes (the end-to-end runs), collected first: with `pytest -n 2 --dist loadfile`
-# (`make test`) each worker then starts on one of them instead of one worker ending alone on the longest.
+# and `--no-loadscope-reorder` (`make test`) each worker then starts on one of them instead of one worker
+# ending alone on the longest.
 HEAVY_FIRST = ("test_multi_machine_e2e.py", "test_pipeline_e2e.py", "test_crash_e2e.py", "test_flow.py",
                "test_serve.py", "test_jobs.py", "test_procs.py")
 

@@ -14,7 +14,9 @@ from __future__ import annotations
 import base64
 import itertools
 import json
+import os
 import shutil
+import signal
 import subprocess
 import time
 from dataclasses import dataclass, field
@@ -69,8 +71,12 @@ class Browser:
         return self
 
     def __exit__(self, *exc) -> None:
-        self.proc.kill()
+        try:   # the whole session: Chromium's zygote, renderer and GPU processes outlive the main one
+            os.killpg(self.proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
         self.proc.wait(timeout=30)
+        time.sleep(0.5)     # the re-parented children take a moment to die
 
     def open(self, path: Path, checks: dict[str, str] | None = None, settle_s: float = 2.0) -> Page:
         """Load `path` in a new tab, wait for its load event and `settle_s` more, evaluate each JavaScript

@@ -299,6 +299,22 @@ def test_scene_page_is_self_contained_with_cameras_points_and_mesh(plane, tmp_pa
         assert f'"name":"{name}"' in html
 
 
+def _alive_in_session(session: int) -> list[int]:
+    """PIDs of the live (not zombie) processes of session `session`."""
+    import os
+
+    import psutil
+
+    pids = []
+    for p in psutil.process_iter():
+        try:
+            if os.getsid(p.pid) == session and p.status() != psutil.STATUS_ZOMBIE:
+                pids.append(p.pid)
+        except (OSError, psutil.Error):
+            pass
+    return pids
+
+
 def test_scene_page_draws_its_3d_view_in_headless_chromium(plane, tmp_path):
     """The 3D page opened in a real browser (headless Chromium, WebGL on SwiftShader): plotly drew the scene
     into a WebGL canvas, the screenshot is not blank, no console error, and no request left the machine."""
@@ -311,11 +327,13 @@ def test_scene_page_draws_its_3d_view_in_headless_chromium(plane, tmp_path):
     root, _, _ = plane
     section(root / "data" / "reconstructions", tmp_path / "scenes")
     with Browser(tmp_path) as browser:
+        session = browser.proc.pid
         page = browser.open(tmp_path / "scenes" / "cap.html", checks={
             "traces": "document.querySelector('.js-plotly-plot').data.length",
             "gl_canvases": "Array.from(document.querySelectorAll('canvas')).filter(c => "
                            "c.getContext('webgl') || c.getContext('webgl2')).length",
             "no_webgl": "document.body.innerText.includes('WebGL is not supported')"})
+    assert _alive_in_session(session) == [], "Chromium processes left running"
     shot = tmp_path / "scene_page.png"
     shot.write_bytes(page.screenshot_png)
     print(f"screenshot of the scene page: {shot}")
