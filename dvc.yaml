@@ -313,6 +313,18 @@ stages:
         - lib/reconbench/families/mono_depth/grid_lstm.py
         - lib/reconbench/families/mono_depth/predict.py
         - lib/reconbench/synthetic/room.py          # (the mono_depth config embeds the room generator's)
+        - lib/reconbench/families/volumetric/__init__.py     # the completion of point-cloud trees (reconstruct/trees.py)
+        - lib/reconbench/families/volumetric/config.py
+        - lib/reconbench/families/volumetric/registry.py
+        - lib/reconbench/families/volumetric/data.py
+        - lib/reconbench/families/volumetric/dataset.py
+        - lib/reconbench/families/volumetric/models.py
+        - lib/reconbench/families/volumetric/predict.py
+        - lib/reconbench/families/volumetric/evaluate.py
+        - lib/reconbench/families/volumetric/losses.py
+        - lib/reconbench/families/volumetric/train.py
+        - lib/reconbench/metrics/voxels.py
+        - lib/reconbench/synthetic/trees.py
         - lib/reconbench/pretrained.py
         - lib/reconbench/metrics/__init__.py
         - lib/reconbench/metrics/poses.py
@@ -327,6 +339,8 @@ stages:
         - data/poses/.source.${item}.json
         - data/models/mvs
         - data/models/mono_depth
+        - data/models/volumetric
+        - reports/metrics/volumetric.json           # which run completes real scans best, at which threshold
       params:
         - reconstruct
         - profiles/${profile}.yaml:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -38,6 +39,11 @@ def run(cmd: list[str], root: Path) -> float:
     return dt
 
 
+def commit() -> str:
+    return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO, capture_output=True,
+                          text=True).stdout.strip()
+
+
 def diff(a, b, path=""):
     """(path, a, b) of every leaf that differs."""
     if isinstance(a, dict) and isinstance(b, dict):
@@ -55,6 +61,7 @@ def main() -> None:
     ap.add_argument("--profile", default="tiny")
     ap.add_argument("--families", default="volumetric,mono_depth", help="comma list, or all (with the report)")
     ap.add_argument("--keep", action="store_true", help="keep the temporary copies")
+    ap.add_argument("--out", type=Path, help="also write the JSON line here (e.g. benchmarks/results/jobs_tiny.json)")
     a = ap.parse_args()
     from reconbench.config import load_raw
 
@@ -91,8 +98,12 @@ def main() -> None:
               f"--jobs 1 {t1:.0f} s, --jobs 2 {t2:.0f} s: speed-up {t1 / t2:.2f}x")
         for f, d in diffs.items():
             print(f"  {f}: {d['n_differ']} metric(s) differ" + (f", max relative {d['max_rel']:.2g} ({d['worst']})" if d["n_differ"] else ""))
-        print(json.dumps({"profile": a.profile, "families": fams, "pre_s": pre, "jobs1_s": t1, "jobs2_s": t2,
-                          "speedup": t1 / t2, "diffs": diffs}, default=str))
+        result = {"profile": a.profile, "families": fams, "pre_s": pre, "jobs1_s": t1, "jobs2_s": t2,
+                  "speedup": t1 / t2, "diffs": diffs, "commit": commit(), "date": time.strftime("%Y-%m-%d"),
+                  "load_avg_1min_end": round(os.getloadavg()[0], 2)}
+        print(json.dumps(result, default=str))
+        if a.out:
+            a.out.write_text(json.dumps(result, indent=1, default=str) + "\n")
     finally:
         if not a.keep:
             shutil.rmtree(tmp, ignore_errors=True)

@@ -46,8 +46,10 @@ def shrink_dvc_families(root: Path, families: list[str]) -> None:
     drop = {f"data/eval/{f}" for f in set(code) ^ {"volumetric", "mvs", "splat", "mono_depth"}}
     drop |= {f"reports/metrics/{f}.json" for f in set(code) ^ {"volumetric", "mvs", "splat", "mono_depth"}}
     d["stages"]["report"]["deps"] = [x for x in d["stages"]["report"]["deps"] if x not in drop]
-    # the captures' stages read the mono_depth runs for their monocular fallback only when that family runs
-    gone = {f"data/models/{f}" for f in set(code) ^ {"volumetric", "mvs", "splat", "mono_depth"}}
+    # the captures' stages read the mono_depth and volumetric runs (monocular fallback, tree completion) only
+    # when those families run
+    dropped = set(code) ^ {"volumetric", "mvs", "splat", "mono_depth"}
+    gone = {f"data/models/{f}" for f in dropped} | {f"reports/metrics/{f}.json" for f in dropped}
     recon = d["stages"]["reconstruct"]["do"]
     recon["deps"] = [x for x in recon["deps"] if x not in gone]
     p.write_text(yaml.safe_dump(d, sort_keys=False))

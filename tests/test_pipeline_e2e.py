@@ -7,6 +7,7 @@ import subprocess
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
@@ -51,6 +52,30 @@ def test_repro_writes_report_and_metrics(repro):
     # the tiny ring (24 rendered views, 15 degrees apart) registers completely with the tiny SIFT settings
     ring = poses["scenes"]["ring"]
     assert ring["status"] == "ok" and ring["registered_ratio"] == 1.0 and ring["num_registered"] == 24, ring
+
+
+def test_point_cloud_trees_get_the_volumetric_completion_in_their_own_frame(repro):
+    """reconstruct@trees_real completes each real laser scan with the volumetric run evaluate@volumetric
+    found best on real scans; `to_scan` maps the family's grid onto the scan: the scan, mapped back, lies in
+    the grid's cube (the family's normalisation puts the whole tree inside it)."""
+    from reconbench.families.volumetric.evaluate import read_scan
+
+    root, _ = repro
+    manifest = root / "data" / "reconstructions" / "trees_real" / "manifest.json"
+    assert manifest.is_file(), manifest
+    m = json.loads(manifest.read_text())
+    if m.get("missing"):
+        pytest.skip(f"trees_real is not ingested here: {m['missing']}")
+    best = json.loads((root / "reports" / "metrics" / "volumetric.json").read_text())["real_trees"]["best_run"]
+    assert m["scenes"], m
+    for name, s in m["scenes"].items():
+        assert s["volumetric_completion"]["run"] == best, s
+        v = np.load(root / "data" / "reconstructions" / "trees_real" / s["folder"] / "completion" / "voxels.npz")
+        G = v["occupied"].shape[0]
+        to_family = np.linalg.inv(v["to_scan"])
+        pts = read_scan(root / "data" / "scenes" / name)
+        inside = (pts @ to_family[:3, :3].T + to_family[:3, 3] - v["origin"]) / (v["pitch"] * G)
+        assert inside.min() > -1e-6 and inside.max() < 1 + 1e-6, (name, inside.min(0), inside.max(0))
 
 
 def _numeric_leaves(d, prefix=""):

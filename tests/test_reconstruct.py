@@ -362,3 +362,34 @@ def test_unchanged_inputs_keep_the_previous_output_and_a_changed_scene_recompute
     assert run(tmp_path, cfg=cfg) == first and manifest.stat().st_mtime_ns == mtime
     view.write_text(json.dumps({"cap": "changed"}))
     assert run(tmp_path, cfg=cfg)["input_key"] != first["input_key"]
+
+
+def test_view_frame_recovers_a_known_similarity():
+    """The completion's `to_scan` comes from `view_frame`: the scale, z-rotation and translation that took the
+    scan into the volumetric family's frame, recovered exactly from the points before and after."""
+    from reconbench.reconstruct.trees import view_frame
+    from reconbench.synthetic.trees import rot_z
+
+    pts = np.random.default_rng(0).normal(size=(500, 3)) * [2.0, 1.0, 5.0]
+    R_true, s_true, t_true = rot_z(np.deg2rad(-75.0)), 0.037, np.array([0.5, 0.5, 0.42])
+    s, R, t = view_frame(pts, s_true * pts @ R_true.T + t_true)
+    assert s == pytest.approx(s_true, rel=1e-12)
+    np.testing.assert_allclose(R, R_true, atol=1e-12)
+    np.testing.assert_allclose(t, t_true, atol=1e-12)
+
+
+def test_tree_completion_says_why_it_is_missing(tmp_path):
+    """No volumetric family, no metrics file, no real_trees rows: each a `missing` entry with the reason;
+    with rows, the best real run and its validation-calibrated threshold."""
+    from reconbench.reconstruct.run import Products
+    from reconbench.reconstruct.trees import NO_VOLUMETRIC, VolumetricModels, best_real_run, complete_tree
+
+    reasons = []
+    for vol in (NO_VOLUMETRIC, VolumetricModels(cfg=object(), metrics_file=tmp_path / "volumetric.json")):
+        out = Products(tmp_path, "")
+        complete_tree(None, out, vol)
+        reasons.append(out.missing[0]["reason"])
+    assert "not in params `families`" in reasons[0] and "run evaluate@volumetric first" in reasons[1]
+    assert best_real_run({"runs": {}})[0] is None and "real_trees" in best_real_run({"runs": {}})[2]
+    m = {"real_trees": {"best_run": "b"}, "runs": {"b": {"threshold_calibrated": 0.35}}}
+    assert best_real_run(m) == ("b", 0.35, "")

@@ -34,6 +34,7 @@ from reconbench import scene_views
 from reconbench.atomic import atomic_dir, write_json
 from reconbench.reconstruct.config import CAPTURE_KINDS, ReconstructConfig
 from reconbench.reconstruct.mono import monocular_depth
+from reconbench.reconstruct.trees import NO_VOLUMETRIC, VolumetricModels, complete_tree
 from reconbench.scene import Camera, Scene, read_cameras, write_ply
 
 log = logging.getLogger("reconbench.reconstruct")
@@ -402,11 +403,11 @@ def rgbd(scene: Scene, out: Products, cfg: ReconstructConfig) -> None:
 
 
 def reconstruct_scene(scene: Scene, out: Products, cfg: ReconstructConfig, mvs_cfg, poses_root: Path,
-                      models_root: Path, mono: MonoModels = NO_MONO) -> None:
+                      models_root: Path, mono: MonoModels = NO_MONO, vol: VolumetricModels = NO_VOLUMETRIC) -> None:
     kind = scene.info.kind
     if kind == "pointcloud":
         out.info["scale"] = "metric" if scene.info.units == "metres" else scene.info.units
-        out.miss("volumetric completion", "not wired into reconstruct yet")
+        complete_tree(scene, out, vol)
         out.miss("gaussians", "a point-cloud tree has no fused cloud of posed images")
         out.miss("novel views", "a point-cloud tree has no cameras")
         return
@@ -417,7 +418,7 @@ def reconstruct_scene(scene: Scene, out: Products, cfg: ReconstructConfig, mvs_c
 
 
 def input_key(source: str, cfg: ReconstructConfig, mvs_cfg, scenes_root: Path, poses_root: Path,
-              models_root: Path, mono: MonoModels = NO_MONO) -> str:
+              models_root: Path, mono: MonoModels = NO_MONO, vol: VolumetricModels = NO_VOLUMETRIC) -> str:
     """sha256 over what the products of `source` depend on: its scenes' digests (its digest view), their SfM
     files, the trained MVS runs (train.json, model.pt), the configs and the code. DVC re-runs the stage when
     any of its deps changes (a retrained MVS model that is not the best one, a reconstruct module edit that
@@ -432,6 +433,8 @@ def input_key(source: str, cfg: ReconstructConfig, mvs_cfg, scenes_root: Path, p
     files += sorted(Path(models_root).glob("*/train.json")) + sorted(Path(models_root).glob("*/model.pt"))
     if mono.cfg is not None:    # the monocular fallback's runs
         files += sorted(Path(mono.models_root).glob("*/train.json")) + sorted(Path(mono.models_root).glob("*/model.pt"))
+    if vol.cfg is not None:     # the tree completion's runs and their thresholds
+        files += sorted(Path(vol.models_root).glob("*/model.pt")) + [Path(vol.metrics_file)]
     code = Path(__file__).resolve().parent
     files += sorted(code.glob("*.py")) + [code.parent / "families" / "mvs" / f for f in
                                           ("plane_sweep.py", "fusion.py", "models.py", "modules.py", "dataset.py")]
@@ -439,7 +442,8 @@ def input_key(source: str, cfg: ReconstructConfig, mvs_cfg, scenes_root: Path, p
     h.update(json.dumps({"v": VERSION, "source": source, "scenes": {n: digests.get(n) for n in names},
                          "cfg": dataclasses.asdict(cfg), "mvs_models": {k: repr(v) for k, v in mvs_cfg.models.items()},
                          "mono": None if mono.cfg is None else {"data": repr(mono.cfg.data),
-                                                                "models": {k: repr(v) for k, v in mono.cfg.models.items()}}},
+                                                                "models": {k: repr(v) for k, v in mono.cfg.models.items()}},
+                         "volumetric": None if vol.cfg is None else repr(vol.cfg)},
                         sort_keys=True, default=str).encode())
     for f in files:
         h.update(str(f.name).encode())
@@ -448,12 +452,13 @@ def input_key(source: str, cfg: ReconstructConfig, mvs_cfg, scenes_root: Path, p
 
 
 def reconstruct_source(source: str, cfg: ReconstructConfig, mvs_cfg, scenes_root: Path, poses_root: Path,
-                       models_root: Path, out_dir: Path, reuse: bool = True, mono: MonoModels = NO_MONO) -> dict:
+                       models_root: Path, out_dir: Path, reuse: bool = True, mono: MonoModels = NO_MONO,
+                       vol: VolumetricModels = NO_VOLUMETRIC) -> dict:
     """Write `out_dir` (= data/reconstructions/<source>) atomically; returns its manifest. With `reuse`, an
     output whose manifest holds the same `input_key` is kept as it is."""
     scenes_root, out_dir = Path(scenes_root), Path(out_dir)
     t0 = time.perf_counter()
-    key = input_key(source, cfg, mvs_cfg, scenes_root, poses_root, models_root, mono)
+    key = input_key(source, cfg, mvs_cfg, scenes_root, poses_root, models_root, mono, vol)
     old = out_dir / MANIFEST
     if reuse and old.is_file():
         try:
@@ -482,7 +487,7 @@ def reconstruct_source(source: str, cfg: ReconstructConfig, mvs_cfg, scenes_root
                 out.miss("everything", f"kind {scene.info.kind!r} is not a capture (procedural benchmark data)")
             else:
                 try:
-                    reconstruct_scene(scene, out, cfg, mvs_cfg, poses_root, models_root, mono)
+                    reconstruct_scene(scene, out, cfg, mvs_cfg, poses_root, models_root, mono, vol)
                 except Exception as e:   # never fail the run: say what is missing and why
                     log.error("reconstruct %s failed:\n%s", name, traceback.format_exc())
                     out.miss("remaining products", f"{type(e).__name__}: {e}")
