@@ -26,17 +26,10 @@ def training_domain(mono_cfg) -> str:
 def best_depth_run(mono_cfg, models_root: Path) -> tuple[str | None, dict]:
     """(name, info) of the trained depth run (task "rgb") with the lowest final validation AbsRel after median
     scaling (train.json `val_history`, written by train@mono_depth); (None, {"reason"}) when none is trained."""
-    scores = {}
-    for name, run in mono_cfg.models.items():
-        if not run.learned or run.task != "rgb":
-            continue
-        tj = Path(models_root) / name / "train.json"
-        if not tj.is_file() or not (Path(models_root) / name / "model.pt").is_file():
-            continue
-        vals = [r.get("abs_rel_median_scaled") for r in json.loads(tj.read_text()).get("val_history") or []]
-        vals = [v for v in vals if v is not None and np.isfinite(v)]
-        if vals:
-            scores[name] = float(vals[-1])
+    from reconbench.reconstruct.run import final_val_scores
+
+    scores = final_val_scores(models_root, [n for n, r in mono_cfg.models.items() if r.learned and r.task == "rgb"],
+                              "abs_rel_median_scaled", need=("model.pt",))
     if not scores:
         return None, {"reason": f"no trained mono_depth depth run with a validation score under {models_root}"}
     best = min(scores, key=scores.get)

@@ -74,20 +74,25 @@ def source_scenes(scenes_root: Path, source: str) -> list[str] | None:
     return names or None
 
 
+def final_val_scores(models_root: Path, names: list[str], key: str, need: tuple[str, ...] = ()) -> dict[str, float]:
+    """{run: last finite `key` of its train.json `val_history`} for the runs in `names` that have a train.json
+    (and every file in `need`) under `models_root`; runs without a score are left out."""
+    scores = {}
+    for name in names:
+        d = Path(models_root) / name
+        if not (d / "train.json").is_file() or not all((d / f).is_file() for f in need):
+            continue
+        vals = [r.get(key) for r in json.loads((d / "train.json").read_text()).get("val_history") or []]
+        vals = [v for v in vals if v is not None and np.isfinite(v)]
+        if vals:
+            scores[name] = float(vals[-1])
+    return scores
+
+
 def best_learned_run(mvs_cfg, models_root: Path) -> tuple[str | None, dict]:
     """(name, info) of the trained learned MVS run with the lowest final validation AbsRel (train.json
     `val_history`, written by train@mvs); (None, reason) when none is trained."""
-    scores = {}
-    for name, run in mvs_cfg.models.items():
-        if not run.learned:
-            continue
-        tj = Path(models_root) / name / "train.json"
-        if not tj.is_file():
-            continue
-        vh = json.loads(tj.read_text()).get("val_history") or []
-        vals = [r.get("abs_rel") for r in vh if r.get("abs_rel") is not None and np.isfinite(r.get("abs_rel"))]
-        if vals:
-            scores[name] = float(vals[-1])
+    scores = final_val_scores(models_root, [n for n, run in mvs_cfg.models.items() if run.learned], "abs_rel")
     if not scores:
         return None, {"reason": f"no learned MVS run has a train.json with validation AbsRel under {models_root}"}
     best = min(scores, key=scores.get)

@@ -60,7 +60,8 @@ def complete_tree(scene, out, vol: VolumetricModels, view: int = 0) -> None:
     if not Path(vol.metrics_file).is_file():
         out.miss("volumetric completion", f"{vol.metrics_file} is missing: run evaluate@volumetric first")
         return
-    run_name, threshold, reason = best_real_run(json.loads(Path(vol.metrics_file).read_text()))
+    metrics = json.loads(Path(vol.metrics_file).read_text())
+    run_name, threshold, reason = best_real_run(metrics)
     if run_name is None:
         out.miss("volumetric completion", reason)
         return
@@ -82,7 +83,7 @@ def complete_tree(scene, out, vol: VolumetricModels, view: int = 0) -> None:
     np.savez_compressed(out.path("completion/voxels.npz"), probability=prob.astype(np.float16), occupied=occupied,
                         origin=origin, pitch=pitch, to_scan=to_scan, threshold=threshold)
     out.add("completion/voxels.npz", f"volumetric completion of the scan seen from ring view {view} by {run_name} "
-            f"(F1 {json.loads(Path(vol.metrics_file).read_text())['real_trees']['runs'][run_name]['f1@calibrated']:.3f} "
+            f"(F1 {metrics['real_trees']['runs'][run_name]['f1@calibrated']:.3f} "
             f"on the real scans, trained on synthetic trees): occupancy probability and occupied voxels at the "
             f"threshold {threshold:g} calibrated on the synthetic validation split",
             f"NPZ ({G}^3 [z, y, x]; origin, pitch in the family's frame; to_scan: 4x4 to the scan's frame)",
