@@ -324,7 +324,15 @@ stages:
         - lib/reconbench/families/volumetric/losses.py
         - lib/reconbench/families/volumetric/train.py
         - lib/reconbench/metrics/voxels.py
+        - lib/reconbench/metrics/images.py          # PSNR / SSIM of the splat-family held-out check
         - lib/reconbench/synthetic/trees.py
+        - lib/reconbench/families/splat/__init__.py          # novel views from the splat family (reconstruct/splat_views.py)
+        - lib/reconbench/families/splat/config.py
+        - lib/reconbench/families/splat/registry.py
+        - lib/reconbench/families/splat/models.py
+        - lib/reconbench/families/splat/data.py
+        - lib/reconbench/families/splat/dataset.py
+        - lib/reconbench/families/splat/nets
         - lib/reconbench/pretrained.py
         - lib/reconbench/metrics/__init__.py
         - lib/reconbench/metrics/poses.py
@@ -341,6 +349,8 @@ stages:
         - data/models/mono_depth
         - data/models/volumetric
         - reports/metrics/volumetric.json           # which run completes real scans best, at which threshold
+        - data/models/splat
+        - data/datasets/splat/train.npz             # the training scenes' camera spacing sets a capture's scale
       params:
         - reconstruct
         - profiles/${profile}.yaml:

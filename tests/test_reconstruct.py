@@ -106,7 +106,8 @@ def test_posed_images_give_depth_a_fused_cloud_and_a_mesh_on_the_plane(plane):
                if f["path"] != "depth/cameras.json" and not f["path"].startswith("novel_views"))
     assert len(list((out / "depth" / "plane_sweep").glob("*.npz"))) == 6
     # the learned model is missing (nothing trained here) and the manifest says so
-    assert [x["product"] for x in s["missing"]] == ["learned MVS depth"]
+    # no MVS or splat run is trained here
+    assert [x["product"] for x in s["missing"]] == ["learned MVS depth", "splat-family novel views"]
     import open3d as o3d
 
     pc = np.asarray(o3d.io.read_point_cloud(str(out / "fused_plane_sweep.ply")).points)
@@ -185,7 +186,8 @@ def test_rgbd_frame_gives_a_tsdf_cloud_and_mesh_in_metres(tmp_path):
     write_scene_info(d, SceneInfo(name="room", kind="rgbd", has_gt_cameras=True, extra={"source": "room"}))
     index_sources(d.parent, {"room": ["room"]})
     s = run(tmp_path, "room")["scenes"]["room"]
-    assert s["scale"].startswith("metric") and [m["product"] for m in s["missing"]] == ["novel views"]  # 1 camera
+    assert s["scale"].startswith("metric")    # 1 camera: no path of novel views
+    assert [m["product"] for m in s["missing"]] == ["novel views", "splat-family novel views"]
     assert "gaussians.ply" in {f["path"] for f in s["files"]}
     import open3d as o3d
 

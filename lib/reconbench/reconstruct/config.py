@@ -45,6 +45,10 @@ class ReconstructConfig:
     novel_frames: int = 24          # frames of the path through the input cameras (PNG each, and one MP4)
     novel_long_side: int = 192      # their long side in pixels (rounded to even sizes; render time ~ pixels)
     novel_fps: int = 12
+    # novel views from the splat family's trained model (reconstruct.splat_views): its best run by validation PSNR
+    splat_family: bool = True
+    splat_context: int = 2          # input views per prediction (the family evaluates 2, 4, 8, 16)
+    splat_held_out: int = 12        # input views (spread) re-rendered from their neighbours for the held-out check
 
     def __post_init__(self) -> None:
         if self.long_side < 32 or self.long_side % 32:
@@ -57,5 +61,7 @@ class ReconstructConfig:
             raise ValueError("reconstruct: need splat_max_gaussians >= 2 and 0 < splat_opacity < 1")
         if self.novel_frames < 2 or self.novel_long_side < 16 or self.novel_fps < 1:
             raise ValueError("reconstruct: need novel_frames >= 2, novel_long_side >= 16 and novel_fps >= 1")
+        if self.splat_context < 1 or self.splat_held_out < 1:
+            raise ValueError("reconstruct: need splat_context >= 1 and splat_held_out >= 1")
         if self.min_views < 2:
             raise ValueError(f"reconstruct.min_views must be >= 2, got {self.min_views}")

@@ -228,13 +228,26 @@ def write_mp4(path: str | Path, frames: np.ndarray, fps: int = 12) -> None:
 
 # ----------------------------------------------------------------------------- stage products
 
+def path_for(cams: list, cfg) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool, int, int, np.ndarray]:
+    """The novel views' path of a scene's cameras (reconbench.scene.Camera, >= 2): (tour order (V,), R (F, 3, 3),
+    centres (F, 3), closed, W, H, OpenCV K (3, 3) at W x H); cfg: ReconstructConfig (novel_frames, novel_long_side).
+    Both the fused-cloud and the splat-family views follow it."""
+    C = np.stack([c.center for c in cams])
+    order = tour_order(C)
+    R, Cp, closed = camera_path(np.stack([cams[i].R for i in order]), C[order], cfg.novel_frames)
+    ref = cams[order[0]]
+    W, H, K = path_intrinsics(ref.width, ref.height, ref.K, cfg.novel_long_side)
+    return order, R, Cp, closed, W, H, K
+
+
 def splat_products(out, name: str, cams: list, points: np.ndarray, colors: np.ndarray, cloud_label: str,
-                   units: str, cfg) -> None:
+                   units: str, cfg) -> dict[str, np.ndarray] | None:
     """`gaussians.ply`, `novel_views/NNN.png` and `novel_views.mp4` of one scene into `out`
     (reconstruct.run.Products), or the reason each is missing; prints the time it took.
 
     cams: the scene's cameras (reconbench.scene.Camera, the ones the fused cloud was made from);
     points (P, 3), colors (P, 3) in [0, 1]: the fused cloud `cloud_label` names; cfg: ReconstructConfig.
+    Returns the Gaussians (`init_gaussians`), None when there are none.
     """
     from PIL import Image
 
@@ -242,7 +255,7 @@ def splat_products(out, name: str, cams: list, points: np.ndarray, colors: np.nd
     if len(points) < 2:
         out.miss("gaussians", f"{len(points)} fused point(s): no fused cloud to place Gaussians on")
         out.miss("novel views", "no Gaussians")
-        return
+        return None
     g = init_gaussians(points, colors, cfg.splat_max_gaussians, cfg.splat_opacity, seed=0)
     write_splat_ply(out.path("gaussians.ply"), g)
     out.add("gaussians.ply", f"3D Gaussians initialised from {cloud_label} (one per point, at most "
@@ -253,12 +266,8 @@ def splat_products(out, name: str, cams: list, points: np.ndarray, colors: np.nd
     if len(cams) < 2:
         out.miss("novel views", f"{len(cams)} camera(s): a camera path needs at least 2")
         print(f"reconstruct {name}: gaussians {len(g['means'])} ({time.perf_counter() - t0:.1f} s)", flush=True)
-        return
-    C = np.stack([c.center for c in cams])
-    order = tour_order(C)
-    R, Cp, closed = camera_path(np.stack([cams[i].R for i in order]), C[order], cfg.novel_frames)
-    ref = cams[order[0]]
-    W, H, K = path_intrinsics(ref.width, ref.height, ref.K, cfg.novel_long_side)
+        return g
+    order, R, Cp, closed, W, H, K = path_for(cams, cfg)
     frames = render_path(g, R, Cp, K, W, H)
     for i, f in enumerate(frames):
         Image.fromarray(f).save(out.path(f"novel_views/{i:03d}.png"), optimize=False)
@@ -280,3 +289,4 @@ def splat_products(out, name: str, cams: list, points: np.ndarray, colors: np.nd
     out.info["gaussians_novel_views_seconds"] = {"wall": round(sec, 2), "cpu": round(cpu, 2)}
     print(f"reconstruct {name}: gaussians {len(g['means'])}, {len(frames)} novel views {W}x{H} "
           f"({sec:.1f} s, {cpu:.1f} s CPU)", flush=True)
+    return g

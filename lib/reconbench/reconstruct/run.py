@@ -8,9 +8,10 @@ then each gets a sub-folder named after it):
   trained runs in data/models/mvs), each fused into a coloured cloud (families.mvs.fusion), and a mesh of the
   plane-sweep cloud (open3d screened Poisson, low-density vertices trimmed), 3D Gaussians of that cloud in the
   standard 3DGS PLY layout and novel views along a smooth path through the cameras (PNG frames and one MP4,
-  rendered from the Gaussians; reconstruct.gaussians);
-- RGB-D frames: the measured depth fused by a TSDF (open3d) into a cloud and a mesh (and Gaussians and novel
-  views of the cloud as above);
+  rendered from the Gaussians; reconstruct.gaussians), and novel views along the same path from the splat
+  family's best trained feed-forward model (reconstruct.splat_views);
+- RGB-D frames: the measured depth fused by a TSDF (open3d) into a cloud and a mesh (and Gaussians and both kinds
+  of novel views as above);
 - point-cloud trees and views that failed SfM: recorded as missing products with the reason.
 
 `manifest.json` lists every file with its format, units and whether the scale is metric (ground-truth cameras
@@ -34,6 +35,7 @@ from reconbench import scene_views
 from reconbench.atomic import atomic_dir, write_json
 from reconbench.reconstruct.config import CAPTURE_KINDS, ReconstructConfig
 from reconbench.reconstruct.mono import monocular_depth
+from reconbench.reconstruct.splat_views import NO_SPLAT, SplatModels, family_views
 from reconbench.reconstruct.trees import NO_VOLUMETRIC, VolumetricModels, complete_tree
 from reconbench.scene import Camera, Scene, read_cameras, write_ply
 
@@ -42,6 +44,8 @@ log = logging.getLogger("reconbench.reconstruct")
 MANIFEST = "manifest.json"
 # reconbench.ingest.cache.MANIFEST, not imported: the stage would then depend on the whole ingest package
 VERSION = 1
+# the splat family's modules reconstruct.splat_views loads a trained run with (and its nets/ package)
+SPLAT_MODULES = ("__init__", "config", "registry", "models", "data", "dataset")
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -202,7 +206,7 @@ def _subsample(cams: list[Camera], n: int) -> list[Camera]:
 
 
 def multi_view(scene: Scene, out: Products, cfg: ReconstructConfig, mvs_cfg, poses_root: Path,
-               models_root: Path, mono: MonoModels = NO_MONO) -> None:
+               models_root: Path, mono: MonoModels = NO_MONO, splat: SplatModels = NO_SPLAT) -> None:
     """Depth per view (plane sweep, best learned model), fused clouds and a mesh of a posed image scene."""
     import torch
 
@@ -221,7 +225,7 @@ def multi_view(scene: Scene, out: Products, cfg: ReconstructConfig, mvs_cfg, pos
     if len(cams) < cfg.min_views:
         reason = (f"{len(cams)} registered view(s) ({cam_source}), fewer than {cfg.min_views}; "
                   f"{'SfM failed or was skipped' if cam_source == 'sfm' else 'too few cameras'}")
-        for p in ("depth", "fused cloud", "mesh", "gaussians", "novel views"):
+        for p in ("depth", "fused cloud", "mesh", "gaussians", "novel views", "splat-family novel views"):
             out.miss(p, reason)
         monocular_depth(scene, out, mono.cfg, mono.models_root, cfg.long_side)
         return
@@ -303,9 +307,11 @@ def multi_view(scene: Scene, out: Products, cfg: ReconstructConfig, mvs_cfg, pos
     if primary is None:
         for p in ("mesh", "gaussians", "novel views"):
             out.miss(p, "no fused cloud")
+        _family_views(out, scene.name, cams, images, cfg, splat, None)
         return
     name, cloud = primary
-    _splats(out, scene.name, cams, cloud.points, cloud.colors, f"fused_{name}.ply", units, cfg)
+    g = _splats(out, scene.name, cams, cloud.points, cloud.colors, f"fused_{name}.ply", units, cfg)
+    _family_views(out, scene.name, cams, images, cfg, splat, g)
     try:
         p, c, v = cloud.points, cloud.colors, cloud.view
         if len(p) > cfg.max_mesh_points:
@@ -330,21 +336,37 @@ def multi_view(scene: Scene, out: Products, cfg: ReconstructConfig, mvs_cfg, pos
 
 
 def _splats(out: Products, name: str, cams: list[Camera], points: np.ndarray, colors: np.ndarray, label: str,
-            units: str, cfg: ReconstructConfig) -> None:
-    """Gaussians and novel views of a fused cloud (reconstruct.gaussians); a failure is a missing product."""
+            units: str, cfg: ReconstructConfig) -> dict | None:
+    """Gaussians and novel views of a fused cloud (reconstruct.gaussians), returning the Gaussians; a failure is
+    a missing product."""
     from reconbench.reconstruct.gaussians import splat_products
 
     try:
-        splat_products(out, name, cams, points, colors, label, units, cfg)
+        return splat_products(out, name, cams, points, colors, label, units, cfg)
     except Exception as e:
         log.error("reconstruct %s: gaussians / novel views failed:\n%s", name, traceback.format_exc())
         have = {f["path"] for f in out.files}
         for prod, f in (("gaussians", "gaussians.ply"), ("novel views", "novel_views.mp4")):
             if f"{out.rel}{f}" not in have:
                 out.miss(prod, f"{type(e).__name__}: {e}")
+        return None
 
 
-def rgbd(scene: Scene, out: Products, cfg: ReconstructConfig) -> None:
+def _family_views(out: Products, name: str, cams: list[Camera], images: list[np.ndarray], cfg: ReconstructConfig,
+                  splat: SplatModels, fused_gaussians: dict | None) -> None:
+    """Novel views from the splat family's model (reconstruct.splat_views); a failure is a missing product."""
+    if not cfg.splat_family:
+        out.miss("splat-family novel views", "reconstruct.splat_family is off")
+        return
+    try:
+        family_views(out, name, cams, images, cfg, splat, fused_gaussians)
+    except Exception as e:
+        log.error("reconstruct %s: splat-family novel views failed:\n%s", name, traceback.format_exc())
+        if not any(f["path"] == f"{out.rel}splat_views.mp4" for f in out.files):
+            out.miss("splat-family novel views", f"{type(e).__name__}: {e}")
+
+
+def rgbd(scene: Scene, out: Products, cfg: ReconstructConfig, splat: SplatModels = NO_SPLAT) -> None:
     """TSDF fusion (open3d's VoxelBlockGrid) of the scene's measured depth maps into a cloud and a mesh."""
     import open3d as o3d
     import open3d.core as o3c
@@ -374,7 +396,7 @@ def rgbd(scene: Scene, out: Products, cfg: ReconstructConfig) -> None:
         vbg.integrate(blocks, depth, color, K, E, 1.0, cfg.tsdf_max_depth, cfg.tsdf_trunc / cfg.tsdf_voxel)
         n += 1
     if n == 0:
-        for p in ("TSDF cloud", "mesh", "gaussians", "novel views"):
+        for p in ("TSDF cloud", "mesh", "gaussians", "novel views", "splat-family novel views"):
             out.miss(p, "no view with measured depth")
         return
     w = min(3.0, float(n)) - 0.5      # open3d's default 3 would leave a single frame empty
@@ -391,13 +413,15 @@ def rgbd(scene: Scene, out: Products, cfg: ReconstructConfig) -> None:
         out.add("fused_tsdf.ply", "TSDF cloud of the measured depth", "PLY binary, float32 xyz + uint8 rgb",
                 "metres", points=len(pc.points))
         out.info["fused_points"] = {"tsdf": len(pc.points)}
-        _splats(out, scene.name, cams, np.asarray(pc.points),
-                np.asarray(pc.colors) if pc.has_colors() else np.full((len(pc.points), 3), 0.5), "fused_tsdf.ply",
-                "metres", cfg)
+        g = _splats(out, scene.name, cams, np.asarray(pc.points),
+                    np.asarray(pc.colors) if pc.has_colors() else np.full((len(pc.points), 3), 0.5), "fused_tsdf.ply",
+                    "metres", cfg)
     else:
+        g = None
         out.miss("TSDF cloud", "the TSDF has no surface")
         out.miss("gaussians", "the TSDF has no surface (no fused cloud)")
         out.miss("novel views", "no fused cloud")
+    _family_views(out, scene.name, cams, [scene.load_image(c.view) for c in cams], cfg, splat, g)
     if len(mesh.triangles):
         write_mesh(out.path("mesh.ply"), mesh)
         out.add("mesh.ply", f"TSDF mesh (voxel {cfg.tsdf_voxel} m, truncation {cfg.tsdf_trunc} m)",
@@ -408,22 +432,25 @@ def rgbd(scene: Scene, out: Products, cfg: ReconstructConfig) -> None:
 
 
 def reconstruct_scene(scene: Scene, out: Products, cfg: ReconstructConfig, mvs_cfg, poses_root: Path,
-                      models_root: Path, mono: MonoModels = NO_MONO, vol: VolumetricModels = NO_VOLUMETRIC) -> None:
+                      models_root: Path, mono: MonoModels = NO_MONO, vol: VolumetricModels = NO_VOLUMETRIC,
+                      splat: SplatModels = NO_SPLAT) -> None:
     kind = scene.info.kind
     if kind == "pointcloud":
         out.info["scale"] = "metric" if scene.info.units == "metres" else scene.info.units
         complete_tree(scene, out, vol)
         out.miss("gaussians", "a point-cloud tree has no fused cloud of posed images")
         out.miss("novel views", "a point-cloud tree has no cameras")
+        out.miss("splat-family novel views", "a point-cloud tree has no cameras")
         return
     if kind == "rgbd":
-        rgbd(scene, out, cfg)
+        rgbd(scene, out, cfg, splat)
         return
-    multi_view(scene, out, cfg, mvs_cfg, poses_root, models_root, mono)
+    multi_view(scene, out, cfg, mvs_cfg, poses_root, models_root, mono, splat)
 
 
 def input_key(source: str, cfg: ReconstructConfig, mvs_cfg, scenes_root: Path, poses_root: Path,
-              models_root: Path, mono: MonoModels = NO_MONO, vol: VolumetricModels = NO_VOLUMETRIC) -> str:
+              models_root: Path, mono: MonoModels = NO_MONO, vol: VolumetricModels = NO_VOLUMETRIC,
+              splat: SplatModels = NO_SPLAT) -> str:
     """sha256 over what the products of `source` depend on: its scenes' digests (its digest view), their SfM
     files, the trained MVS runs (train.json, model.pt), the configs and the code. DVC re-runs the stage when
     any of its deps changes (a retrained MVS model that is not the best one, a reconstruct module edit that
@@ -440,15 +467,21 @@ def input_key(source: str, cfg: ReconstructConfig, mvs_cfg, scenes_root: Path, p
         files += sorted(Path(mono.models_root).glob("*/train.json")) + sorted(Path(mono.models_root).glob("*/model.pt"))
     if vol.cfg is not None:     # the tree completion's runs and their thresholds
         files += sorted(Path(vol.models_root).glob("*/model.pt")) + [Path(vol.metrics_file)]
+    if splat.cfg is not None:   # the splat family's runs and the training views that set the scale
+        runs = Path(splat.models_root)
+        files += sorted(runs.glob("*/train.json")) + sorted(runs.glob("*/model.pt")) + [Path(splat.train_views)]
     code = Path(__file__).resolve().parent
     files += sorted(code.glob("*.py")) + [code.parent / "families" / "mvs" / f for f in
                                           ("plane_sweep.py", "fusion.py", "models.py", "modules.py", "dataset.py")]
     files += sorted((code.parent / "render").glob("*.py"))   # the novel views' rasterizer
+    splat_code = code.parent / "families" / "splat"    # what splat_views imports of the family
+    files += [splat_code / f"{m}.py" for m in SPLAT_MODULES] + sorted((splat_code / "nets").glob("*.py"))
     h.update(json.dumps({"v": VERSION, "source": source, "scenes": {n: digests.get(n) for n in names},
                          "cfg": dataclasses.asdict(cfg), "mvs_models": {k: repr(v) for k, v in mvs_cfg.models.items()},
                          "mono": None if mono.cfg is None else {"data": repr(mono.cfg.data),
                                                                 "models": {k: repr(v) for k, v in mono.cfg.models.items()}},
-                         "volumetric": None if vol.cfg is None else repr(vol.cfg)},
+                         "volumetric": None if vol.cfg is None else repr(vol.cfg),
+                         "splat": None if splat.cfg is None else {k: repr(v) for k, v in splat.cfg.models.items()}},
                         sort_keys=True, default=str).encode())
     for f in files:
         h.update(str(f.name).encode())
@@ -458,12 +491,12 @@ def input_key(source: str, cfg: ReconstructConfig, mvs_cfg, scenes_root: Path, p
 
 def reconstruct_source(source: str, cfg: ReconstructConfig, mvs_cfg, scenes_root: Path, poses_root: Path,
                        models_root: Path, out_dir: Path, reuse: bool = True, mono: MonoModels = NO_MONO,
-                       vol: VolumetricModels = NO_VOLUMETRIC) -> dict:
+                       vol: VolumetricModels = NO_VOLUMETRIC, splat: SplatModels = NO_SPLAT) -> dict:
     """Write `out_dir` (= data/reconstructions/<source>) atomically; returns its manifest. With `reuse`, an
     output whose manifest holds the same `input_key` is kept as it is."""
     scenes_root, out_dir = Path(scenes_root), Path(out_dir)
     t0 = time.perf_counter()
-    key = input_key(source, cfg, mvs_cfg, scenes_root, poses_root, models_root, mono, vol)
+    key = input_key(source, cfg, mvs_cfg, scenes_root, poses_root, models_root, mono, vol, splat)
     old = out_dir / MANIFEST
     if reuse and old.is_file():
         try:
@@ -492,7 +525,7 @@ def reconstruct_source(source: str, cfg: ReconstructConfig, mvs_cfg, scenes_root
                 out.miss("everything", f"kind {scene.info.kind!r} is not a capture (procedural benchmark data)")
             else:
                 try:
-                    reconstruct_scene(scene, out, cfg, mvs_cfg, poses_root, models_root, mono, vol)
+                    reconstruct_scene(scene, out, cfg, mvs_cfg, poses_root, models_root, mono, vol, splat)
                 except Exception as e:   # never fail the run: say what is missing and why
                     log.error("reconstruct %s failed:\n%s", name, traceback.format_exc())
                     out.miss("remaining products", f"{type(e).__name__}: {e}")
