@@ -34,6 +34,9 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+TINY_CAPTURES = ("trees_real",)   # the capture sources profiles/tiny.yaml ingests
+
+
 def shrink_dvc_families(root: Path, families: list[str]) -> None:
     """In the copy at `root`: dvc.yaml's family stages and the report's family deps for `families` only
     (the tiny pipeline of two families, so the test stays a few minutes)."""
@@ -46,12 +49,19 @@ def shrink_dvc_families(root: Path, families: list[str]) -> None:
     drop = {f"data/eval/{f}" for f in set(code) ^ {"volumetric", "mvs", "splat", "mono_depth"}}
     drop |= {f"reports/metrics/{f}.json" for f in set(code) ^ {"volumetric", "mvs", "splat", "mono_depth"}}
     d["stages"]["report"]["deps"] = [x for x in d["stages"]["report"]["deps"] if x not in drop]
-    # the captures' stages read the mono_depth and volumetric runs (monocular fallback, tree completion) only
-    # when those families run
+    # the captures' stages read the mono_depth, volumetric and splat runs (monocular fallback, tree completion,
+    # splat-family novel views) only when those families run
     dropped = set(code) ^ {"volumetric", "mvs", "splat", "mono_depth"}
-    gone = {f"data/models/{f}" for f in dropped} | {f"reports/metrics/{f}.json" for f in dropped}
+    gone = ({f"data/models/{f}" for f in dropped} | {f"reports/metrics/{f}.json" for f in dropped}
+            | {f"data/datasets/{f}/train.npz" for f in dropped})
     recon = d["stages"]["reconstruct"]["do"]
     recon["deps"] = [x for x in recon["deps"] if x not in gone]
+    # of the captures, only the one the tiny profile ingests (its stage reads both families' runs): the others
+    # would each run a stage that writes "not ingested" (covered by test_pipeline_e2e), ~15 s a stage here
+    keep = [s for s in d["vars"][1]["reconstruct_sources"] if s in TINY_CAPTURES]
+    d["vars"][1]["reconstruct_sources"] = keep
+    d["stages"]["report"]["deps"] = [x for x in d["stages"]["report"]["deps"] if not (
+        x.startswith("data/reconstructions/") and x.split("/")[2] not in keep)]
     p.write_text(yaml.safe_dump(d, sort_keys=False))
 
 

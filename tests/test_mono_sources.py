@@ -165,3 +165,25 @@ def test_addition_claim_over_seeds():
     assert "0.680 (0.660-0.700) vs 0.600 (0.580-0.620)" in line and "the Grid LSTM is better (every seed)" in line
     add["stacked_lstma"]["digit_acc"] = 0.69
     assert "no clear winner" in addition_claim(add)[0]
+
+
+def test_pretrained_context_verdict_on_a_real_source_has_paired_intervals():
+    from reconbench.families.mono_depth.report import depth_runs, pretrained_context_claim, replicates
+
+    conv = list(np.linspace(0.10, 0.21, 12))
+
+    def metrics(grid):
+        m = _metrics({})
+        for r, ctx, vals in (("pretrained_conv", "conv", conv), ("pretrained_grid_lstm", "grid_lstm", grid)):
+            m[r] = {"abs_rel": 0.1, "model": "pretrained_depth", "context": ctx, "steps": 10, "replicate_of": r,
+                    "median_scaled": {"abs_rel": float(np.mean(vals))}, "sources": {"tab": _src(vals)}}
+        return m
+
+    better = metrics([v - 0.05 for v in conv])               # every frame 0.05 better: the interval is a point
+    lines = pretrained_context_claim(better, depth_runs(better), replicates(better))
+    assert len(lines) == 2 and "real source tab (12 frames" in lines[1]
+    assert "paired difference -0.050 (-0.050 to -0.050): the Grid LSTM context is better" in lines[1]
+    tie = metrics([v + (0.01 if i % 2 else -0.01) for i, v in enumerate(conv)])   # +-0.01 in turn: mean 0
+    assert "no difference measurable" in pretrained_context_claim(tie, depth_runs(tie), replicates(tie))[1]
+    worse = metrics([v + 0.02 for v in conv])
+    assert "the convolutional context is better" in pretrained_context_claim(worse, depth_runs(worse), replicates(worse))[1]

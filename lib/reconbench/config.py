@@ -63,9 +63,19 @@ PROFILES_DIR = "profiles"
 SECTIONS_DIR = "params"
 
 
+# libyaml's parser where PyYAML was built with it (same safe schema, ~10x faster: every stage and CLI call reads
+# the params files)
+SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
+def load_yaml_text(text: str) -> Any:
+    """yaml.safe_load of `text` with `SAFE_LOADER`."""
+    return yaml.load(text, Loader=SAFE_LOADER)
+
+
 def _load_yaml(path: Path) -> Any:
     try:
-        return yaml.safe_load(path.read_text()) or {}
+        return load_yaml_text(path.read_text()) or {}
     except yaml.YAMLError as e:
         raise ConfigError(f"{path}: not valid YAML ({e})") from e
 

@@ -70,14 +70,12 @@ def is_user_error(e: BaseException) -> bool:
 def stage_outs(root: Path, name: str) -> list[Path]:
     """The outputs (dvc.yaml `outs`, `metrics`, `plots`) of stage `name` ("train@mvs" is the `foreach`
     stage `train` for item "mvs"); [] if dvc.yaml does not define it."""
-    import yaml
-
     from reconbench.depcheck import stage_outputs
 
     path = root / "dvc.yaml"
     if not path.is_file():
         return []
-    return [root / p for p in stage_outputs(yaml.safe_load(path.read_text()) or {}, name)]
+    return [root / p for p in stage_outputs(config.load_yaml_text(path.read_text()) or {}, name)]
 
 
 @contextlib.contextmanager

@@ -188,10 +188,38 @@ def pretrained_context_claim(metrics: dict, runs: list[str], reps: dict[str, lis
     g, c = float(np.mean(vals["grid_lstm"])), float(np.mean(vals["conv"]))
     steps = sorted({metrics[r]["steps"] for rs in by_ctx.values() for r in rs})
     each = lambda v: ", ".join(f"{x:.3f}" for x in v)  # noqa: E731
-    return [f"- Depth on equal frozen ImageNet VGG16 features, Grid LSTM vs convolutional context (room test "
-            f"frames, median-scaled AbsRel, mean over {len(vals['grid_lstm'])} and {len(vals['conv'])} training "
-            f"seeds, {'/'.join(map(str, steps))} steps each): {g:.3f} ({each(vals['grid_lstm'])}) vs {c:.3f} "
-            f"({each(vals['conv'])}): {'the Grid LSTM context is better' if g < c else 'the convolutional context is better'}."]
+    out = [f"- Depth on equal frozen ImageNet VGG16 features, Grid LSTM vs convolutional context (room test "
+           f"frames, median-scaled AbsRel, mean over {len(vals['grid_lstm'])} and {len(vals['conv'])} training "
+           f"seeds, {'/'.join(map(str, steps))} steps each): {g:.3f} ({each(vals['grid_lstm'])}) vs {c:.3f} "
+           f"({each(vals['conv'])}): {'the Grid LSTM context is better' if g < c else 'the convolutional context is better'}."]
+    return out + paired_context_claims(metrics, by_ctx)
+
+
+def paired_context_claims(metrics: dict, by_ctx: dict[str, list[str]], min_frames: int = 10) -> list[str]:
+    """The same question on each real source of at least `min_frames` frames, with intervals: per frame the
+    seed-mean median-scaled AbsRel of each context, the 95% bootstrap interval over frames of each mean and of the
+    paired difference (Grid LSTM - conv); the verdict is "no difference measurable" when that interval holds 0."""
+    from reconbench.metrics.stats import bootstrap_ci
+
+    out = []
+    srcs = set.intersection(*({s for r in by_ctx[c] for s in metrics[r].get("sources", {})} for c in ("grid_lstm", "conv")))
+    for src in sorted(srcs):
+        fm = {c: np.mean([metrics[r]["sources"][src]["frame_median_scaled_abs_rel"] for r in by_ctx[c]
+                          if src in metrics[r].get("sources", {})], axis=0) for c in ("grid_lstm", "conv")}
+        if len(fm["conv"]) < min_frames or len(fm["conv"]) != len(fm["grid_lstm"]):
+            continue
+        ci = {c: bootstrap_ci(v) for c, v in fm.items()}
+        d = fm["grid_lstm"] - fm["conv"]
+        lo, hi = bootstrap_ci(d)
+        verdict = ("no difference measurable (the interval holds 0)" if lo <= 0 <= hi else
+                   "the Grid LSTM context is better" if hi < 0 else "the convolutional context is better")
+        trained = metrics.get("real_sources_trained_frames", {}).get(src)
+        held = f"held out of training, {trained} other frames trained on" if trained else "never trained on"
+        out.append(f"- The same on the real source {esc(src)} ({len(d)} frames, {held}; 95% bootstrap intervals "
+                   f"over frames): Grid LSTM {fm['grid_lstm'].mean():.3f} ({ci['grid_lstm'][0]:.3f}-"
+                   f"{ci['grid_lstm'][1]:.3f}) vs conv {fm['conv'].mean():.3f} ({ci['conv'][0]:.3f}-{ci['conv'][1]:.3f}), "
+                   f"paired difference {d.mean():+.3f} ({lo:+.3f} to {hi:+.3f}): {verdict}.")
+    return out
 
 
 def claims(metrics: dict) -> list[str]:
@@ -247,7 +275,7 @@ def claims(metrics: dict) -> list[str]:
             k = sum(metrics[r]["real"][label]["median_scaled"]["abs_rel"] < b for r in reps[g])
             prior = (f"; the layout prior scores {lp:.3f}, which the mean "
                      f"{'beats' if mean < lp else 'does not beat'}") if lp is not None else ""
-            out.append(f"- {esc(metrics[g]['model'])} over {n} training seeds on the real frame {esc(label)} "
+            out.append(f"- {esc(g)} over {n} training seeds on the real frame {esc(label)} "
                        f"(median-scaled AbsRel): mean {mean:.3f} (range {lo:.3f}-{hi:.3f}) vs the constant "
                        f"baseline {b:.3f}: {'beats it' if mean < b else 'does not beat it'} on average "
                        f"({k} of {n} seeds beat it){prior}.")
