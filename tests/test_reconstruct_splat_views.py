@@ -116,3 +116,13 @@ def test_splat_family_views_say_why_they_are_missing(tmp_path, splat_runs):
     assert "3 camera(s)" in reason(splat_runs, dataclasses.replace(cfg, splat_context=3))
     assert "is off" in reason(splat_runs, dataclasses.replace(cfg, splat_family=False))
     assert best_splat_run(splat_runs.cfg, splat_runs.models_root)[0] == "b"
+    # a rotation-only capture: every camera at the origin
+    from test_reconstruct import _cams
+    from reconbench.reconstruct.run import Products
+    from reconbench.reconstruct.splat_views import family_views
+    from reconbench.scene import Camera
+
+    spun = [Camera(c.view, c.width, c.height, c.fx, c.fy, c.cx, c.cy, c.R, np.zeros(3)) for c in _cams(3)]
+    out = Products(tmp_path / "spun", "")
+    family_views(out, "spun", spun, [np.zeros((96, 128, 3), np.uint8)] * 3, cfg, splat_runs)
+    assert "share one centre" in out.missing[0]["reason"] and not out.files

@@ -117,6 +117,12 @@ def family_views(out, name: str, cams: list, images: list[np.ndarray], cfg, spla
     if best is None:
         out.miss(product, info["reason"])
         return
+    centres = np.stack([c.center for c in cams])
+    spacing = camera_spacing(centres)
+    if not np.isfinite(spacing) or spacing <= 1e-9 * max(float(np.ptp(centres)), 1.0):
+        out.miss(product, "the cameras share one centre (a rotation-only capture): the model needs a baseline "
+                 "between its context views")
+        return
     t0, c0 = time.perf_counter(), time.process_time()
     try:
         net = load_model(Path(splat.models_root) / best, splat.cfg.models[best])
@@ -125,9 +131,8 @@ def family_views(out, name: str, cams: list, images: list[np.ndarray], cfg, spla
         return
     S, tile = net.image_size, splat.cfg.models[best].options.tile_size
     raster = RasterConfig(tile_size=tile, transmittance_min=1e-2)
-    centres = np.stack([c.center for c in cams])
     axes = np.stack([c.R[2] for c in cams])
-    scale = training_spacing(Path(splat.train_views)) / max(camera_spacing(centres), 1e-12)
+    scale = training_spacing(Path(splat.train_views)) / spacing
 
     def viewmat(R: np.ndarray, C: np.ndarray) -> np.ndarray:
         vm = np.eye(4)
