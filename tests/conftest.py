@@ -57,6 +57,10 @@ def copy_repo(dst_parent: Path, profile: str = "tiny") -> Path:
         (dst_parent / "shared").symlink_to(SHARED)
     text = (dst / "params.yaml").read_text()
     (dst / "params.yaml").write_text(re.sub(r"(?m)^profile:\s*\S+", f"profile: {profile}", text, count=1))
+    # the committed dvc.lock records the default profile's run: under another profile every stage differs from
+    # it anyway, and DVC re-reads and rewrites the whole lock after each stage (~3.5 s for its 195 kB here)
+    if profile != "default":
+        (dst / "dvc.lock").unlink(missing_ok=True)
     env = repo_env(dst)
     subprocess.run(["git", "init", "-q"], cwd=dst, check=True)
     subprocess.run(["git", "add", "-A"], cwd=dst, check=True)
