@@ -96,8 +96,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--json", type=Path, default=Path(__file__).parent / "results" / "render.json")
     a = ap.parse_args(argv)
-    ref = set() if a.ref == "none" else {tuple(int(v) for v in p.split(":")) for p in a.ref.split(",")}
-    points = [(s, int(c)) for s in [int(s) for s in a.sizes.split(",")] for c in a.counts.split(",")]
+    try:
+        ref = set() if a.ref == "none" else {tuple(int(v) for v in p.split(":")) for p in a.ref.split(",")}
+        points = [(s, int(c)) for s in [int(s) for s in a.sizes.split(",")] for c in a.counts.split(",")]
+        if any(len(p) != 2 for p in ref):
+            raise ValueError
+    except ValueError:
+        ap.error(f"--ref {a.ref!r} / --sizes {a.sizes!r} / --counts {a.counts!r}: expected --ref as size:N pairs "
+                 "separated by commas (e.g. 64:10000) or 'none', and integers separated by commas for the others")
     points += sorted(ref - set(points))
     rows, diffs = [], []
     for size, n in points:
