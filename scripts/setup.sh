@@ -34,12 +34,15 @@ if [ -f .setup-stamp ] && [ "$(cat .setup-stamp)" = "$stamp_key" ] && [ -x .venv
   echo "[setup] environment up to date (.venv)"
 else
   [ -x .venv/bin/python ] || "$PY" -m venv .venv
-  # uv installs the lock's ~260 exact versions in about 25 s where pip takes about 4 minutes (bytecode is
-  # compiled on first import instead of at install). The lock pins torch==2.13.0+cpu, a version only the local
-  # CPU wheel has, so uv takes it from pip's find-links folder or fails; pip is the fallback.
+  # uv installs the lock's ~260 exact versions in about 1.5 minutes where pip takes about 4. Bytecode is compiled
+  # at install (--compile-bytecode), as pip does: with PYTHONDONTWRITEBYTECODE set (it is on this machine) nothing
+  # is compiled later, and every stage process would compile torch and mlflow again. The lock pins
+  # torch==2.13.0+cpu, a version only the local CPU wheel has, so uv takes it from pip's find-links folder or
+  # fails; pip is the fallback.
   links=${PIP_FIND_LINKS:-$(.venv/bin/python -m pip config get global.find-links 2>/dev/null || true)}
   if .venv/bin/python -m pip install -q uv==0.13.15 \
-     && .venv/bin/uv pip install -q --python .venv/bin/python ${links:+--find-links "$links"} -r requirements.lock \
+     && .venv/bin/uv pip install -q --python .venv/bin/python --compile-bytecode \
+          ${links:+--find-links "$links"} -r requirements.lock \
      && .venv/bin/uv pip install -q --python .venv/bin/python --no-deps -e .; then
     echo "[setup] packages installed with uv"
   else
