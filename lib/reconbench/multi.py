@@ -37,7 +37,7 @@ from typing import Iterator
 
 import yaml
 
-from reconbench.config import ConfigError
+from reconbench.config import ConfigError, load_yaml_text
 from reconbench.procs import dvc_bin
 
 NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]{0,62}$")   # remote, pool, queue and deployment names
@@ -233,7 +233,7 @@ def apply_result(root: Path, result: dict) -> None:
     if not result or not (result.get("lock") or result.get("files")):
         return
     lock_path = root / "dvc.lock"
-    lock = (yaml.safe_load(lock_path.read_text()) if lock_path.is_file() else None) or {"schema": "2.0"}
+    lock = (load_yaml_text(lock_path.read_text()) if lock_path.is_file() else None) or {"schema": "2.0"}
     lock.setdefault("stages", {}).update(result.get("lock", {}))
     with atomic_path(lock_path) as tmp:
         tmp.write_text(yaml.safe_dump(lock, sort_keys=False))
@@ -247,7 +247,7 @@ def prune_lock(root: Path, keep: set[str]) -> list[str]:
     from reconbench.atomic import atomic_path
 
     path = root / "dvc.lock"
-    lock = yaml.safe_load(path.read_text()) or {}
+    lock = load_yaml_text(path.read_text()) or {}
     gone = sorted(set(lock.get("stages") or {}) - keep)
     if gone:
         lock["stages"] = {k: v for k, v in lock["stages"].items() if k in keep}
@@ -259,7 +259,7 @@ def prune_lock(root: Path, keep: set[str]) -> list[str]:
 def stage_result(root: Path, stage: str, io: StageIO) -> dict:
     """The result of `stage` as the clone at `root` holds it after `dvc repro`: its dvc.lock entry and the
     text of its uncached outputs."""
-    lock = yaml.safe_load((root / "dvc.lock").read_text()) or {}
+    lock = load_yaml_text((root / "dvc.lock").read_text()) or {}
     entry = (lock.get("stages") or {}).get(stage)
     if entry is None:
         raise MultiError(f"{root / 'dvc.lock'} has no entry for stage {stage!r} after it ran")

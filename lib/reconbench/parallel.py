@@ -40,10 +40,9 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import yaml
 
 from reconbench.budget import SHARE_MINUTES
-from reconbench.config import ConfigError
+from reconbench.config import ConfigError, load_yaml_text
 from reconbench.procs import dvc_bin
 
 # Each chain's planned minutes with `--jobs 2` in the default profile (one thread each), else its share of the
@@ -368,7 +367,7 @@ def merge_chain(root: Path, chain: Chain, io) -> list[str]:
     from reconbench.multi import apply_result, stage_result
 
     lock_path = root / "dvc.lock"
-    main_lock = ((yaml.safe_load(lock_path.read_text()) if lock_path.is_file() else None) or {}).get("stages") or {}
+    main_lock = ((load_yaml_text(lock_path.read_text()) if lock_path.is_file() else None) or {}).get("stages") or {}
     entries, files = {}, {}
     for st in chain.stages:
         res = stage_result(chain.wt, st, io[st])

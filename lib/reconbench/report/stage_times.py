@@ -131,10 +131,10 @@ def section(runs: list[StageTime], stages: list[str], pipeline: str | None) -> s
 def pipeline_stages(root: Path) -> list[str]:
     """The stage names dvc.lock holds, in pipeline order: ingest, poses, then dataset / train / evaluate per
     family, the reconstructions, the report. [] without a dvc.lock."""
-    import yaml
+    from reconbench.config import load_yaml_text
 
     lock = root / "dvc.lock"
-    names = list(((yaml.safe_load(lock.read_text()) if lock.is_file() else None) or {}).get("stages") or {})
+    names = list(((load_yaml_text(lock.read_text()) if lock.is_file() else None) or {}).get("stages") or {})
     steps = ["ingest", "poses", "dataset", "train", "evaluate", "reconstruct", "report"]
 
     def key(name: str) -> tuple[int, str]:

@@ -14,13 +14,15 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Callable, Union
+from typing import TYPE_CHECKING, Callable, Union
 
 import numpy as np
-import open3d as o3d
 from tqdm import tqdm
 
 from reconbench.scene import Camera, SceneInfo, look_at, write_cameras, write_scene_info
+
+if TYPE_CHECKING:
+    import open3d as o3d
 
 # texture_fn(points (N, 3) float64 world coords, face_ids (N,) int64) -> (N, 3) float RGB in [0, 1]
 TextureFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
@@ -129,12 +131,16 @@ class MeshRenderer:
         self.light = light / np.linalg.norm(light)
         self.ambient = float(ambient)
         self.background = np.asarray(background, dtype=np.uint8)
+        import open3d as o3d  # here, not at the top: the import costs seconds (plotly, dash) in every stage process
+
         self.scene = o3d.t.geometry.RaycastingScene()
         self.scene.add_triangles(o3d.core.Tensor(self.vertices.astype(np.float32)),
                                  o3d.core.Tensor(self.faces.astype(np.uint32)))
 
     def render(self, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
         """(rgb (H, W, 3) uint8, depth (H, W) float32 z-depth in metres, NaN where no surface)."""
+        import open3d as o3d
+
         rays = camera_rays(camera)
         hit = self.scene.cast_rays(o3d.core.Tensor(rays))
         t = hit["t_hit"].numpy()
@@ -217,6 +223,8 @@ class RingScene:
 
 
 def _primitive(kind: str, size: float) -> o3d.geometry.TriangleMesh:
+    import open3d as o3d
+
     if kind == "box":
         m = o3d.geometry.TriangleMesh.create_box(size, size * 0.8, size * 0.9)
         return m.translate((-size / 2, -size * 0.4, 0.0))
@@ -250,6 +258,8 @@ def ring_cameras(cfg: RingSceneConfig) -> list[Camera]:
 
 def build_ring_scene(cfg: RingSceneConfig, seed: int) -> RingScene:
     """The mesh (ground + `n_objects` primitives placed without overlap) and the camera ring."""
+    import open3d as o3d
+
     rng = np.random.default_rng(seed)
     g = cfg.ground_size / 2.0
     verts = [np.array([[-g, -g, 0.0], [g, -g, 0.0], [g, g, 0.0], [-g, g, 0.0]])]
@@ -287,6 +297,8 @@ def build_ring_scene(cfg: RingSceneConfig, seed: int) -> RingScene:
 
 def write_mesh_ply(path: Path, vertices: np.ndarray, faces: np.ndarray, vertex_colors: np.ndarray | None) -> None:
     """Binary PLY of a triangle mesh (vertex_colors (V, 3) in [0, 1], optional)."""
+    import open3d as o3d
+
     mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(vertices), o3d.utility.Vector3iVector(faces))
     if vertex_colors is not None:
         mesh.vertex_colors = o3d.utility.Vector3dVector(vertex_colors)
