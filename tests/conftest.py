@@ -94,6 +94,25 @@ def shrink_tiny(root: Path, families: list[str]) -> None:
     write_raw(raw, p)
 
 
+TINY_CAPTURES = ("trees_real",)   # the capture sources profiles/tiny.yaml ingests
+
+
+def shrink_captures(root: Path, keep: tuple[str, ...]) -> None:
+    """In the copy at `root`: `reconstruct@<source>` stages (and the report's deps on them) only for the
+    capture sources `keep`. Under the tiny profile every other capture's stage only writes "not ingested",
+    about 20 s a stage here, and one of them shows that path as well as five. dvc.yaml is edited as text:
+    `reconbench ingest` adds a capture to the one-line `reconstruct_sources` list, comments kept."""
+    p = root / "dvc.yaml"
+    text = p.read_text()
+    m = re.search(r"(?m)^\s*- reconstruct_sources: \[([^\]\n]*)\]", text)
+    assert m, f"{p}: no one-line vars reconstruct_sources list"
+    kept = [s.strip() for s in m.group(1).split(",") if s.strip() in keep]
+    text = text[:m.start(1)] + ", ".join(kept) + text[m.end(1):]
+    text = re.sub(r"(?m)^\s*- data/reconstructions/([\w.-]+)/manifest\.json\n",
+                  lambda d: d.group(0) if d.group(1) in keep else "", text)
+    p.write_text(text)
+
+
 TINY_TARGET = "evaluate@volumetric"  # ingest -> poses -> dataset/train/evaluate of one family: ~1 min on 2 cores
 
 

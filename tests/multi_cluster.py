@@ -21,7 +21,7 @@ from pathlib import Path
 
 import yaml
 
-from conftest import SHARED, copy_repo, repo_env, shrink_tiny
+from conftest import SHARED, TINY_CAPTURES, copy_repo, repo_env, shrink_captures, shrink_tiny
 
 VENV_BIN = Path(sys.executable).parent
 RECONBENCH = [sys.executable, "-m", "reconbench.cli"]
@@ -34,12 +34,13 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-TINY_CAPTURES = ("trees_real",)   # the capture sources profiles/tiny.yaml ingests
 
 
 def shrink_dvc_families(root: Path, families: list[str]) -> None:
     """In the copy at `root`: dvc.yaml's family stages and the report's family deps for `families` only
     (the tiny pipeline of two families, so the test stays a few minutes)."""
+    # of the captures, only the one the tiny profile ingests (its stage reads both families' runs)
+    shrink_captures(root, TINY_CAPTURES)
     p = root / "dvc.yaml"
     d = yaml.safe_load(p.read_text())
     code = d["vars"][0]["family_code"]
@@ -56,12 +57,6 @@ def shrink_dvc_families(root: Path, families: list[str]) -> None:
             | {f"data/datasets/{f}/train.npz" for f in dropped})
     recon = d["stages"]["reconstruct"]["do"]
     recon["deps"] = [x for x in recon["deps"] if x not in gone]
-    # of the captures, only the one the tiny profile ingests (its stage reads both families' runs): the others
-    # would each run a stage that writes "not ingested" (covered by test_pipeline_e2e), ~15 s a stage here
-    keep = [s for s in d["vars"][1]["reconstruct_sources"] if s in TINY_CAPTURES]
-    d["vars"][1]["reconstruct_sources"] = keep
-    d["stages"]["report"]["deps"] = [x for x in d["stages"]["report"]["deps"] if not (
-        x.startswith("data/reconstructions/") and x.split("/")[2] not in keep)]
     p.write_text(yaml.safe_dump(d, sort_keys=False))
 
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import yaml
 
-from conftest import copy_repo, repo_env
+from conftest import TINY_CAPTURES, copy_repo, repo_env, shrink_captures
 from reconbench.config import load_raw, write_raw
 
 pytestmark = pytest.mark.slow
@@ -28,6 +28,9 @@ def dvc(root: Path, *args: str, check: bool = True) -> subprocess.CompletedProce
 @pytest.fixture(scope="module")
 def repro(tmp_path_factory):
     root = copy_repo(tmp_path_factory.mktemp("e2e"))
+    shrink_captures(root, (*TINY_CAPTURES, "fountain_p11"))   # fountain_p11: a capture that is not ingested
+    subprocess.run(["git", "-c", "user.email=t@t", "-c", "user.name=t", "commit", "-qam", "captures"], cwd=root,
+                   check=True)
     t0 = time.perf_counter()
     proc = dvc(root, "repro")
     print(f"tiny dvc repro: {time.perf_counter() - t0:.1f} s")
@@ -52,6 +55,9 @@ def test_repro_writes_report_and_metrics(repro):
     # the tiny ring (24 rendered views, 15 degrees apart) registers completely with the tiny SIFT settings
     ring = poses["scenes"]["ring"]
     assert ring["status"] == "ok" and ring["registered_ratio"] == 1.0 and ring["num_registered"] == 24, ring
+    # a capture named in dvc.yaml that this profile does not ingest: its stage ran and says so
+    m = json.loads((root / "data" / "reconstructions" / "fountain_p11" / "manifest.json").read_text())
+    assert m["scenes"] == {} and "not ingested" in m["missing"][0]["reason"], m
 
 
 def test_point_cloud_trees_get_the_volumetric_completion_in_their_own_frame(repro):
