@@ -40,7 +40,6 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-
 from reconbench.budget import SHARE_MINUTES
 from reconbench.config import ConfigError, load_yaml_text
 from reconbench.procs import dvc_bin
