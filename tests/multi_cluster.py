@@ -34,8 +34,6 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-
-
 def shrink_dvc_families(root: Path, families: list[str]) -> None:
     """In the copy at `root`: dvc.yaml's family stages and the report's family deps for `families` only
     (the tiny pipeline of two families, so the test stays a few minutes)."""
